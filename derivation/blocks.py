@@ -1,0 +1,251 @@
+"""The N-independent blocks of systems (1) and (2), in the paper's grouping.
+
+One builder, :func:`blocks`, writes the mass matrix, forcing and pendulum coupling of (1)/(2) as
+the paper groups them: a body part plus one term per pendulum built from
+Q_i = r_{d_i a_i}^{-2} S^2(r_{d_i a_i}). It runs on two algebras:
+
+* :class:`Concrete` gives sympy matrices; :func:`derivation.verify.run` checks them against the
+  step-by-step derivation of :mod:`derivation.systems`, so this grouping is a verified rewriting of
+  the derived model, not a transcription of the printed one;
+* :class:`Tex` gives LaTeX of the same expressions, which is how the report prints the corrected
+  forms of (1) and (2).
+
+Because the builder is shared, the LaTeX shown as "derived" is the formula that was checked.
+Code generation uses the concrete form too: Q_i is formed once per pendulum, which is the
+structure a good kernel wants.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import sympy as sp
+
+from .algebra import I3, S, sq
+
+# ----------------------------------------------------------------------------------------------
+# Algebras
+# ----------------------------------------------------------------------------------------------
+
+
+class Concrete:
+    """Sympy matrices; sums over pendulums are written out."""
+
+    I3 = I3
+
+    @staticmethod
+    def S(v):
+        return S(v)
+
+    @staticmethod
+    def inv_sq(v):
+        return 1 / sq(v)
+
+    @staticmethod
+    def sq(v):
+        return sq(v)
+
+    @staticmethod
+    def sum(items, term):
+        out = None
+        for it in items:
+            out = term(it) if out is None else out + term(it)
+        return out
+
+    @staticmethod
+    def scalar(x):
+        return x
+
+
+@dataclass(frozen=True)
+class T:
+    """A LaTeX fragment with a precedence: 0 sum, 1 product, 2 atom."""
+
+    s: str
+    prec: int = 2
+
+    def _wrap(self, prec):
+        return f"\\left({self.s}\\right)" if self.prec < prec else self.s
+
+    def __add__(self, o):
+        o = _tex(o)
+        if o.prec == 1 and o.s.startswith("-"):
+            return T(f"{self.s} - {o.s[1:]}", 0)
+        return T(f"{self.s} + {o.s}", 0)
+
+    def __sub__(self, o):
+        o = _tex(o)
+        return T(f"{self.s} - {o._wrap(1)}", 0)
+
+    def __neg__(self):
+        return T(f"-{self._wrap(1)}", 1)
+
+    def __mul__(self, o):
+        o = _tex(o)
+        return T(f"{self._wrap(1)} {o._wrap(1)}", 1)
+
+    def __rmul__(self, o):
+        return _tex(o) * self
+
+    def __truediv__(self, o):
+        o = _tex(o)
+        return T(f"\\frac{{{self.s}}}{{{o.s}}}", 2)
+
+
+def _tex(x) -> T:
+    if isinstance(x, T):
+        return x
+    if isinstance(x, int):
+        return T(str(x), 2 if x >= 0 else 1)
+    return T(sp.latex(x), 2)
+
+
+class Tex:
+    """LaTeX of the same expressions; a sum over pendulums becomes one generic term under sum_i."""
+
+    I3 = T("I_3")
+
+    @staticmethod
+    def S(v):
+        return T(f"S({v.s})")
+
+    @staticmethod
+    def inv_sq(v):
+        return T(f"{v.s}^{{-2}}")
+
+    @staticmethod
+    def sq(v):
+        return T(f"{v.s}^{{2}}")
+
+    @staticmethod
+    def sum(items, term):
+        return T(f"\\sum_i {term(items[0])._wrap(1)}", 1)
+
+    @staticmethod
+    def scalar(x):
+        return _tex(x)
+
+
+# ----------------------------------------------------------------------------------------------
+# The builder
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Pend:
+    """What the builder needs of pendulum i, in either algebra."""
+
+    m: object
+    r_pa: object
+    rd_pa: object
+    r_da: object
+    rd_da: object
+    rdd_pd: object
+    l: object
+    dl: object
+    ddl: object
+    g: object
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """M q = f for q = (a, omega-dot), and r-ddot_pa_i = A_i q + b_i."""
+
+    M11: object
+    M12: object
+    M21: object
+    M22: object
+    f1: object
+    f2: object
+    A: Sequence[tuple[object, object]]  # (coefficient of a, coefficient of omega-dot) per pendulum
+    b: Sequence[object]
+
+
+def blocks(ops, M, first_moment, J, F, T_, omega, pends: Sequence[Pend],
+           transport: object | None = None) -> Blocks:
+    """The blocks of system (1); with ``transport`` = v'_op, those of system (2).
+
+    ``first_moment`` is M r_pc, ``J`` the inertia about p with the pendulums frozen, ``F``/``T_``
+    all applied forces and their moment about p. In body axes (2) the unknown is v-dot'_op and the
+    translational acceleration is v-dot'_op + S(omega') v'_op, so each row gains minus its
+    acceleration coefficient times S(omega') v'_op.
+    """
+    S_, I = ops.S, ops.I3
+    W = S_(omega)
+
+    def Q(p):
+        return ops.inv_sq(p.r_da) * S_(p.r_da) * S_(p.r_da)
+
+    def c(p):
+        # the constraint's along-the-rod term of (26)/(27): (|r-dot_da|^2 - l-dot^2 - l l-ddot)/r^2
+        return (ops.sq(p.rd_da) - ops.scalar(p.dl) * ops.scalar(p.dl)
+                - ops.scalar(p.l) * ops.scalar(p.ddl)) * ops.inv_sq(p.r_da)
+
+    def bracket(p):
+        """r-ddot_pa at q = 0, from (27) generalised to a moving suspension point."""
+        return (
+            -(Q(p) * p.g)
+            + Q(p) * W * W * p.r_pa
+            + 2 * (Q(p) * W * p.rd_pa)
+            - c(p) * p.r_da
+            + (I + Q(p)) * p.rdd_pd
+        )
+
+    ps = list(pends)
+    M11 = ops.scalar(M) * I + ops.sum(ps, lambda p: p.m * Q(p))
+    M12 = -(S_(first_moment) + ops.sum(ps, lambda p: p.m * Q(p) * S_(p.r_pa)))
+    M21 = S_(first_moment) + ops.sum(ps, lambda p: p.m * S_(p.r_pa) * Q(p))
+    M22 = J - ops.sum(ps, lambda p: p.m * S_(p.r_pa) * Q(p) * S_(p.r_pa))
+    # -sum m_a (r-ddot_pa + 2 omega x r-dot_pa) at q = 0, moved to the right-hand side of (20)
+    f1 = F - W * W * first_moment - ops.sum(ps, lambda p: p.m * (bracket(p) + 2 * (W * p.rd_pa)))
+    f2 = (T_ - W * (J * omega)
+          - ops.sum(ps, lambda p: p.m * S_(p.r_pa) * (bracket(p) + 2 * (W * p.rd_pa))))
+    A = [(Q(p), -(Q(p) * S_(p.r_pa))) for p in ps]
+    b = [bracket(p) for p in ps]
+    if transport is not None:
+        Wv = W * transport
+        f1 = f1 - M11 * Wv
+        f2 = f2 - M21 * Wv
+        b = [bi + Q(p) * Wv for bi, p in zip(b, ps)]
+    return Blocks(M11, M12, M21, M22, f1, f2, A, b)
+
+
+def tex_pendulum(i: str = "i", frame: str = "inertial") -> Pend:
+    r = "\\rho" if frame == "body" else "r"
+    return Pend(
+        m=T(f"m_{{a_{i}}}"),
+        r_pa=T(f"{r}_{{pa_{i}}}"),
+        rd_pa=T(f"\\dot {r}_{{pa_{i}}}"),
+        r_da=T(f"{r}_{{d_{i}a_{i}}}"),
+        rd_da=T(f"\\dot {r}_{{d_{i}a_{i}}}"),
+        rdd_pd=T(f"\\ddot {r}_{{pd_{i}}}"),
+        l=T(f"l_{i}"),
+        dl=T(f"\\dot l_{i}"),
+        ddl=T(f"\\ddot l_{i}"),
+        g=T(f"g({r}_{{oa_{i}}})"),
+    )
+
+
+def tex_blocks(frame: str = "inertial") -> Blocks:
+    """The derived blocks of (1) or (2) as LaTeX."""
+    if frame == "body":
+        rho = "\\rho"
+        return blocks(Tex, T("M"), T(f"M {rho}_{{pc}}"), T("J_p"), T("F_p"), T("T_p"),
+                      T("\\omega'"), [tex_pendulum(frame="body")], transport=T("v'_{op}"))
+    return blocks(Tex, T("M"), T("M r_{pc}"), T("J_p"), T("F_p"), T("T_p"), T("\\omega"),
+                  [tex_pendulum()])
+
+
+def concrete_pendulum(p) -> Pend:
+    """A :class:`Pend` from :class:`derivation.systems.PendulumSymbols`."""
+    return Pend(m=p.m, r_pa=p.r_pa, rd_pa=p.rd_pa, r_da=p.r_da, rd_da=p.rd_da, rdd_pd=p.rdd_pd,
+                l=p.l, dl=p.dl, ddl=p.ddl, g=p.g)
+
+
+def assemble(bl: Blocks):
+    """Concrete blocks to (M 6x6, f 6x1, [(A_i 3x6, b_i)])."""
+    M = sp.Matrix(sp.BlockMatrix([[bl.M11, bl.M12], [bl.M21, bl.M22]]))
+    f = sp.Matrix.vstack(bl.f1, bl.f2)
+    A = [sp.Matrix.hstack(a1, a2) for a1, a2 in bl.A]
+    return M, f, list(zip(A, bl.b))
