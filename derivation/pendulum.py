@@ -33,6 +33,7 @@ class Branch:
     n: sp.Matrix
     row_k: sp.Expr  # (24) divided by the k-th component: the constraint row
     system: sp.Matrix  # S1 r-ddot = S2 (...) + ... as residual LHS - RHS
+    rhs: sp.Matrix  # the right-hand side of that system: system = S1 r-ddot_da - rhs
     det_S1: sp.Expr
     S1_inv: sp.Matrix
     S1_inv_S2: sp.Matrix
@@ -190,7 +191,7 @@ class SphericalPendulum:
         rdd_da = S1_inv * rhs
         rdd_pa = self.rdd_pd + rdd_da
         return Branch(
-            k=k, S1=S1, S2=S2, n=n, row_k=row_k, system=system, det_S1=det_S1, S1_inv=S1_inv,
+            k=k, S1=S1, S2=S2, n=n, row_k=row_k, system=system, rhs=rhs, det_S1=det_S1, S1_inv=S1_inv,
             S1_inv_S2=S1_inv_S2, rdd_pa=rdd_pa,
             rdd_pa_cancelled=rdd_pa.applyfunc(lambda e: sp.expand(sp.cancel(e))),
         )
