@@ -82,12 +82,20 @@ class PendulumSymbols:
 
 @dataclass
 class CoupledSystem:
-    """System (1) for ``n`` pendulums, derived from (20) and (27)."""
+    """System (1) (``frame="inertial"``) or (2) (``frame="body"``) for ``n`` pendulums.
+
+    Derived from (20) and (27). In body axes every vector symbol denotes body components, the
+    translational unknown is v-dot'_op (``dv_b``) and the inertial velocity of p in body axes is
+    ``v_b``; the derivation substitutes a_op = v-dot'_op + omega' x v'_op into the inertial rows.
+    """
 
     n: int
+    frame: str = "inertial"
     pendulum: SphericalPendulum = field(default_factory=SphericalPendulum)
 
     def __post_init__(self) -> None:
+        if self.frame not in FRAMES:
+            raise ValueError(f"frame: expected one of {FRAMES}, got {self.frame!r}")
         self.body = BodyWithBobs(nb=self.n)
         self.p = [PendulumSymbols.make(i) for i in range(1, self.n + 1)]
         b = self.body
@@ -95,13 +103,22 @@ class CoupledSystem:
         self.omega = freeze(b.omega)
         self.m_e, self.r_pe, self.J_e = b.m_e, b.r_pe, b.J_e
         self.F_e, self.R, self.T_e, self.T_R = b.F_e, b.R, b.T_e, b.T_R
-        self.q = list(self.a_op) + list(self.domega)
+        self.v_b = vec("vb_op")
+        self.dv_b = vec("dvb_op")
+        if self.frame == "body":
+            self.transport = dict(zip(self.a_op, self.dv_b + S(self.omega) * self.v_b))
+            self.q = list(self.dv_b) + list(self.domega)
+        else:
+            self.transport = {}
+            self.q = list(self.a_op) + list(self.domega)
+        self.q_full = self.q + [x for p in self.p for x in p.rdd_pa]
 
     def law(self, p: PendulumSymbols) -> sp.Matrix:
-        return self.pendulum.law_for(
+        law = self.pendulum.law_for(
             p.r_pa, p.rd_pa, p.r_pd, p.rd_pd, p.rdd_pd, p.l, p.dl, p.ddl, p.g,
             self.a_op, self.domega, self.omega,
         )
+        return law.xreplace(self.transport) if self.transport else law
 
     @cached_property
     def bob_forces(self) -> dict:
@@ -130,7 +147,10 @@ class CoupledSystem:
         for p in self.p:
             for s, e in zip(p.rdd_pa, self.law(p)):
                 sub[s] = e
-        return self.rows20.xreplace(sub).applyfunc(sp.expand)
+        rows = self.rows20.xreplace(sub)
+        if self.transport:
+            rows = rows.xreplace(self.transport)
+        return rows.applyfunc(sp.expand)
 
     @cached_property
     def mass_matrix(self) -> sp.Matrix:
@@ -144,6 +164,41 @@ class CoupledSystem:
     def pendulum_rows(self) -> list[sp.Matrix]:
         """The pendulum rows of (1) as residuals r-ddot_pa - law."""
         return [p.rdd_pa - self.law(p) for p in self.p]
+
+    @cached_property
+    def rows_full(self) -> sp.Matrix:
+        return sp.Matrix.vstack(self.rows, *self.pendulum_rows)
+
+    @cached_property
+    def mass_matrix_full(self) -> sp.Matrix:
+        """(6+3N) block matrix [[M, 0], [-A, I]] of (1)/(2) in (q, r-ddot_pa_1..N)."""
+        return self.rows_full.jacobian(self.q_full)
+
+    @cached_property
+    def forcing_full(self) -> sp.Matrix:
+        return -self.rows_full.xreplace({s: 0 for s in self.q_full})
+
+    @cached_property
+    def kinematics(self) -> dict:
+        """First-order rows: position of p, attitude, pendulum positions (relative derivatives).
+
+        Inertial axes, (1): d r_op/dt = v_op, de_j/dt = S(omega) e_j (e_j: columns of C).
+        Body axes, (2): rho-dot_op = v'_op - S(omega') rho_op, e'-dot_j = -S(omega') e'_j (e'_j:
+        columns of C^T, i.e. rows of C). Both: d r_pa_i/dt (relative) = r-dot_pa_i.
+        """
+        C = sp.Matrix(3, 3, lambda i, j: sp.Symbol(f"C_{i + 1}{j + 1}", real=True))
+        W = S(self.omega)
+        out = {}
+        if self.frame == "inertial":
+            out["r_op"] = (vec("r_op"), vec("v_op"))
+            out["C"] = (C, W * C)
+        else:
+            rho = vec("rho_op")
+            out["rho_op"] = (rho, self.v_b - W * rho)
+            out["C^T"] = (C.T, -W * C.T)
+        for p in self.p:
+            out[f"r_pa{p.i}"] = (p.r_pa, p.rd_pa)
+        return out
 
     @cached_property
     def coupling(self) -> list[tuple[sp.Matrix, sp.Matrix]]:

@@ -54,6 +54,7 @@ class Context:
         self.bb = BodyWithBobs(2)
         self.pd = SphericalPendulum()
         self.sys = CoupledSystem(n_pendulums, pendulum=self.pd)
+        self.sys_b = CoupledSystem(n_pendulums, "body", pendulum=self.pd)
         self.r1, self.r2, self.r3, self.r4 = (vec(f"r{k}") for k in range(1, 5))
         agg = frozen_aggregates(self.sys)
         self.p_M, self.p_rpc, self.p_J, self.p_F, self.p_T = (
@@ -77,8 +78,8 @@ class Context:
         self.rho_op = vec("rho_op")
         self.rhod_op = vec("rhod_op")
         self.rhodd_op = vec("rhodd_op")
-        self.v_b = vec("vb_op")
-        self.dv_b = vec("dvb_op")
+        self.v_b = self.sys_b.v_b
+        self.dv_b = self.sys_b.dv_b
 
     # --- specialisations the paper applies -----------------------------------------------------
     @cached_property
@@ -117,17 +118,11 @@ class Context:
         return C.T * (v_op - S(w) * C * self.rho_op)
 
     @cached_property
-    def transport(self) -> dict:
-        """System (2): a_op in body components is v-dot'_op + omega' x v'_op."""
-        a = self.dv_b + S(self.sys.omega) * self.v_b
-        return dict(zip(self.sys.a_op, a))
-
-    @cached_property
     def rows2(self) -> sp.Matrix:
-        return self.sys.rows.xreplace(self.transport)
+        return self.sys_b.rows
 
     def law2(self, p) -> sp.Matrix:
-        return self.sys.law(p).xreplace(self.transport)
+        return self.sys_b.law(p)
 
     @cached_property
     def structured(self):

@@ -1,0 +1,151 @@
+"""The ``sloshgen`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import textwrap
+from pathlib import Path
+
+
+class UsageError(Exception):
+    """Bad input: reported as one line, exit status 2, nothing written."""
+
+
+def _out_path(value: str, field: str) -> Path:
+    path = Path(value)
+    if path.exists() and path.is_dir():
+        raise UsageError(f"{field}: {value} is a directory, expected a file path")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise UsageError(f"{field}: directory {parent} does not exist")
+    return path
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write through a temporary file in the same directory, so no half-written file remains."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=".sloshgen-")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _progress(total: int):
+    tty = sys.stderr.isatty()
+    state = {"k": 0}
+
+    def step(label: str) -> None:
+        state["k"] += 1
+        msg = f"[{min(state['k'], total)}/{total}] {label}"
+        if tty:
+            sys.stderr.write("\r\033[K" + msg)
+            sys.stderr.flush()
+        else:
+            sys.stderr.write(msg + "\n")
+
+    def done() -> None:
+        if tty:
+            sys.stderr.write("\r\033[K")
+            sys.stderr.flush()
+
+    return step, done
+
+
+def _table(result) -> str:
+    rows = [("label", "what", "verdict", "how")]
+    for v in result.verdicts:
+        how = v.how if v.verdict != "not comparable" else v.note
+        rows.append((v.label, v.what, v.verdict, how))
+    w0 = max(len(r[0]) for r in rows)
+    w2 = max(len(r[2]) for r in rows)
+    lines = []
+    for r in rows:
+        what = textwrap.shorten(r[1], 44, placeholder="...")
+        lines.append(f"{r[0]:<{w0}}  {what:<44}  {r[2]:<{w2}}  {textwrap.shorten(r[3] or '', 70, placeholder='...')}")
+    lines.append("")
+    errata = [v for v in result.verdicts if v.verdict == "erratum"]
+    lines.append(f"{len(errata)} errata:")
+    for v in errata:
+        lines.append(f"  {v.label}: {v.what}")
+        bad = [p["part"] for p in v.parts if not p["agrees"]]
+        if bad:
+            lines.append("    differs in: " + "; ".join(bad))
+        for m in v.members:
+            if not m["agrees"]:
+                lines.append(f"    member {m['member']}: {m['how']}")
+        if v.witness:
+            lines.append("    smallest witness: " + ", ".join(f"{k}={x}" for k, x in v.witness.items())
+                         + " (others 0)")
+        if v.difference:
+            lines.append("    printed - derived: " + v.difference)
+        if v.derived:
+            lines.append("    corrected: " + textwrap.shorten(v.derived, 300, placeholder=" ..."))
+        if v.note:
+            lines.append("    note: " + v.note)
+    lines.append("")
+    held = sum(c.holds for c in result.checks)
+    lines.append(f"consistency checks: {held}/{len(result.checks)} hold")
+    for c in result.checks:
+        lines.append(f"  [{'ok' if c.holds else 'FAIL'}] {c.name} ({c.how})")
+    return "\n".join(lines)
+
+
+def cmd_verify(args) -> int:
+    json_path = _out_path(args.json, "--json") if args.json else None
+    report_path = _out_path(args.report, "--report") if args.report else None
+    from derivation import printed, verify  # deferred: sympy import is slow
+
+    step, done = _progress(len(printed.ENTRIES) + 1)
+    result = verify.run(progress=None if args.quiet else step)
+    if not args.quiet:
+        done()
+    print(_table(result))
+    if json_path:
+        items = [v.as_json() for v in result.verdicts]
+        items += [{"label": f"check: {c.name}", "verdict": "holds" if c.holds else "fails",
+                   "printed": "", "derived": "", "note": c.how, "kind": "check"}
+                  for c in result.checks]
+        write_atomic(json_path, json.dumps(items, indent=1, ensure_ascii=False) + "\n")
+    if report_path:
+        from derivation import report
+
+        write_atomic(report_path, report.render(result))
+    return 0 if result.ok else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="sloshgen", description=__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+    v = sub.add_parser("verify", help="re-derive the paper's appendix and verify every printed formula")
+    v.add_argument("--json", metavar="FILE", help="write the verdicts as JSON")
+    v.add_argument("--report", metavar="FILE", help="write the Markdown report (e.g. docs/derivation.md)")
+    v.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    v.set_defaults(func=cmd_verify)
+    return ap
+
+
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    try:
+        args = ap.parse_args(argv)
+        return args.func(args)
+    except UsageError as exc:
+        print(f"sloshgen: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sloshgen: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
