@@ -70,7 +70,7 @@ class T:
 
     def __add__(self, o):
         o = _tex(o)
-        if o.prec == 1 and o.s.startswith("-"):
+        if o.prec <= 1 and o.s.startswith("-"):
             return T(f"{self.s} - {o.s[1:]}", 0)
         return T(f"{self.s} + {o.s}", 0)
 
@@ -79,6 +79,8 @@ class T:
         return T(f"{self.s} - {o._wrap(1)}", 0)
 
     def __neg__(self):
+        if self.prec == 1 and self.s.startswith("-"):
+            return T(self.s[1:], 1)  # -(-x) = x
         return T(f"-{self._wrap(1)}", 1)
 
     def __mul__(self, o):

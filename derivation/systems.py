@@ -150,7 +150,7 @@ class CoupledSystem:
         rows = self.rows20.xreplace(sub)
         if self.transport:
             rows = rows.xreplace(self.transport)
-        return rows.applyfunc(sp.expand)
+        return rows
 
     @cached_property
     def mass_matrix(self) -> sp.Matrix:

@@ -21,7 +21,6 @@ form is itself checked against the derivation before it is shown.
 from __future__ import annotations
 
 import random
-from fractions import Fraction
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Callable
@@ -32,7 +31,7 @@ from . import printed as P
 from .algebra import I3, S, Rules, dot, freeze, rational_rotation, sq, vec, vec_t
 from .blocks import Concrete, Pend, Tex, T, assemble, blocks, concrete_pendulum, tex_blocks
 from .bobs import BodyWithBobs
-from .exact import Evaluator
+from .exact import P as PRIME, Evaluator, rational_value
 from .meshchersky import RigidBodyOfVariableMass, system13_residual
 from .pendulum import SphericalPendulum
 from .systems import CoupledSystem, frozen_aggregates
@@ -416,12 +415,11 @@ class Zero:
 
 
 def _random_point(symbols, rng) -> dict:
-    return {s: Fraction(rng.choice([-1, 1]) * rng.randint(1, 29), rng.randint(1, 13))
-            for s in symbols}
+    return {s: rng.randrange(1, PRIME) for s in symbols}
 
 
 def _regular_points(ev: Evaluator, seed: str, count: int = POINTS):
-    """Random rational points where every entry is defined, with the values there."""
+    """Random points modulo P where every entry is defined, with the values there."""
     rng = random.Random(seed)
     found = 0
     for _ in range(10 * count):
@@ -436,36 +434,56 @@ def _regular_points(ev: Evaluator, seed: str, count: int = POINTS):
         raise RuntimeError(f"{seed}: no regular point found")
 
 
+def _is_zero_symbolically(e) -> bool:
+    e = sp.sympify(e)
+    if sp.expand(e) == 0:
+        return True
+    return sp.cancel(sp.together(e)) == 0
+
+
 def zero_test(M, seed: str, symbolic: bool = True) -> Zero:
-    """Is every entry of M identically zero? Exact evaluation first, then a symbolic proof."""
+    """Is every entry of M identically zero? Exact modular evaluation, then a symbolic proof."""
     M = sp.Matrix(M) if isinstance(M, sp.MatrixBase) else sp.Matrix([[M]])
     ev = Evaluator(M)
     good = 0
     for pt, vals in _regular_points(ev, seed):
         good += 1
-        for idx, v in enumerate(vals):
-            if v != 0:
-                w, wv = _minimise(ev, idx, pt)
-                return Zero(False, witness=w, value=wv, entry=idx)
+        if any(v != 0 for v in vals):
+            return _witness(M, ev, seed)
     if symbolic and sum(sp.count_ops(e) for e in M) <= SYMBOLIC_LIMIT:
-        if all(sp.cancel(sp.together(e)) == 0 for e in M):
+        if all(_is_zero_symbolically(e) for e in M):
             return Zero(True, "exact (symbolic cancellation)")
-    return Zero(True, f"exact rational evaluation at {good} random points")
+    return Zero(True, f"exact evaluation at {good} random points (mod 2^61-1)")
 
 
-def _minimise(ev: Evaluator, idx: int, pt: dict) -> tuple[dict, Fraction]:
+def _witness(M: sp.Matrix, ev: Evaluator, seed: str) -> Zero:
+    """A small witness: a point of small integers, then as many symbols zeroed as possible."""
+    rng = random.Random(seed + ":witness")
+    for _ in range(50):
+        pt = {s: rng.choice([-1, 1]) * rng.randint(1, 9) for s in ev.symbols}
+        vals = ev(pt)
+        if vals is None:
+            continue
+        nonzero = [k for k, v in enumerate(vals) if v != 0]
+        if nonzero:
+            idx = nonzero[0]
+            cur = _minimise(ev, idx, pt)
+            shown = {str(s): cur[s] for s in ev.symbols if cur[s] != 0}
+            return Zero(False, witness=shown, value=rational_value(M[idx], cur), entry=idx)
+    return Zero(False, witness={}, value="non-zero at a random point (mod 2^61-1)", entry=0)
+
+
+def _minimise(ev: Evaluator, idx: int, pt: dict) -> dict:
     """Greedily set symbols to 0 (else 1) while entry idx stays defined and non-zero."""
     cur = dict(pt)
     for s in ev.symbols:
         for trial in (0, 1):
-            cand = dict(cur)
-            cand[s] = Fraction(trial)
+            cand = {**cur, s: trial}
             vals = ev(cand)
             if vals is not None and vals[idx] != 0:
                 cur = cand
                 break
-    value = ev(cur)[idx]
-    return {str(s): cur[s] for s in ev.symbols if cur[s] != 0}, value
+    return cur
 
 
 def _parts(D: sp.Matrix, groups, seed: str) -> list[dict]:
@@ -480,14 +498,14 @@ def _parts(D: sp.Matrix, groups, seed: str) -> list[dict]:
     present = {name: [s for s in syms if s in ev.symbols] for name, syms in groups}
     rest = True
     for pt, _ in _regular_points(ev, seed):
-        base_pt = {s: (Fraction(0) if s in unknowns else v) for s, v in pt.items()}
+        base_pt = {s: (0 if s in unknowns else v) for s, v in pt.items()}
         base = ev(base_pt)
         if base is None:
             continue
         rest &= all(v == 0 for v in base)
         for name, syms in present.items():
             for s in syms:
-                vals = ev({**base_pt, s: Fraction(1)})
+                vals = ev({**base_pt, s: 1})
                 if vals is not None and any(v != b for v, b in zip(vals, base)):
                     agrees[name] = False
     out = [{"part": f"coefficient of the {name}", "agrees": agrees[name]}
@@ -562,12 +580,20 @@ def _compare_equation(label, p_obj, d_obj, groups) -> tuple[bool, str, dict, str
 
 
 def _short_difference(D: sp.Matrix, entry) -> str:
-    """LaTeX of the differing component, when it simplifies to something short."""
+    """LaTeX of the differing component, when it simplifies to something short.
+
+    Multivariate factorisation can take minutes on large inputs (and its running time depends on
+    the generators' order), so it is tried only on small, few-symbol differences.
+    """
     e = D[entry]
     if sp.count_ops(e) > 3000:
         return ""
-    f = sp.factor(sp.cancel(sp.together(e)))
-    return sp.latex(f) if sp.count_ops(f) <= 60 else ""
+    e = sp.cancel(sp.together(e))
+    if sp.count_ops(e) > 200:
+        return ""
+    if len(e.free_symbols) <= 8:
+        e = sp.factor(e)
+    return sp.latex(e) if sp.count_ops(e) <= 60 else ""
 
 
 def _compare_value(label, p_val, d_val) -> tuple[bool, str, dict, str]:
@@ -725,7 +751,7 @@ def _covariance_check(ctx: Context) -> Check:
         if all(v == 0 for v in q):
             q[0] = 1
         C = rational_rotation(sp.Matrix(q))
-        pt = {k: sp.Rational(v.numerator, v.denominator) for k, v in _random_point(syms, rng).items()}
+        pt = {k: sp.Rational(rng.randint(-29, 29), rng.randint(1, 13)) for k in syms}
         rot = dict(pt)
         for base in vectors:
             v = sp.Matrix([pt[sp.Symbol(f"{base}_{k}", real=True)] for k in "xyz"])
