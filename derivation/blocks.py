@@ -199,10 +199,20 @@ def blocks(ops, M, first_moment, J, F, T_, omega, pends: Sequence[Pend],
     M12 = -(S_(first_moment) + ops.sum(ps, lambda p: p.m * Q(p) * S_(p.r_pa)))
     M21 = S_(first_moment) + ops.sum(ps, lambda p: p.m * S_(p.r_pa) * Q(p))
     M22 = J - ops.sum(ps, lambda p: p.m * S_(p.r_pa) * Q(p) * S_(p.r_pa))
-    # -sum m_a (r-ddot_pa + 2 omega x r-dot_pa) at q = 0, moved to the right-hand side of (20)
-    f1 = F - W * W * first_moment - ops.sum(ps, lambda p: p.m * (bracket(p) + 2 * (W * p.rd_pa)))
-    f2 = (T_ - W * (J * omega)
-          - ops.sum(ps, lambda p: p.m * S_(p.r_pa) * (bracket(p) + 2 * (W * p.rd_pa))))
+    # -sum m_a (r-ddot_pa + 2 omega x r-dot_pa) of (20) at q = 0, in the paper's grouping of (1)
+    def rhs(arm):
+        """The pendulum terms of a row; ``arm(p)`` is the row's left factor (None: identity)."""
+        def L(p, x):
+            return x if arm is None else arm(p) * x
+
+        return (ops.sum(ps, lambda p: p.m * L(p, Q(p) * p.g))
+                - ops.sum(ps, lambda p: p.m * L(p, Q(p) * W * W * p.r_pa))
+                - ops.sum(ps, lambda p: 2 * p.m * L(p, (Q(p) + I) * W * p.rd_pa))
+                + ops.sum(ps, lambda p: p.m * c(p) * L(p, p.r_da))
+                - ops.sum(ps, lambda p: p.m * L(p, (I + Q(p)) * p.rdd_pd)))
+
+    f1 = F - W * W * first_moment + rhs(None)
+    f2 = T_ - W * (J * omega) + rhs(lambda p: S_(p.r_pa))
     A = [(Q(p), -(Q(p) * S_(p.r_pa))) for p in ps]
     b = [bracket(p) for p in ps]
     if transport is not None:

@@ -789,8 +789,14 @@ class Result:
         return all(c.holds for c in self.checks)
 
 
-def run(progress: Callable[[str], None] | None = None, n_pendulums: int = 2) -> Result:
-    ctx = Context(n_pendulums)
+def run(progress: Callable[[str], None] | None = None, n_pendulums: int = 2,
+        ctx: Context | None = None) -> Result:
+    """Compare every printed formula with the derivation and run the consistency checks.
+
+    System rows are compared for ``n_pendulums`` generic pendulums, so the printed sums over i are
+    written out and cross terms between pendulums would show.
+    """
+    ctx = ctx or Context(n_pendulums)
     verdicts = []
     for e in P.ENTRIES:
         if progress:

@@ -1,0 +1,26 @@
+import pytest
+
+
+def pytest_addoption(parser):
+    parser.addoption("--update", action="store_true",
+                     help="rewrite checked-in generated files (docs/derivation.md) instead of diffing")
+
+
+@pytest.fixture(scope="session")
+def update(request):
+    return request.config.getoption("--update")
+
+
+@pytest.fixture(scope="session")
+def result(ctx):
+    """The whole verification, run once per session."""
+    from derivation import verify
+
+    return verify.run(ctx=ctx)
+
+
+@pytest.fixture(scope="session")
+def ctx():
+    from derivation import verify
+
+    return verify.Context(2)
