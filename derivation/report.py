@@ -85,5 +85,5 @@ def render(result: Result) -> str:
     }
     text = env.get_template("derivation.md.j2").render(
         counts=counts, verdicts=views, errata=[vw for vw in views if vw["verdict"] == "erratum"],
-        sections=by_section, checks=[c.__dict__ for c in result.checks])
+        sections=by_section, checks=[{"name": c.name, "holds": c.holds, "how": c.how} for c in result.checks])
     return PREAMBLE + text

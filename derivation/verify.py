@@ -690,6 +690,7 @@ class Check:
     name: str
     holds: bool
     how: str
+    measured: str = ""  # machine-dependent numbers: printed and in JSON, kept out of the report
 
 
 def consistency_checks(ctx: Context) -> list[Check]:
@@ -730,6 +731,37 @@ def consistency_checks(ctx: Context) -> list[Check]:
     out.append(_covariance_check(ctx))
     add("(2) row 5 corrected: C^T-derivative of e'_j equals -S(omega') e'_j",
         ctx.attitude_body + S(s.omega) * ctx.e_b_j)
+    out.extend(newton_euler_checks())
+    return out
+
+
+CROSSCHECK_TOL = 1e-12
+
+
+def newton_euler_checks(ns=(1, 2, 3), cases: int = 3) -> list[Check]:
+    """The independent cross-check of :mod:`derivation.crosscheck`, as consistency checks."""
+    import numpy as np
+
+    from . import crosscheck as X
+
+    out = []
+    for n in ns:
+        rng = np.random.default_rng(2009 + n)
+        worst = {"inertial": 0.0, "body": 0.0}
+        for _ in range(cases):
+            c = X.random_case(n, rng)
+            a, dw, rel = X.newton_euler(c)
+            ref = np.r_[a, dw, rel.ravel()]
+            got = X.derived_inertial(c)
+            worst["inertial"] = max(worst["inertial"], X.relative_error(np.r_[got[0], got[1], got[2].ravel()], ref))
+            got = X.derived_body(c, X.random_rotation(rng))
+            worst["body"] = max(worst["body"], X.relative_error(np.r_[got[0], got[1], got[2].ravel()], ref))
+        for frame, label in (("inertial", "(1)"), ("body", "(2)")):
+            out.append(Check(f"system {label} = Newton-Euler with rod multipliers, N = {n}",
+                             worst[frame] < CROSSCHECK_TOL,
+                             f"relative difference below {CROSSCHECK_TOL:.0e} at {cases} random states "
+                             f"(moving suspension, variable length)",
+                             measured=f"max relative difference {worst[frame]:.1e}"))
     return out
 
 

@@ -94,7 +94,8 @@ def _table(result) -> str:
     held = sum(c.holds for c in result.checks)
     lines.append(f"consistency checks: {held}/{len(result.checks)} hold")
     for c in result.checks:
-        lines.append(f"  [{'ok' if c.holds else 'FAIL'}] {c.name} ({c.how})")
+        extra = f"; {c.measured}" if c.measured else ""
+        lines.append(f"  [{'ok' if c.holds else 'FAIL'}] {c.name} ({c.how}{extra})")
     return "\n".join(lines)
 
 
@@ -111,7 +112,8 @@ def cmd_verify(args) -> int:
     if json_path:
         items = [v.as_json() for v in result.verdicts]
         items += [{"label": f"check: {c.name}", "verdict": "holds" if c.holds else "fails",
-                   "printed": "", "derived": "", "note": c.how, "kind": "check"}
+                   "printed": "", "derived": "", "note": c.how, "measured": c.measured,
+                   "kind": "check"}
                   for c in result.checks]
         write_atomic(json_path, json.dumps(items, indent=1, ensure_ascii=False) + "\n")
     if report_path:
