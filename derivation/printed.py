@@ -477,6 +477,10 @@ _RB = ("M_d, r_pd, J_p^(d): the body's mass, centre of mass and inertia about p 
        "J_e); b_i on the line of action of N_{a_i} through a_i")
 
 
+not_comparable("(15) force", "bobs", "reaction of the bobs on the body", r"N = - \sum_{i=1}^n N_{a_i}",
+               "Newton's third law, the definition of N")
+
+
 @entry("(15)", "bobs", "moment of the reactions on the body about p",
        r"T_p^{(N)} = - \sum_{i=1}^n r_{pa_i} \times N_{a_i}", reading=_RB)
 def _(ctx):
@@ -520,6 +524,12 @@ def _(ctx):
 
 def _applied_minus_inertia(bb, b, accel):
     return b.m * accel - b.applied
+
+
+for _k in (16, 17, 18, 19, 20):
+    not_comparable(f"({_k}) row 3", "bobs", "the bob equation, repeated",
+                   r"m_{a_i} \frac{d^2 r_{oa_i}}{dt^2} = (F_{a_i}^{(e)} + F_{a_i}^{(i)} + R_{a_i}) + N_{a_i}",
+                   "repeats (14), the model of the bobs")
 
 
 @entry("(17) row 1", "bobs", "translation, N_{a_i} replaced from (14)",

@@ -727,6 +727,9 @@ def consistency_checks(ctx: Context) -> list[Check]:
         add(f"paper-grouped pendulum {i + 1} coupling = derived", sp.Matrix.hstack(A - A_d, b - b_d),
             symbolic=False)
     add("reduced mass matrix of (1) is symmetric", s.mass_matrix - s.mass_matrix.T, symbolic=False)
+    add("reduced mass matrix of (1) = T^T diag(m_e I, J_com) T + sum m_a B_i^T n_i n_i^T B_i, "
+        "hence positive definite for m_e > 0, J_com > 0",
+        s.mass_matrix - _mass_matrix_decomposition(s), symbolic=False)
     # frame covariance behind system (2): C^T rows(C rho) = rows(rho) for a rational rotation
     out.append(_covariance_check(ctx))
     add("(2) row 5 corrected: C^T-derivative of e'_j equals -S(omega') e'_j",
@@ -762,6 +765,24 @@ def newton_euler_checks(ns=(1, 2, 3), cases: int = 3) -> list[Check]:
                              f"relative difference below {CROSSCHECK_TOL:.0e} at {cases} random states "
                              f"(moving suspension, variable length)",
                              measured=f"max relative difference {worst[frame]:.1e}"))
+    return out
+
+
+def _mass_matrix_decomposition(s: CoupledSystem) -> sp.Matrix:
+    """The mass matrix rebuilt as a sum of manifestly positive (semi)definite terms.
+
+    The body: T^T diag(m_e I, J_com) T with T = [[I, -S(r_pe)], [0, I]] and J_com = J_e +
+    m_e S(r_pe)^2 its inertia about its own centre of mass. Each bob: its mass times the
+    projector onto its rod, n n^T = r_da r_da^T / r_da^2, seen through B_i = [I, -S(r_pa_i)].
+    """
+    Tm = sp.Matrix(sp.BlockMatrix([[I3, -S(s.r_pe)], [sp.zeros(3), I3]]))
+    J_com = s.J_e + s.m_e * S(s.r_pe) ** 2
+    D = sp.Matrix(sp.BlockMatrix([[s.m_e * I3, sp.zeros(3)], [sp.zeros(3), J_com]]))
+    out = Tm.T * D * Tm
+    for p in s.p:
+        B = sp.Matrix.hstack(I3, -S(p.r_pa))
+        nn = p.r_da * p.r_da.T / sq(p.r_da)
+        out = out + p.m * B.T * nn * B
     return out
 
 
