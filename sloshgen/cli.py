@@ -123,6 +123,39 @@ def cmd_verify(args) -> int:
     return 0 if result.ok else 1
 
 
+def cmd_generate(args) -> int:
+    from codegen import config, emit
+
+    vehicle = config.with_overrides(config.load(args.config), pendulums=args.pendulums,
+                                    frame=args.frame)
+    out = Path(args.out) if args.out else Path("generated") / vehicle.name
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {out} exists and is not a directory")
+    say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+    say(f"building the model: {vehicle.name}, {vehicle.frame} axes, {vehicle.n} pendulum(s)")
+    from codegen.model import build
+
+    m = build(vehicle)
+    say("generating C with CasADi and rendering templates")
+    files = emit.write_tree(emit.render_files(m), out)
+    for f in files:
+        print(f)
+    if args.compile:
+        say("compiling (make)")
+        try:
+            emit.compile_tree(out)
+            err = emit.check_compiled(m, out / f"lib{vehicle.name}.so")
+        except emit.CompileError as exc:
+            print(f"sloshgen: error: {exc}", file=sys.stderr)
+            return 1
+        if err > 1e-12:
+            print(f"sloshgen: error: compiled kernels differ from CasADi by {err:.3e}", file=sys.stderr)
+            return 1
+        print(f"compiled {out / ('lib' + vehicle.name + '.so')}: agrees with the CasADi functions "
+              f"(max relative difference {err:.1e})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="sloshgen", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -131,6 +164,15 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--report", metavar="FILE", help="write the Markdown report (e.g. docs/derivation.md)")
     v.add_argument("--quiet", action="store_true", help="no progress on stderr")
     v.set_defaults(func=cmd_verify)
+    g = sub.add_parser("generate", help="generate C kernels, headers and build files for a vehicle")
+    g.add_argument("--config", metavar="FILE.toml", help="vehicle configuration (default: built-in)")
+    g.add_argument("--pendulums", type=int, metavar="N", help="number of pendulums (tanks repeat)")
+    g.add_argument("--frame", choices=["inertial", "body"], help="system (1) or system (2)")
+    g.add_argument("--out", metavar="DIR", help="output directory (default: generated/<name>)")
+    g.add_argument("--compile", action="store_true",
+                   help="build the libraries and check them against the CasADi functions")
+    g.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    g.set_defaults(func=cmd_generate)
     return ap
 
 
@@ -142,6 +184,12 @@ def main(argv: list[str] | None = None) -> int:
         args = ap.parse_args(argv)
         return args.func(args)
     except UsageError as exc:
+        print(f"sloshgen: error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # codegen.config.ConfigError and other validation refusals
+        print(f"sloshgen: error: {exc}", file=sys.stderr)
+        return 2
+    except FileExistsError as exc:
         print(f"sloshgen: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
