@@ -34,7 +34,7 @@ TEMPLATES = Path(__file__).parent / "templates"
 class CBackend:
     templates: tuple[tuple[str, str, str], ...] = (
         # (template, output, what it is)
-        ("api.h.j2", "{name}_api.h", "sizes, layout of every argument, dense wrappers"),
+        ("api.h.j2", "{name}_api.h", "sizes, layout of every argument, _eval wrappers"),
         ("example.c.j2", "{name}_example.c", "C example: evaluates the ODE at the nominal state"),
         ("CMakeLists.txt.j2", "CMakeLists.txt", "CMake build: shared and static library, example"),
         ("Makefile.j2", "Makefile", "make build: shared and static library, example"),
@@ -120,7 +120,7 @@ def context(m: Model, backend: CBackend = C_BACKEND) -> dict:
         outs = [f.name_out(k) for k in range(f.n_out())]
         params = ", ".join([f"const casadi_real* {a}" for a in ins] + [f"casadi_real* {r}" for r in outs])
         wrappers.append({
-            "name": f.name(), "wrapper": f"{f.name()}_dense", "doc": s.doc, "params": params,
+            "name": f.name(), "wrapper": f"{f.name()}_eval", "doc": s.doc, "params": params,
             "inputs": [{"name": a, "comment": arg_docs[a]} for a in ins],
             "outputs": [{"name": r, "comment": _out_comment(f, k)} for k, r in enumerate(outs)],
             "sz_arg": max(1, f.sz_arg()), "sz_res": max(1, f.sz_res()),

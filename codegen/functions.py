@@ -56,7 +56,7 @@ def specs(m: Model) -> list[Spec]:
 # A full symbolic Jacobian grows with nx^2 and gcc's optimiser superlinearly with function size;
 # above this many states only fwd1_/adj1_ are emitted and casadi.external assembles Jacobians
 # from directional derivatives (one forward sweep per column).
-JACOBIAN_MAX_STATES = 48
+JACOBIAN_MAX_STATES = 36
 
 
 def primal_functions(m: Model) -> list[ca.Function]:

@@ -170,3 +170,48 @@ def test_baked_parameters_leave_the_parameter_vector():
     x, u = model.pack(m.layout_x, d["x"]), model.pack(m.layout_u, d["u"])
     assert np.allclose(np.array(fa(x, u, model.pack(m.layout_p, d["p"]))),
                        np.array(fb(x, u, model.pack(mb.layout_p, d["p"]))), rtol=1e-14, atol=0)
+
+
+def _quat_from_dcm(C):
+    w = np.sqrt(max(0.0, 1 + np.trace(C))) / 2
+    return np.array([w, (C[2, 1] - C[1, 2]) / (4 * w), (C[0, 2] - C[2, 0]) / (4 * w),
+                     (C[1, 0] - C[0, 1]) / (4 * w)])
+
+
+@pytest.mark.parametrize("frame", ["body", "inertial"])
+@pytest.mark.parametrize("gravity", ["uniform", "central"])
+def test_quaternion_option_gives_the_same_motion(frame, gravity):
+    """Same physical state with direction cosines and with a quaternion: same accelerations, and
+    q-dot is the derivative of the quaternion of C(t)."""
+    from dataclasses import replace
+
+    v = replace(config.with_overrides(config.load(), frame=frame), gravity=gravity)
+    md = model.build(v)
+    mq = model.build(replace(v, attitude="quaternion"))
+    rng = np.random.default_rng(11)
+    X, U, P, C, x, u, p = _random_inputs(md, rng)
+    if np.trace(C) < 0:  # keep the quaternion extraction well conditioned
+        C = np.eye(3)
+        X["C" if frame == "inertial" else "E"] = (C if frame == "inertial" else C.T).ravel(order="F")
+        x = np.concatenate([np.atleast_1d(X[e.name]) for e in md.layout_x.entries])
+    Xq = dict(X)
+    Xq.pop("C", None)
+    Xq.pop("E", None)
+    Xq["q"] = _quat_from_dcm(C)
+    xq = np.concatenate([np.atleast_1d(Xq[e.name]) for e in mq.layout_x.entries])
+    fd = ca.Function("d", [md.x, md.u, md.p], [md.accelerations, md.xdot])
+    fq = ca.Function("q", [mq.x, mq.u, mq.p], [mq.accelerations, mq.xdot])
+    acc_d, xdot_d = (np.array(a).ravel() for a in fd(x, u, p))
+    acc_q, xdot_q = (np.array(a).ravel() for a in fq(xq, u, p))
+    assert np.allclose(acc_q, acc_d, rtol=1e-11, atol=1e-11)
+    # attitude rates agree: C(q + dt q-dot) against C + dt C-dot (first order)
+    off_q = dict((e.name, o) for e, o in mq.layout_x.offsets())["q"]
+    off_c = dict((e.name, o) for e, o in md.layout_x.offsets())["C" if frame == "inertial" else "E"]
+    qdot = xdot_q[off_q: off_q + 4]
+    Mdot = xdot_d[off_c: off_c + 9].reshape(3, 3, order="F")
+    Cdot = Mdot if frame == "inertial" else Mdot.T
+    dt = 1e-7
+    q2 = Xq["q"] + dt * qdot
+    C2 = np.array(ca.Function("c", [mq.x], [model.quat_to_dcm(mq.x[off_q: off_q + 4])])(
+        np.r_[np.zeros(off_q), q2, np.zeros(mq.layout_x.size - off_q - 4)]))
+    assert np.allclose((C2 - C) / dt, Cdot, atol=1e-5)

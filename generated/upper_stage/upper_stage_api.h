@@ -11,7 +11,7 @@
  *
  * Model: System (2), body axes; 2 pendulum(s); attitude: dcm; gravity: central.
  * The raw CasADi entry points are declared in upper_stage.h. This header adds the sizes, the
- * meaning of every argument entry, and dense convenience wrappers with work arrays on the stack.
+ * meaning of every argument entry, and convenience wrappers (<function>_eval) with work arrays on the stack.
  * Scalars are casadi_real (double), integers casadi_int (long long int).
  */
 
@@ -54,145 +54,145 @@
 
 
 /* state x (30 entries):
-*   [0..2] rho_op (body, m): position of p from o, body components
-*   [3..5] v_op (body, m/s): absolute velocity of p, body components (v'_op)
-*   [6..14] E (body, 1): direction cosines: inertial axes e'_1, e'_2, e'_3 in body components, column-major (de'_j/dt = -S(omega') e'_j)
-*   [15..17] omega (body, rad/s): angular velocity of the body
-*   [18..20] r_oxidizer (body, m): bob of tank oxidizer from p (r_pa)
-*   [21..23] v_oxidizer (body, m/s): velocity of the bob of tank oxidizer relative to the body (relative derivative of r_pa)
-*   [24..26] r_fuel (body, m): bob of tank fuel from p (r_pa)
-*   [27..29] v_fuel (body, m/s): velocity of the bob of tank fuel relative to the body (relative derivative of r_pa)
-*/
+ *   [0..2] rho_op (body, m): position of p from o, body components
+ *   [3..5] v_op (body, m/s): absolute velocity of p, body components (v'_op)
+ *   [6..14] E (body, 1): direction cosines: inertial axes e'_1, e'_2, e'_3 in body components, column-major (de'_j/dt = -S(omega') e'_j)
+ *   [15..17] omega (body, rad/s): angular velocity of the body
+ *   [18..20] r_oxidizer (body, m): bob of tank oxidizer from p (r_pa)
+ *   [21..23] v_oxidizer (body, m/s): velocity of the bob of tank oxidizer relative to the body (relative derivative of r_pa)
+ *   [24..26] r_fuel (body, m): bob of tank fuel from p (r_pa)
+ *   [27..29] v_fuel (body, m/s): velocity of the bob of tank fuel relative to the body (relative derivative of r_pa)
+ */
 
 /* input u (30 entries):
-*   [0..2] F_e (body, N): external force on the body, gravity excluded
-*   [3..5] T_e (body, N m): moment of the external force about p
-*   [6..8] R (body, N): reactive force of (8)
-*   [9..11] T_R (body, N m): reactive moment about p of (11)
-*   [12..12] l_oxidizer (-, m): rod length of tank oxidizer
-*   [13..13] dl_oxidizer (-, m/s): rate of the rod length
-*   [14..14] ddl_oxidizer (-, m/s^2): second derivative of the rod length
-*   [15..17] vd_oxidizer (body, m/s): velocity of the suspension point relative to the body
-*   [18..20] ad_oxidizer (body, m/s^2): acceleration of the suspension point relative to the body
-*   [21..21] l_fuel (-, m): rod length of tank fuel
-*   [22..22] dl_fuel (-, m/s): rate of the rod length
-*   [23..23] ddl_fuel (-, m/s^2): second derivative of the rod length
-*   [24..26] vd_fuel (body, m/s): velocity of the suspension point relative to the body
-*   [27..29] ad_fuel (body, m/s^2): acceleration of the suspension point relative to the body
-*/
+ *   [0..2] F_e (body, N): external force on the body, gravity excluded
+ *   [3..5] T_e (body, N m): moment of the external force about p
+ *   [6..8] R (body, N): reactive force of (8)
+ *   [9..11] T_R (body, N m): reactive moment about p of (11)
+ *   [12..12] l_oxidizer (-, m): rod length of tank oxidizer
+ *   [13..13] dl_oxidizer (-, m/s): rate of the rod length
+ *   [14..14] ddl_oxidizer (-, m/s^2): second derivative of the rod length
+ *   [15..17] vd_oxidizer (body, m/s): velocity of the suspension point relative to the body
+ *   [18..20] ad_oxidizer (body, m/s^2): acceleration of the suspension point relative to the body
+ *   [21..21] l_fuel (-, m): rod length of tank fuel
+ *   [22..22] dl_fuel (-, m/s): rate of the rod length
+ *   [23..23] ddl_fuel (-, m/s^2): second derivative of the rod length
+ *   [24..26] vd_fuel (body, m/s): velocity of the suspension point relative to the body
+ *   [27..29] ad_fuel (body, m/s^2): acceleration of the suspension point relative to the body
+ */
 
 /* parameters p (19 entries):
-*   [0..0] m_e (-, kg): mass of the body without the bobs
-*   [1..3] rho_pe (body, m): centre of mass of the body from p
-*   [4..9] J_com (body, kg m^2): inertia of the body about its centre of mass: xx, yy, zz, xy, xz, yz
-*   [10..10] m_oxidizer (-, kg): bob mass of tank oxidizer
-*   [11..13] rho_pd_oxidizer (body, m): suspension point of tank oxidizer from p
-*   [14..14] m_fuel (-, kg): bob mass of tank fuel
-*   [15..17] rho_pd_fuel (body, m): suspension point of tank fuel from p
-*   [18..18] mu (-, m^3/s^2): gravitational parameter of the central body
-*/
+ *   [0..0] m_e (-, kg): mass of the body without the bobs
+ *   [1..3] rho_pe (body, m): centre of mass of the body from p
+ *   [4..9] J_com (body, kg m^2): inertia of the body about its centre of mass: xx, yy, zz, xy, xz, yz
+ *   [10..10] m_oxidizer (-, kg): bob mass of tank oxidizer
+ *   [11..13] rho_pd_oxidizer (body, m): suspension point of tank oxidizer from p
+ *   [14..14] m_fuel (-, kg): bob mass of tank fuel
+ *   [15..17] rho_pd_fuel (body, m): suspension point of tank fuel from p
+ *   [18..18] mu (-, m^3/s^2): gravitational parameter of the central body
+ */
 
 
 /* Mass matrices: M (6x6, symmetric positive definite) of M q = f, q = (v-dot'_op, omega-dot') in body axes; M_full ((6+3N) square) of the block system [[M, 0], [-A, I]] (q, r-ddot_pa) = (f, b).
-*   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
-*   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
-*   out M: 6x6, dense, column-major
-*   out M_full: 12x12, 114 structural non-zeros in CasADi's compressed-column order (see upper_stage_mass_matrix_sparsity_out)
-* Returns 0 on success. */
-static inline int upper_stage_mass_matrix_dense(const casadi_real* x, const casadi_real* p, casadi_real* M, casadi_real* M_full) {
+ *   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
+ *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
+ *   out M: 6x6, dense, column-major
+ *   out M_full: 12x12, 114 structural non-zeros in CasADi's compressed-column order (see upper_stage_mass_matrix_sparsity_out)
+ * Returns 0 on success. */
+static inline int upper_stage_mass_matrix_eval(const casadi_real* x, const casadi_real* p, casadi_real* M, casadi_real* M_full) {
   const casadi_real* arg[2];
   casadi_real* res[2];
   casadi_int iw[1];
   casadi_real w[61];
-arg[0] = x;
-arg[1] = p;
-res[0] = M;
-res[1] = M_full;
-return upper_stage_mass_matrix(arg, res, iw, w, 0);
+  arg[0] = x;
+  arg[1] = p;
+  res[0] = M;
+  res[1] = M_full;
+  return upper_stage_mass_matrix(arg, res, iw, w, 0);
 }
 
 /* Right-hand sides: f (6) of M q = f and f_full = (f, b_1, ..., b_N) of the block system.
-*   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
-*   in  u: F_e[0], F_e[1], F_e[2], T_e[0], T_e[1], T_e[2], R[0], R[1], R[2], T_R[0], T_R[1], T_R[2], l_oxidizer, dl_oxidizer, ddl_oxidizer, vd_oxidizer[0], vd_oxidizer[1], vd_oxidizer[2], ad_oxidizer[0], ad_oxidizer[1], ad_oxidizer[2], l_fuel, dl_fuel, ddl_fuel, vd_fuel[0], vd_fuel[1], vd_fuel[2], ad_fuel[0], ad_fuel[1], ad_fuel[2]
-*   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
-*   out f: 6x1, dense, column-major
-*   out f_full: 12x1, dense, column-major
-* Returns 0 on success. */
-static inline int upper_stage_rhs_dense(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* f, casadi_real* f_full) {
+ *   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
+ *   in  u: F_e[0], F_e[1], F_e[2], T_e[0], T_e[1], T_e[2], R[0], R[1], R[2], T_R[0], T_R[1], T_R[2], l_oxidizer, dl_oxidizer, ddl_oxidizer, vd_oxidizer[0], vd_oxidizer[1], vd_oxidizer[2], ad_oxidizer[0], ad_oxidizer[1], ad_oxidizer[2], l_fuel, dl_fuel, ddl_fuel, vd_fuel[0], vd_fuel[1], vd_fuel[2], ad_fuel[0], ad_fuel[1], ad_fuel[2]
+ *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
+ *   out f: 6x1, dense, column-major
+ *   out f_full: 12x1, dense, column-major
+ * Returns 0 on success. */
+static inline int upper_stage_rhs_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* f, casadi_real* f_full) {
   const casadi_real* arg[3];
   casadi_real* res[2];
   casadi_int iw[1];
   casadi_real w[121];
-arg[0] = x;
-arg[1] = u;
-arg[2] = p;
-res[0] = f;
-res[1] = f_full;
-return upper_stage_rhs(arg, res, iw, w, 0);
+  arg[0] = x;
+  arg[1] = u;
+  arg[2] = p;
+  res[0] = f;
+  res[1] = f_full;
+  return upper_stage_rhs(arg, res, iw, w, 0);
 }
 
 /* Explicit first-order form xdot = F(x, u, p): M q = f solved by LDL^T inside the kernel.
-*   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
-*   in  u: F_e[0], F_e[1], F_e[2], T_e[0], T_e[1], T_e[2], R[0], R[1], R[2], T_R[0], T_R[1], T_R[2], l_oxidizer, dl_oxidizer, ddl_oxidizer, vd_oxidizer[0], vd_oxidizer[1], vd_oxidizer[2], ad_oxidizer[0], ad_oxidizer[1], ad_oxidizer[2], l_fuel, dl_fuel, ddl_fuel, vd_fuel[0], vd_fuel[1], vd_fuel[2], ad_fuel[0], ad_fuel[1], ad_fuel[2]
-*   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
-*   out xdot: 30x1, dense, column-major
-* Returns 0 on success. */
-static inline int upper_stage_ode_dense(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* xdot) {
+ *   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
+ *   in  u: F_e[0], F_e[1], F_e[2], T_e[0], T_e[1], T_e[2], R[0], R[1], R[2], T_R[0], T_R[1], T_R[2], l_oxidizer, dl_oxidizer, ddl_oxidizer, vd_oxidizer[0], vd_oxidizer[1], vd_oxidizer[2], ad_oxidizer[0], ad_oxidizer[1], ad_oxidizer[2], l_fuel, dl_fuel, ddl_fuel, vd_fuel[0], vd_fuel[1], vd_fuel[2], ad_fuel[0], ad_fuel[1], ad_fuel[2]
+ *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
+ *   out xdot: 30x1, dense, column-major
+ * Returns 0 on success. */
+static inline int upper_stage_ode_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* xdot) {
   const casadi_real* arg[3];
   casadi_real* res[1];
   casadi_int iw[1];
   casadi_real w[162];
-arg[0] = x;
-arg[1] = u;
-arg[2] = p;
-res[0] = xdot;
-return upper_stage_ode(arg, res, iw, w, 0);
+  arg[0] = x;
+  arg[1] = u;
+  arg[2] = p;
+  res[0] = xdot;
+  return upper_stage_ode(arg, res, iw, w, 0);
 }
 
 /* Accelerations (q, r-ddot_pa_1, ..., r-ddot_pa_N), relative accelerations of the bobs in the model's frame.
-*   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
-*   in  u: F_e[0], F_e[1], F_e[2], T_e[0], T_e[1], T_e[2], R[0], R[1], R[2], T_R[0], T_R[1], T_R[2], l_oxidizer, dl_oxidizer, ddl_oxidizer, vd_oxidizer[0], vd_oxidizer[1], vd_oxidizer[2], ad_oxidizer[0], ad_oxidizer[1], ad_oxidizer[2], l_fuel, dl_fuel, ddl_fuel, vd_fuel[0], vd_fuel[1], vd_fuel[2], ad_fuel[0], ad_fuel[1], ad_fuel[2]
-*   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
-*   out acc: 12x1, dense, column-major
-* Returns 0 on success. */
-static inline int upper_stage_accelerations_dense(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* acc) {
+ *   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
+ *   in  u: F_e[0], F_e[1], F_e[2], T_e[0], T_e[1], T_e[2], R[0], R[1], R[2], T_R[0], T_R[1], T_R[2], l_oxidizer, dl_oxidizer, ddl_oxidizer, vd_oxidizer[0], vd_oxidizer[1], vd_oxidizer[2], ad_oxidizer[0], ad_oxidizer[1], ad_oxidizer[2], l_fuel, dl_fuel, ddl_fuel, vd_fuel[0], vd_fuel[1], vd_fuel[2], ad_fuel[0], ad_fuel[1], ad_fuel[2]
+ *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
+ *   out acc: 12x1, dense, column-major
+ * Returns 0 on success. */
+static inline int upper_stage_accelerations_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* acc) {
   const casadi_real* arg[3];
   casadi_real* res[1];
   casadi_int iw[1];
   casadi_real w[162];
-arg[0] = x;
-arg[1] = u;
-arg[2] = p;
-res[0] = acc;
-return upper_stage_accelerations(arg, res, iw, w, 0);
+  arg[0] = x;
+  arg[1] = u;
+  arg[2] = p;
+  res[0] = acc;
+  return upper_stage_accelerations(arg, res, iw, w, 0);
 }
 
 /* Invariants: total energy (kinetic + gravitational), linear momentum and angular momentum about o in inertial axes, rod residuals |r_da|^2 - l^2 and r_da . r-dot_da - l l-dot per pendulum, attitude residual (||C^T C - I||_F or |q|^2 - 1).
-*   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
-*   in  u: F_e[0], F_e[1], F_e[2], T_e[0], T_e[1], T_e[2], R[0], R[1], R[2], T_R[0], T_R[1], T_R[2], l_oxidizer, dl_oxidizer, ddl_oxidizer, vd_oxidizer[0], vd_oxidizer[1], vd_oxidizer[2], ad_oxidizer[0], ad_oxidizer[1], ad_oxidizer[2], l_fuel, dl_fuel, ddl_fuel, vd_fuel[0], vd_fuel[1], vd_fuel[2], ad_fuel[0], ad_fuel[1], ad_fuel[2]
-*   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
-*   out energy: 1x1, dense, column-major
-*   out momentum: 3x1, dense, column-major
-*   out angular_momentum: 3x1, dense, column-major
-*   out rod_length: 2x1, dense, column-major
-*   out rod_rate: 2x1, dense, column-major
-*   out attitude: 1x1, dense, column-major
-* Returns 0 on success. */
-static inline int upper_stage_invariants_dense(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* energy, casadi_real* momentum, casadi_real* angular_momentum, casadi_real* rod_length, casadi_real* rod_rate, casadi_real* attitude) {
+ *   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
+ *   in  u: F_e[0], F_e[1], F_e[2], T_e[0], T_e[1], T_e[2], R[0], R[1], R[2], T_R[0], T_R[1], T_R[2], l_oxidizer, dl_oxidizer, ddl_oxidizer, vd_oxidizer[0], vd_oxidizer[1], vd_oxidizer[2], ad_oxidizer[0], ad_oxidizer[1], ad_oxidizer[2], l_fuel, dl_fuel, ddl_fuel, vd_fuel[0], vd_fuel[1], vd_fuel[2], ad_fuel[0], ad_fuel[1], ad_fuel[2]
+ *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
+ *   out energy: 1x1, dense, column-major
+ *   out momentum: 3x1, dense, column-major
+ *   out angular_momentum: 3x1, dense, column-major
+ *   out rod_length: 2x1, dense, column-major
+ *   out rod_rate: 2x1, dense, column-major
+ *   out attitude: 1x1, dense, column-major
+ * Returns 0 on success. */
+static inline int upper_stage_invariants_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* energy, casadi_real* momentum, casadi_real* angular_momentum, casadi_real* rod_length, casadi_real* rod_rate, casadi_real* attitude) {
   const casadi_real* arg[3];
   casadi_real* res[6];
   casadi_int iw[1];
   casadi_real w[52];
-arg[0] = x;
-arg[1] = u;
-arg[2] = p;
-res[0] = energy;
-res[1] = momentum;
-res[2] = angular_momentum;
-res[3] = rod_length;
-res[4] = rod_rate;
-res[5] = attitude;
-return upper_stage_invariants(arg, res, iw, w, 0);
+  arg[0] = x;
+  arg[1] = u;
+  arg[2] = p;
+  res[0] = energy;
+  res[1] = momentum;
+  res[2] = angular_momentum;
+  res[3] = rod_length;
+  res[4] = rod_rate;
+  res[5] = attitude;
+  return upper_stage_invariants(arg, res, iw, w, 0);
 }
 
 #endif /* UPPER_STAGE_API_H */

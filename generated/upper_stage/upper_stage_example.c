@@ -17,7 +17,7 @@ static const char* const x_names[30] = { "rho_op[0]", "rho_op[1]", "rho_op[2]", 
 int main(void) {
   casadi_real xdot[30];
   int k;
-  if (upper_stage_ode_dense(x0, u0, p0, xdot) != 0) {
+  if (upper_stage_ode_eval(x0, u0, p0, xdot) != 0) {
     fprintf(stderr, "upper_stage_ode failed\n");
     return 1;
   }
