@@ -488,10 +488,6 @@ def _(ctx):
     return freeze(-bb.sum(lambda b: S(b.r) * b.N))
 
 
-def _bb_rows(ctx, row, lhs_terms, rhs_terms):
-    return Eq(freeze(lhs_terms), freeze(rhs_terms))
-
-
 def _body_lhs(bb, row):
     if row == 1:
         return bb.m_e * bb.a_op - S(bb.m_e * bb.r_pe) * bb.domega
@@ -520,10 +516,6 @@ def _(ctx):
 def _(ctx):
     bb = ctx.bb
     return Eq(freeze(_body_lhs(bb, 2)), freeze(_body_rhs(bb, 2) - bb.sum(lambda b: S(b.r_pb) * b.N)))
-
-
-def _applied_minus_inertia(bb, b, accel):
-    return b.m * accel - b.applied
 
 
 for _k in (16, 17, 18, 19, 20):

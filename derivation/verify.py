@@ -154,8 +154,8 @@ class Derived:
     groups: Callable | None = None  # ctx -> [(name, symbols)] for localising an equation
 
 
-def _pend_groups(ctx, unknown="a"):
-    p, s = ctx.pd, ctx.sys
+def _pend_groups(ctx):
+    p = ctx.pd
     return [("d^2 r_op/dt^2", list(p.a_op)), ("d omega/dt", list(p.domega)),
             ("relative acceleration", list(p.rdd_da) + list(p.rdd_pd))]
 

@@ -51,9 +51,6 @@ def test_json_output_lists_every_label(result, tmp_path, monkeypatch, capsys):
 
 
 def test_write_atomic_leaves_nothing_on_failure(tmp_path):
-    class Boom(str):
-        pass
-
     target = tmp_path / "x.txt"
     with pytest.raises(TypeError):
         cli.write_atomic(target, 123)  # not text: the write fails
