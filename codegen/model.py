@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 
-from derivation.blocks import Pend, blocks
+from derivation.blocks import Concrete, Pend, blocks
 
 from .config import Vehicle
 
@@ -90,12 +90,7 @@ class CasadiOps:
     def sq(v):
         return Mx(ca.dot(v.v, v.v))
 
-    @staticmethod
-    def sum(items, term):
-        out = None
-        for it in items:
-            out = term(it) if out is None else out + term(it)
-        return out
+    sum = staticmethod(Concrete.sum)  # a plain fold, as for sympy
 
     @staticmethod
     def scalar(x):
