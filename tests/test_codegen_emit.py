@@ -127,3 +127,31 @@ def test_example_under_address_and_undefined_sanitizers(tmp_path, files):
     run = subprocess.run([str(exe)], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     assert "runtime error" not in run.stderr and "AddressSanitizer" not in run.stderr
+
+
+def test_generation_does_not_depend_on_the_hash_seed(tmp_path, files):
+    import os
+    import sys
+
+    out = tmp_path / "seeded"
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONHASHSEED": "12345"}
+    p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "generate", "--quiet", "--out", str(out)],
+                       capture_output=True, text=True, env=env)
+    assert p.returncode == 0, p.stderr
+    for name, text in files.items():
+        assert (out / name).read_text(encoding="utf-8") == text, name
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+def test_cli_generate_compile_checks_the_library(tmp_path):
+    import os
+    import sys
+
+    out = tmp_path / "cli"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "generate", "--pendulums", "1",
+                        "--frame", "inertial", "--out", str(out), "--compile"],
+                       capture_output=True, text=True, env=env)
+    assert p.returncode == 0, p.stderr
+    assert "agrees with the CasADi functions" in p.stdout
+    assert (out / "libupper_stage.so").exists() and (out / "libupper_stage.a").exists()
