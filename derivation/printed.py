@@ -133,6 +133,35 @@ def _Q(p):
     return S(p.r_da) ** 2 / sq(p.r_da)
 
 
+def _printed_translation(ctx):
+    """The blocks and right-hand side printed in the first row of (1): A a - B dw = rhs.
+
+    (2) prints the same terms in body-axes symbols, plus a transport term.
+    """
+    s, M, rpc, J, F, T, w, a, dw = _sys1(ctx)
+    P = s.p
+    A = M * I3 + sum((p.m * _Q(p) for p in P), sp.zeros(3))
+    B = M * S(rpc) - sum((p.m * _Q(p) * S(p.r_pa) for p in P), sp.zeros(3))
+    rhs = F + sum((p.m * _Q(p) * p.g for p in P), sp.zeros(3, 1)) - M * S(w) ** 2 * rpc \
+        - sum((p.m * _Q(p) * S(w) ** 2 * p.r_pa for p in P), sp.zeros(3, 1)) \
+        - sum((2 * p.m * (_Q(p) + I3) * S(w) * p.rd_pa for p in P), sp.zeros(3, 1)) \
+        + sum((p.m * sq(p.rd_da) / sq(p.r_da) * p.r_da for p in P), sp.zeros(3, 1))
+    return A, B, rhs
+
+
+def _printed_rotation(ctx):
+    """The blocks and right-hand side printed in the second row of (1): C a + D dw = rhs."""
+    s, M, rpc, J, F, T, w, a, dw = _sys1(ctx)
+    P = s.p
+    C = M * S(rpc) + sum((p.m * S(p.r_pa) * _Q(p) for p in P), sp.zeros(3))
+    D = J - sum((p.m * S(p.r_pa) * _Q(p) * S(p.r_pa) for p in P), sp.zeros(3))
+    rhs = T + sum((p.m * S(p.r_pa) * _Q(p) * p.g for p in P), sp.zeros(3, 1)) - S(w) * (J * w) \
+        - sum((p.m * S(p.r_pa) * _Q(p) * S(w) ** 2 * p.r_pa for p in P), sp.zeros(3, 1)) \
+        - sum((2 * p.m * S(p.r_pa) * (_Q(p) + I3) * S(w) * p.rd_pa for p in P), sp.zeros(3, 1)) \
+        + sum((p.m * sq(p.rd_da) / sq(p.r_da) * S(p.r_pa) * p.r_da for p in P), sp.zeros(3, 1))
+    return C, D, rhs
+
+
 @entry("(1) row 1", "systems", "translation of the pole p, inertial axes",
        r"[MI_3 + \sum_i m_{a_i} r_{d_i a_i}^{-2} S^2(r_{d_i a_i})] \frac{d^2 r_{op}}{dt^2} - [MS(r_{pc}) - "
        r"\sum_i m_{a_i} r_{d_i a_i}^{-2} S^2(r_{d_i a_i}) S(r_{pa_i})] \frac{d\omega}{dt} = F_p + \sum_i "
@@ -142,15 +171,8 @@ def _Q(p):
        r"\dot{r}_{d_i a_i}^2 r_{d_i a_i}",
        assume=("fixed suspension", "constant length"), reading=_R1)
 def _(ctx):
-    s, M, rpc, J, F, T, w, a, dw = _sys1(ctx)
-    P = s.p
-    lhs = (M * I3 + sum((p.m * _Q(p) for p in P), sp.zeros(3))) * a \
-        - (M * S(rpc) - sum((p.m * _Q(p) * S(p.r_pa) for p in P), sp.zeros(3))) * dw
-    rhs = F + sum((p.m * _Q(p) * p.g for p in P), sp.zeros(3, 1)) - M * S(w) ** 2 * rpc \
-        - sum((p.m * _Q(p) * S(w) ** 2 * p.r_pa for p in P), sp.zeros(3, 1)) \
-        - sum((2 * p.m * (_Q(p) + I3) * S(w) * p.rd_pa for p in P), sp.zeros(3, 1)) \
-        + sum((p.m * sq(p.rd_da) / sq(p.r_da) * p.r_da for p in P), sp.zeros(3, 1))
-    return Eq(lhs, rhs)
+    A, B, rhs = _printed_translation(ctx)
+    return Eq(A * ctx.sys.a_op - B * ctx.sys.domega, rhs)
 
 
 @entry("(1) row 2", "systems", "rotation about p, inertial axes",
@@ -162,15 +184,8 @@ def _(ctx):
        r"\dot{r}_{pa_i} + \sum_i m_{a_i} r_{d_i a_i}^{-2} \dot{r}_{d_i a_i}^2 S(r_{pa_i}) r_{d_i a_i}",
        assume=("fixed suspension", "constant length"), reading=_R1)
 def _(ctx):
-    s, M, rpc, J, F, T, w, a, dw = _sys1(ctx)
-    P = s.p
-    lhs = (M * S(rpc) + sum((p.m * S(p.r_pa) * _Q(p) for p in P), sp.zeros(3))) * a \
-        + (J - sum((p.m * S(p.r_pa) * _Q(p) * S(p.r_pa) for p in P), sp.zeros(3))) * dw
-    rhs = T + sum((p.m * S(p.r_pa) * _Q(p) * p.g for p in P), sp.zeros(3, 1)) - S(w) * (J * w) \
-        - sum((p.m * S(p.r_pa) * _Q(p) * S(w) ** 2 * p.r_pa for p in P), sp.zeros(3, 1)) \
-        - sum((2 * p.m * S(p.r_pa) * (_Q(p) + I3) * S(w) * p.rd_pa for p in P), sp.zeros(3, 1)) \
-        + sum((p.m * sq(p.rd_da) / sq(p.r_da) * S(p.r_pa) * p.r_da for p in P), sp.zeros(3, 1))
-    return Eq(lhs, rhs)
+    C, D, rhs = _printed_rotation(ctx)
+    return Eq(C * ctx.sys.a_op + D * ctx.sys.domega, rhs)
 
 
 @entry("(1) row 3", "systems", "relative acceleration of pendulum i, inertial axes",
@@ -219,17 +234,9 @@ def _sys2_reading(ctx):
        r"\rho_{d_i a_i}^{-2} S^2(\rho_{d_i a_i})] S(\omega') \dot{\rho}_{op}",
        assume=("fixed suspension", "constant length", "body-axes reading"), reading=_R2)
 def _(ctx):
-    s, M, rpc, J, F, T, w, a, dw = _sys1(ctx)
-    P = s.p
-    A = M * I3 + sum((p.m * _Q(p) for p in P), sp.zeros(3))
-    lhs = A * ctx.rhodd_op \
-        - (M * S(rpc) - sum((p.m * _Q(p) * S(p.r_pa) for p in P), sp.zeros(3))) * dw
-    rhs = F + sum((p.m * _Q(p) * p.g for p in P), sp.zeros(3, 1)) - M * S(w) ** 2 * rpc \
-        - sum((p.m * _Q(p) * S(w) ** 2 * p.r_pa for p in P), sp.zeros(3, 1)) \
-        - sum((2 * p.m * (_Q(p) + I3) * S(w) * p.rd_pa for p in P), sp.zeros(3, 1)) \
-        + sum((p.m * sq(p.rd_da) / sq(p.r_da) * p.r_da for p in P), sp.zeros(3, 1)) \
-        - A * S(w) * ctx.rhod_op
-    return Eq(lhs, rhs)
+    A, B, rhs = _printed_translation(ctx)
+    w = ctx.sys.omega
+    return Eq(A * ctx.rhodd_op - B * ctx.sys.domega, rhs - A * S(w) * ctx.rhod_op)
 
 
 @entry("(2) row 3", "systems", "rotation about p, body axes",
@@ -244,17 +251,9 @@ def _(ctx):
        r"S(\omega') \dot{\rho}_{op}",
        assume=("fixed suspension", "constant length", "body-axes reading"), reading=_R2)
 def _(ctx):
-    s, M, rpc, J, F, T, w, a, dw = _sys1(ctx)
-    P = s.p
-    B = M * S(rpc) + sum((p.m * S(p.r_pa) * _Q(p) for p in P), sp.zeros(3))
-    lhs = B * ctx.rhodd_op \
-        + (J - sum((p.m * S(p.r_pa) * _Q(p) * S(p.r_pa) for p in P), sp.zeros(3))) * dw
-    rhs = T + sum((p.m * S(p.r_pa) * _Q(p) * p.g for p in P), sp.zeros(3, 1)) - S(w) * (J * w) \
-        - sum((p.m * S(p.r_pa) * _Q(p) * S(w) ** 2 * p.r_pa for p in P), sp.zeros(3, 1)) \
-        - sum((2 * p.m * S(p.r_pa) * (_Q(p) + I3) * S(w) * p.rd_pa for p in P), sp.zeros(3, 1)) \
-        + sum((p.m * sq(p.rd_da) / sq(p.r_da) * S(p.r_pa) * p.r_da for p in P), sp.zeros(3, 1)) \
-        - B * S(w) * ctx.rhod_op
-    return Eq(lhs, rhs)
+    C, D, rhs = _printed_rotation(ctx)
+    w = ctx.sys.omega
+    return Eq(C * ctx.rhodd_op + D * ctx.sys.domega, rhs - C * S(w) * ctx.rhod_op)
 
 
 @entry("(2) row 4", "systems", "relative acceleration of pendulum i, body axes",
