@@ -686,21 +686,17 @@ def _(ctx):
 @entry("(21) line 1", "pendulum", "relative acceleration crossed with r_da",
        r"r_{da} \times \ddot{r}_{pa} = r_{da} \times \left( g(r_{oa}) - \frac{d^2 r_{op}}{dt^2} - "
        r"2\omega \times \dot{r}_{pa} - \dot{\omega} \times r_{pa} - (\omega \times r_{pa}) \right)")
-def _(ctx):
+def _printed_21(ctx):
+    """(21) as printed; its cross-product line and its S-matrix line are the same expression."""
     p = _pd(ctx)
     w = p.omega
     return Eq(S(p.r_da) * p.rdd_pa,
               S(p.r_da) * (p.g - p.a_op - 2 * S(w) * p.rd_pa - S(p.domega) * p.r_pa - S(w) * p.r_pa))
 
 
-@entry("(21)", "pendulum", "the same in matrix form",
-       r"S(r_{da})\ddot{r}_{pa} = S(r_{da}) \left( g(r_{oa}) - \frac{d^2 r_{op}}{dt^2} - 2\omega \times "
-       r"\dot{r}_{pa} - \dot{\omega} \times r_{pa} - (\omega \times r_{pa}) \right)")
-def _(ctx):
-    p = _pd(ctx)
-    w = p.omega
-    return Eq(S(p.r_da) * p.rdd_pa,
-              S(p.r_da) * (p.g - p.a_op - 2 * S(w) * p.rd_pa - S(p.domega) * p.r_pa - S(w) * p.r_pa))
+entry("(21)", "pendulum", "the same in matrix form",
+      r"S(r_{da})\ddot{r}_{pa} = S(r_{da}) \left( g(r_{oa}) - \frac{d^2 r_{op}}{dt^2} - 2\omega \times "
+      r"\dot{r}_{pa} - \dot{\omega} \times r_{pa} - (\omega \times r_{pa}) \right)")(_printed_21)
 
 
 @entry("(22)", "pendulum", "rod constraint", r"r_{da}^2 = l^2(t)")
