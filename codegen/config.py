@@ -11,6 +11,9 @@ import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from sloshgen.errors import InputError
+from sloshgen.limits import MAX_NAME, MAX_PENDULUMS
+
 try:  # Python 3.11+
     import tomllib
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
@@ -20,16 +23,18 @@ DEFAULT_CONFIG = Path(__file__).parent / "vehicles" / "upper_stage.toml"
 FRAMES = ("inertial", "body")
 ATTITUDES = ("dcm", "quaternion")
 GRAVITIES = ("none", "uniform", "central")
-C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,47}$")
+C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 C_KEYWORDS = {
     "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum",
     "extern", "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict",
     "return", "short", "signed", "sizeof", "static", "struct", "switch", "typedef", "union",
-    "unsigned", "void", "volatile", "while", "casadi",
+    "unsigned", "void", "volatile", "while",
 }
+# CasADi's generated C defines casadi_* helpers and types in the same translation unit
+RESERVED_PREFIXES = ("casadi",)
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A configuration problem, reported as one line naming the field."""
 
 
@@ -90,9 +95,16 @@ def _choice(x, where: str, options) -> str:
 
 
 def _ident(x, where: str) -> str:
-    if not isinstance(x, str) or not C_IDENT.match(x) or x.lower() in C_KEYWORDS:
+    if not isinstance(x, str) or not C_IDENT.match(x):
         raise ConfigError(f"{where}: {x!r} is not a usable C identifier "
-                          "(letters, digits, underscore; not starting with a digit; at most 48)")
+                          "(letters, digits, underscore; not starting with a digit)")
+    if len(x) > MAX_NAME:
+        raise ConfigError(f"{where}: {x!r} is {len(x)} characters long, at most {MAX_NAME}")
+    if x.lower() in C_KEYWORDS:
+        raise ConfigError(f"{where}: {x!r} is a C keyword")
+    if x.lower().startswith(RESERVED_PREFIXES):
+        raise ConfigError(f"{where}: {x!r} is reserved (CasADi's generated C uses the prefix "
+                          f"'casadi')")
     return x
 
 
@@ -150,6 +162,9 @@ def parse(data: dict, source: str) -> Vehicle:
     tanks_raw = data["tank"]
     if not isinstance(tanks_raw, list) or not tanks_raw:
         raise ConfigError("tank: expected at least one [[tank]] table")
+    if len(tanks_raw) > MAX_PENDULUMS:
+        raise ConfigError(f"tank: {len(tanks_raw)} [[tank]] tables, at most {MAX_PENDULUMS} "
+                          "pendulums per model")
     tanks = []
     names = set()
     for k, t in enumerate(tanks_raw):
@@ -211,9 +226,18 @@ def with_overrides(v: Vehicle, pendulums: int | None = None, frame: str | None =
     if frame is not None:
         v = replace(v, frame=_choice(frame, "--frame", FRAMES))
     if pendulums is not None:
-        if pendulums < 1 or pendulums > 64:
-            raise ConfigError(f"--pendulums: expected 1..64, got {pendulums}")
+        if pendulums < 1 or pendulums > MAX_PENDULUMS:
+            raise ConfigError(f"--pendulums: expected 1..{MAX_PENDULUMS}, got {pendulums}")
         tanks = [replace(v.tanks[k % v.n], name=f"{v.tanks[k % v.n].name}_{k // v.n}"
                          if k >= v.n else v.tanks[k % v.n].name) for k in range(pendulums)]
+        seen: dict[str, int] = {}
+        for k, t in enumerate(tanks):
+            if t.name in seen:
+                raise ConfigError(f"--pendulums: repeating tank[{k % v.n}] as {t.name!r} clashes with "
+                                  f"tank[{seen[t.name]}].name {t.name!r}; rename that tank")
+            if len(t.name) > MAX_NAME:
+                raise ConfigError(f"--pendulums: repeated tank name {t.name!r} exceeds {MAX_NAME} "
+                                  "characters")
+            seen[t.name] = k
         v = replace(v, tanks=tuple(tanks))
     return v

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 from dataclasses import dataclass
@@ -22,6 +23,8 @@ import jinja2
 import numpy as np
 
 import sloshgen
+from sloshgen.errors import BuildError
+from sloshgen.staging import Staging
 
 from .config import Vehicle
 from .functions import derivative_functions, primal_functions, specs
@@ -208,31 +211,19 @@ def render_files(m: Model, backend: CBackend = C_BACKEND) -> dict[str, str]:
 def write_tree(files: dict[str, str], out: Path) -> list[Path]:
     """Write all files into ``out`` through a staging directory: all of them or none."""
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"--out: {out} exists and is not a directory")
-    parent = out.parent if str(out.parent) else Path(".")
-    parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".sloshgen-", dir=parent))
-    try:
-        for rel, text in files.items():
-            target = (stage / rel).resolve()
-            if stage.resolve() not in target.parents:
-                raise ValueError(f"output path {rel!r} escapes the output directory")
-            target.write_text(text, encoding="utf-8", newline="\n")
-        if not out.exists():
-            os.replace(stage, out)
-        else:
-            for rel in files:
-                os.replace(stage / rel, out / rel)
-    finally:
-        if stage.exists():
-            shutil.rmtree(stage, ignore_errors=True)
+    with Staging(out) as stage:
+        stage_files(files, stage)
     return [out / rel for rel in files]
 
 
-def generate(v: Vehicle, out: Path) -> tuple[Model, list[Path]]:
-    m = build(v)
-    return m, write_tree(render_files(m), out)
+def stage_files(files: dict[str, str], stage: Path) -> None:
+    """Write ``files`` (relative path -> text) into the directory ``stage``."""
+    root = stage.resolve()
+    for rel, text in files.items():
+        target = (stage / rel).resolve()
+        if root not in target.parents:
+            raise ValueError(f"output path {rel!r} escapes the output directory")
+        target.write_text(text, encoding="utf-8", newline="\n")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -240,25 +231,98 @@ def generate(v: Vehicle, out: Path) -> tuple[Model, list[Path]]:
 # ----------------------------------------------------------------------------------------------
 
 
-class CompileError(RuntimeError):
-    pass
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """Ask Linux to send SIGTERM to the child when this process dies (even by SIGKILL): make then
+    stops its compilers, so a killed sloshgen leaves no compiler running."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
 
 
-def compile_tree(out: Path, cc: str = "cc") -> Path:
-    """Build the shared/static libraries and the example with the generated Makefile."""
+def first_diagnostic(stderr: str) -> str:
+    """The line a user needs from a compiler's output: its first error, else its first warning."""
+    lines = [ln.strip() for ln in stderr.strip().splitlines() if ln.strip()]
+    for key in ("error:", "warning:"):
+        for ln in lines:
+            if key in ln:
+                return ln
+    return lines[-1] if lines else "no message"
+
+
+def compile_tree(out: Path, cc: str | None = None, targets: tuple[str, ...] = (),
+                 strict: bool = True) -> Path:
+    """Build ``targets`` (default: the libraries and the example) with the generated Makefile.
+
+    The one C build of sloshgen: ``generate --compile`` and the runtime kernel cache both run it,
+    so what ships is what runs. ``strict`` makes any compiler warning an error.
+    """
+    cc = cc or os.environ.get("CC", "cc")
     make = shutil.which("make")
-    if make is None or shutil.which(cc) is None:
-        raise CompileError("a C compiler and make are needed for --compile")
-    proc = subprocess.run([make, "-s", "-j2", "-C", str(out), f"CC={cc}"], capture_output=True, text=True)
+    if make is None:
+        raise BuildError("make not found: compiling the kernels needs make and a C compiler")
+    if shutil.which(cc) is None:
+        raise BuildError(f"C compiler {cc!r} not found: compiling the kernels needs one (set CC)")
+    proc = subprocess.run([make, "-s", "-j2", "-C", str(out), f"CC={cc}", *targets],
+                          capture_output=True, text=True, preexec_fn=_die_with_parent)
     if proc.returncode != 0:
-        raise CompileError("compilation failed: " + (proc.stderr.strip().splitlines() or ["?"])[-1])
-    if proc.stderr.strip():
-        raise CompileError("compiler warnings: " + proc.stderr.strip().splitlines()[0])
+        raise BuildError("compilation failed: " + first_diagnostic(proc.stderr))
+    if strict and proc.stderr.strip():
+        raise BuildError("compiler warning (warnings are errors): " + first_diagnostic(proc.stderr))
     return out
 
 
+@dataclass
+class Generated:
+    """What :func:`generate` produced: the model, the files written and, with ``compile``, the
+    library and its largest relative difference from the CasADi functions."""
+
+    model: Model
+    out: Path
+    files: list[Path]
+    library: Path | None = None
+    max_difference: float | None = None
+
+
+def generate(v: Vehicle, out: Path, compile: bool = False, say=lambda msg: None) -> Generated:
+    """Generate (and with ``compile`` build and check) the C tree of vehicle ``v`` into ``out``.
+
+    All or nothing: the tree is written and compiled in a staging directory and published only
+    once the compiled kernels agree with the CasADi functions; a compiler error or warning, a
+    disagreement or Ctrl-C leaves ``out`` as it was.
+    """
+    out = Path(out)
+    say(f"building the model: {v.name}, {v.frame} axes, {v.n} pendulum(s)")
+    m = build(v)
+    say("generating C with CasADi and rendering templates")
+    files = render_files(m)
+    lib_name = f"lib{v.name}.so"
+    err = None
+    with Staging(out) as stage:
+        stage_files(files, stage)
+        if compile:
+            say("compiling (make)")
+            compile_tree(stage)
+            err = check_compiled(m, stage / lib_name)
+            if not err <= CHECK_TOLERANCE:
+                raise BuildError(f"compiled kernels differ from CasADi by {err:.3e} "
+                                 f"(tolerance {CHECK_TOLERANCE:g})")
+    return Generated(m, out, [out / rel for rel in files], out / lib_name if compile else None, err)
+
+
+#: Largest relative difference between compiled kernels and CasADi's SX evaluation accepted.
+CHECK_TOLERANCE = 1e-12
+
+
 def check_compiled(m: Model, lib: Path, points: int = 5, seed: int = 0) -> float:
-    """Max relative difference between the compiled kernels and the CasADi SX functions."""
+    """Max relative difference between the compiled kernels and the CasADi SX functions.
+
+    Every primal kernel is compared, and the ODE's Jacobian: the compiled ``jac_`` where it is
+    emitted (nx <= JACOBIAN_MAX_STATES), else the one ``casadi.external`` assembles from the
+    compiled ``fwd1_``/``adj1_``, so the derivative kernels are checked at every N.
+    """
     rng = np.random.default_rng(seed)
     d = default_values(m.vehicle)
     x0 = np.array(pack(m.layout_x, d["x"]))
@@ -267,9 +331,9 @@ def check_compiled(m: Model, lib: Path, points: int = 5, seed: int = 0) -> float
     worst = 0.0
     funs: list[ca.Function] = [s.function for s in specs(m)]
     ode = specs(m)[2].function
-    funs += [ode.jacobian()]
-    for f in funs:
-        ext = ca.external(f.name(), str(lib))
+    pairs = [(f, ca.external(f.name(), str(lib))) for f in funs]
+    pairs.append((ode.jacobian(), ca.external(ode.name(), str(lib)).jacobian()))
+    for f, ext in pairs:
         for _ in range(points):
             x = x0 * (1 + 0.01 * rng.normal(size=x0.size)) + 0.01 * rng.normal(size=x0.size)
             u = u0 + rng.normal(size=u0.size)

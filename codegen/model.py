@@ -24,7 +24,7 @@ import casadi as ca
 
 from derivation.blocks import Concrete, Pend, blocks
 
-from .config import Vehicle
+from .config import ConfigError, Vehicle
 
 # ----------------------------------------------------------------------------------------------
 # CasADi algebra for the shared builder: '*' is the matrix product, as in sympy
@@ -118,8 +118,14 @@ class Layout:
     group: str
     entries: list[Entry] = field(default_factory=list)
 
-    def add(self, name, size, frame, unit, meaning):
-        if any(e.name == name for e in self.entries):
+    def add(self, name, size, frame, unit, meaning, source=None):
+        """Append an entry; ``source`` names the configuration field the name comes from, so a
+        clash (also case-insensitive: the C header's macros are upper case) is reported there."""
+        clash = next((e.name for e in self.entries if e.name.upper() == name.upper()), None)
+        if clash is not None:
+            if source is not None:
+                raise ConfigError(f"{source}: gives the {self.group} entry {name!r}, which clashes "
+                                  f"with the entry {clash!r} of the layout; rename the tank")
             raise ValueError(f"duplicate layout entry {name}")
         self.entries.append(Entry(name, size, frame, unit, meaning))
 
@@ -168,20 +174,22 @@ def layouts(v: Vehicle) -> tuple[Layout, Layout, Layout]:
         x.add("E", 9, "body", "1", "direction cosines: inertial axes e'_1, e'_2, e'_3 in body "
               "components, column-major (de'_j/dt = -S(omega') e'_j)")
     x.add("omega", 3, frame_m, "rad/s", "angular velocity of the body")
-    for t in v.tanks:
-        x.add(f"r_{t.name}", 3, frame_m, "m", f"bob of tank {t.name} from p (r_pa)")
+    for k, t in enumerate(v.tanks):
+        w = f"tank[{k}].name"
+        x.add(f"r_{t.name}", 3, frame_m, "m", f"bob of tank {t.name} from p (r_pa)", w)
         x.add(f"v_{t.name}", 3, frame_m, "m/s", f"velocity of the bob of tank {t.name} relative "
-              "to the body (relative derivative of r_pa)")
+              "to the body (relative derivative of r_pa)", w)
     u.add("F_e", 3, frame_m, "N", "external force on the body, gravity excluded")
     u.add("T_e", 3, frame_m, "N m", "moment of the external force about p")
     u.add("R", 3, frame_m, "N", "reactive force of (8)")
     u.add("T_R", 3, frame_m, "N m", "reactive moment about p of (11)")
-    for t in v.tanks:
-        u.add(f"l_{t.name}", 1, "-", "m", f"rod length of tank {t.name}")
-        u.add(f"dl_{t.name}", 1, "-", "m/s", "rate of the rod length")
-        u.add(f"ddl_{t.name}", 1, "-", "m/s^2", "second derivative of the rod length")
-        u.add(f"vd_{t.name}", 3, "body", "m/s", "velocity of the suspension point relative to the body")
-        u.add(f"ad_{t.name}", 3, "body", "m/s^2", "acceleration of the suspension point relative to the body")
+    for k, t in enumerate(v.tanks):
+        w = f"tank[{k}].name"
+        u.add(f"l_{t.name}", 1, "-", "m", f"rod length of tank {t.name}", w)
+        u.add(f"dl_{t.name}", 1, "-", "m/s", "rate of the rod length", w)
+        u.add(f"ddl_{t.name}", 1, "-", "m/s^2", "second derivative of the rod length", w)
+        u.add(f"vd_{t.name}", 3, "body", "m/s", "velocity of the suspension point relative to the body", w)
+        u.add(f"ad_{t.name}", 3, "body", "m/s^2", "acceleration of the suspension point relative to the body", w)
     if "body.mass" not in v.bake:
         p.add("m_e", 1, "-", "kg", "mass of the body without the bobs")
     if "body.com" not in v.bake:
@@ -189,9 +197,10 @@ def layouts(v: Vehicle) -> tuple[Layout, Layout, Layout]:
     if "body.inertia" not in v.bake:
         p.add("J_com", 6, "body", "kg m^2", "inertia of the body about its centre of mass: "
               "xx, yy, zz, xy, xz, yz")
-    for t in v.tanks:
-        p.add(f"m_{t.name}", 1, "-", "kg", f"bob mass of tank {t.name}")
-        p.add(f"rho_pd_{t.name}", 3, "body", "m", f"suspension point of tank {t.name} from p")
+    for k, t in enumerate(v.tanks):
+        w = f"tank[{k}].name"
+        p.add(f"m_{t.name}", 1, "-", "kg", f"bob mass of tank {t.name}", w)
+        p.add(f"rho_pd_{t.name}", 3, "body", "m", f"suspension point of tank {t.name} from p", w)
     if v.gravity == "uniform" and "gravity.g" not in v.bake:
         p.add("g", 3, "inertial", "m/s^2", "uniform gravitational acceleration")
     if v.gravity == "central" and "gravity.mu" not in v.bake:

@@ -693,10 +693,12 @@ class Check:
     measured: str = ""  # machine-dependent numbers: printed and in JSON, kept out of the report
 
 
-def consistency_checks(ctx: Context) -> list[Check]:
+def consistency_checks(ctx: Context, progress: Callable[[str], None] | None = None) -> list[Check]:
     out = []
+    say = progress or (lambda label: None)
 
     def add(name, M, seed=None, symbolic=True):
+        say(f"check: {name}")
         z = zero_test(_as_matrix(M) if not isinstance(M, sp.MatrixBase) else M, seed or name,
                       symbolic=symbolic)
         out.append(Check(name, z.zero, z.how if z.zero else f"fails: {z.value} at {z.witness}"))
@@ -731,9 +733,11 @@ def consistency_checks(ctx: Context) -> list[Check]:
         "hence positive definite for m_e > 0, J_com > 0",
         s.mass_matrix - _mass_matrix_decomposition(s), symbolic=False)
     # frame covariance behind system (2): C^T rows(C rho) = rows(rho) for a rational rotation
+    say("check: frame covariance behind system (2)")
     out.append(_covariance_check(ctx))
     add("(2) row 5 corrected: C^T-derivative of e'_j equals -S(omega') e'_j",
         ctx.attitude_body + S(s.omega) * ctx.e_b_j)
+    say("check: independent Newton-Euler cross-check, N = 1, 2, 3")
     out.extend(newton_euler_checks())
     return out
 
@@ -855,7 +859,5 @@ def run(progress: Callable[[str], None] | None = None, n_pendulums: int = 2,
         if progress:
             progress(e.label)
         verdicts.append(check_one(ctx, e))
-    if progress:
-        progress("consistency checks")
-    checks = consistency_checks(ctx)
+    checks = consistency_checks(ctx, progress)
     return Result(verdicts, checks)

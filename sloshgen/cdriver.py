@@ -73,8 +73,7 @@ def build(directory: Path, kernel_dir: Path, name: str) -> Path:
            str(kernel_dir / f"{name}.c"), "-lm"]
     proc = subprocess.run(cmd, cwd=directory, capture_output=True, text=True)
     if proc.returncode != 0 or proc.stderr.strip():
-        raise SimulationError("building the C driver failed: "
-                              + (proc.stderr.strip().splitlines() or ["?"])[0])
+        raise SimulationError("building the C driver failed: " + emit.first_diagnostic(proc.stderr))
     return directory / PROGRAM
 
 

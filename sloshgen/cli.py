@@ -1,85 +1,52 @@
-"""The ``sloshgen`` command line."""
+"""The sloshgen command line: it parses arguments, calls the library, and maps the library's
+error classes to exit statuses (bad input 2, environment or failed run 1, Ctrl-C 130)."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import shutil
+import logging
 import sys
-import tempfile
 import textwrap
 from pathlib import Path
 
+from . import __version__
+from .errors import InputError, RunError, SloshgenError
+from .limits import MAX_PENDULUMS, MAX_RUNS, MAX_STEPS
+from .staging import (ENVIRONMENT_ERRNOS, Staging, preflight_dir, preflight_file, write_all,
+                      write_atomic)
 
-class UsageError(Exception):
-    """Bad input: reported as one line, exit status 2, nothing written."""
+__all__ = ["main", "build_parser", "write_atomic"]
 
+DESCRIPTION = ("Derive, verify and generate C for the equations of motion of a spacecraft with "
+               "propellant slosh (Kibzun & Miroshkin 2009), and simulate, optimise and disperse "
+               "them with the compiled kernels.")
 
-def _out_path(value: str, field: str) -> Path:
-    path = Path(value)
-    if path.exists() and path.is_dir():
-        raise UsageError(f"{field}: {value} is a directory, expected a file path")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise UsageError(f"{field}: directory {parent} does not exist")
-    return path
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write through a temporary file in the same directory, so no half-written file remains."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=".sloshgen-")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+# Kept for callers of the earlier API: bad input is an InputError.
+UsageError = InputError
 
 
-class _CommandFailed(Exception):
-    """A failure after validation (exit 1): reported in one line, nothing published."""
-
-
-class _Staged:
-    """A staging directory beside ``out``; on success its files replace those in ``out``, so a
-    failed command leaves nothing half-written."""
-
-    def __init__(self, out: Path):
-        self.out = out
-        self.names: list[str] = []
-
-    def __enter__(self) -> Path:
-        parent = self.out.parent if str(self.out.parent) else Path(".")
-        self.stage = Path(tempfile.mkdtemp(prefix=".sloshgen-", dir=parent))
-        return self.stage
-
-    def __exit__(self, exc_type, exc, tb) -> bool:
-        try:
-            if exc_type is None:
-                self.out.mkdir(parents=True, exist_ok=True)
-                self.names = sorted(p.name for p in self.stage.iterdir())
-                for name in self.names:
-                    target = self.out / name
-                    if target.is_dir():
-                        shutil.rmtree(target)
-                    os.replace(self.stage / name, target)
-        finally:
-            shutil.rmtree(self.stage, ignore_errors=True)
-        return False
+def _say(args):
+    if args.quiet:
+        return lambda msg: None
+    return lambda msg: print(msg, file=sys.stderr)
 
 
 def _progress(total: int):
+    """Progress on stderr: ``[k/total] label`` for the printed formulas, then one line per
+    consistency check (labels starting with ``check:``), so no step of the run is silent."""
     tty = sys.stderr.isatty()
-    state = {"k": 0}
+    state = {"k": 0, "checks": 0}
 
     def step(label: str) -> None:
-        state["k"] += 1
-        msg = f"[{min(state['k'], total)}/{total}] {label}"
+        if label.startswith("check:"):
+            state["checks"] += 1
+            msg = f"[{total}/{total}] consistency check {state['checks']}:{label[len('check:'):]}"
+        else:
+            state["k"] += 1
+            msg = f"[{min(state['k'], total)}/{total}] {label}"
         if tty:
-            sys.stderr.write("\r\033[K" + msg)
+            sys.stderr.write("\r\033[K" + textwrap.shorten(msg, 100, placeholder="..."))
             sys.stderr.flush()
         else:
             sys.stderr.write(msg + "\n")
@@ -133,26 +100,26 @@ def _table(result) -> str:
 
 
 def cmd_verify(args) -> int:
-    json_path = _out_path(args.json, "--json") if args.json else None
-    report_path = _out_path(args.report, "--report") if args.report else None
-    from derivation import printed, verify  # deferred: sympy import is slow
+    json_path = preflight_file(args.json, "--json") if args.json else None
+    report_path = preflight_file(args.report, "--report") if args.report else None
+    from derivation import printed, report, verify  # deferred: sympy import is slow
 
-    step, done = _progress(len(printed.ENTRIES) + 1)
+    step, done = _progress(len(printed.ENTRIES))
     result = verify.run(progress=None if args.quiet else step)
     if not args.quiet:
         done()
     print(_table(result))
+    outputs: dict[Path, str] = {}
     if json_path:
         items = [v.as_json() for v in result.verdicts]
         items += [{"label": f"check: {c.name}", "verdict": "holds" if c.holds else "fails",
                    "printed": "", "derived": "", "note": c.how, "measured": c.measured,
                    "kind": "check"}
                   for c in result.checks]
-        write_atomic(json_path, json.dumps(items, indent=1, ensure_ascii=False) + "\n")
+        outputs[json_path] = json.dumps(items, indent=1, ensure_ascii=False) + "\n"
     if report_path:
-        from derivation import report
-
-        write_atomic(report_path, report.render(result))
+        outputs[report_path] = report.render(result)
+    write_all(outputs)
     return 0 if result.ok else 1
 
 
@@ -161,55 +128,32 @@ def cmd_generate(args) -> int:
 
     vehicle = config.with_overrides(config.load(args.config), pendulums=args.pendulums,
                                     frame=args.frame)
-    out = Path(args.out) if args.out else Path("generated") / vehicle.name
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {out} exists and is not a directory")
-    say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
-    say(f"building the model: {vehicle.name}, {vehicle.frame} axes, {vehicle.n} pendulum(s)")
-    from codegen.model import build
-
-    m = build(vehicle)
-    say("generating C with CasADi and rendering templates")
-    files = emit.write_tree(emit.render_files(m), out)
-    for f in files:
+    out = preflight_dir(args.out or Path("generated") / vehicle.name, "--out")
+    g = emit.generate(vehicle, out, compile=args.compile, say=_say(args))
+    for f in g.files:
         print(f)
-    if args.compile:
-        say("compiling (make)")
-        try:
-            emit.compile_tree(out)
-            err = emit.check_compiled(m, out / f"lib{vehicle.name}.so")
-        except emit.CompileError as exc:
-            print(f"sloshgen: error: {exc}", file=sys.stderr)
-            return 1
-        if err > 1e-12:
-            print(f"sloshgen: error: compiled kernels differ from CasADi by {err:.3e}", file=sys.stderr)
-            return 1
-        print(f"compiled {out / ('lib' + vehicle.name + '.so')}: agrees with the CasADi functions "
-              f"(max relative difference {err:.1e})")
+    if g.library is not None:
+        print(f"compiled {g.library}: agrees with the CasADi functions "
+              f"(max relative difference {g.max_difference:.1e})")
     return 0
 
 
 def cmd_simulate(args) -> int:
     from codegen import config
 
-    from . import simulate
+    from . import cdriver, results, simulate
+    from . import kernels as kern
 
     vehicle, data = config.load_with_data(args.config)
     vehicle = config.with_overrides(vehicle, frame=args.frame)
     sc = simulate.load_scenario(vehicle, data, args.scenario,
                                 {"duration": args.duration, "integrator": args.integrator})
-    out = Path(args.out) if args.out else Path("runs") / f"{vehicle.name}-{sc.name}"
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {out} exists and is not a directory")
-    say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
-    from . import kernels as kern
-    from . import results
-
-    try:
-        k = kern.prepare(vehicle, derivatives=sc.integrator == "cvodes", say=say)
-    except kern.BuildError as exc:
-        print(f"sloshgen: error: {exc}", file=sys.stderr)
-        return 1
+    if args.c_driver and sc.duration / sc.step > MAX_STEPS:
+        raise InputError(f"--c-driver: {sc.duration:g} s at the RK4 step {sc.step:g} s is "
+                         f"{sc.duration / sc.step:.3g} steps, at most {MAX_STEPS:.3g}")
+    out = preflight_dir(args.out or Path("runs") / f"{vehicle.name}-{sc.name}", "--out")
+    say = _say(args)
+    k = kern.prepare(vehicle, derivatives=sc.integrator == "cvodes", say=say)
     from tqdm import tqdm
 
     bar = tqdm(total=sc.n_output, desc=f"{sc.name} ({sc.integrator})", unit="out", delay=2.0,
@@ -222,30 +166,22 @@ def cmd_simulate(args) -> int:
 
     try:
         r = simulate.run(vehicle, sc, kernels=k, progress=tick)
-    except simulate.SimulationError as exc:
+    finally:
         bar.close()
-        print(f"sloshgen: error: {exc}", file=sys.stderr)
-        return 1
-    bar.close()
     inv_fn = k.external("invariants")
     d = results.derive(r.model, r.functions, inv_fn, r.trajectory)
     summ = results.summary(r.model, sc, r.trajectory, d, r.wall_s,
                            f"compiled kernel {k.primal.name}")
-    staged = _Staged(out)
+    staged = Staging(out)
     with staged as stage:
         if args.c_driver:
-            from . import cdriver
-
             cdir = stage / "c_driver"
             cdir.mkdir()
             for rel, text in cdriver.render(r.model, sc, r.functions, r.x0).items():
                 (cdir / rel).write_text(text, encoding="utf-8", newline="\n")
             say("building and running the C RK4 driver")
-            try:
-                prog = cdriver.build(cdir, k.directory, vehicle.name)
-                ctr = cdriver.run(prog, stage / "trajectory_c.csv")
-            except simulate.SimulationError as exc:  # nothing of this run is published
-                raise _CommandFailed(str(exc)) from None
+            prog = cdriver.build(cdir, k.directory, vehicle.name)
+            ctr = cdriver.run(prog, stage / "trajectory_c.csv")
             (cdir / cdriver.PROGRAM).unlink()
             summ["c_driver"] = results.compare(r.trajectory, ctr, sc)
         results.write_csv(stage / "trajectory.csv", d)
@@ -253,13 +189,12 @@ def cmd_simulate(args) -> int:
         results.write_json(stage / "summary.json", summ)
         if not args.no_plots:
             results.plots(stage, r.model, sc, d, summ)
-    names = staged.names
     print(results.summary_text(summ))
     if "c_driver" in summ:
         c = summ["c_driver"]
         print(f"  C driver (RK4, h = {sc.step:g} s): max difference from the Python path "
               f"{c['max_relative_difference']:.2e} ({c['compared_with']})")
-    print(f"wrote {out}/: " + ", ".join(names))
+    print(f"wrote {out}/: " + ", ".join(staged.names))
     return 0
 
 
@@ -270,31 +205,27 @@ def cmd_optimize(args) -> int:
 
     vehicle, data = config.load_with_data(args.config)
     st = ocp.study_from_config(args.study, data)
-    out = Path(args.out) if args.out else Path("runs") / f"{vehicle.name}-optimize-{st.name}"
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {out} exists and is not a directory")
-    say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
-    from . import kernels as kern
-
-    try:
-        res = optimize.run(vehicle, st, kernel=args.kernel, say=say)
-    except kern.BuildError as exc:
-        print(f"sloshgen: error: {exc}", file=sys.stderr)
-        return 1
-    staged = _Staged(out)
+    out = preflight_dir(args.out or Path("runs") / f"{vehicle.name}-optimize-{st.name}", "--out")
+    res = optimize.run(vehicle, st, kernel=args.kernel, say=_say(args))
+    stats = res.optimum.stats
+    if not stats.get("success", False):
+        raise RunError(f"optimize {st.name}: IPOPT did not converge "
+                       f"({stats.get('return_status', 'unknown status')}); no solution written")
+    staged = Staging(out)
     with staged as stage:
         results.write_json(stage / "solution.json", res.summary)
         optimize.write_npz(stage / "solution.npz", res)
         if not args.no_plots:
             optimize.plots(stage, res)
-    names = staged.names
     print(optimize.summary_text(res.summary))
-    print(f"wrote {out}/: " + ", ".join(names))
-    ok = res.optimum.stats.get("success", False)
-    if not ok:
-        print(f"sloshgen: error: IPOPT did not converge ({res.optimum.stats.get('return_status')})",
-              file=sys.stderr)
-    return 0 if ok else 1
+    print(f"wrote {out}/: " + ", ".join(staged.names))
+    return 0
+
+
+def _quiet_dask() -> None:
+    """Ctrl-C tears the cluster down mid-task; its warnings about that are noise to the user."""
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 def cmd_montecarlo(args) -> int:
@@ -309,52 +240,55 @@ def cmd_montecarlo(args) -> int:
     from .scenario import scenarios_in
 
     vehicle, data = config.load_with_data(args.config)
-    if args.runs < 1:
-        raise UsageError(f"--runs: expected a positive number of runs, got {args.runs}")
+    if not 1 <= args.runs <= MAX_RUNS:
+        raise InputError(f"--runs: expected 1..{MAX_RUNS} runs, got {args.runs}")
     if args.seed < 0:
-        raise UsageError(f"--seed: expected a non-negative integer, got {args.seed}")
+        raise InputError(f"--seed: expected a non-negative integer, got {args.seed}")
     if args.workers < 0:
-        raise UsageError(f"--workers: expected 0 (serial, no Dask) or more, got {args.workers}")
+        raise InputError(f"--workers: expected 0 (serial, no Dask) or more, got {args.workers}")
     scenarios = scenarios_in(data)
     study = mc.parse(data, scenarios)
     base = dict(scenarios[study.scenario], **study.overrides)
     parse_scenario(study.scenario, base, vehicle, param_sizes(vehicle))  # the nominal must be valid
-    out = Path(args.out) if args.out else Path("runs") / f"{vehicle.name}-montecarlo"
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {out} exists and is not a directory")
-    say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
-    try:
-        k = kern.prepare(vehicle, say=say)
-    except kern.BuildError as exc:
-        print(f"sloshgen: error: {exc}", file=sys.stderr)
-        return 1
+    out = preflight_dir(args.out or Path("runs") / f"{vehicle.name}-montecarlo", "--out")
+    plan = mc.plan(vehicle, study, args.seed, args.runs, out, resume=args.resume)
+    say = _say(args)
+    if plan.damaged:
+        say(f"{len(plan.damaged)} batch file(s) in {out}/batches cannot be read whole; "
+            "recomputing them")
+    k = kern.prepare(vehicle, say=say)
     lib = k.primal.read_bytes()
     digest = hashlib.sha256(lib).hexdigest()
     client = cluster = None
-    if args.scheduler:
-        from distributed import Client
-
-        say(f"connecting to the Dask scheduler at {args.scheduler}")
-        try:
-            client = Client(args.scheduler, timeout=20)
-        except OSError as exc:
-            raise UsageError(f"--scheduler: cannot connect to {args.scheduler}: {exc}") from None
-    elif args.workers > 0:
-        from distributed import Client, LocalCluster
-
-        say(f"starting a local Dask cluster of {args.workers} worker(s)")
-        cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
-        client = Client(cluster)
     from tqdm import tqdm
 
-    bar = tqdm(total=args.runs, desc="runs", unit="run", disable=args.quiet, file=sys.stderr,
-               leave=False)
     try:
-        o = mc.execute(vehicle, base, study, args.seed, args.runs, out, lib, digest, client=client,
-                       resume=args.resume, progress=bar.update)
+        if args.scheduler:
+            from distributed import Client
+
+            say(f"connecting to the Dask scheduler at {args.scheduler}")
+            try:
+                client = Client(args.scheduler, timeout=20)
+            except OSError as exc:
+                raise RunError(f"--scheduler: cannot connect to {args.scheduler}: {exc}") from None
+        elif args.workers > 0:
+            from distributed import Client, LocalCluster
+
+            say(f"starting a local Dask cluster of {args.workers} worker(s)")
+            cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            client = Client(cluster)
+        bar = tqdm(total=args.runs, desc="runs", unit="run", disable=args.quiet, file=sys.stderr,
+                   leave=False)
+        try:
+            o = mc.execute(vehicle, base, study, args.seed, args.runs, out, lib, digest,
+                           client=client, resume=args.resume, progress=bar.update, checked=plan)
+        finally:
+            bar.close()
+    except KeyboardInterrupt:
+        _quiet_dask()
+        raise
     finally:
-        bar.close()
         if client is not None:
             client.close()
         if cluster is not None:
@@ -363,14 +297,14 @@ def cmd_montecarlo(args) -> int:
     stats.update({"scenario": study.scenario, "seed": args.seed, "batch": study.batch,
                   "workers": "scheduler " + args.scheduler if args.scheduler else args.workers,
                   "kernel_sha256": digest, "nominal": o.nominal})
-    mc._write_table(out / "results.parquet", o.rows)
-    results_json = out / "summary.json"
-    write_atomic(results_json, json.dumps(stats, indent=1, default=float) + "\n")
-    if not args.no_plots and stats["ok"]:
+    mc.write_table(out / "results.parquet", o.rows)
+    write_all({out / "summary.json": json.dumps(stats, indent=1, default=float) + "\n"})
+    plotted = not args.no_plots and stats["ok"]
+    if plotted:
         mc.plots(out, o, vehicle, study)
     print(mc.statistics_text(stats))
     print(f"wrote {out}/: results.parquet, summary.json, study.json, batches/"
-          + ("" if args.no_plots or not stats["ok"] else ", histograms.png, scatter.png"))
+          + (", histograms.png, scatter.png" if plotted else ""))
     return 0
 
 
@@ -379,33 +313,30 @@ def cmd_bench(args) -> int:
 
     bench = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_peers.py"
     if not bench.is_file():
-        raise UsageError("bench: needs a source checkout (benchmarks/bench_peers.py not found)")
+        raise InputError("bench: needs a source checkout (benchmarks/bench_peers.py not found)")
     try:
         ns = [int(a) for a in args.pendulums.split(",")]
     except ValueError:
-        raise UsageError(f"--pendulums: expected a comma-separated list of integers, got {args.pendulums!r}") from None
-    if not ns or any(n < 1 or n > 64 for n in ns):
-        raise UsageError(f"--pendulums: each N must be in 1..64, got {args.pendulums!r}")
+        raise InputError(f"--pendulums: expected a comma-separated list of integers, got {args.pendulums!r}") from None
+    if not ns or any(n < 1 or n > MAX_PENDULUMS for n in ns):
+        raise InputError(f"--pendulums: each N must be in 1..{MAX_PENDULUMS}, got {args.pendulums!r}")
     if args.repeats < 1:
-        raise UsageError(f"--repeats: expected a positive integer, got {args.repeats}")
-    out = Path(args.out) if args.out else Path("runs") / "bench"
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {out} exists and is not a directory")
+        raise InputError(f"--repeats: expected a positive integer, got {args.repeats}")
+    out = preflight_dir(args.out or Path("runs") / "bench", "--out")
     spec = importlib.util.spec_from_file_location("sloshgen_bench_peers", bench)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
-    staged = _Staged(out)
+    staged = Staging(out)
     with staged as stage:
-        mod.run(ns, args.repeats, stage, quick=args.quick, say=say)
-    names = staged.names
+        mod.run(ns, args.repeats, stage, quick=args.quick, say=_say(args))
     print((out / "peers.md").read_text())
-    print(f"wrote {out}/: " + ", ".join(names))
+    print(f"wrote {out}/: " + ", ".join(staged.names))
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="sloshgen", description=__doc__)
+    ap = argparse.ArgumentParser(prog="sloshgen", description=DESCRIPTION)
+    ap.add_argument("--version", action="version", version=f"sloshgen {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     v = sub.add_parser("verify", help="re-derive the paper's appendix and verify every printed formula")
     v.add_argument("--json", metavar="FILE", help="write the verdicts as JSON")
@@ -470,20 +401,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
+    args = ap.parse_args(argv)
     try:
-        args = ap.parse_args(argv)
         return args.func(args)
-    except UsageError as exc:
+    except SloshgenError as exc:
         print(f"sloshgen: error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:  # codegen.config.ConfigError and other validation refusals
-        print(f"sloshgen: error: {exc}", file=sys.stderr)
-        return 2
-    except FileExistsError as exc:
-        print(f"sloshgen: error: {exc}", file=sys.stderr)
-        return 2
-    except _CommandFailed as exc:
-        print(f"sloshgen: error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except OSError as exc:  # the operating system's refusal, not a bug of ours
+        if exc.errno not in ENVIRONMENT_ERRNOS:
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"sloshgen: error: {where}{exc.strerror}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("sloshgen: interrupted", file=sys.stderr)

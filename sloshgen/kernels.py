@@ -1,18 +1,26 @@
 """Compiled kernels for a vehicle, built once and cached by the content of the generated C.
 
 Simulation and optimisation run the compiled C (``casadi.external``), not the symbolic
-expressions. The tree is the one ``sloshgen generate`` writes; it is compiled into
-``<cache>/<name>-<hash>/`` where the hash covers every generated file, so a changed model can
-never pick up a stale library. The cache root is ``$SLOSHGEN_CACHE`` or ``~/.cache/sloshgen``.
+expressions. The tree is the one ``sloshgen generate`` writes, built with its Makefile (the one C
+build recipe, :func:`codegen.emit.compile_tree`) into ``<cache>/<name>-<hash>/``. The hash covers
+the generated C without its preamble (so the same vehicle saved under two file names shares one
+build), the compiler and its flags, so a changed model can never pick up a stale library. The
+cache root is ``$SLOSHGEN_CACHE`` or ``~/.cache/sloshgen``.
+
+The cache trusts nothing it did not verify: ``manifest.json`` records the SHA-256 of every
+library built, and a library whose content no longer matches (a truncated copy, a full disk
+during an earlier build) is rebuilt before it is loaded. Builds run in ``.build-<pid>-*`` staging
+directories; one left by a killed process is removed by the next run.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
-import subprocess
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,14 +29,26 @@ import casadi as ca
 from codegen import emit
 from codegen.config import Vehicle
 from codegen.model import Model, build
+from sloshgen.errors import BuildError, RunError, os_problem
+from sloshgen.staging import write_atomic
 
-
-class BuildError(RuntimeError):
-    pass
+MANIFEST = "manifest.json"
+STALE_AFTER_S = 24 * 3600  # staging of a process that cannot be identified
 
 
 def cache_root() -> Path:
-    return Path(os.environ.get("SLOSHGEN_CACHE") or Path.home() / ".cache" / "sloshgen")
+    """The cache directory, created if need be; an unusable one is a one-line :class:`RunError`."""
+    env = os.environ.get("SLOSHGEN_CACHE")
+    root = Path(env) if env else Path.home() / ".cache" / "sloshgen"
+    what = "SLOSHGEN_CACHE" if env else "kernel cache"
+    if root.exists() and not root.is_dir():
+        raise RunError(f"{what}: {root} is not a directory")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        os.rmdir(tempfile.mkdtemp(prefix=".probe-", dir=root))
+    except OSError as exc:
+        raise RunError(f"{what}: {root}: not writable: {exc.strerror or type(exc).__name__}") from None
+    return root
 
 
 @dataclass
@@ -45,57 +65,119 @@ class Kernels:
         return ca.external(f"{self.model.name}_{what}", str(lib))
 
 
-def _cc(args: list[str], cwd: Path) -> None:
+def content_key(v: Vehicle, files: dict[str, str]) -> str:
+    """SHA-256 of what determines the libraries: the generated files without the preamble that
+    names the configuration file, the compiler and the flags."""
+    h = hashlib.sha256()
+    for rel, text in files.items():
+        pre = emit.preamble(v, rel)
+        body = text[len(pre):] if text.startswith(pre) else text
+        h.update(rel.encode() + b"\0" + body.encode() + b"\0")
+    be = emit.C_BACKEND
     cc = os.environ.get("CC", "cc")
-    if shutil.which(cc) is None:
-        raise BuildError(f"C compiler {cc!r} not found: the compiled kernels need one")
-    proc = subprocess.run([cc, *args], cwd=cwd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise BuildError("compiling the kernels failed: "
-                         + (proc.stderr.strip().splitlines() or ["?"])[-1])
+    h.update(f"{cc}\0{shutil.which(cc)}\0{be.cflags}\0{be.opt_primal}\0{be.opt_derivatives}".encode())
+    return h.hexdigest()
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _manifest(d: Path) -> dict[str, str]:
+    try:
+        data = json.loads((d / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _verified(d: Path, lib: str) -> bool:
+    want = _manifest(d).get(lib)
+    path = d / lib
+    return bool(want) and path.is_file() and _sha256(path) == want
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale(root: Path) -> list[Path]:
+    """Remove build staging left by processes that died (their pid is in the name)."""
+    removed = []
+    for p in root.glob(".build-*"):
+        parts = p.name.split("-")
+        pid = int(parts[1]) if len(parts) > 2 and parts[1].isdigit() else None
+        try:
+            stale = (not _alive(pid)) if pid is not None else (
+                time.time() - p.stat().st_mtime > STALE_AFTER_S)
+        except OSError:
+            continue
+        if stale and pid != os.getpid():
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
 
 
 def prepare(v: Vehicle, derivatives: bool = False, say=None) -> Kernels:
-    """Generate, compile (if not cached) and return the kernels of vehicle ``v``."""
+    """Generate, compile (if not cached and verified) and return the kernels of vehicle ``v``."""
     m = build(v)
     files = emit.render_files(m)
-    digest = hashlib.sha256()
-    for rel, text in files.items():
-        digest.update(rel.encode() + b"\0" + text.encode() + b"\0")
-    d = cache_root() / f"{v.name}-{digest.hexdigest()[:16]}"
-    be = emit.C_BACKEND
-    flags = be.cflags.split()
-    name = v.name
-    primal = d / f"lib{name}_primal.so"
-    full = d / f"lib{name}.so"
-    if not primal.exists() or (derivatives and not full.exists()):
-        d.parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=".build-", dir=d.parent))
-        try:
-            if d.exists():  # keep what was built before, add what is missing
-                shutil.copytree(d, stage, dirs_exist_ok=True)
-            else:
-                emit.write_tree(files, stage)
-            if say:
-                say(f"compiling the {name} kernels (cached in {d})")
-            if not (stage / primal.name).exists():
-                _cc([*flags, be.opt_primal, "-fPIC", "-shared", "-o", primal.name, f"{name}.c", "-lm"],
-                    stage)
-            if derivatives and not (stage / full.name).exists():
-                _cc([*flags, be.opt_derivatives, "-fPIC", "-c", "-o", "d.o", f"{name}_derivatives.c"],
-                    stage)
-                _cc([*flags, be.opt_primal, "-fPIC", "-c", "-o", "p.o", f"{name}.c"], stage)
-                _cc(["-shared", "-o", full.name, "p.o", "d.o", "-lm"], stage)
-            if d.exists():
-                for f in (primal.name, full.name):
-                    if (stage / f).exists() and not (d / f).exists():
-                        os.replace(stage / f, d / f)
-            else:
-                try:
-                    os.replace(stage, d)
-                except OSError:  # another process finished first: theirs is as good
-                    pass
-        finally:
-            if stage.exists():
-                shutil.rmtree(stage, ignore_errors=True)
-    return Kernels(model=m, directory=d, primal=primal, full=full if full.exists() else None)
+    root = cache_root()
+    clean_stale(root)
+    d = root / f"{v.name}-{content_key(v, files)[:16]}"
+    primal, full = f"lib{v.name}_primal.so", f"lib{v.name}.so"
+    wanted = [primal, full] if derivatives else [primal]
+    missing = [lib for lib in wanted if not _verified(d, lib)]
+    if missing:
+        if say:
+            damaged = [lib for lib in missing if (d / lib).exists()]
+            say(f"compiling the {v.name} kernels (cached in {d})" + (
+                f"; {', '.join(damaged)} failed verification, rebuilding" if damaged else ""))
+        _build(d, root, files, missing)
+        bad = [lib for lib in missing if not _verified(d, lib)]
+        if bad:
+            raise BuildError(f"kernel cache: {d / bad[0]} does not match the library just built "
+                             "(another process writing the same cache?)")
+    return Kernels(model=m, directory=d, primal=d / primal,
+                   full=d / full if _verified(d, full) else None)
+
+
+def _build(d: Path, root: Path, files: dict[str, str], libs: list[str]) -> None:
+    try:
+        stage = Path(tempfile.mkdtemp(prefix=f".build-{os.getpid()}-", dir=root))
+    except OSError as exc:
+        raise os_problem(root, exc) from None
+    try:
+        if d.is_dir():  # keep the objects built before, add what is missing
+            shutil.copytree(d, stage, dirs_exist_ok=True)
+            for lib in libs:
+                (stage / lib).unlink(missing_ok=True)
+        else:
+            emit.stage_files(files, stage)
+        emit.compile_tree(stage, targets=tuple(libs), strict=False)
+        sums = {**_manifest(stage), **{lib: _sha256(stage / lib) for lib in libs}}
+        (stage / MANIFEST).write_text(json.dumps(sums, indent=1, sort_keys=True) + "\n")
+        if not d.exists():
+            try:
+                os.replace(stage, d)
+                return
+            except OSError:  # another process finished first: merge into theirs
+                pass
+        for lib in libs:
+            os.replace(stage / lib, d / lib)
+        write_atomic(d / MANIFEST, json.dumps({**_manifest(d), **{lib: sums[lib] for lib in libs}},
+                                              indent=1, sort_keys=True) + "\n")
+    except OSError as exc:
+        raise os_problem(root, exc, "cannot build the kernels") from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)

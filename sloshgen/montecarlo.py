@@ -32,12 +32,15 @@ import os
 import re
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from codegen.config import ConfigError, Vehicle, _keys, _num
+
+from .errors import os_problem
+from .staging import write_atomic
 
 DISTRIBUTIONS = ("normal", "uniform", "truncnormal")
 _PATH = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*|\[\d+\])*$")
@@ -331,16 +334,25 @@ def _write_table(path: Path, rows: list[dict]) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.Table.from_pylist(rows)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    sink = pa.BufferOutputStream()
+    pq.write_table(pa.Table.from_pylist(rows), sink)
+    write_atomic(path, sink.getvalue().to_pybytes())
 
 
 def _read_rows(path: Path) -> list[dict]:
     import pyarrow.parquet as pq
 
     return pq.read_table(path).to_pylist()
+
+
+def _batch_rows(path: Path) -> int | None:
+    """Rows of a batch file, or None when it cannot be read whole (truncated, not Parquet)."""
+    import pyarrow.parquet as pq
+
+    try:
+        return pq.read_table(path).num_rows
+    except (OSError, ValueError, EOFError):
+        return None
 
 
 @dataclass
@@ -350,59 +362,107 @@ class Outcome:
     computed_batches: list[int]
     skipped_batches: list[int]
     wall_s: float
+    damaged_batches: list[int] = field(default_factory=list)  # unreadable on disk: recomputed
 
 
-def execute(v: Vehicle, base: dict, study: Study, seed: int, runs: int, out: Path, lib: bytes,
-            digest: str, client=None, resume: bool = False, progress=None) -> Outcome:
-    """Run every batch (on ``client``, or serially in this process when it is None)."""
-    out.mkdir(parents=True, exist_ok=True)
-    bdir = out / "batches"
+@dataclass
+class Plan:
+    """What a study will compute in ``out``: checked before anything is compiled or started."""
+
+    out: Path
+    meta: dict
+    batches: list[list[int]]
+    todo: list[int]
+    skipped: list[int]
+    damaged: list[int]
+
+
+def plan(v: Vehicle, study: Study, seed: int, runs: int, out: Path, resume: bool = False) -> Plan:
+    """Check ``out`` against the study and list the batches to compute, before any work.
+
+    ``out`` must be absent, empty or a directory of this very study (same seed, runs, batch size,
+    dispersions, vehicle): a directory of another command (a ``simulate`` run) or of another
+    study is refused. With ``resume`` the batches on disk are read now; one that cannot be read
+    whole (a truncated file) is recomputed, which gives the same rows as the lost ones, since run
+    i depends on (seed, i) only.
+    """
     meta = {"seed": seed, "runs": runs, "batch": study.batch, "study": study.digest(),
             "vehicle": v.name}
+    bdir = out / "batches"
     meta_path = out / "study.json"
+    if out.is_dir() and any(out.iterdir()) and not meta_path.exists():
+        names = sorted(p.name for p in out.iterdir())
+        raise MonteCarloError(f"--out: {out} is not a Monte Carlo directory (it holds "
+                              f"{', '.join(names[:3])}{', ...' if len(names) > 3 else ''}); "
+                              "choose another directory")
     if bdir.exists() and any(bdir.iterdir()):
         if not resume:
             raise MonteCarloError(f"--out: {out} holds batches of an earlier study; use --resume "
                                   "or another directory")
-        old = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+        try:
+            old = json.loads(meta_path.read_text())
+        except (OSError, ValueError):
+            raise MonteCarloError(f"--resume: {meta_path} cannot be read; cannot resume") from None
         if old != meta:
             diff = sorted(k for k in meta if old.get(k) != meta[k])
             raise MonteCarloError(f"--resume: {out} was written with a different "
                                   f"{', '.join(diff) or 'study'}; cannot resume")
-    bdir.mkdir(exist_ok=True)
-    meta_path.write_text(json.dumps(meta, indent=1) + "\n")
-    t0 = time.perf_counter()
-    plan = batches(runs, study.batch)
-    todo, skipped = [], []
-    for b, idx in enumerate(plan):
+    groups = batches(runs, study.batch)
+    todo, skipped, damaged = [], [], []
+    for b, idx in enumerate(groups):
         path = bdir / f"batch-{b:05d}.parquet"
-        (skipped if resume and path.exists() else todo).append(b)
+        if resume and path.exists():
+            if _batch_rows(path) == len(idx):
+                skipped.append(b)
+                continue
+            damaged.append(b)
+        todo.append(b)
+    return Plan(out, meta, groups, todo, skipped, damaged)
+
+
+def execute(v: Vehicle, base: dict, study: Study, seed: int, runs: int, out: Path, lib: bytes,
+            digest: str, client=None, resume: bool = False, progress=None,
+            checked: Plan | None = None) -> Outcome:
+    """Run every batch (on ``client``, or serially in this process when it is None)."""
+    pl = checked or plan(v, study, seed, runs, out, resume)
+    bdir = out / "batches"
+    try:
+        bdir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise os_problem(out, exc) from None
+    write_atomic(out / "study.json", json.dumps(pl.meta, indent=1) + "\n")
+    t0 = time.perf_counter()
     tick = progress or (lambda n: None)
-    for b in skipped:
-        tick(len(plan[b]))
+    for b in pl.skipped:
+        tick(len(pl.batches[b]))
     nominal = run_batch(v, base, study, seed, [-1], lib, digest)[0]
     if client is None:
-        for b in todo:
-            rows = run_batch(v, base, study, seed, plan[b], lib, digest)
+        for b in pl.todo:
+            rows = run_batch(v, base, study, seed, pl.batches[b], lib, digest)
             _write_table(bdir / f"batch-{b:05d}.parquet", rows)
             tick(len(rows))
     else:
         from distributed import as_completed
 
         [lib_f] = client.scatter([lib], broadcast=True, hash=False)
-        futures = {client.submit(run_batch, v, base, study, seed, plan[b], lib_f, digest,
+        futures = {client.submit(run_batch, v, base, study, seed, pl.batches[b], lib_f, digest,
                                  key=f"sloshgen-mc-{digest[:8]}-{seed}-{b}", pure=False, retries=3): b
-                   for b in todo}
+                   for b in pl.todo}
         for fut in as_completed(futures):
             b = futures[fut]
             rows = fut.result()
             _write_table(bdir / f"batch-{b:05d}.parquet", rows)
             tick(len(rows))
     rows = []
-    for b in range(len(plan)):
+    for b in range(len(pl.batches)):
         rows += _read_rows(bdir / f"batch-{b:05d}.parquet")
     rows.sort(key=lambda r: r["run"])
-    return Outcome(rows, nominal, todo, skipped, time.perf_counter() - t0)
+    return Outcome(rows, nominal, pl.todo, pl.skipped, time.perf_counter() - t0, pl.damaged)
+
+
+def write_table(path: Path, rows: list[dict]) -> None:
+    """The results table (one row per run) as Parquet, written atomically."""
+    _write_table(path, rows)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -443,12 +503,15 @@ def statistics(o: Outcome, v: Vehicle) -> dict:
     return {"runs": len(o.rows), "ok": len(o.rows) - len(failed), "failed": len(failed),
             "failures": [{"run": r["run"], "error": r["error"]} for r in failed[:20]],
             "terminal": stats, "computed_batches": len(o.computed_batches),
-            "skipped_batches": len(o.skipped_batches), "wall_s": round(o.wall_s, 2)}
+            "skipped_batches": len(o.skipped_batches),
+            "damaged_batches_recomputed": len(o.damaged_batches), "wall_s": round(o.wall_s, 2)}
 
 
 def statistics_text(s: dict) -> str:
     lines = [f"{s['runs']} runs: {s['ok']} ok, {s['failed']} failed; {s['computed_batches']} batches "
              f"computed, {s['skipped_batches']} resumed from disk, {s['wall_s']:.1f} s"]
+    if s.get("damaged_batches_recomputed"):
+        lines.append(f"  {s['damaged_batches_recomputed']} damaged batch file(s) on disk recomputed")
     lines.append(f"  {'terminal error vs nominal':<32} {'mean':>10} {'std':>10} {'p5':>10} {'p50':>10} "
                  f"{'p95':>10} {'p99':>10}")
     for k, st in s["terminal"].items():

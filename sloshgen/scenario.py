@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass, field
 
 from codegen.config import ConfigError, Vehicle, _inertia, _keys, _num, _vec
+from sloshgen.limits import MAX_OUTPUT_SAMPLES, MAX_STEPS
 
 INTEGRATORS = ("dop853", "cvodes", "rk4")
 FORCE_INPUTS = ("F_e", "T_e", "R", "T_R")
@@ -188,6 +189,14 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     ratio = output_step / step
     if abs(ratio - round(ratio)) > 1e-9 * ratio:
         raise ScenarioError(f"{w}.step: must divide output_step {output_step}")
+    samples = round(duration / output_step) + 1
+    if samples > MAX_OUTPUT_SAMPLES:
+        raise ScenarioError(f"{w}.duration: {duration:g} s at output_step {output_step:g} s gives "
+                            f"{samples:.3g} output samples, at most {MAX_OUTPUT_SAMPLES:.3g} "
+                            "(shorten the run or raise output_step)")
+    if integrator == "rk4" and duration / step > MAX_STEPS:
+        raise ScenarioError(f"{w}.duration: {duration:g} s at the RK4 step {step:g} s is "
+                            f"{duration / step:.3g} steps, at most {MAX_STEPS:.3g}")
     tanks = [t.name for t in v.tanks]
 
     ini = data.get("initial", {})

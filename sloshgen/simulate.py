@@ -33,6 +33,7 @@ from codegen.config import Vehicle
 from codegen.model import Model, default_values, quat_to_dcm
 
 from . import fill
+from .errors import RunError
 from .scenario import FORCE_INPUTS, Program, Scenario, ScenarioError
 
 # ----------------------------------------------------------------------------------------------
@@ -305,8 +306,8 @@ class Trajectory:
     stats: dict = field(default_factory=dict)
 
 
-class SimulationError(RuntimeError):
-    pass
+class SimulationError(RunError):
+    """The integration (or the C driver) failed on a valid scenario."""
 
 
 def rhs_function(ode: ca.Function, fns: ScenarioFunctions, nx: int) -> ca.Function:
@@ -445,8 +446,16 @@ def load_scenario(v: Vehicle, data: dict, name: str | None, overrides: dict | No
         raise ScenarioError(f"--scenario: no scenario {name!r} (the configuration has "
                             f"{', '.join(all_sc)})")
     raw = dict(all_sc[name])
-    raw.update({k: val for k, val in (overrides or {}).items() if val is not None})
-    return parse(name, raw, v, param_sizes(v))
+    given = {k: val for k, val in (overrides or {}).items() if val is not None}
+    raw.update(given)
+    try:
+        return parse(name, raw, v, param_sizes(v))
+    except ScenarioError as exc:  # name the option the user typed, not the table it overrode
+        for k in given:
+            prefix = f"scenario.{name}.{k}:"
+            if str(exc).startswith(prefix):
+                raise ScenarioError(f"--{k}:" + str(exc)[len(prefix):]) from None
+        raise
 
 
 @dataclass

@@ -1,0 +1,41 @@
+"""The error classes of every sloshgen command: one hierarchy, one exit status per class.
+
+Every refusal names the field or path and the problem in one line. The CLI maps the classes to
+exit statuses and prints no traceback for them; anything else is a bug and keeps its traceback.
+
+* :class:`InputError` (exit 2): the user's input is wrong (a configuration field, an argument, an
+  output path that names a file where a directory is needed). Nothing has run, nothing is written.
+* :class:`RunError` (exit 1): the input was valid but the run could not complete: the environment
+  (no compiler, an unwritable or full disk, a damaged cache) or the computation (an integration
+  that fails, an optimiser that does not converge). Nothing of the run is published.
+"""
+
+from __future__ import annotations
+
+
+class SloshgenError(Exception):
+    """Base class: a failure that is reported as one line, without a traceback."""
+
+    exit_status = 1
+
+
+class InputError(SloshgenError, ValueError):
+    """Bad input (exit status 2); the message names the field or argument."""
+
+    exit_status = 2
+
+
+class RunError(SloshgenError):
+    """A valid request that could not be completed (exit status 1)."""
+
+    exit_status = 1
+
+
+class BuildError(RunError):
+    """Generating or compiling C failed: no compiler, a compiler error or warning, a bad library."""
+
+
+def os_problem(path, exc: OSError, doing: str = "cannot write") -> RunError:
+    """A one-line :class:`RunError` for an operating-system refusal (permissions, full disk)."""
+    reason = exc.strerror or type(exc).__name__
+    return RunError(f"{path}: {doing}: {reason}")
