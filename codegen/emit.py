@@ -232,14 +232,36 @@ def stage_files(files: dict[str, str], stage: Path) -> None:
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
-    """Ask Linux to send SIGTERM to the child when this process dies (even by SIGKILL): make then
-    stops its compilers, so a killed sloshgen leaves no compiler running."""
+    """Ask Linux to send SIGTERM to the child when this process dies, even by SIGKILL."""
     try:
         import ctypes
 
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
+
+
+# The build runs in a process group of its own under this shell: when sloshgen dies the shell
+# gets SIGTERM (_die_with_parent) and kills the whole group, make, the compiler driver and cc1,
+# which a signal to make alone would leave running.
+_GUARD = 'trap "kill -KILL 0" TERM; "$@" & wait $!'
+
+
+def run_build(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    """Run a build command; Ctrl-C or the death of this process stops every process it started."""
+    proc = subprocess.Popen(["sh", "-c", _GUARD, "sloshgen-build", *cmd], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, preexec_fn=_die_with_parent)
+    try:
+        out, err = proc.communicate()
+    except BaseException:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
+        raise
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
 
 
 def first_diagnostic(stderr: str) -> str:
@@ -265,8 +287,7 @@ def compile_tree(out: Path, cc: str | None = None, targets: tuple[str, ...] = ()
         raise BuildError("make not found: compiling the kernels needs make and a C compiler")
     if shutil.which(cc) is None:
         raise BuildError(f"C compiler {cc!r} not found: compiling the kernels needs one (set CC)")
-    proc = subprocess.run([make, "-s", "-j2", "-C", str(out), f"CC={cc}", *targets],
-                          capture_output=True, text=True, preexec_fn=_die_with_parent)
+    proc = run_build([make, "-s", "-j2", f"CC={cc}", *targets], Path(out))
     if proc.returncode != 0:
         raise BuildError("compilation failed: " + first_diagnostic(proc.stderr))
     if strict and proc.stderr.strip():

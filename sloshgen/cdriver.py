@@ -71,7 +71,7 @@ def build(directory: Path, kernel_dir: Path, name: str) -> Path:
     flags = emit.C_BACKEND.cflags.split() + [emit.C_BACKEND.opt_primal]
     cmd = [cc, *flags, "-I", str(kernel_dir), "-o", PROGRAM, DRIVER, "scenario.c",
            str(kernel_dir / f"{name}.c"), "-lm"]
-    proc = subprocess.run(cmd, cwd=directory, capture_output=True, text=True)
+    proc = emit.run_build(cmd, directory)
     if proc.returncode != 0 or proc.stderr.strip():
         raise SimulationError("building the C driver failed: " + emit.first_diagnostic(proc.stderr))
     return directory / PROGRAM

@@ -270,13 +270,15 @@ def cmd_montecarlo(args) -> int:
             try:
                 client = Client(args.scheduler, timeout=20)
             except OSError as exc:
-                raise RunError(f"--scheduler: cannot connect to {args.scheduler}: {exc}") from None
+                raise InputError(f"--scheduler: cannot connect to {args.scheduler}: {exc}") from None
         elif args.workers > 0:
             from distributed import Client, LocalCluster
 
             say(f"starting a local Dask cluster of {args.workers} worker(s)")
+            # the workers share the terminal: on Ctrl-C their warnings about cancelled tasks
+            # would bury the one line that matters; their errors still show
             cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+                                   dashboard_address=None, silence_logs=logging.ERROR)
             client = Client(cluster)
         bar = tqdm(total=args.runs, desc="runs", unit="run", disable=args.quiet, file=sys.stderr,
                    leave=False)

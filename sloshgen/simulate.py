@@ -450,11 +450,10 @@ def load_scenario(v: Vehicle, data: dict, name: str | None, overrides: dict | No
     raw.update(given)
     try:
         return parse(name, raw, v, param_sizes(v))
-    except ScenarioError as exc:  # name the option the user typed, not the table it overrode
+    except ScenarioError as exc:  # name the option the user typed beside the field it set
         for k in given:
-            prefix = f"scenario.{name}.{k}:"
-            if str(exc).startswith(prefix):
-                raise ScenarioError(f"--{k}:" + str(exc)[len(prefix):]) from None
+            if str(exc).startswith(f"scenario.{name}.{k}:"):
+                raise ScenarioError(f"{exc} (from --{k})") from None
         raise
 
 

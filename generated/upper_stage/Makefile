@@ -19,6 +19,10 @@ upper_stage_derivatives.o: upper_stage_derivatives.c upper_stage_derivatives.h
 libupper_stage.so: $(OBJS)
 	$(CC) -shared -o $@ $(OBJS) $(LDLIBS)
 
+# the primal kernels alone: what simulation loads (no derivative kernels to compile)
+libupper_stage_primal.so: upper_stage.o
+	$(CC) -shared -o $@ upper_stage.o $(LDLIBS)
+
 libupper_stage.a: $(OBJS)
 	$(AR) rcs $@ $(OBJS)
 
@@ -26,6 +30,6 @@ upper_stage_example: upper_stage_example.c upper_stage_api.h libupper_stage.a
 	$(CC) $(CFLAGS) $(OPT_PRIMAL) -o $@ upper_stage_example.c libupper_stage.a $(LDLIBS)
 
 clean:
-	rm -f libupper_stage.so libupper_stage.a $(OBJS) upper_stage_example
+	rm -f libupper_stage.so libupper_stage_primal.so libupper_stage.a $(OBJS) upper_stage_example
 
 .PHONY: all clean
