@@ -693,6 +693,9 @@ class Check:
     measured: str = ""  # machine-dependent numbers: printed and in JSON, kept out of the report
 
 
+COVARIANCE_CHECK = "rows of (1) are frame-covariant (basis of system (2))"
+
+
 def consistency_checks(ctx: Context, progress: Callable[[str], None] | None = None) -> list[Check]:
     out = []
     say = progress or (lambda label: None)
@@ -733,19 +736,19 @@ def consistency_checks(ctx: Context, progress: Callable[[str], None] | None = No
         "hence positive definite for m_e > 0, J_com > 0",
         s.mass_matrix - _mass_matrix_decomposition(s), symbolic=False)
     # frame covariance behind system (2): C^T rows(C rho) = rows(rho) for a rational rotation
-    say("check: frame covariance behind system (2)")
+    say(f"check: {COVARIANCE_CHECK}")
     out.append(_covariance_check(ctx))
     add("(2) row 5 corrected: C^T-derivative of e'_j equals -S(omega') e'_j",
         ctx.attitude_body + S(s.omega) * ctx.e_b_j)
-    say("check: independent Newton-Euler cross-check, N = 1, 2, 3")
-    out.extend(newton_euler_checks())
+    out.extend(newton_euler_checks(progress=progress))
     return out
 
 
 CROSSCHECK_TOL = 1e-12
 
 
-def newton_euler_checks(ns=(1, 2, 3), cases: int = 3) -> list[Check]:
+def newton_euler_checks(ns=(1, 2, 3), cases: int = 3,
+                        progress: Callable[[str], None] | None = None) -> list[Check]:
     """The independent cross-check of :mod:`derivation.crosscheck`, as consistency checks."""
     import numpy as np
 
@@ -753,6 +756,8 @@ def newton_euler_checks(ns=(1, 2, 3), cases: int = 3) -> list[Check]:
 
     out = []
     for n in ns:
+        if progress:
+            progress(f"check: systems (1) and (2) = Newton-Euler with rod multipliers, N = {n}")
         rng = np.random.default_rng(2009 + n)
         worst = {"inertial": 0.0, "body": 0.0}
         for _ in range(cases):
@@ -825,9 +830,9 @@ def _covariance_check(ctx: Context) -> Check:
         blocks_ = [inert[3 * k: 3 * k + 3, 0] for k in range(rows.shape[0] // 3)]
         back = sp.Matrix.vstack(*[C.T * b for b in blocks_])
         if back != body:
-            return Check("rows of (1) are frame-covariant (basis of system (2))", False,
+            return Check(COVARIANCE_CHECK, False,
                          f"fails at trial {trial}")
-    return Check("rows of (1) are frame-covariant (basis of system (2))", True,
+    return Check(COVARIANCE_CHECK, True,
                  "exact at 2 random rational rotations and points")
 
 

@@ -12,11 +12,17 @@ def update(request):
 
 
 @pytest.fixture(scope="session")
-def result(ctx):
+def progress_labels():
+    """What the verification announced to its progress callback, in order."""
+    return []
+
+
+@pytest.fixture(scope="session")
+def result(ctx, progress_labels):
     """The whole verification, run once per session."""
     from derivation import verify
 
-    return verify.run(ctx=ctx)
+    return verify.run(ctx=ctx, progress=progress_labels.append)
 
 
 @pytest.fixture(scope="session")

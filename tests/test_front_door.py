@@ -504,6 +504,21 @@ def test_readme_names_only_files_that_exist_and_the_prerequisites():
     assert "`index`" not in text
 
 
+def test_verify_announces_every_step(result, progress_labels):
+    """No silent stretch after the last printed formula: each consistency check is announced
+    before it runs (the Newton-Euler checks once per N, both frames together)."""
+    from derivation import printed
+
+    n = len(printed.ENTRIES)
+    assert progress_labels[:n] == [e.label for e in printed.ENTRIES]
+    announced = [lab[len("check: "):] for lab in progress_labels[n:]]
+    assert len(announced) == len(progress_labels) - n and announced
+    for c in result.checks:
+        if c.name not in announced:
+            assert "Newton-Euler" in c.name
+            assert any(a.endswith(c.name.rsplit(",", 1)[1]) and "Newton-Euler" in a for a in announced)
+
+
 def test_ci_runs_the_readme_commands_verbatim():
     import importlib.util
 
