@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -22,9 +21,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from codegen import config, emit, functions, model  # noqa: E402
+from sloshgen.codegen import config, emit, functions, model
 
 HARNESS = r"""#define _POSIX_C_SOURCE 199309L
 #include <stdio.h>

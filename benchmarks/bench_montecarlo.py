@@ -20,12 +20,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from codegen import config  # noqa: E402
-from sloshgen import kernels  # noqa: E402
-from sloshgen import montecarlo as mc  # noqa: E402
-from sloshgen.scenario import scenarios_in  # noqa: E402
+from sloshgen.codegen import config
+
+from sloshgen import kernels
+from sloshgen import montecarlo as mc
+from sloshgen.scenario import scenarios_in
 
 
 def main() -> int:

@@ -24,11 +24,11 @@ import casadi as ca
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from codegen import config  # noqa: E402
-from codegen.model import default_values, pack  # noqa: E402
-from sloshgen import ocp  # noqa: E402
+from sloshgen.codegen import config
+from sloshgen.codegen.model import default_values, pack
+
+from sloshgen import ocp
 
 KINDS = ("external", "mx", "sx")
 

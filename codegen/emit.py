@@ -19,12 +19,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
-import jinja2
 import numpy as np
 
 import sloshgen
 from sloshgen.errors import BuildError
 from sloshgen.staging import Staging
+from sloshgen.templating import environment
 
 from .config import Vehicle
 from .functions import derivative_functions, primal_functions, specs
@@ -197,9 +197,7 @@ def render_files(m: Model, backend: CBackend = C_BACKEND) -> dict[str, str]:
             for ext in (".c", ".h"):
                 text = Path(tmp, stem + ext).read_text(encoding="utf-8")
                 files[stem + ext] = preamble(v, stem + ext) + text
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
-                             undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
-                             autoescape=False, trim_blocks=False)
+    env = environment(TEMPLATES)
     ctx = context(m, backend)
     for template, out, _ in backend.templates:
         path = out.format(name=name)

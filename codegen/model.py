@@ -21,8 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import casadi as ca
-
-from derivation.blocks import Concrete, Pend, blocks
+from sloshgen.derivation.blocks import Concrete, Pend, blocks
 
 from .config import ConfigError, Vehicle
 

@@ -22,7 +22,7 @@ from functools import cached_property
 
 import sympy as sp
 
-from .algebra import S, Rules, ZERO3, freeze, vec, vec_t
+from .algebra import ZERO3, Rules, S, freeze, vec, vec_t
 from .meshchersky import system13_residual
 
 

@@ -24,7 +24,7 @@ from itertools import combinations
 
 import sympy as sp
 
-from .algebra import S, Rules, ZERO3, freeze, scalar_t, vec, vec_t
+from .algebra import ZERO3, Rules, S, freeze, scalar_t, vec, vec_t
 
 
 @dataclass

@@ -20,7 +20,7 @@ from functools import cached_property
 
 import sympy as sp
 
-from .algebra import AXES, S, I3, Rules, dot, freeze, scalar_t, sq, vec, vec_t
+from .algebra import AXES, I3, Rules, S, dot, freeze, scalar_t, sq, vec, vec_t
 
 
 @dataclass(frozen=True)

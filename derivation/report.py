@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import jinja2
+from sloshgen.templating import environment
 
 from .verify import Result
 
@@ -67,9 +67,7 @@ def _fmt_witness(w: dict) -> str:
 
 
 def render(result: Result) -> str:
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES),
-                             undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
-                             autoescape=False)
+    env = environment(TEMPLATES)
     views = [_view(v) for v in result.verdicts]
     by_section = [
         {"title": title, "intro": intro,

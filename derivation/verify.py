@@ -28,10 +28,20 @@ from typing import Callable
 import sympy as sp
 
 from . import printed as P
-from .algebra import I3, S, Rules, dot, freeze, rational_rotation, sq, vec, vec_t
-from .blocks import Concrete, Pend, Tex, T, assemble, blocks, concrete_pendulum, tex_blocks
+from .algebra import I3, Rules, S, dot, freeze, rational_rotation, sq, vec, vec_t
+from .blocks import (
+    Concrete,
+    Pend,
+    T,
+    Tex,
+    assemble,
+    blocks,
+    concrete_pendulum,
+    tex_blocks,
+)
 from .bobs import BodyWithBobs
-from .exact import P as PRIME, Evaluator, rational_value
+from .exact import Evaluator, rational_value
+from .exact import P as PRIME
 from .meshchersky import RigidBodyOfVariableMass, system13_residual
 from .pendulum import SphericalPendulum
 from .systems import CoupledSystem, frozen_aggregates

@@ -14,15 +14,15 @@ import tempfile
 from pathlib import Path
 
 import casadi as ca
-import jinja2
 import numpy as np
 
 import sloshgen
-from codegen import emit
-from codegen.model import Model
+from sloshgen.codegen import emit
+from sloshgen.codegen.model import Model
 
 from .scenario import Scenario
 from .simulate import ScenarioFunctions, SimulationError, Trajectory
+from .templating import environment
 
 TEMPLATES = Path(__file__).parent / "templates"
 DRIVER = "rk4_driver.c"
@@ -48,8 +48,7 @@ def render(m: Model, sc: Scenario, fns: ScenarioFunctions, x0: np.ndarray) -> di
         for ext in (".c", ".h"):
             files["scenario" + ext] = (_preamble(m, sc, "scenario" + ext)
                                        + Path(tmp, "scenario" + ext).read_text(encoding="utf-8"))
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES), undefined=jinja2.StrictUndefined,
-                             keep_trailing_newline=True, autoescape=False)
+    env = environment(TEMPLATES)
     comps = m.layout_x.components()
     ctx = {
         "name": m.name, "scenario": sc.name, "driver": DRIVER, "program": PROGRAM,

@@ -13,8 +13,14 @@ from pathlib import Path
 from . import __version__
 from .errors import InputError, RunError, SloshgenError
 from .limits import MAX_PENDULUMS, MAX_RUNS, MAX_STEPS
-from .staging import (ENVIRONMENT_ERRNOS, Staging, preflight_dir, preflight_file, write_all,
-                      write_atomic)
+from .staging import (
+    ENVIRONMENT_ERRNOS,
+    Staging,
+    preflight_dir,
+    preflight_file,
+    write_all,
+    write_atomic,
+)
 
 __all__ = ["main", "build_parser", "write_atomic"]
 
@@ -102,7 +108,11 @@ def _table(result) -> str:
 def cmd_verify(args) -> int:
     json_path = preflight_file(args.json, "--json") if args.json else None
     report_path = preflight_file(args.report, "--report") if args.report else None
-    from derivation import printed, report, verify  # deferred: sympy import is slow
+    from sloshgen.derivation import (  # deferred: sympy import is slow
+        printed,
+        report,
+        verify,
+    )
 
     step, done = _progress(len(printed.ENTRIES))
     result = verify.run(progress=None if args.quiet else step)
@@ -124,7 +134,7 @@ def cmd_verify(args) -> int:
 
 
 def cmd_generate(args) -> int:
-    from codegen import config, emit
+    from sloshgen.codegen import config, emit
 
     vehicle = config.with_overrides(config.load(args.config), pendulums=args.pendulums,
                                     frame=args.frame)
@@ -139,7 +149,7 @@ def cmd_generate(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from codegen import config
+    from sloshgen.codegen import config
 
     from . import cdriver, results, simulate
     from . import kernels as kern
@@ -199,7 +209,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_optimize(args) -> int:
-    from codegen import config
+    from sloshgen.codegen import config
 
     from . import ocp, optimize, results
 
@@ -231,13 +241,12 @@ def _quiet_dask() -> None:
 def cmd_montecarlo(args) -> int:
     import hashlib
 
-    from codegen import config
+    from sloshgen.codegen import config
 
     from . import kernels as kern
     from . import montecarlo as mc
-    from .scenario import param_sizes
+    from .scenario import param_sizes, scenarios_in
     from .scenario import parse as parse_scenario
-    from .scenario import scenarios_in
 
     vehicle, data = config.load_with_data(args.config)
     if not 1 <= args.runs <= MAX_RUNS:
@@ -311,11 +320,6 @@ def cmd_montecarlo(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    import importlib.util
-
-    bench = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_peers.py"
-    if not bench.is_file():
-        raise InputError("bench: needs a source checkout (benchmarks/bench_peers.py not found)")
     try:
         ns = [int(a) for a in args.pendulums.split(",")]
     except ValueError:
@@ -325,12 +329,11 @@ def cmd_bench(args) -> int:
     if args.repeats < 1:
         raise InputError(f"--repeats: expected a positive integer, got {args.repeats}")
     out = preflight_dir(args.out or Path("runs") / "bench", "--out")
-    spec = importlib.util.spec_from_file_location("sloshgen_bench_peers", bench)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    from .bench import timing
+
     staged = Staging(out)
     with staged as stage:
-        mod.run(ns, args.repeats, stage, quick=args.quick, say=_say(args))
+        timing.run(ns, args.repeats, stage, quick=args.quick, say=_say(args))
     print((out / "peers.md").read_text())
     print(f"wrote {out}/: " + ", ".join(staged.names))
     return 0

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import casadi as ca
 
-from codegen import emit
-from codegen.config import Vehicle
-from codegen.model import Model, build
+from sloshgen.codegen import emit
+from sloshgen.codegen.config import Vehicle
+from sloshgen.codegen.model import Model, build
 from sloshgen.errors import BuildError, RunError, os_problem
 from sloshgen.staging import write_atomic
 

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.config import ConfigError, Vehicle, _keys, _num
+from sloshgen.codegen.config import ConfigError, Vehicle, _keys, _num
 
 from .errors import os_problem
 from .staging import write_atomic
@@ -247,7 +247,7 @@ def _worker_kernels(v: Vehicle, lib: bytes, digest: str):
     """Model and compiled functions in this process, from the shipped library bytes."""
     key = (v.name, digest)
     if key not in _CACHE:
-        from codegen.model import build
+        from sloshgen.codegen.model import build
 
         from .kernels import Kernels
 

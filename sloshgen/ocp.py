@@ -33,7 +33,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from codegen.config import ConfigError, Vehicle, _keys, _num
+from sloshgen.codegen.config import ConfigError, Vehicle, _keys, _num
 
 from .scenario import param_sizes
 from .scenario import parse as parse_scenario

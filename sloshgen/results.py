@@ -21,10 +21,16 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from codegen.model import Model
+from sloshgen.codegen.model import Model
 
 from .scenario import Scenario
-from .simulate import ScenarioFunctions, Trajectory, _offsets, attitude_sx, dcm_to_euler_321
+from .simulate import (
+    ScenarioFunctions,
+    Trajectory,
+    _offsets,
+    attitude_sx,
+    dcm_to_euler_321,
+)
 
 
 @dataclass

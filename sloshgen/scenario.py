@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from codegen.config import ConfigError, Vehicle, _inertia, _keys, _num, _vec
+from sloshgen.codegen.config import ConfigError, Vehicle, _inertia, _keys, _num, _vec
 from sloshgen.limits import MAX_OUTPUT_SAMPLES, MAX_STEPS
 
 INTEGRATORS = ("dop853", "cvodes", "rk4")
@@ -103,7 +103,7 @@ class Scenario:
 
 def param_sizes(v: Vehicle) -> dict[str, int]:
     """Name -> size of every kernel parameter of vehicle ``v`` (what ``parameters`` may set)."""
-    from codegen.model import layouts
+    from sloshgen.codegen.model import layouts
 
     return {e.name: e.size for e in layouts(v)[2].entries}
 

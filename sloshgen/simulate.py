@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from codegen.config import Vehicle
-from codegen.model import Model, default_values, quat_to_dcm
+from sloshgen.codegen.config import Vehicle
+from sloshgen.codegen.model import Model, default_values, quat_to_dcm
 
 from . import fill
 from .errors import RunError
@@ -471,7 +471,7 @@ def run(v: Vehicle, sc: Scenario, kernels=None, backend: str = "compiled", progr
     """Integrate scenario ``sc``: ``backend`` "compiled" (the C kernel) or "sx" (CasADi's VM)."""
     import time
 
-    from codegen.model import build
+    from sloshgen.codegen.model import build
 
     from .kernels import prepare
 

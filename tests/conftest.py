@@ -20,14 +20,14 @@ def progress_labels():
 @pytest.fixture(scope="session")
 def result(ctx, progress_labels):
     """The whole verification, run once per session."""
-    from derivation import verify
+    from sloshgen.derivation import verify
 
     return verify.run(ctx=ctx, progress=progress_labels.append)
 
 
 @pytest.fixture(scope="session")
 def ctx():
-    from derivation import verify
+    from sloshgen.derivation import verify
 
     return verify.Context(2)
 

@@ -1,6 +1,13 @@
 import sympy as sp
-
-from derivation.algebra import S, Rules, freeze, rational_rotation, sq, vec, vec_t
+from sloshgen.derivation.algebra import (
+    Rules,
+    S,
+    freeze,
+    rational_rotation,
+    sq,
+    vec,
+    vec_t,
+)
 
 
 def test_S_is_the_cross_product():

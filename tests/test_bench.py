@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
 def _missing(mod):
@@ -19,10 +18,9 @@ def _missing(mod):
 
 @pytest.fixture(scope="module")
 def setup2():
-    import bench_peers
-    import peers
-
     from sloshgen import kernels
+    from sloshgen.bench import peers
+    from sloshgen.bench import timing as bench_peers
 
     v = bench_peers.vehicle(2)
     k = kernels.prepare(v)

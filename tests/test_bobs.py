@@ -1,9 +1,8 @@
 """Step 2, (14)-(20): reactions eliminated, relative and absolute derivatives separated."""
 
 import sympy as sp
-
-from derivation.algebra import S, freeze
-from derivation.bobs import BodyWithBobs, system20_residual
+from sloshgen.derivation.algebra import S, freeze
+from sloshgen.derivation.bobs import BodyWithBobs, system20_residual
 
 
 def test_reaction_moment_does_not_depend_on_the_point_of_the_line():

@@ -34,7 +34,7 @@ def test_directory_as_report_is_refused(tmp_path):
 
 
 def test_json_output_lists_every_label(result, tmp_path, monkeypatch, capsys):
-    from derivation import verify
+    from sloshgen.derivation import verify
 
     monkeypatch.setattr(verify, "run", lambda progress=None, **kw: result)
     out = tmp_path / "v.json"

@@ -7,8 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from codegen.config import DEFAULT_CONFIG
+from sloshgen.codegen.config import DEFAULT_CONFIG
 
 ROOT = Path(__file__).resolve().parents[1]
 

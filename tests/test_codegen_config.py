@@ -6,8 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from codegen import config
+from sloshgen.codegen import config
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = config.DEFAULT_CONFIG.read_text()

@@ -6,10 +6,9 @@ import casadi as ca
 import numpy as np
 import pytest
 import sympy as sp
-
-from codegen import config, functions, model
-from derivation.crosscheck import random_rotation, skew
-from derivation.systems import CoupledSystem
+from sloshgen.codegen import config, functions, model
+from sloshgen.derivation.crosscheck import random_rotation, skew
+from sloshgen.derivation.systems import CoupledSystem
 
 TOL = 1e-12
 

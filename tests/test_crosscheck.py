@@ -2,8 +2,7 @@
 
 import numpy as np
 import pytest
-
-from derivation import crosscheck as X
+from sloshgen.derivation import crosscheck as X
 
 TOL = 1e-12
 

@@ -18,8 +18,7 @@ import uuid
 from pathlib import Path
 
 import pytest
-
-from codegen.config import DEFAULT_CONFIG
+from sloshgen.codegen.config import DEFAULT_CONFIG
 
 ROOT = Path(__file__).resolve().parents[1]
 HAVE_CC = shutil.which("cc") is not None and shutil.which("make") is not None
@@ -132,7 +131,7 @@ def test_version_and_plain_help(tmp_path):
 @pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler and make")
 def test_generate_compile_above_the_jacobian_limit(tmp_path):
     """N = 4 (42 states): no jac_ is emitted; the check uses fwd1_/adj1_ instead."""
-    from codegen.functions import JACOBIAN_MAX_STATES
+    from sloshgen.codegen.functions import JACOBIAN_MAX_STATES
 
     p = run("generate", "--pendulums", "4", "--compile", "--quiet", "--out", "g4", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
@@ -507,7 +506,7 @@ def test_readme_names_only_files_that_exist_and_the_prerequisites():
 def test_verify_announces_every_step(result, progress_labels):
     """No silent stretch after the last printed formula: each consistency check is announced
     before it runs (the Newton-Euler checks once per N, both frames together)."""
-    from derivation import printed
+    from sloshgen.derivation import printed
 
     n = len(printed.ENTRIES)
     assert progress_labels[:n] == [e.label for e in printed.ENTRIES]

@@ -1,9 +1,8 @@
 """Step 1, (3)-(13): the balances of the body of variable mass."""
 
 import sympy as sp
-
-from derivation.algebra import S, freeze
-from derivation.meshchersky import RigidBodyOfVariableMass, system13_residual
+from sloshgen.derivation.algebra import S, freeze
+from sloshgen.derivation.meshchersky import RigidBodyOfVariableMass, system13_residual
 
 
 def _aggregates(b):

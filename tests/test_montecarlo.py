@@ -9,8 +9,8 @@ import time
 from pathlib import Path
 
 import pytest
+from sloshgen.codegen import config
 
-from codegen import config
 from sloshgen import kernels
 from sloshgen import montecarlo as mc
 from sloshgen.scenario import scenarios_in

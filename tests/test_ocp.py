@@ -4,8 +4,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from sloshgen.codegen import config
 
-from codegen import config
 from sloshgen import ocp, optimize
 
 

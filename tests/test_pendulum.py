@@ -1,9 +1,8 @@
 """Step 3, (21)-(27): the spherical pendulum of variable length."""
 
 import sympy as sp
-
-from derivation.algebra import S, sq
-from derivation.pendulum import SphericalPendulum
+from sloshgen.derivation.algebra import S, sq
+from sloshgen.derivation.pendulum import SphericalPendulum
 
 P = SphericalPendulum()
 

@@ -5,9 +5,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from sloshgen.codegen import config
+from sloshgen.codegen.model import layouts
 
-from codegen import config
-from codegen.model import layouts
 from sloshgen import kernels, results, scenario, simulate
 
 
@@ -136,8 +136,7 @@ def test_rod_length_enters_the_kernel_only_through_l_lddot_plus_ldot_squared():
     """The premise of the Baumgarte stabilisation: xdot is unchanged when (l, l', l'') change with
     l l'' + l'^2 kept fixed, in both frames."""
     import casadi as ca
-
-    from codegen.model import build, default_values, pack
+    from sloshgen.codegen.model import build, default_values, pack
 
     rng = np.random.default_rng(3)
     for frame in ("body", "inertial"):
@@ -264,7 +263,7 @@ def test_schedule_derivatives_match_finite_differences():
     fill model; compare with central differences of l(t) and rho_pd(t)."""
     v, raw = builtin("burn")
     sc = make(v, raw)
-    from codegen.model import build
+    from sloshgen.codegen.model import build
 
     m = build(v)
     fns = simulate.scenario_functions(m, sc)

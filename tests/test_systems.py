@@ -4,10 +4,9 @@ import random
 
 import pytest
 import sympy as sp
-
-from derivation.blocks import Concrete, assemble, blocks, concrete_pendulum
-from derivation.exact import Evaluator
-from derivation.systems import CoupledSystem, frozen_aggregates
+from sloshgen.derivation.blocks import Concrete, assemble, blocks, concrete_pendulum
+from sloshgen.derivation.exact import Evaluator
+from sloshgen.derivation.systems import CoupledSystem, frozen_aggregates
 
 
 def _zero_at_random_points(M, seed, points=3):

@@ -4,9 +4,8 @@ import dataclasses
 
 import pytest
 import sympy as sp
-
-from derivation import printed as P
-from derivation import verify as V
+from sloshgen.derivation import printed as P
+from sloshgen.derivation import verify as V
 
 COMPARABLE = [e.label for e in P.ENTRIES if e.build is not None]
 
@@ -73,7 +72,7 @@ def test_report_is_up_to_date(result, update, tmp_path):
     """docs/derivation.md is regenerated and diffed; run pytest --update to rewrite it."""
     from pathlib import Path
 
-    from derivation import report
+    from sloshgen.derivation import report
 
     text = report.render(result)
     path = Path(__file__).resolve().parents[1] / "docs" / "derivation.md"

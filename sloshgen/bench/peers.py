@@ -131,7 +131,7 @@ class Sloshgen:
     name = "sloshgen"
 
     def __init__(self, m, ode, P: Params):
-        from codegen.model import default_values, pack
+        from sloshgen.codegen.model import default_values, pack
 
         self.m, self.ode, self.P = m, ode, P
         lay = m.layout_x

@@ -1,0 +1,22 @@
+"""The one jinja2 environment of every template sloshgen renders (report, C, build files, drivers,
+benchmark harnesses).
+
+``StrictUndefined``: a name missing from the context is an error, never an empty string in
+generated C. Trailing newlines are kept and nothing is escaped or trimmed, so a template's text is
+the output's text. Templates hold no logic beyond loops over the plain context dict they get.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import jinja2
+
+
+@lru_cache(maxsize=None)
+def environment(directory: Path) -> jinja2.Environment:
+    """The environment that loads templates from ``directory``."""
+    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(directory)),
+                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
+                              autoescape=False, trim_blocks=False, lstrip_blocks=False)
