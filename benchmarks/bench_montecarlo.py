@@ -21,11 +21,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from sloshgen.codegen import config
-
-from sloshgen import kernels
+from sloshgen import kernels, mission
 from sloshgen import montecarlo as mc
-from sloshgen.scenario import scenarios_in
 
 
 def main() -> int:
@@ -36,10 +33,10 @@ def main() -> int:
     args = ap.parse_args()
     from distributed import Client, LocalCluster
 
-    v, data = config.load_with_data()
-    scen = scenarios_in(data)
-    study = mc.parse(data, scen)
-    base = dict(scen[study.scenario], **study.overrides)
+    m = mission.load()
+    v = m.vehicle
+    study = m.dispersions()
+    base = m.nominal_table(study)
     k = kernels.prepare(v)
     lib = k.primal.read_bytes()
     digest = hashlib.sha256(lib).hexdigest()

@@ -25,10 +25,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from sloshgen.codegen import config
 from sloshgen.codegen.model import default_values, pack
 
-from sloshgen import ocp
+from sloshgen import mission, ocp
+from sloshgen.mission.studies import STUDIES
 
 KINDS = ("external", "mx", "sx")
 
@@ -62,12 +62,12 @@ def ode_timings(s: ocp.Setup, batch: int = 2000) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--study", default="slew", choices=list(ocp.STUDIES))
+    ap.add_argument("--study", default="slew", choices=list(STUDIES))
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks"))
     args = ap.parse_args()
-    v, data = config.load_with_data()
-    st = ocp.study_from_config(args.study, data)
+    m = mission.load()
+    v, st = m.vehicle, m.study(args.study)
     setups = {k: ocp.setup(v, st, k) for k in KINDS}
     rigid = ocp.solve_rigid(setups["external"])
     rows = {k: {"build": [], "solve": [], "iters": [], "g": [], "jac_g": [], "ode": [], "jac": [],

@@ -7,12 +7,21 @@ line; nothing is generated from a configuration that failed validation.
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from sloshgen.errors import InputError
 from sloshgen.limits import MAX_NAME, MAX_PENDULUMS
+from sloshgen.validate import (
+    ConfigError,
+    choice,
+    identifier,
+    inertia,
+    keys,
+    number,
+    vector,
+)
+
+__all__ = ["ConfigError", "Tank", "Vehicle", "parse", "load", "with_overrides", "DEFAULT_CONFIG"]
 
 try:  # Python 3.11+
     import tomllib
@@ -23,19 +32,9 @@ DEFAULT_CONFIG = Path(__file__).parent / "vehicles" / "upper_stage.toml"
 FRAMES = ("inertial", "body")
 ATTITUDES = ("dcm", "quaternion")
 GRAVITIES = ("none", "uniform", "central")
-C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-C_KEYWORDS = {
-    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum",
-    "extern", "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict",
-    "return", "short", "signed", "sizeof", "static", "struct", "switch", "typedef", "union",
-    "unsigned", "void", "volatile", "while",
-}
-# CasADi's generated C defines casadi_* helpers and types in the same translation unit
-RESERVED_PREFIXES = ("casadi",)
-
-
-class ConfigError(InputError):
-    """A configuration problem, reported as one line naming the field."""
+#: The tables of a vehicle; a mission file adds its own (scenarios, studies, dispersions), which
+#: the mission layer takes off before the vehicle is parsed here.
+VEHICLE_TABLES = ("model", "gravity", "body", "tank", "codegen")
 
 
 @dataclass(frozen=True)
@@ -69,96 +68,27 @@ class Vehicle:
         return len(self.tanks)
 
 
-def _num(x, where: str, positive=False, nonneg=False) -> float:
-    if isinstance(x, bool) or not isinstance(x, (int, float)):
-        raise ConfigError(f"{where}: expected a number, got {x!r}")
-    x = float(x)
-    if not math.isfinite(x):
-        raise ConfigError(f"{where}: must be finite, got {x}")
-    if positive and x <= 0:
-        raise ConfigError(f"{where}: must be positive, got {x}")
-    if nonneg and x < 0:
-        raise ConfigError(f"{where}: must not be negative, got {x}")
-    return x
-
-
-def _vec(x, where: str) -> tuple[float, float, float]:
-    if not isinstance(x, list) or len(x) != 3:
-        raise ConfigError(f"{where}: expected a list of 3 numbers, got {x!r}")
-    return tuple(_num(v, f"{where}[{k}]") for k, v in enumerate(x))
-
-
-def _choice(x, where: str, options) -> str:
-    if x not in options:
-        raise ConfigError(f"{where}: expected one of {', '.join(options)}, got {x!r}")
-    return x
-
-
-def _ident(x, where: str) -> str:
-    if not isinstance(x, str) or not C_IDENT.match(x):
-        raise ConfigError(f"{where}: {x!r} is not a usable C identifier "
-                          "(letters, digits, underscore; not starting with a digit)")
-    if len(x) > MAX_NAME:
-        raise ConfigError(f"{where}: {x!r} is {len(x)} characters long, at most {MAX_NAME}")
-    if x.lower() in C_KEYWORDS:
-        raise ConfigError(f"{where}: {x!r} is a C keyword")
-    if x.lower().startswith(RESERVED_PREFIXES):
-        raise ConfigError(f"{where}: {x!r} is reserved (CasADi's generated C uses the prefix "
-                          f"'casadi')")
-    return x
-
-
-def _keys(table: dict, where: str, allowed: set[str], required: set[str] = frozenset()) -> None:
-    if not isinstance(table, dict):
-        raise ConfigError(f"{where}: expected a table")
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise ConfigError(f"{where}.{unknown[0]}: unknown key")
-    missing = sorted(set(required) - set(table))
-    if missing:
-        raise ConfigError(f"{where}.{missing[0]}: missing")
-
-
-def _inertia(x, where: str):
-    if not isinstance(x, list) or len(x) != 3 or any(not isinstance(r, list) or len(r) != 3 for r in x):
-        raise ConfigError(f"{where}: expected a 3x3 list of lists")
-    J = tuple(tuple(_num(v, f"{where}[{i}][{j}]") for j, v in enumerate(r)) for i, r in enumerate(x))
-    for i in range(3):
-        for j in range(i):
-            if abs(J[i][j] - J[j][i]) > 1e-9 * max(1.0, abs(J[i][j])):
-                raise ConfigError(f"{where}: not symmetric ([{i}][{j}] != [{j}][{i}])")
-    # positive definite: leading principal minors (Sylvester)
-    m1 = J[0][0]
-    m2 = J[0][0] * J[1][1] - J[0][1] ** 2
-    m3 = (J[0][0] * (J[1][1] * J[2][2] - J[1][2] ** 2) - J[0][1] * (J[0][1] * J[2][2] - J[1][2] * J[0][2])
-          + J[0][2] * (J[0][1] * J[1][2] - J[1][1] * J[0][2]))
-    if m1 <= 0 or m2 <= 0 or m3 <= 0:
-        raise ConfigError(f"{where}: not positive definite")
-    return J
-
-
 PARAM_NAMES = {"body.mass", "body.com", "body.inertia", "gravity.mu", "gravity.g"}
 
 
 def parse(data: dict, source: str) -> Vehicle:
-    _keys(data, "config", {"model", "gravity", "body", "tank", "codegen", "scenario", "study",
-                          "montecarlo"},
-          {"model", "body", "tank"})
+    """Validate the vehicle tables ``data`` (``source`` names them in generated preambles)."""
+    keys(data, "config", set(VEHICLE_TABLES), {"model", "body", "tank"})
     model = data["model"]
-    _keys(model, "model", {"name", "frame", "attitude", "gravity"}, {"name"})
-    name = _ident(model["name"], "model.name")
-    frame = _choice(model.get("frame", "body"), "model.frame", FRAMES)
-    attitude = _choice(model.get("attitude", "dcm"), "model.attitude", ATTITUDES)
-    gravity = _choice(model.get("gravity", "uniform"), "model.gravity", GRAVITIES)
+    keys(model, "model", {"name", "frame", "attitude", "gravity"}, {"name"})
+    name = identifier(model["name"], "model.name")
+    frame = choice(model.get("frame", "body"), "model.frame", FRAMES)
+    attitude = choice(model.get("attitude", "dcm"), "model.attitude", ATTITUDES)
+    gravity = choice(model.get("gravity", "uniform"), "model.gravity", GRAVITIES)
     grav = data.get("gravity", {})
-    _keys(grav, "gravity", {"mu", "g"})
-    mu = _num(grav.get("mu", 3.986004418e14), "gravity.mu", positive=True)
-    g = _vec(grav.get("g", [0.0, 0.0, -9.80665]), "gravity.g")
+    keys(grav, "gravity", {"mu", "g"})
+    mu = number(grav.get("mu", 3.986004418e14), "gravity.mu", positive=True)
+    g = vector(grav.get("g", [0.0, 0.0, -9.80665]), "gravity.g")
     body = data["body"]
-    _keys(body, "body", {"mass", "com", "inertia"}, {"mass", "com", "inertia"})
-    mass = _num(body["mass"], "body.mass", positive=True)
-    com = _vec(body["com"], "body.com")
-    J = _inertia(body["inertia"], "body.inertia")
+    keys(body, "body", {"mass", "com", "inertia"}, {"mass", "com", "inertia"})
+    mass = number(body["mass"], "body.mass", positive=True)
+    com = vector(body["com"], "body.com")
+    J = inertia(body["inertia"], "body.inertia")
     tanks_raw = data["tank"]
     if not isinstance(tanks_raw, list) or not tanks_raw:
         raise ConfigError("tank: expected at least one [[tank]] table")
@@ -169,25 +99,25 @@ def parse(data: dict, source: str) -> Vehicle:
     names = set()
     for k, t in enumerate(tanks_raw):
         where = f"tank[{k}]"
-        _keys(t, where, {"name", "bob_mass", "suspension", "length", "rest_direction"},
+        keys(t, where, {"name", "bob_mass", "suspension", "length", "rest_direction"},
               {"name", "bob_mass", "suspension", "length"})
-        tname = _ident(t["name"], f"{where}.name")
+        tname = identifier(t["name"], f"{where}.name")
         if tname in names:
             raise ConfigError(f"{where}.name: duplicate tank name {tname!r}")
         names.add(tname)
-        rest = _vec(t.get("rest_direction", [-1.0, 0.0, 0.0]), f"{where}.rest_direction")
+        rest = vector(t.get("rest_direction", [-1.0, 0.0, 0.0]), f"{where}.rest_direction")
         norm = math.sqrt(sum(v * v for v in rest))
         if norm < 1e-12:
             raise ConfigError(f"{where}.rest_direction: must not be the zero vector (degenerate rod)")
         tanks.append(Tank(
             name=tname,
-            bob_mass=_num(t["bob_mass"], f"{where}.bob_mass", positive=True),
-            suspension=_vec(t["suspension"], f"{where}.suspension"),
-            length=_num(t["length"], f"{where}.length", positive=True),
+            bob_mass=number(t["bob_mass"], f"{where}.bob_mass", positive=True),
+            suspension=vector(t["suspension"], f"{where}.suspension"),
+            length=number(t["length"], f"{where}.length", positive=True),
             rest_direction=tuple(v / norm for v in rest),
         ))
     cg = data.get("codegen", {})
-    _keys(cg, "codegen", {"bake"})
+    keys(cg, "codegen", {"bake"})
     bake = cg.get("bake", [])
     if not isinstance(bake, list):
         raise ConfigError("codegen.bake: expected a list of parameter names")
@@ -200,14 +130,9 @@ def parse(data: dict, source: str) -> Vehicle:
                    bake=tuple(sorted(set(bake))), source=source)
 
 
-def load(path: str | Path | None = None) -> Vehicle:
-    """Load and validate a vehicle; ``None`` gives the built-in default."""
-    return load_with_data(path)[0]
-
-
-def load_with_data(path: str | Path | None = None) -> tuple[Vehicle, dict]:
-    """The vehicle and the raw TOML tables (for the parts other tools validate: scenarios)."""
-    p = Path(path) if path is not None else DEFAULT_CONFIG
+def read_toml(path: str | Path) -> dict:
+    """The tables of a TOML file; an unreadable or malformed file is one ``--config`` line."""
+    p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -215,16 +140,25 @@ def load_with_data(path: str | Path | None = None) -> tuple[Vehicle, dict]:
     except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
         raise ConfigError(f"--config: cannot read {p}: {type(exc).__name__}") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"--config: malformed TOML in {p.name}: {exc}") from None
-    return parse(data, "built-in default" if path is None else p.name), data
+
+
+def load(path: str | Path | None = None) -> Vehicle:
+    """Load and validate a vehicle file; ``None`` gives the built-in vehicle.
+
+    A file that also holds scenarios, studies or dispersions is a mission file: read it with
+    :func:`sloshgen.mission.load`, which hands the vehicle tables to :func:`parse`.
+    """
+    data = read_toml(path if path is not None else DEFAULT_CONFIG)
+    return parse(data, "built-in default" if path is None else Path(path).name)
 
 
 def with_overrides(v: Vehicle, pendulums: int | None = None, frame: str | None = None) -> Vehicle:
     """Apply command-line overrides; more pendulums than tanks repeat the tanks in order."""
     if frame is not None:
-        v = replace(v, frame=_choice(frame, "--frame", FRAMES))
+        v = replace(v, frame=choice(frame, "--frame", FRAMES))
     if pendulums is not None:
         if pendulums < 1 or pendulums > MAX_PENDULUMS:
             raise ConfigError(f"--pendulums: expected 1..{MAX_PENDULUMS}, got {pendulums}")

@@ -304,6 +304,14 @@ class Generated:
     library: Path | None = None
     max_difference: float | None = None
 
+    def text(self) -> str:
+        """The files written, and the check of the compiled library."""
+        lines = [str(f) for f in self.files]
+        if self.library is not None:
+            lines.append(f"compiled {self.library}: agrees with the CasADi functions "
+                         f"(max relative difference {self.max_difference:.1e})")
+        return "\n".join(lines)
+
 
 def generate(v: Vehicle, out: Path, compile: bool = False, say=lambda msg: None) -> Generated:
     """Generate (and with ``compile`` build and check) the C tree of vehicle ``v`` into ``out``.

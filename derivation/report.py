@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import textwrap
 from pathlib import Path
 
+from sloshgen.staging import write_all
 from sloshgen.templating import environment
 
 from .verify import Result
@@ -85,3 +88,65 @@ def render(result: Result) -> str:
         counts=counts, verdicts=views, errata=[vw for vw in views if vw["verdict"] == "erratum"],
         sections=by_section, checks=[{"name": c.name, "holds": c.holds, "how": c.how} for c in result.checks])
     return PREAMBLE + text
+
+
+def table(result: Result) -> str:
+    """The verdict table, the errata with their witnesses and corrected forms, and the
+    consistency checks: what ``sloshgen verify`` prints."""
+    rows = [("label", "what", "verdict", "how")]
+    for v in result.verdicts:
+        how = v.how if v.verdict != "not comparable" else v.note
+        rows.append((v.label, v.what, v.verdict, how))
+    w0 = max(len(r[0]) for r in rows)
+    w2 = max(len(r[2]) for r in rows)
+    lines = []
+    for r in rows:
+        what = textwrap.shorten(r[1], 44, placeholder="...")
+        lines.append(f"{r[0]:<{w0}}  {what:<44}  {r[2]:<{w2}}  {textwrap.shorten(r[3] or '', 70, placeholder='...')}")
+    lines.append("")
+    errata = [v for v in result.verdicts if v.verdict == "erratum"]
+    lines.append(f"{len(errata)} errata:")
+    for v in errata:
+        lines.append(f"  {v.label}: {v.what}")
+        bad = [p["part"] for p in v.parts if not p["agrees"]]
+        if bad:
+            lines.append("    differs in: " + "; ".join(bad))
+        for m in v.members:
+            if not m["agrees"]:
+                lines.append(f"    member {m['member']}: {m['how']}")
+        if v.witness:
+            lines.append("    smallest witness: " + ", ".join(f"{k}={x}" for k, x in v.witness.items())
+                         + " (others 0)")
+        if v.difference:
+            lines.append("    printed - derived: " + v.difference)
+        if v.derived:
+            lines.append("    corrected: " + textwrap.shorten(v.derived, 300, placeholder=" ..."))
+        if v.note:
+            lines.append("    note: " + v.note)
+    lines.append("")
+    held = sum(c.holds for c in result.checks)
+    lines.append(f"consistency checks: {held}/{len(result.checks)} hold")
+    for c in result.checks:
+        extra = f"; {c.measured}" if c.measured else ""
+        lines.append(f"  [{'ok' if c.holds else 'FAIL'}] {c.name} ({c.how}{extra})")
+    return "\n".join(lines)
+
+
+def as_json(result: Result) -> str:
+    """The verdicts and checks as JSON (what ``--json`` writes)."""
+    items = [v.as_json() for v in result.verdicts]
+    items += [{"label": f"check: {c.name}", "verdict": "holds" if c.holds else "fails",
+               "printed": "", "derived": "", "note": c.how, "measured": c.measured,
+               "kind": "check"}
+              for c in result.checks]
+    return json.dumps(items, indent=1, ensure_ascii=False) + "\n"
+
+
+def write(result: Result, json_path: Path | None = None, report_path: Path | None = None) -> None:
+    """Write the JSON verdicts and/or the Markdown report: both files or neither."""
+    outputs: dict[Path, str] = {}
+    if json_path:
+        outputs[Path(json_path)] = as_json(result)
+    if report_path:
+        outputs[Path(report_path)] = render(result)
+    write_all(outputs)

@@ -1,11 +1,13 @@
-"""Run the built-in scenarios and studies and refresh the plots and summaries in the README.
+"""Run the built-in scenarios and studies and refresh the plots and summaries in the docs.
 
     python examples/refresh_docs.py [--out docs]
 
-Each scenario runs through ``sloshgen simulate --c-driver``, each study through
-``sloshgen optimize`` and the dispersion study through ``sloshgen montecarlo --runs 1000``
-(compiled kernels); the PNGs and JSON summaries land in ``<out>/simulation/<scenario>/``,
-``<out>/optimize/<study>/`` and ``<out>/montecarlo/``; the bulky arrays are dropped.
+Each scenario runs through :func:`sloshgen.simulation.simulate` with the C driver, each study
+through :func:`sloshgen.optimize.optimize` and the dispersion study through
+:func:`sloshgen.montecarlo.monte_carlo` with 1000 runs (compiled kernels), the same library calls
+``sloshgen simulate``, ``optimize`` and ``montecarlo`` make; the PNGs and JSON summaries land in
+``<out>/simulation/<scenario>/``, ``<out>/optimize/<study>/`` and ``<out>/montecarlo/``; the bulky
+arrays are dropped.
 """
 
 import argparse
@@ -14,29 +16,36 @@ import sys
 import tempfile
 from pathlib import Path
 
-from sloshgen import cli
+from sloshgen import mission, montecarlo, optimize, simulation
 
 SCENARIOS = ("burn", "switch", "coast")
 STUDIES = ("slew", "switch")
 
 
+def keep(written: Path, dest: Path) -> None:
+    """Copy the plots and JSON summaries of a run into ``dest``."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for f in written.iterdir():
+        if f.suffix in (".png", ".json"):
+            shutil.copy(f, dest / f.name)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs")
-    args = ap.parse_args()
-    out = Path(args.out)
-    jobs = [(["simulate", "--scenario", n, "--c-driver"], out / "simulation" / n) for n in SCENARIOS]
-    jobs += [(["optimize", n], out / "optimize" / n) for n in STUDIES]
-    jobs += [(["montecarlo", "--runs", "1000"], out / "montecarlo")]
-    for cmd, dest in jobs:
+    out = Path(ap.parse_args().out)
+    m = mission.load()
+    for name in SCENARIOS:
         with tempfile.TemporaryDirectory() as tmp:
-            rc = cli.main(cmd + ["--out", tmp])
-            if rc:
-                return rc
-            dest.mkdir(parents=True, exist_ok=True)
-            for f in Path(tmp).iterdir():
-                if f.suffix in (".png", ".json"):
-                    shutil.copy(f, dest / f.name)
+            simulation.simulate(m, name, c_driver=True, say=print).write(tmp)
+            keep(Path(tmp), out / "simulation" / name)
+    for name in STUDIES:
+        with tempfile.TemporaryDirectory() as tmp:
+            optimize.optimize(m, name, say=print).write(tmp)
+            keep(Path(tmp), out / "optimize" / name)
+    with tempfile.TemporaryDirectory() as tmp:
+        montecarlo.monte_carlo(m, Path(tmp), runs=1000, say=print).write()
+        keep(Path(tmp), out / "montecarlo")
     return 0
 
 

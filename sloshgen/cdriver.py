@@ -20,7 +20,7 @@ import sloshgen
 from sloshgen.codegen import emit
 from sloshgen.codegen.model import Model
 
-from .scenario import Scenario
+from .mission.scenario import Scenario
 from .simulate import ScenarioFunctions, SimulationError, Trajectory
 from .templating import environment
 

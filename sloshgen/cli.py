@@ -4,21 +4,18 @@ error classes to exit statuses (bad input 2, environment or failed run 1, Ctrl-C
 from __future__ import annotations
 
 import argparse
-import json
-import logging
 import sys
 import textwrap
 from pathlib import Path
 
-from . import __version__
-from .errors import InputError, RunError, SloshgenError
-from .limits import MAX_PENDULUMS, MAX_RUNS, MAX_STEPS
+from . import __version__, mission
+from .errors import InputError, SloshgenError
+from .limits import MAX_PENDULUMS
 from .staging import (
     ENVIRONMENT_ERRNOS,
     Staging,
     preflight_dir,
     preflight_file,
-    write_all,
     write_atomic,
 )
 
@@ -65,257 +62,85 @@ def _progress(total: int):
     return step, done
 
 
-def _table(result) -> str:
-    rows = [("label", "what", "verdict", "how")]
-    for v in result.verdicts:
-        how = v.how if v.verdict != "not comparable" else v.note
-        rows.append((v.label, v.what, v.verdict, how))
-    w0 = max(len(r[0]) for r in rows)
-    w2 = max(len(r[2]) for r in rows)
-    lines = []
-    for r in rows:
-        what = textwrap.shorten(r[1], 44, placeholder="...")
-        lines.append(f"{r[0]:<{w0}}  {what:<44}  {r[2]:<{w2}}  {textwrap.shorten(r[3] or '', 70, placeholder='...')}")
-    lines.append("")
-    errata = [v for v in result.verdicts if v.verdict == "erratum"]
-    lines.append(f"{len(errata)} errata:")
-    for v in errata:
-        lines.append(f"  {v.label}: {v.what}")
-        bad = [p["part"] for p in v.parts if not p["agrees"]]
-        if bad:
-            lines.append("    differs in: " + "; ".join(bad))
-        for m in v.members:
-            if not m["agrees"]:
-                lines.append(f"    member {m['member']}: {m['how']}")
-        if v.witness:
-            lines.append("    smallest witness: " + ", ".join(f"{k}={x}" for k, x in v.witness.items())
-                         + " (others 0)")
-        if v.difference:
-            lines.append("    printed - derived: " + v.difference)
-        if v.derived:
-            lines.append("    corrected: " + textwrap.shorten(v.derived, 300, placeholder=" ..."))
-        if v.note:
-            lines.append("    note: " + v.note)
-    lines.append("")
-    held = sum(c.holds for c in result.checks)
-    lines.append(f"consistency checks: {held}/{len(result.checks)} hold")
-    for c in result.checks:
-        extra = f"; {c.measured}" if c.measured else ""
-        lines.append(f"  [{'ok' if c.holds else 'FAIL'}] {c.name} ({c.how}{extra})")
-    return "\n".join(lines)
-
-
 def cmd_verify(args) -> int:
     json_path = preflight_file(args.json, "--json") if args.json else None
     report_path = preflight_file(args.report, "--report") if args.report else None
-    from sloshgen.derivation import (  # deferred: sympy import is slow
-        printed,
-        report,
-        verify,
-    )
+    from .derivation import printed, report, verify  # deferred: sympy import is slow
 
     step, done = _progress(len(printed.ENTRIES))
     result = verify.run(progress=None if args.quiet else step)
     if not args.quiet:
         done()
-    print(_table(result))
-    outputs: dict[Path, str] = {}
-    if json_path:
-        items = [v.as_json() for v in result.verdicts]
-        items += [{"label": f"check: {c.name}", "verdict": "holds" if c.holds else "fails",
-                   "printed": "", "derived": "", "note": c.how, "measured": c.measured,
-                   "kind": "check"}
-                  for c in result.checks]
-        outputs[json_path] = json.dumps(items, indent=1, ensure_ascii=False) + "\n"
-    if report_path:
-        outputs[report_path] = report.render(result)
-    write_all(outputs)
+    print(report.table(result))
+    report.write(result, json_path=json_path, report_path=report_path)
     return 0 if result.ok else 1
 
 
 def cmd_generate(args) -> int:
-    from sloshgen.codegen import config, emit
+    from .codegen import config, emit
 
-    vehicle = config.with_overrides(config.load(args.config), pendulums=args.pendulums,
+    vehicle = config.with_overrides(mission.vehicle_of(args.config), pendulums=args.pendulums,
                                     frame=args.frame)
     out = preflight_dir(args.out or Path("generated") / vehicle.name, "--out")
     g = emit.generate(vehicle, out, compile=args.compile, say=_say(args))
-    for f in g.files:
-        print(f)
-    if g.library is not None:
-        print(f"compiled {g.library}: agrees with the CasADi functions "
-              f"(max relative difference {g.max_difference:.1e})")
+    print(g.text())
     return 0
 
 
-def cmd_simulate(args) -> int:
-    from sloshgen.codegen import config
-
-    from . import cdriver, results, simulate
-    from . import kernels as kern
-
-    vehicle, data = config.load_with_data(args.config)
-    vehicle = config.with_overrides(vehicle, frame=args.frame)
-    sc = simulate.load_scenario(vehicle, data, args.scenario,
-                                {"duration": args.duration, "integrator": args.integrator})
-    if args.c_driver and sc.duration / sc.step > MAX_STEPS:
-        raise InputError(f"--c-driver: {sc.duration:g} s at the RK4 step {sc.step:g} s is "
-                         f"{sc.duration / sc.step:.3g} steps, at most {MAX_STEPS:.3g}")
-    out = preflight_dir(args.out or Path("runs") / f"{vehicle.name}-{sc.name}", "--out")
-    say = _say(args)
-    k = kern.prepare(vehicle, derivatives=sc.integrator == "cvodes", say=say)
+def _bar(args, total: int, desc: str, unit: str):
     from tqdm import tqdm
 
-    bar = tqdm(total=sc.n_output, desc=f"{sc.name} ({sc.integrator})", unit="out", delay=2.0,
-               disable=args.quiet, file=sys.stderr, leave=False)
-    last = [0]
+    return tqdm(total=total, desc=desc, unit=unit, delay=2.0, disable=args.quiet,
+                file=sys.stderr, leave=False)
 
-    def tick(i):
-        bar.update(i - last[0])
-        last[0] = i
 
+def cmd_simulate(args) -> int:
+    from . import simulation
+
+    m = mission.load(args.config).with_frame(args.frame)
+    sc = m.scenario(args.scenario, duration=args.duration, integrator=args.integrator)
+    out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-{sc.name}", "--out")
+    bar = _bar(args, sc.n_output, f"{sc.name} ({sc.integrator})", "out")
     try:
-        r = simulate.run(vehicle, sc, kernels=k, progress=tick)
+        result = simulation.simulate(m, sc.name, duration=args.duration, integrator=args.integrator,
+                                     c_driver=args.c_driver, say=_say(args),
+                                     progress=lambda i: bar.update(i - bar.n))
     finally:
         bar.close()
-    inv_fn = k.external("invariants")
-    d = results.derive(r.model, r.functions, inv_fn, r.trajectory)
-    summ = results.summary(r.model, sc, r.trajectory, d, r.wall_s,
-                           f"compiled kernel {k.primal.name}")
-    staged = Staging(out)
-    with staged as stage:
-        if args.c_driver:
-            cdir = stage / "c_driver"
-            cdir.mkdir()
-            for rel, text in cdriver.render(r.model, sc, r.functions, r.x0).items():
-                (cdir / rel).write_text(text, encoding="utf-8", newline="\n")
-            say("building and running the C RK4 driver")
-            prog = cdriver.build(cdir, k.directory, vehicle.name)
-            ctr = cdriver.run(prog, stage / "trajectory_c.csv")
-            (cdir / cdriver.PROGRAM).unlink()
-            summ["c_driver"] = results.compare(r.trajectory, ctr, sc)
-        results.write_csv(stage / "trajectory.csv", d)
-        results.write_npz(stage / "trajectory.npz", r.trajectory, d)
-        results.write_json(stage / "summary.json", summ)
-        if not args.no_plots:
-            results.plots(stage, r.model, sc, d, summ)
-    print(results.summary_text(summ))
-    if "c_driver" in summ:
-        c = summ["c_driver"]
-        print(f"  C driver (RK4, h = {sc.step:g} s): max difference from the Python path "
-              f"{c['max_relative_difference']:.2e} ({c['compared_with']})")
-    print(f"wrote {out}/: " + ", ".join(staged.names))
+    names = result.write(out, plots=not args.no_plots)
+    print(result.text())
+    print(f"wrote {out}/: " + ", ".join(names))
     return 0
 
 
 def cmd_optimize(args) -> int:
-    from sloshgen.codegen import config
+    from . import optimize
 
-    from . import ocp, optimize, results
-
-    vehicle, data = config.load_with_data(args.config)
-    st = ocp.study_from_config(args.study, data)
-    out = preflight_dir(args.out or Path("runs") / f"{vehicle.name}-optimize-{st.name}", "--out")
-    res = optimize.run(vehicle, st, kernel=args.kernel, say=_say(args))
-    stats = res.optimum.stats
-    if not stats.get("success", False):
-        raise RunError(f"optimize {st.name}: IPOPT did not converge "
-                       f"({stats.get('return_status', 'unknown status')}); no solution written")
-    staged = Staging(out)
-    with staged as stage:
-        results.write_json(stage / "solution.json", res.summary)
-        optimize.write_npz(stage / "solution.npz", res)
-        if not args.no_plots:
-            optimize.plots(stage, res)
-    print(optimize.summary_text(res.summary))
-    print(f"wrote {out}/: " + ", ".join(staged.names))
+    m = mission.load(args.config)
+    st = m.study(args.study)
+    out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-optimize-{st.name}", "--out")
+    result = optimize.optimize(m, args.study, kernel=args.kernel, say=_say(args))
+    names = result.write(out, plots=not args.no_plots)
+    print(result.text())
+    print(f"wrote {out}/: " + ", ".join(names))
     return 0
 
 
-def _quiet_dask() -> None:
-    """Ctrl-C tears the cluster down mid-task; its warnings about that are noise to the user."""
-    for name in ("distributed", "tornado", "asyncio"):
-        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
-
-
 def cmd_montecarlo(args) -> int:
-    import hashlib
+    from . import montecarlo
 
-    from sloshgen.codegen import config
-
-    from . import kernels as kern
-    from . import montecarlo as mc
-    from .scenario import param_sizes, scenarios_in
-    from .scenario import parse as parse_scenario
-
-    vehicle, data = config.load_with_data(args.config)
-    if not 1 <= args.runs <= MAX_RUNS:
-        raise InputError(f"--runs: expected 1..{MAX_RUNS} runs, got {args.runs}")
-    if args.seed < 0:
-        raise InputError(f"--seed: expected a non-negative integer, got {args.seed}")
-    if args.workers < 0:
-        raise InputError(f"--workers: expected 0 (serial, no Dask) or more, got {args.workers}")
-    scenarios = scenarios_in(data)
-    study = mc.parse(data, scenarios)
-    base = dict(scenarios[study.scenario], **study.overrides)
-    parse_scenario(study.scenario, base, vehicle, param_sizes(vehicle))  # the nominal must be valid
-    out = preflight_dir(args.out or Path("runs") / f"{vehicle.name}-montecarlo", "--out")
-    plan = mc.plan(vehicle, study, args.seed, args.runs, out, resume=args.resume)
-    say = _say(args)
-    if plan.damaged:
-        say(f"{len(plan.damaged)} batch file(s) in {out}/batches cannot be read whole; "
-            "recomputing them")
-    k = kern.prepare(vehicle, say=say)
-    lib = k.primal.read_bytes()
-    digest = hashlib.sha256(lib).hexdigest()
-    client = cluster = None
-    from tqdm import tqdm
-
+    m = mission.load(args.config)
+    out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-montecarlo", "--out")
+    bar = _bar(args, args.runs, "runs", "run")
     try:
-        if args.scheduler:
-            from distributed import Client
-
-            say(f"connecting to the Dask scheduler at {args.scheduler}")
-            try:
-                client = Client(args.scheduler, timeout=20)
-            except OSError as exc:
-                raise InputError(f"--scheduler: cannot connect to {args.scheduler}: {exc}") from None
-        elif args.workers > 0:
-            from distributed import Client, LocalCluster
-
-            say(f"starting a local Dask cluster of {args.workers} worker(s)")
-            # the workers share the terminal: on Ctrl-C their warnings about cancelled tasks
-            # would bury the one line that matters; their errors still show
-            cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
-            client = Client(cluster)
-        bar = tqdm(total=args.runs, desc="runs", unit="run", disable=args.quiet, file=sys.stderr,
-                   leave=False)
-        try:
-            o = mc.execute(vehicle, base, study, args.seed, args.runs, out, lib, digest,
-                           client=client, resume=args.resume, progress=bar.update, checked=plan)
-        finally:
-            bar.close()
-    except KeyboardInterrupt:
-        _quiet_dask()
-        raise
+        result = montecarlo.monte_carlo(m, out, runs=args.runs, seed=args.seed,
+                                        workers=args.workers, scheduler=args.scheduler,
+                                        resume=args.resume, say=_say(args), progress=bar.update)
     finally:
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
-    stats = mc.statistics(o, vehicle)
-    stats.update({"scenario": study.scenario, "seed": args.seed, "batch": study.batch,
-                  "workers": "scheduler " + args.scheduler if args.scheduler else args.workers,
-                  "kernel_sha256": digest, "nominal": o.nominal})
-    mc.write_table(out / "results.parquet", o.rows)
-    write_all({out / "summary.json": json.dumps(stats, indent=1, default=float) + "\n"})
-    plotted = not args.no_plots and stats["ok"]
-    if plotted:
-        mc.plots(out, o, vehicle, study)
-    print(mc.statistics_text(stats))
-    print(f"wrote {out}/: results.parquet, summary.json, study.json, batches/"
-          + (", histograms.png, scatter.png" if plotted else ""))
+        bar.close()
+    names = result.write(plots=not args.no_plots)
+    print(result.text())
+    print(f"wrote {out}/: " + ", ".join(names))
     return 0
 
 

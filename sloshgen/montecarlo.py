@@ -1,17 +1,5 @@
-"""Monte Carlo dispersion studies of a scenario, executed on Dask.
-
-The ``[montecarlo]`` table of a configuration names the scenario, per-run integrator settings and
-the dispersions. Each dispersion perturbs one entry of the raw scenario table, addressed by a
-dotted path with indices (``burn.tank.oxidizer.fill``, ``initial.omega[1]``,
-``burn.gimbal_deg.value[1][0]``), by an offset drawn from ``normal`` (``sigma``), ``uniform``
-(``low``, ``high``) or ``truncnormal`` (``sigma``, ``low``, ``high``: bounds on the offset, so they
-must bracket the nominal, offset 0). A ``[[montecarlo.group]]`` draws correlated normal offsets
-(``targets``, ``sigma``, ``correlation``), e.g. a dry mass and its inertia. Each perturbed scenario
-is validated like any other; a sample that fails validation, or a run whose integration fails, is
-recorded with its error.
-
-Reproducibility: run ``i``'s offsets come from ``numpy.random.default_rng([seed, i])`` alone, so
-they do not depend on the number of runs, the batching or the workers.
+"""Monte Carlo dispersion studies of a scenario, executed on Dask (the engine; the dispersions
+themselves, their validation and sampling are :mod:`sloshgen.mission.dispersions`).
 
 Execution: batches of ``batch`` runs are Dask tasks on a ``LocalCluster`` (default) or the
 scheduler at ``--scheduler``. The kernel is compiled once on the client and its shared library
@@ -29,7 +17,6 @@ import hashlib
 import json
 import math
 import os
-import re
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -37,204 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from sloshgen.codegen.config import ConfigError, Vehicle, _keys, _num
+from sloshgen.codegen.config import Vehicle
 
 from .errors import os_problem
+from .mission.dispersions import MonteCarloError, Study, add_offset, sample
 from .staging import write_atomic
-
-DISTRIBUTIONS = ("normal", "uniform", "truncnormal")
-_PATH = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*|\[\d+\])*$")
-
-
-class MonteCarloError(ConfigError):
-    pass
-
-
-@dataclass(frozen=True)
-class Dispersion:
-    target: str
-    distribution: str
-    sigma: float = 0.0
-    low: float = 0.0
-    high: float = 0.0
-
-
-@dataclass(frozen=True)
-class Group:
-    targets: tuple[str, ...]
-    sigma: tuple[float, ...]
-    cholesky: tuple[tuple[float, ...], ...]
-
-
-@dataclass(frozen=True)
-class Study:
-    scenario: str
-    overrides: dict
-    dispersions: tuple[Dispersion, ...]
-    groups: tuple[Group, ...]
-    batch: int
-
-    @property
-    def targets(self) -> list[str]:
-        return [d.target for d in self.dispersions] + [t for g in self.groups for t in g.targets]
-
-    def digest(self) -> str:
-        text = json.dumps({"scenario": self.scenario, "overrides": self.overrides,
-                           "dispersions": [d.__dict__ for d in self.dispersions],
-                           "groups": [g.__dict__ for g in self.groups]}, sort_keys=True, default=list)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def _split(path: str) -> list:
-    parts = []
-    for name, idx in re.findall(r"([A-Za-z_][A-Za-z0-9_]*)|\[(\d+)\]", path):
-        parts.append(name if name else int(idx))
-    return parts
-
-
-def _get(table, path: str):
-    cur = table
-    for key in _split(path):
-        if isinstance(key, int):
-            if not isinstance(cur, list) or key >= len(cur):
-                raise KeyError(path)
-        elif not isinstance(cur, dict) or key not in cur:
-            raise KeyError(path)
-        cur = cur[key]
-    return cur
-
-
-def _set_add(table, path: str, offset: float) -> None:
-    parts = _split(path)
-    cur = table
-    for key in parts[:-1]:
-        cur = cur[key]
-    cur[parts[-1]] = float(cur[parts[-1]]) + float(offset)
-
-
-def parse(data: dict, scenarios: dict) -> Study:
-    """Validate the ``[montecarlo]`` table against the scenario it disperses."""
-    w = "montecarlo"
-    mc = data.get(w)
-    if mc is None:
-        raise MonteCarloError("montecarlo: the configuration has no [montecarlo] table")
-    try:
-        _keys(mc, w, {"scenario", "batch", "duration", "integrator", "step", "output_step", "rtol",
-                      "atol", "dispersion", "group"}, {"scenario"})
-        name = mc["scenario"]
-        if name not in scenarios:
-            raise MonteCarloError(f"{w}.scenario: no scenario {name!r} (the configuration has "
-                                  f"{', '.join(scenarios)})")
-        batch = mc.get("batch", 20)
-        if isinstance(batch, bool) or not isinstance(batch, int) or not 1 <= batch <= 100000:
-            raise MonteCarloError(f"{w}.batch: expected a positive integer, got {batch!r}")
-        overrides = {k: mc[k] for k in ("duration", "integrator", "step", "output_step", "rtol", "atol")
-                     if k in mc}
-        base = dict(scenarios[name], **overrides)
-        disp = []
-        for k, d in enumerate(mc.get("dispersion", [])):
-            where = f"{w}.dispersion[{k}]"
-            _keys(d, where, {"target", "distribution", "sigma", "low", "high"}, {"target", "distribution"})
-            target = _target(d["target"], f"{where}.target", base)
-            dist = d["distribution"]
-            if dist not in DISTRIBUTIONS:
-                raise MonteCarloError(f"{where}.distribution: expected one of {', '.join(DISTRIBUTIONS)}, "
-                                      f"got {dist!r}")
-            sigma = low = high = 0.0
-            if dist in ("normal", "truncnormal"):
-                if "sigma" not in d:
-                    raise MonteCarloError(f"{where}.sigma: missing")
-                sigma = _num(d["sigma"], f"{where}.sigma")
-                if sigma < 0:
-                    raise MonteCarloError(f"{where}.sigma: a standard deviation must not be negative, "
-                                          f"got {sigma}")
-            if dist in ("uniform", "truncnormal"):
-                for b in ("low", "high"):
-                    if b not in d:
-                        raise MonteCarloError(f"{where}.{b}: missing")
-                low, high = _num(d["low"], f"{where}.low"), _num(d["high"], f"{where}.high")
-                if low >= high:
-                    raise MonteCarloError(f"{where}.low: must be below high ({low} >= {high})")
-                if dist == "truncnormal" and not low <= 0.0 <= high:
-                    raise MonteCarloError(f"{where}: bounds [{low}, {high}] on the offset exclude the "
-                                          "mean (offset 0, the nominal value)")
-            disp.append(Dispersion(target, dist, sigma, low, high))
-        groups = []
-        for k, g in enumerate(mc.get("group", [])):
-            where = f"{w}.group[{k}]"
-            _keys(g, where, {"targets", "sigma", "correlation"}, {"targets", "sigma", "correlation"})
-            ts = g["targets"]
-            if not isinstance(ts, list) or len(ts) < 2:
-                raise MonteCarloError(f"{where}.targets: expected a list of at least 2 targets")
-            ts = tuple(_target(t, f"{where}.targets[{i}]", base) for i, t in enumerate(ts))
-            n = len(ts)
-            sig = g["sigma"]
-            if not isinstance(sig, list) or len(sig) != n:
-                raise MonteCarloError(f"{where}.sigma: expected {n} numbers")
-            sig = tuple(_num(a, f"{where}.sigma[{i}]") for i, a in enumerate(sig))
-            if any(a < 0 for a in sig):
-                raise MonteCarloError(f"{where}.sigma: a standard deviation must not be negative")
-            corr = g["correlation"]
-            if (not isinstance(corr, list) or len(corr) != n
-                    or any(not isinstance(r, list) or len(r) != n for r in corr)):
-                raise MonteCarloError(f"{where}.correlation: expected a {n}x{n} matrix")
-            R = np.array([[_num(a, f"{where}.correlation[{i}][{j}]") for j, a in enumerate(r)]
-                          for i, r in enumerate(corr)])
-            if not np.allclose(R, R.T) or not np.allclose(np.diag(R), 1.0) or np.max(np.abs(R)) > 1:
-                raise MonteCarloError(f"{where}.correlation: must be symmetric with unit diagonal")
-            try:
-                L = np.linalg.cholesky(R)
-            except np.linalg.LinAlgError:
-                raise MonteCarloError(f"{where}.correlation: not positive definite") from None
-            groups.append(Group(ts, sig, tuple(tuple(r) for r in L)))
-        seen = set()
-        for t in [d.target for d in disp] + [t for g in groups for t in g.targets]:
-            if t in seen:
-                raise MonteCarloError(f"{w}: target {t} is dispersed twice")
-            seen.add(t)
-    except MonteCarloError:
-        raise
-    except ConfigError as exc:
-        raise MonteCarloError(str(exc)) from None
-    return Study(name, overrides, tuple(disp), tuple(groups), batch)
-
-
-def _target(path, where: str, base: dict) -> str:
-    if not isinstance(path, str) or not _PATH.match(path):
-        raise MonteCarloError(f"{where}: {path!r} is not a path like burn.tank.fuel.fill or initial.omega[1]")
-    try:
-        val = _get(base, path)
-    except KeyError:
-        raise MonteCarloError(f"{where}: unknown parameter {path!r} (not in the scenario table)") from None
-    if isinstance(val, bool) or not isinstance(val, (int, float)):
-        raise MonteCarloError(f"{where}: {path!r} is not a number in the scenario table")
-    return path
-
-
-def sample(study: Study, seed: int, index: int) -> dict[str, float]:
-    """Offsets of run ``index``: a function of (seed, index) only."""
-    from scipy.stats import truncnorm
-
-    rng = np.random.default_rng([seed, index])
-    out = {}
-    for d in study.dispersions:
-        if d.distribution == "normal":
-            out[d.target] = float(d.sigma * rng.standard_normal())
-        elif d.distribution == "uniform":
-            out[d.target] = float(rng.uniform(d.low, d.high))
-        else:
-            if d.sigma == 0:
-                out[d.target] = 0.0
-            else:
-                out[d.target] = float(truncnorm.rvs(d.low / d.sigma, d.high / d.sigma, scale=d.sigma,
-                                                    random_state=rng))
-    for g in study.groups:
-        z = rng.standard_normal(len(g.targets))
-        y = np.array(g.cholesky) @ z
-        for t, s, val in zip(g.targets, g.sigma, y):
-            out[t] = float(s * val)
-    return out
-
 
 # ----------------------------------------------------------------------------------------------
 # One run, one batch (executed on the workers)
@@ -266,9 +60,9 @@ def _worker_kernels(v: Vehicle, lib: bytes, digest: str):
 
 def run_one(v: Vehicle, base: dict, study: Study, seed: int, index: int, kern) -> dict:
     """One flight: sample, validate, integrate; a row of the results table (never raises)."""
+    from .mission.scenario import param_sizes
+    from .mission.scenario import parse as parse_scenario
     from .results import derive
-    from .scenario import param_sizes
-    from .scenario import parse as parse_scenario
     from .simulate import run
 
     k, inv = kern
@@ -277,7 +71,7 @@ def run_one(v: Vehicle, base: dict, study: Study, seed: int, index: int, kern) -
     row.update({f"d:{t}": val for t, val in offsets.items()})
     raw = copy.deepcopy(base)
     for t, val in offsets.items():
-        _set_add(raw, t, val)
+        add_offset(raw, t, val)
     t0 = time.perf_counter()
     try:
         sc = parse_scenario(study.scenario, raw, v, param_sizes(v), consistency=False)
@@ -559,3 +353,112 @@ def plots(out: Path, o: Outcome, v: Vehicle, study: Study) -> list[str]:
     fig.savefig(out / "scatter.png", dpi=100)
     plt.close(fig)
     return ["histograms.png", "scatter.png"]
+
+
+# ----------------------------------------------------------------------------------------------
+# The command as one library call
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass
+class MonteCarlo:
+    """A finished study in ``out`` (its batches already there): statistics and what to write."""
+
+    out: Path
+    outcome: Outcome
+    statistics: dict
+    vehicle: Vehicle
+    study: Study
+
+    def write(self, plots: bool = True) -> list[str]:
+        """Write the results table, the summary and (when some run succeeded) the plots."""
+        write_table(self.out / "results.parquet", self.outcome.rows)
+        write_atomic(self.out / "summary.json",
+                     json.dumps(self.statistics, indent=1, default=float) + "\n")
+        names = ["results.parquet", "summary.json", "study.json", "batches/"]
+        if plots and self.statistics["ok"]:
+            names += plots_of(self)
+        return names
+
+    def text(self) -> str:
+        return statistics_text(self.statistics)
+
+
+def plots_of(r: MonteCarlo) -> list[str]:
+    """The histograms and scatter plots of a finished study (``plots`` writes them)."""
+    return plots(r.out, r.outcome, r.vehicle, r.study)
+
+
+def _quiet_dask() -> None:
+    """Ctrl-C tears the cluster down mid-task; its warnings about that are noise to the user."""
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, workers: int = 2,
+                scheduler: str | None = None, resume: bool = False, say=lambda msg: None,
+                progress=None) -> MonteCarlo:
+    """Run the mission's ``[montecarlo]`` study into ``out``: ``runs`` runs from ``seed`` on a
+    local Dask cluster of ``workers`` (0: serially here) or on ``scheduler``.
+
+    ``out`` and, with ``resume``, the batches on disk are checked before anything is compiled or
+    started; each finished batch is written at once, so an interrupted study can be resumed.
+    """
+    import logging
+
+    from . import kernels as kern
+    from .errors import InputError
+    from .limits import MAX_RUNS
+
+    if not 1 <= runs <= MAX_RUNS:
+        raise InputError(f"--runs: expected 1..{MAX_RUNS} runs, got {runs}")
+    if seed < 0:
+        raise InputError(f"--seed: expected a non-negative integer, got {seed}")
+    if workers < 0:
+        raise InputError(f"--workers: expected 0 (serial, no Dask) or more, got {workers}")
+    v = mission.vehicle
+    study = mission.dispersions()
+    base = mission.nominal_table(study)
+    pl = plan(v, study, seed, runs, out, resume=resume)
+    if pl.damaged:
+        say(f"{len(pl.damaged)} batch file(s) in {out}/batches cannot be read whole; "
+            "recomputing them")
+    k = kern.prepare(v, say=say)
+    lib = k.primal.read_bytes()
+    digest = hashlib.sha256(lib).hexdigest()
+    client = cluster = None
+    try:
+        if scheduler:
+            from distributed import Client
+
+            say(f"connecting to the Dask scheduler at {scheduler}")
+            try:
+                client = Client(scheduler, timeout=20)
+            except OSError as exc:
+                raise InputError(f"--scheduler: cannot connect to {scheduler}: {exc}") from None
+        elif workers > 0:
+            from distributed import Client, LocalCluster
+
+            say(f"starting a local Dask cluster of {workers} worker(s)")
+            # the workers share the terminal: on Ctrl-C their warnings about cancelled tasks
+            # would bury the one line that matters; their errors still show
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR)
+            client = Client(cluster)
+        o = execute(v, base, study, seed, runs, out, lib, digest, client=client, resume=resume,
+                    progress=progress, checked=pl)
+    except KeyboardInterrupt:
+        _quiet_dask()
+        raise
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    stats = statistics(o, v)
+    stats.update({"scenario": study.scenario, "seed": seed, "batch": study.batch,
+                  "workers": "scheduler " + scheduler if scheduler else workers,
+                  "kernel_sha256": digest, "nominal": o.nominal})
+    return MonteCarlo(out, o, stats, v, study)

@@ -33,88 +33,16 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from sloshgen.codegen.config import ConfigError, Vehicle, _keys, _num
+from sloshgen.codegen.config import Vehicle
 
-from .scenario import param_sizes
-from .scenario import parse as parse_scenario
+from .mission.scenario import param_sizes
+from .mission.scenario import parse as parse_scenario
+from .mission.studies import Study
+from .rk4 import rk4_step
 from .simulate import _offsets, initial_state, scenario_functions, thrust_body
+from .validate import ConfigError
 
 KERNELS = ("external", "sx", "mx")
-
-
-@dataclass(frozen=True)
-class Study:
-    name: str
-    description: str
-    control: str  # "torque": T_e about body y [N m]; "gimbal": thrust pitch angle [deg]
-    bound: float
-    rate_bound: float | None  # gimbal rate limit [deg/s]
-    angle_deg: float  # commanded pitch change
-    intervals: int
-    substeps: int
-    free_time: bool
-    horizon: float  # fixed horizon, or upper bound on the free time [s]
-    start: float  # where on the scenario's timeline the manoeuvre starts [s]
-    effort_weight: float
-    slosh_deg: float  # terminal deflection tolerance (hard) or scale (soft)
-    slosh_rate_deg: float
-    terminal: str  # "hard": slosh at rest as constraints; "soft": slosh energy minimised
-    coast_after: float  # replay on past the manoeuvre [s]
-    base: dict = field(default_factory=dict)  # raw scenario table: the vehicle's flight condition
-
-
-SLEW = Study(
-    name="slew", description="60 deg pitch slew under a 2 kN settling thrust with 1.5 kN m of "
-    "torque: minimum time plus effort, ending at rest with the propellant at rest",
-    control="torque", bound=1500.0, rate_bound=None, angle_deg=60.0, intervals=30, substeps=2,
-    free_time=True, horizon=30.0, start=0.0, effort_weight=0.1, slosh_deg=0.1,
-    slosh_rate_deg=0.1, terminal="hard", coast_after=20.0,
-    base={"duration": 1.0, "inputs": {"R": [2000.0, 0.0, 0.0]}, "parameters": {"mu": 0.0}},
-)
-
-SWITCH = Study(
-    name="switch", description="thrust-direction program switch during the burn: a 10 deg pitch "
-    "change by gimballing (|delta| <= 2 deg, 4 deg/s) in 8 s, minimising the slosh left at the end "
-    "and the terminal attitude and rate error",
-    control="gimbal", bound=2.0, rate_bound=4.0, angle_deg=10.0, intervals=32, substeps=2,
-    free_time=False, horizon=8.0, start=10.0, effort_weight=1e-3, slosh_deg=0.1,
-    slosh_rate_deg=0.1, terminal="soft", coast_after=15.0, base={},
-)
-
-STUDIES = {"slew": SLEW, "switch": SWITCH}
-
-
-def study_from_config(name: str, data: dict) -> Study:
-    """The built-in study, with overrides from a ``[study.<name>]`` table of the configuration."""
-    if name not in STUDIES:
-        raise ConfigError(f"study: unknown study {name!r} (one of {', '.join(STUDIES)})")
-    st = STUDIES[name]
-    if name == "switch":
-        sc = data.get("scenario", {}).get("switch")
-        if not isinstance(sc, dict) or "burn" not in sc:
-            raise ConfigError("study.switch: needs the configuration's [scenario.switch] burn")
-        burn = {k: val for k, val in sc["burn"].items() if k != "gimbal_deg"}
-        st = replace(st, base={"duration": 1.0, "burn": burn})
-    studies = data.get("study", {})
-    _keys(studies, "study", set(STUDIES))
-    table = studies.get(name, {})
-    where = f"study.{name}"
-    allowed = {"bound", "rate_bound", "angle_deg", "intervals", "substeps", "horizon",
-               "effort_weight", "slosh_deg", "slosh_rate_deg", "coast_after"}
-    _keys(table, where, allowed)
-    kw = {}
-    for k, val in table.items():
-        if k in ("intervals", "substeps"):
-            if isinstance(val, bool) or not isinstance(val, int) or not 1 <= val <= 400:
-                raise ConfigError(f"{where}.{k}: expected an integer in 1..400, got {val!r}")
-            kw[k] = val
-        elif k == "angle_deg":
-            kw[k] = _num(val, f"{where}.{k}")
-            if not 0 < abs(kw[k]) < 180:
-                raise ConfigError(f"{where}.angle_deg: expected 0 < |angle| < 180, got {val}")
-        else:
-            kw[k] = _num(val, f"{where}.{k}", positive=k != "coast_after", nonneg=True)
-    return replace(st, **kw)
 
 
 def study_vehicle(v: Vehicle) -> Vehicle:
@@ -217,12 +145,7 @@ def rk4_interval(s: Setup, ode_call) -> ca.Function:
 
     x = X
     for j in range(s.study.substeps):
-        t = t0 + j * h
-        k1 = F(t, x)
-        k2 = F(t + h / 2, x + h / 2 * k1)
-        k3 = F(t + h / 2, x + h / 2 * k2)
-        k4 = F(t + h, x + h * k3)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4_step(F, t0 + j * h, x, h)
     return ca.Function("Phi", [t0, h, X, W], [x], ["t0", "h", "x", "w"], ["xf"])
 
 
@@ -334,12 +257,7 @@ def solve_rigid(s: Setup, abrupt: bool = False) -> Solution:
     t0, h = ca.MX.sym("t0"), ca.MX.sym("h")
     xx = X
     for j in range(Msub):
-        tt = t0 + j * h
-        k1 = f(tt, xx, c)
-        k2 = f(tt + h / 2, xx + h / 2 * k1, c)
-        k3 = f(tt + h / 2, xx + h / 2 * k2, c)
-        k4 = f(tt + h, xx + h * k3, c)
-        xx = xx + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xx = rk4_step(lambda tt, y: f(tt, y, c), t0 + j * h, xx, h)
     Phi = ca.Function("Phi_rigid", [t0, h, X, c], [xx])
     x0 = np.array([1.0, 0, 0, 0, 0, 0, 0])
     qT = target_quaternion(st.angle_deg)

@@ -14,18 +14,50 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import ocp
+from .errors import RunError
+from .mission.studies import Study
+from .results import write_json
+from .staging import Staging
 
 
 @dataclass
 class StudyResult:
+    """A solved study: the optimum, the rigid-body comparisons, their replays, the summary."""
+
     setup: ocp.Setup
     optimum: ocp.Solution
     comparisons: dict  # label -> Solution (rigid-body programmes)
     replays: dict  # label -> Replay (DOP853), plus "optimum (rk4)"
     summary: dict
 
+    def write(self, out, plots: bool = True) -> list[str]:
+        """``solution.json``, ``solution.npz`` and the plots into ``out``, all or nothing."""
+        staged = Staging(out)
+        with staged as stage:
+            write_json(stage / "solution.json", self.summary)
+            write_npz(stage / "solution.npz", self)
+            if plots:
+                plot_study(stage, self)
+        return staged.names
 
-def run(v, st: ocp.Study, kernel: str = "external", say=lambda m: None) -> StudyResult:
+    def text(self) -> str:
+        return summary_text(self.summary)
+
+
+def optimize(mission, study: str, kernel: str = "external", say=lambda m: None) -> StudyResult:
+    """Solve the mission's study ``study``; an optimiser that does not converge is a
+    :class:`~sloshgen.errors.RunError` (nothing to write)."""
+    st = mission.study(study)
+    res = run(mission.vehicle, st, kernel=kernel, say=say)
+    stats = res.optimum.stats
+    if not stats.get("success", False):
+        raise RunError(f"optimize {st.name}: IPOPT did not converge "
+                       f"({stats.get('return_status', 'unknown status')}); no solution written")
+    return res
+
+
+def run(v, st: Study, kernel: str = "external", say=lambda m: None) -> StudyResult:
+    """Solve study ``st`` for vehicle ``v``: rigid-body programme, slosh-aware optimum, replays."""
     t0 = time.perf_counter()
     s = ocp.setup(v, st, kernel)
     say(f"rigid-body programme ({st.name})")
@@ -96,7 +128,7 @@ def write_npz(path, res: StudyResult) -> None:
     np.savez_compressed(path, **arrays)
 
 
-def plots(out, res: StudyResult) -> list[str]:
+def plot_study(out, res: StudyResult) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -23,7 +23,7 @@ import numpy as np
 
 from sloshgen.codegen.model import Model
 
-from .scenario import Scenario
+from .mission.scenario import Scenario
 from .simulate import (
     ScenarioFunctions,
     Trajectory,

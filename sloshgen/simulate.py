@@ -32,9 +32,16 @@ import numpy as np
 from sloshgen.codegen.config import Vehicle
 from sloshgen.codegen.model import Model, default_values, quat_to_dcm
 
-from . import fill
 from .errors import RunError
-from .scenario import FORCE_INPUTS, Program, Scenario, ScenarioError
+from .mission import fill
+from .mission.scenario import (
+    FORCE_INPUTS,
+    Program,
+    Scenario,
+    ScenarioError,
+    nominal_orbit,
+)
+from .rk4 import rk4_step
 
 # ----------------------------------------------------------------------------------------------
 # Scenario functions in CasADi
@@ -246,11 +253,11 @@ def _deflected(n: np.ndarray, theta: float, phi: float):
 
 def initial_state(m: Model, sc: Scenario, fns: ScenarioFunctions) -> np.ndarray:
     v = m.vehicle
-    d = default_values(v)
     ini = sc.initial
     C = euler_321(*(math.radians(a) for a in ini.get("attitude_deg", (0.0, 0.0, 0.0))))
-    r = np.array(ini.get("position", d["x"]["r_op"]))
-    vel = np.array(ini.get("velocity", d["x"]["v_op"]))
+    r_nominal, v_nominal = nominal_orbit(v)
+    r = np.array(ini.get("position", r_nominal))
+    vel = np.array(ini.get("velocity", v_nominal))
     w_b = np.array(ini.get("omega", (0.0, 0.0, 0.0)))
     provisional = np.zeros(m.layout_x.size)
     ox = _offsets(m.layout_x)
@@ -325,12 +332,8 @@ def rk4_step_function(F: ca.Function, fns: ScenarioFunctions, nx: int, h: float,
     """One classical RK4 step (then the projection, if asked): the C driver's scheme exactly."""
     T = ca.MX.sym("t")
     X = ca.MX.sym("x", nx)
-    Tm = T + h / 2
-    k1 = F(T, X, Tm)
-    k2 = F(T + h / 2, X + h / 2 * k1, Tm)
-    k3 = F(T + h / 2, X + h / 2 * k2, Tm)
-    k4 = F(T + h, X + h * k3, Tm)
-    xn = X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    Tm = T + h / 2  # held programs are sampled at the middle of the step, as in the C driver
+    xn = rk4_step(lambda t, x: F(t, x, Tm), T, X, h)
     if project:
         u, p = fns.inputs(T + h, xn, Tm)
         xn = fns.project(xn, u, p)
@@ -431,30 +434,6 @@ def integrate(sc: Scenario, F: ca.Function, fns: ScenarioFunctions, x0: np.ndarr
 # ----------------------------------------------------------------------------------------------
 # One scenario, end to end (the library entry point behind `sloshgen simulate`)
 # ----------------------------------------------------------------------------------------------
-
-
-def load_scenario(v: Vehicle, data: dict, name: str | None, overrides: dict | None = None) -> Scenario:
-    """Parse scenario ``name`` (default: the first) of the raw config, command-line overrides applied."""
-    from .scenario import param_sizes, parse, scenarios_in
-
-    all_sc = scenarios_in(data)
-    if not all_sc:
-        raise ScenarioError("scenario: the configuration defines no [scenario.<name>] table")
-    if name is None:
-        name = next(iter(all_sc))
-    if name not in all_sc:
-        raise ScenarioError(f"--scenario: no scenario {name!r} (the configuration has "
-                            f"{', '.join(all_sc)})")
-    raw = dict(all_sc[name])
-    given = {k: val for k, val in (overrides or {}).items() if val is not None}
-    raw.update(given)
-    try:
-        return parse(name, raw, v, param_sizes(v))
-    except ScenarioError as exc:  # name the option the user typed beside the field it set
-        for k in given:
-            if str(exc).startswith(f"scenario.{name}.{k}:"):
-                raise ScenarioError(f"{exc} (from --{k})") from None
-        raise
 
 
 @dataclass

@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from sloshgen.codegen.config import DEFAULT_CONFIG
+
+from sloshgen.mission import builtin_text
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,7 +79,7 @@ BAD = [
 
 @pytest.mark.parametrize("old,new,fragment", BAD, ids=[b[2].split(":")[0] for b in BAD])
 def test_bad_scenario_is_refused_in_one_line_before_anything_runs(tmp_path, old, new, fragment):
-    text = DEFAULT_CONFIG.read_text()
+    text = builtin_text()
     assert old in text, old
     cfg = tmp_path / "bad.toml"
     cfg.write_text(text.replace(old, new, 1))
@@ -104,7 +105,7 @@ def test_bad_command_line_is_refused(tmp_path, args, fragment):
 
 
 def test_failed_integration_exits_1_in_one_line_and_writes_nothing(tmp_path):
-    text = DEFAULT_CONFIG.read_text().replace("[scenario.burn.drift]\nbaumgarte = [5.0, 5.0]",
+    text = builtin_text().replace("[scenario.burn.drift]\nbaumgarte = [5.0, 5.0]",
                                               "[scenario.burn.drift]\nbaumgarte = [5000.0, 5.0]")
     cfg = tmp_path / "unstable.toml"
     cfg.write_text(text)

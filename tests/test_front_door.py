@@ -18,11 +18,12 @@ import uuid
 from pathlib import Path
 
 import pytest
-from sloshgen.codegen.config import DEFAULT_CONFIG
+
+from sloshgen.mission import builtin_text
 
 ROOT = Path(__file__).resolve().parents[1]
 HAVE_CC = shutil.which("cc") is not None and shutil.which("make") is not None
-CONFIG = DEFAULT_CONFIG.read_text(encoding="utf-8")
+CONFIG = builtin_text()
 
 
 def run(*args, cwd, env=None, timeout=600):
@@ -348,8 +349,8 @@ def test_model_names_refused_with_the_reason(tmp_path, name, why):
 
 
 def _prepare(tmp_path, cfg: Path, cache: Path, env=None, check=True):
-    code = ("import sys; from codegen import config; from sloshgen import kernels; "
-            "k = kernels.prepare(config.load(sys.argv[1])); "
+    code = ("import sys; from sloshgen import kernels, mission; "
+            "k = kernels.prepare(mission.vehicle_of(sys.argv[1])); "
             "print(k.directory); print(k.external('ode')([0.0] * k.model.layout_x.size, "
             "[0.0] * k.model.layout_u.size, [1.0] * k.model.layout_p.size).nnz())")
     p = subprocess.run([sys.executable, "-c", code, str(cfg)], capture_output=True, text=True,
@@ -389,8 +390,8 @@ def test_killed_build_leaves_no_compiler_and_its_staging_is_cleaned(tmp_path):
     # like gcc, the fake compiler works in a child of its own (cc1): both must stop
     env = fake_cc(tmp_path, f'touch {marker}; "{sys.executable}" -c "import time; time.sleep(300)" '
                   f'{tag} & wait')
-    code = ("import sys; from codegen import config; from sloshgen import kernels; "
-            "kernels.prepare(config.load(sys.argv[1]))")
+    code = ("import sys; from sloshgen import kernels, mission; "
+            "kernels.prepare(mission.vehicle_of(sys.argv[1]))")
     proc = subprocess.Popen([sys.executable, "-c", code, str(cfg)], cwd=tmp_path,
                             env={**os.environ, "PYTHONPATH": str(ROOT), "SLOSHGEN_CACHE": str(cache),
                                  **env})
@@ -492,15 +493,21 @@ def test_infeasible_optimisation_writes_nothing(tmp_path):
 # ---------------------------------------------------------------------------------------------
 
 
-def test_readme_names_only_files_that_exist_and_the_prerequisites():
+def test_readme_and_docs_name_only_files_that_exist():
     import re
 
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    for path in re.findall(r"`((?:examples|benchmarks|docs|derivation|codegen|sloshgen|tests)/[\w./-]+)`",
-                           text):
-        assert (ROOT / path.split("::")[0]).exists(), path
-    assert "C compiler" in text and "make" in text
-    assert "`index`" not in text
+    pages = [ROOT / "README.md"] + sorted(p for p in (ROOT / "docs").glob("*.md")
+                                          if p.name != "derivation.md")
+    for page in pages:
+        text = page.read_text(encoding="utf-8")
+        for path in re.findall(r"`((?:examples|benchmarks|docs|derivation|codegen|generated|sloshgen|tests)"
+                               r"/[\w./-]*)`", text):
+            assert (ROOT / path.rstrip("/")).exists(), (page.name, path)
+        for link in re.findall(r"\]\(([^)#:]+)\)", text):
+            assert (page.parent / link).exists(), (page.name, link)
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert "C compiler" in readme and "make" in readme
+    assert "`index`" not in (ROOT / "docs" / "montecarlo.md").read_text(encoding="utf-8")
 
 
 def test_verify_announces_every_step(result, progress_labels):

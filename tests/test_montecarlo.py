@@ -4,33 +4,31 @@ import hashlib
 import os
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
 
 import pytest
-from sloshgen.codegen import config
 
-from sloshgen import kernels
+from sloshgen import kernels, mission
 from sloshgen import montecarlo as mc
-from sloshgen.scenario import scenarios_in
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def load(extra_mc: str = "", replace: tuple = ()):
-    text = config.DEFAULT_CONFIG.read_text().replace("duration = 20.0\nintegrator = \"rk4\"",
+    text = mission.builtin_text().replace("duration = 20.0\nintegrator = \"rk4\"",
                                                      "duration = 12.0\nintegrator = \"rk4\"")
     text = text.replace("batch = 25", "batch = 4")
     for old, new in replace:
         assert old in text
         text = text.replace(old, new)
-    data = config.tomllib.loads(text + extra_mc)
-    v = config.parse(data, "test")
-    sc = scenarios_in(data)
-    study = mc.parse(data, sc)
-    base = dict(sc[study.scenario], **study.overrides)
-    return v, study, base
+    path = Path(tempfile.mkdtemp()) / "test.toml"
+    path.write_text(text + extra_mc)
+    m = mission.load(path)
+    study = m.dispersions()
+    return m.vehicle, study, m.nominal_table(study)
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +157,7 @@ BAD = [
 
 @pytest.mark.parametrize("old,new,fragment", BAD, ids=[b[2].split(":")[0] for b in BAD])
 def test_bad_dispersion_spec_is_refused_in_one_line(tmp_path, old, new, fragment):
-    text = config.DEFAULT_CONFIG.read_text()
+    text = mission.builtin_text()
     assert old in text, old
     cfg = tmp_path / "bad.toml"
     cfg.write_text(text.replace(old, new, 1))
@@ -175,7 +173,7 @@ def test_bad_dispersion_spec_is_refused_in_one_line(tmp_path, old, new, fragment
 
 def test_montecarlo_cli_on_a_local_cluster(tmp_path):
     cfg = tmp_path / "c.toml"
-    cfg.write_text(config.DEFAULT_CONFIG.read_text().replace("duration = 20.0\nintegrator = \"rk4\"",
+    cfg.write_text(mission.builtin_text().replace("duration = 20.0\nintegrator = \"rk4\"",
                                                               "duration = 12.0\nintegrator = \"rk4\""))
     out = tmp_path / "mc"
     p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "montecarlo", "--config", str(cfg),
@@ -197,7 +195,7 @@ def test_montecarlo_cli_on_an_existing_scheduler(tmp_path):
     from distributed import LocalCluster
 
     cfg = tmp_path / "c.toml"
-    cfg.write_text(config.DEFAULT_CONFIG.read_text().replace("duration = 20.0\nintegrator = \"rk4\"",
+    cfg.write_text(mission.builtin_text().replace("duration = 20.0\nintegrator = \"rk4\"",
                                                               "duration = 12.0\nintegrator = \"rk4\""))
     out = tmp_path / "mc"
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cl:

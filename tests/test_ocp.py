@@ -4,20 +4,21 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from sloshgen.codegen import config
 
-from sloshgen import ocp, optimize
+from sloshgen import mission, ocp, optimize
+from sloshgen.mission.studies import study_from_config
 
 
 @pytest.fixture(scope="module")
 def vehicle_data():
-    return config.load_with_data()
+    m = mission.load()
+    return m.vehicle, m.tables
 
 
 @pytest.fixture(scope="module")
 def slew(vehicle_data):
     v, data = vehicle_data
-    st = replace(ocp.study_from_config("slew", data), intervals=20)
+    st = replace(study_from_config("slew", data), intervals=20)
     return optimize.run(v, st, kernel="external")
 
 
@@ -57,7 +58,7 @@ def test_external_kernel_and_sx_reach_the_same_optimum(vehicle_data, slew):
 
 def test_switch_study_beats_the_abrupt_switch(vehicle_data):
     v, data = vehicle_data
-    st = ocp.study_from_config("switch", data)
+    st = study_from_config("switch", data)
     res = optimize.run(v, st)
     assert res.optimum.stats["success"]
     opt = res.replays["optimum"].metrics
@@ -86,7 +87,7 @@ def test_bad_study_table_is_refused_in_one_line(tmp_path, table, fragment):
 
     root = Path(__file__).resolve().parents[1]
     cfg = tmp_path / "c.toml"
-    cfg.write_text(config.DEFAULT_CONFIG.read_text() + "\n" + table + "\n")
+    cfg.write_text(mission.builtin_text() + "\n" + table + "\n")
     out = tmp_path / "o"
     p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", "slew", "--config", str(cfg),
                         "--quiet", "--out", str(out)], capture_output=True, text=True,
@@ -104,7 +105,7 @@ def test_optimize_cli_writes_solution_and_plots(tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     cfg = tmp_path / "c.toml"
-    cfg.write_text(config.DEFAULT_CONFIG.read_text() + "\n[study.slew]\nintervals = 20\nangle_deg = 45.0\n")
+    cfg.write_text(mission.builtin_text() + "\n[study.slew]\nintervals = 20\nangle_deg = 45.0\n")
     out = tmp_path / "o"
     p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", "slew", "--config", str(cfg),
                         "--quiet", "--out", str(out)], capture_output=True, text=True,

@@ -2,13 +2,15 @@
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 from sloshgen.codegen import config
 from sloshgen.codegen.model import layouts
 
-from sloshgen import kernels, results, scenario, simulate
+from sloshgen import kernels, mission, results, simulate
+from sloshgen.mission import scenario
 
 
 def make(v, raw, name="t"):
@@ -25,8 +27,8 @@ def go(v, raw, **kw):
 
 
 def builtin(name):
-    v, data = config.load_with_data()
-    return v, dict(data["scenario"][name])
+    m = mission.load()
+    return m.vehicle, m.scenario_table(name)
 
 
 FREE = {"duration": 8.0, "output_step": 0.05, "rtol": 1e-11, "atol": 1e-11,
@@ -50,7 +52,6 @@ def test_free_motion_conserves_energy_and_momenta(frame):
 
 
 def test_centre_of_mass_falls_freely_in_uniform_gravity():
-    v0, data = config.load_with_data()
     g = np.array([0.3, -1.1, -9.80665])
     raw = config.tomllib.loads(config.DEFAULT_CONFIG.read_text().replace(
         'gravity = "central"', 'gravity = "uniform"'))
@@ -241,7 +242,7 @@ def test_compiled_kernel_and_sx_give_the_same_trajectory():
 
 
 def test_fill_model_keeps_liquid_mass_and_centre_of_mass():
-    from sloshgen import fill
+    from sloshgen.mission import fill
 
     v, raw = builtin("burn")
     sc = make(v, raw)
@@ -313,3 +314,24 @@ def test_held_torque_program_is_a_couple_with_the_right_impulse(integrator):
     impulse = np.sum(0.5 * (Ti[1:] + Ti[:-1]) * np.diff(ti)[:, None], axis=0)
     assert np.linalg.norm(impulse) > 1000
     np.testing.assert_allclose(L[-1] - L[0], impulse, rtol=0, atol=1e-4 * np.linalg.norm(impulse))
+
+
+def test_the_one_rk4_step_is_fourth_order_taylor_on_a_linear_ode():
+    """For x' = A x one RK4 step is exactly sum_{k<=4} (hA)^k / k! x: an independent reference
+    for the step that simulation, the OCP transcription and the C driver share."""
+    from sloshgen.rk4 import rk4_step
+
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(5, 5))
+    x = rng.normal(size=5)
+    h = 0.1
+    P = np.eye(5)
+    term = np.eye(5)
+    for k in range(1, 5):
+        term = term @ (h * A) / k
+        P = P + term
+    got = rk4_step(lambda t, y: A @ y, 0.0, x, h)
+    np.testing.assert_allclose(got, P @ x, rtol=1e-13, atol=1e-13)
+    # and it is the C driver's loop: the template writes the same stages in the same order
+    tpl = (Path(__file__).resolve().parents[1] / "sloshgen" / "templates" / "rk4_driver.c.j2").read_text()
+    assert "x[i] = x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);" in tpl

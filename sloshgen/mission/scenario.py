@@ -16,10 +16,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from sloshgen.codegen.config import ConfigError, Vehicle, _inertia, _keys, _num, _vec
+from sloshgen.codegen.config import Vehicle
 from sloshgen.limits import MAX_OUTPUT_SAMPLES, MAX_STEPS
+from sloshgen.validate import ConfigError, inertia, keys, number, vector
 
 INTEGRATORS = ("dop853", "cvodes", "rk4")
+
+#: Where a scenario without ``initial.position``/``initial.velocity`` flies: a circular orbit of
+#: radius 6778.137 km (400 km altitude), p on the inertial z axis moving along x.
+NOMINAL_ORBIT_RADIUS = 6.778137e6
+
+
+def nominal_orbit(v: Vehicle) -> tuple[list[float], list[float]]:
+    """Inertial position and velocity of p on the nominal circular orbit of the vehicle's mu."""
+    return [0.0, 0.0, NOMINAL_ORBIT_RADIUS], [math.sqrt(v.mu / NOMINAL_ORBIT_RADIUS), 0.0, 0.0]
 FORCE_INPUTS = ("F_e", "T_e", "R", "T_R")
 
 
@@ -125,7 +135,7 @@ def _program(x, where: str, width: int) -> Program:
     if not isinstance(x, dict):
         raise ScenarioError(f"{where}: expected a list of {width} numbers or a table {{t = [...], "
                             "value = [[...], ...]}")
-    _keys(x, where, {"t", "value", "interpolation"}, {"t", "value"})
+    keys(x, where, {"t", "value", "interpolation"}, {"t", "value"})
     interp = x.get("interpolation", "linear")
     if interp not in ("linear", "hold"):
         raise ScenarioError(f"{where}.interpolation: expected linear or hold, got {interp!r}")
@@ -135,7 +145,7 @@ def _program(x, where: str, width: int) -> Program:
     if not isinstance(vs, list) or len(vs) != len(ts):
         raise ScenarioError(f"{where}.value: expected {len(ts)} rows (one per time), got "
                             f"{len(vs) if isinstance(vs, list) else vs!r}")
-    t = tuple(_num(a, f"{where}.t[{k}]") for k, a in enumerate(ts))
+    t = tuple(number(a, f"{where}.t[{k}]") for k, a in enumerate(ts))
     for k in range(1, len(t)):
         if t[k] <= t[k - 1]:
             raise ScenarioError(f"{where}.t: times must increase strictly, but t[{k}] = {t[k]} "
@@ -147,7 +157,7 @@ def _program(x, where: str, width: int) -> Program:
 def _row(x, where: str, width: int) -> tuple[float, ...]:
     if not isinstance(x, list) or len(x) != width:
         raise ScenarioError(f"{where}: expected a list of {width} numbers, got {x!r}")
-    return tuple(_num(a, f"{where}[{k}]") for k, a in enumerate(x))
+    return tuple(number(a, f"{where}[{k}]") for k, a in enumerate(x))
 
 
 def _tank_table(x, where: str, tanks: list[str], width: int) -> dict[str, tuple[float, ...]]:
@@ -169,10 +179,10 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     defines the vehicle at t = 0; the kernel takes all of those as inputs, so nothing else changes).
     """
     w = f"scenario.{name}"
-    _keys(data, w, {"description", "duration", "output_step", "integrator", "rtol", "atol", "step",
+    keys(data, w, {"description", "duration", "output_step", "integrator", "rtol", "atol", "step",
                     "initial", "inputs", "parameters", "drift", "burn"}, {"duration"})
-    duration = _num(data["duration"], f"{w}.duration", positive=True)
-    output_step = _num(data.get("output_step", min(0.01, duration / 100)), f"{w}.output_step",
+    duration = number(data["duration"], f"{w}.duration", positive=True)
+    output_step = number(data.get("output_step", min(0.01, duration / 100)), f"{w}.output_step",
                        positive=True)
     if output_step > duration:
         raise ScenarioError(f"{w}.output_step: {output_step} exceeds the duration {duration}")
@@ -181,9 +191,9 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     integrator = data.get("integrator", "dop853")
     if integrator not in INTEGRATORS:
         raise ScenarioError(f"{w}.integrator: expected one of {', '.join(INTEGRATORS)}, got {integrator!r}")
-    rtol = _num(data.get("rtol", 1e-10), f"{w}.rtol", positive=True)
-    atol = _num(data.get("atol", 1e-10), f"{w}.atol", positive=True)
-    step = _num(data.get("step", min(1e-3, output_step)), f"{w}.step", positive=True)
+    rtol = number(data.get("rtol", 1e-10), f"{w}.rtol", positive=True)
+    atol = number(data.get("atol", 1e-10), f"{w}.atol", positive=True)
+    step = number(data.get("step", min(1e-3, output_step)), f"{w}.step", positive=True)
     if step > output_step:
         raise ScenarioError(f"{w}.step: the RK4 step {step} exceeds output_step {output_step}")
     ratio = output_step / step
@@ -200,12 +210,12 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     tanks = [t.name for t in v.tanks]
 
     ini = data.get("initial", {})
-    _keys(ini, f"{w}.initial", {"position", "velocity", "attitude_deg", "omega", "deflection_deg",
+    keys(ini, f"{w}.initial", {"position", "velocity", "attitude_deg", "omega", "deflection_deg",
                                 "deflection_rate_deg"})
     initial = {}
     for k in ("position", "velocity", "attitude_deg", "omega"):
         if k in ini:
-            initial[k] = _vec(ini[k], f"{w}.initial.{k}")
+            initial[k] = vector(ini[k], f"{w}.initial.{k}")
     initial["deflection_deg"] = _tank_table(ini.get("deflection_deg", {}),
                                             f"{w}.initial.deflection_deg", tanks, 2)
     for tank, (theta, _) in initial["deflection_deg"].items():
@@ -216,7 +226,7 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
                                                  f"{w}.initial.deflection_rate_deg", tanks, 1)
 
     inp = data.get("inputs", {})
-    _keys(inp, f"{w}.inputs", set(FORCE_INPUTS))
+    keys(inp, f"{w}.inputs", set(FORCE_INPUTS))
     inputs = {k: _program(x, f"{w}.inputs.{k}", 3) for k, x in inp.items()}
 
     par = data.get("parameters", {})
@@ -233,7 +243,7 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     _check_masses(parameters, f"{w}.parameters")
 
     dr = data.get("drift", {})
-    _keys(dr, f"{w}.drift", {"baumgarte", "project"})
+    keys(dr, f"{w}.drift", {"baumgarte", "project"})
     baum = None
     if "baumgarte" in dr:
         a, b = _row(dr["baumgarte"], f"{w}.drift.baumgarte", 2)
@@ -274,18 +284,18 @@ def _check_masses(parameters: dict, where: str) -> None:
 
 
 def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> Burn:
-    _keys(b, w, {"exhaust_velocity", "gimbal_point", "gimbal_deg", "dry_mass", "dry_com",
+    keys(b, w, {"exhaust_velocity", "gimbal_point", "gimbal_deg", "dry_mass", "dry_com",
                  "dry_inertia", "tank"}, {"exhaust_velocity", "dry_mass", "dry_com", "dry_inertia",
                                           "tank"})
-    ve = _num(b["exhaust_velocity"], f"{w}.exhaust_velocity", positive=True)
-    gp = _vec(b.get("gimbal_point", [0.0, 0.0, 0.0]), f"{w}.gimbal_point")
+    ve = number(b["exhaust_velocity"], f"{w}.exhaust_velocity", positive=True)
+    gp = vector(b.get("gimbal_point", [0.0, 0.0, 0.0]), f"{w}.gimbal_point")
     gimbal = _program(b.get("gimbal_deg", [0.0, 0.0]), f"{w}.gimbal_deg", 2)
     for k, row in enumerate(gimbal.value):
         if any(abs(a) >= 30.0 for a in row):
             raise ScenarioError(f"{w}.gimbal_deg.value[{k}]: gimbal angles must stay within 30 deg")
-    dry = _num(b["dry_mass"], f"{w}.dry_mass", positive=True)
-    com = _vec(b["dry_com"], f"{w}.dry_com")
-    J = _inertia(b["dry_inertia"], f"{w}.dry_inertia")
+    dry = number(b["dry_mass"], f"{w}.dry_mass", positive=True)
+    com = vector(b["dry_com"], f"{w}.dry_com")
+    J = inertia(b["dry_inertia"], f"{w}.dry_inertia")
     tt = b["tank"]
     if not isinstance(tt, dict):
         raise ScenarioError(f"{w}.tank: expected a table per tank")
@@ -300,13 +310,13 @@ def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> B
     for t in v.tanks:
         tw = f"{w}.tank.{t.name}"
         x = tt[t.name]
-        _keys(x, tw, {"radius", "density", "bottom", "fill", "flow"},
+        keys(x, tw, {"radius", "density", "bottom", "fill", "flow"},
               {"radius", "density", "bottom", "fill", "flow"})
-        tf = TankFill(radius=_num(x["radius"], f"{tw}.radius", positive=True),
-                      density=_num(x["density"], f"{tw}.density", positive=True),
-                      bottom=_num(x["bottom"], f"{tw}.bottom"),
-                      fill=_num(x["fill"], f"{tw}.fill", positive=True),
-                      flow=_num(x["flow"], f"{tw}.flow", nonneg=True))
+        tf = TankFill(radius=number(x["radius"], f"{tw}.radius", positive=True),
+                      density=number(x["density"], f"{tw}.density", positive=True),
+                      bottom=number(x["bottom"], f"{tw}.bottom"),
+                      fill=number(x["fill"], f"{tw}.fill", positive=True),
+                      flow=number(x["flow"], f"{tw}.flow", nonneg=True))
         h_end = tf.fill - tf.flow * duration / (tf.density * math.pi * tf.radius ** 2)
         if h_end < 0.1 * tf.radius:
             raise ScenarioError(f"{tw}.flow: the tank drains to a fill height of {h_end:.3g} m "
@@ -334,10 +344,3 @@ def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> B
         raise ScenarioError(f"{w}.dry_mass: dry mass plus the non-sloshing liquid is {m_body:.5g} kg "
                             f"at t = 0, but body.mass is {v.body_mass:.5g} (inconsistent masses)")
     return burn
-
-
-def scenarios_in(data: dict) -> dict:
-    sc = data.get("scenario", {})
-    if not isinstance(sc, dict):
-        raise ScenarioError("scenario: expected tables [scenario.<name>]")
-    return sc

@@ -1,0 +1,105 @@
+"""``sloshgen simulate`` as one library call: :func:`simulate` returns a :class:`Simulation` that
+writes its outputs (all or nothing) and describes itself.
+
+    from sloshgen import mission, simulation
+    sim = simulation.simulate(mission.load(), "switch", duration=12.0, c_driver=True)
+    print(sim.text())
+    sim.write("runs/switch")
+
+The integration is :func:`sloshgen.simulate.run` on the compiled kernels; the outputs are those
+of :mod:`sloshgen.results`; ``c_driver`` also renders, builds and runs the C RK4 driver
+(:mod:`sloshgen.cdriver`) in a temporary directory and compares it with the Python path.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from . import cdriver, results
+from . import kernels as kern
+from . import simulate as sim
+from .errors import InputError
+from .limits import MAX_STEPS
+from .mission import Mission
+from .mission.scenario import Scenario
+from .staging import Staging
+
+
+@dataclass
+class Simulation:
+    """A finished simulation: the run, its derived quantities and summary, and, with the C
+    driver, the driver's sources and trajectory (CSV text)."""
+
+    run: sim.Run
+    derived: results.Derived
+    summary: dict
+    c_driver_files: dict[str, str] | None = None
+    c_trajectory_csv: bytes | None = None
+
+    @property
+    def scenario(self) -> Scenario:
+        return self.run.scenario
+
+    def write(self, out: str | Path, plots: bool = True) -> list[str]:
+        """Write every output into ``out`` through one staging directory; the names written."""
+        r, d, summ = self.run, self.derived, self.summary
+        staged = Staging(out)
+        with staged as stage:
+            if self.c_driver_files is not None and self.c_trajectory_csv is not None:
+                cdir = stage / "c_driver"
+                cdir.mkdir()
+                for rel, text in self.c_driver_files.items():
+                    (cdir / rel).write_text(text, encoding="utf-8", newline="\n")
+                (stage / "trajectory_c.csv").write_bytes(self.c_trajectory_csv)
+            results.write_csv(stage / "trajectory.csv", d)
+            results.write_npz(stage / "trajectory.npz", r.trajectory, d)
+            results.write_json(stage / "summary.json", summ)
+            if plots:
+                results.plots(stage, r.model, r.scenario, d, summ)
+        return staged.names
+
+    def text(self) -> str:
+        """The summary a terminal shows: drift of each invariant, peaks, the C driver's check."""
+        lines = [results.summary_text(self.summary)]
+        if "c_driver" in self.summary:
+            c = self.summary["c_driver"]
+            lines.append(f"  C driver (RK4, h = {self.scenario.step:g} s): max difference from the "
+                         f"Python path {c['max_relative_difference']:.2e} ({c['compared_with']})")
+        return "\n".join(lines)
+
+
+def simulate(mission: Mission, scenario: str | None = None, *, duration: float | None = None,
+             integrator: str | None = None, c_driver: bool = False,
+             say: Callable[[str], None] = lambda msg: None,
+             progress: Callable[[int], None] | None = None) -> Simulation:
+    """Simulate ``scenario`` of ``mission`` (command-line overrides applied) on the compiled
+    kernels; with ``c_driver`` also run the generated C RK4 driver and compare."""
+    sc = mission.scenario(scenario, duration=duration, integrator=integrator)
+    if c_driver and sc.duration / sc.step > MAX_STEPS:
+        raise InputError(f"--c-driver: {sc.duration:g} s at the RK4 step {sc.step:g} s is "
+                         f"{sc.duration / sc.step:.3g} steps, at most {MAX_STEPS:.3g}")
+    v = mission.vehicle
+    k = kern.prepare(v, derivatives=sc.integrator == "cvodes", say=say)
+    r = sim.run(v, sc, kernels=k, progress=progress)
+    d = results.derive(r.model, r.functions, k.external("invariants"), r.trajectory)
+    summ = results.summary(r.model, sc, r.trajectory, d, r.wall_s, f"compiled kernel {k.primal.name}")
+    out = Simulation(r, d, summ)
+    if c_driver:
+        files = cdriver.render(r.model, sc, r.functions, r.x0)
+        tmp = Path(tempfile.mkdtemp(prefix="sloshgen-cdriver-"))
+        try:
+            for rel, text in files.items():
+                (tmp / rel).write_text(text, encoding="utf-8", newline="\n")
+            say("building and running the C RK4 driver")
+            prog = cdriver.build(tmp, k.directory, v.name)
+            ctr = cdriver.run(prog, tmp / "trajectory_c.csv")
+            out.c_trajectory_csv = (tmp / "trajectory_c.csv").read_bytes()
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        out.c_driver_files = files
+        summ["c_driver"] = results.compare(r.trajectory, ctr, sc)
+    return out

@@ -1,0 +1,102 @@
+"""The validators every configuration table goes through, and their one error class.
+
+Each check names the field (``tank[1].length``, ``scenario.burn.duration``) and the problem in one
+line. They are shared by the vehicle (``sloshgen.codegen.config``) and the mission layer
+(scenarios, studies, dispersions), so every table is refused in the same words.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+from .errors import InputError
+from .limits import MAX_NAME
+
+C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+C_KEYWORDS = {
+    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum",
+    "extern", "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict",
+    "return", "short", "signed", "sizeof", "static", "struct", "switch", "typedef", "union",
+    "unsigned", "void", "volatile", "while",
+}
+# CasADi's generated C defines casadi_* helpers and types in the same translation unit
+RESERVED_PREFIXES = ("casadi",)
+
+
+class ConfigError(InputError):
+    """A configuration problem, reported as one line naming the field."""
+
+
+def number(x, where: str, positive=False, nonneg=False) -> float:
+    """A finite number (optionally positive or non-negative); booleans are not numbers."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise ConfigError(f"{where}: expected a number, got {x!r}")
+    x = float(x)
+    if not math.isfinite(x):
+        raise ConfigError(f"{where}: must be finite, got {x}")
+    if positive and x <= 0:
+        raise ConfigError(f"{where}: must be positive, got {x}")
+    if nonneg and x < 0:
+        raise ConfigError(f"{where}: must not be negative, got {x}")
+    return x
+
+
+def vector(x, where: str) -> tuple[float, float, float]:
+    """A list of three finite numbers."""
+    if not isinstance(x, list) or len(x) != 3:
+        raise ConfigError(f"{where}: expected a list of 3 numbers, got {x!r}")
+    return tuple(number(v, f"{where}[{k}]") for k, v in enumerate(x))
+
+
+def choice(x, where: str, options) -> str:
+    """One of ``options``."""
+    if x not in options:
+        raise ConfigError(f"{where}: expected one of {', '.join(options)}, got {x!r}")
+    return x
+
+
+def identifier(x, where: str) -> str:
+    """A name that becomes C identifiers and file names: not a keyword, not CasADi's prefix."""
+    if not isinstance(x, str) or not C_IDENT.match(x):
+        raise ConfigError(f"{where}: {x!r} is not a usable C identifier "
+                          "(letters, digits, underscore; not starting with a digit)")
+    if len(x) > MAX_NAME:
+        raise ConfigError(f"{where}: {x!r} is {len(x)} characters long, at most {MAX_NAME}")
+    if x.lower() in C_KEYWORDS:
+        raise ConfigError(f"{where}: {x!r} is a C keyword")
+    if x.lower().startswith(RESERVED_PREFIXES):
+        raise ConfigError(f"{where}: {x!r} is reserved (CasADi's generated C uses the prefix "
+                          f"'casadi')")
+    return x
+
+
+def keys(table: dict, where: str, allowed: set[str], required: frozenset[str] | set[str] = frozenset()) -> None:
+    """``table`` is a table with no key outside ``allowed`` and every key of ``required``."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ConfigError(f"{where}.{unknown[0]}: unknown key")
+    missing = sorted(set(required) - set(table))
+    if missing:
+        raise ConfigError(f"{where}.{missing[0]}: missing")
+
+
+def inertia(x, where: str) -> tuple[tuple[float, float, float], ...]:
+    """A symmetric positive definite 3x3 matrix given as a list of rows."""
+    if not isinstance(x, list) or len(x) != 3 or any(not isinstance(r, list) or len(r) != 3 for r in x):
+        raise ConfigError(f"{where}: expected a 3x3 list of lists")
+    J = tuple(tuple(number(v, f"{where}[{i}][{j}]") for j, v in enumerate(r)) for i, r in enumerate(x))
+    for i in range(3):
+        for j in range(i):
+            if abs(J[i][j] - J[j][i]) > 1e-9 * max(1.0, abs(J[i][j])):
+                raise ConfigError(f"{where}: not symmetric ([{i}][{j}] != [{j}][{i}])")
+    # positive definite: leading principal minors (Sylvester)
+    m1 = J[0][0]
+    m2 = J[0][0] * J[1][1] - J[0][1] ** 2
+    m3 = (J[0][0] * (J[1][1] * J[2][2] - J[1][2] ** 2) - J[0][1] * (J[0][1] * J[2][2] - J[1][2] * J[0][2])
+          + J[0][2] * (J[0][1] * J[1][2] - J[1][1] * J[0][2]))
+    if m1 <= 0 or m2 <= 0 or m3 <= 0:
+        raise ConfigError(f"{where}: not positive definite")
+    return J
