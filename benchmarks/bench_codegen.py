@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from sloshgen.codegen import config, emit, functions, model
+
+ROOT = Path(__file__).resolve().parents[1]
 
 HARNESS = r"""#define _POSIX_C_SOURCE 199309L
 #include <stdio.h>

@@ -23,12 +23,11 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-
-from sloshgen.codegen.model import default_values, pack
-
 from sloshgen import mission, ocp
+from sloshgen.codegen.model import default_values, pack
 from sloshgen.mission.studies import STUDIES
+
+ROOT = Path(__file__).resolve().parents[1]
 
 KINDS = ("external", "mx", "sx")
 

@@ -58,7 +58,7 @@ class Vehicle:
     g: tuple[float, float, float]
     body_mass: float
     body_com: tuple[float, float, float]
-    body_inertia: tuple[tuple[float, float, float], ...]  # about the body's own centre of mass
+    body_inertia: tuple[tuple[float, ...], ...]  # about the body's own centre of mass
     tanks: tuple[Tank, ...]
     bake: tuple[str, ...] = field(default=())
     source: str = "built-in default"
@@ -114,7 +114,7 @@ def parse(data: dict, source: str) -> Vehicle:
             bob_mass=number(t["bob_mass"], f"{where}.bob_mass", positive=True),
             suspension=vector(t["suspension"], f"{where}.suspension"),
             length=number(t["length"], f"{where}.length", positive=True),
-            rest_direction=tuple(v / norm for v in rest),
+            rest_direction=(rest[0] / norm, rest[1] / norm, rest[2] / norm),
         ))
     cg = data.get("codegen", {})
     keys(cg, "codegen", {"bake"})

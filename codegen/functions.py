@@ -24,6 +24,7 @@ class Spec:
 
 
 def specs(m: Model) -> list[Spec]:
+    """The primal kernels of model ``m`` (mass matrix, RHS, ODE, accelerations, invariants) with their docs."""
     n = m.name
     x, u, p = m.x, m.u, m.p
     q_doc = ("q = (v-dot'_op, omega-dot') in body axes" if m.vehicle.frame == "body"
@@ -60,6 +61,7 @@ JACOBIAN_MAX_STATES = 36
 
 
 def primal_functions(m: Model) -> list[ca.Function]:
+    """The CasADi functions of :func:`specs`, in emission order."""
     return [s.function for s in specs(m)]
 
 

@@ -19,8 +19,10 @@ Conventions (all documented per entry in ``<model>_layout.json``):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
+
 from sloshgen.derivation.blocks import Concrete, Pend, blocks
 
 from .config import ConfigError, Vehicle
@@ -70,6 +72,7 @@ class Mx:
 
 
 def skew(v):
+    """S(v): the skew matrix with S(v) r = v x r (the paper's Sec. 1)."""
     return ca.vertcat(ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]),
                       ca.horzcat(-v[1], v[0], 0))
 
@@ -156,6 +159,7 @@ class Layout:
 
 
 def layouts(v: Vehicle) -> tuple[Layout, Layout, Layout]:
+    """The x, u and p layouts of vehicle ``v``: every entry's name, size, frame, unit, meaning."""
     frame_m = "inertial" if v.frame == "inertial" else "body"
     x, u, p = Layout("x"), Layout("u"), Layout("p")
     if v.frame == "inertial":
@@ -230,6 +234,7 @@ def default_values(v: Vehicle) -> dict[str, dict[str, list[float]]]:
 
 
 def pack(layout: Layout, values: dict) -> list[float]:
+    """The flat vector of ``layout`` from a dict entry name -> values."""
     out = []
     for e in layout.entries:
         vals = values[e.name]
@@ -252,8 +257,8 @@ def ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
     than CasADi's symbolic QR, and the common subexpressions stay shared.
     """
     n = M.shape[0]
-    L = [[None] * n for _ in range(n)]
-    D = [None] * n
+    L: list[list[Any]] = [[None] * n for _ in range(n)]
+    D: list[Any] = [None] * n
     for j in range(n):
         d = M[j, j]
         for k in range(j):
@@ -264,13 +269,13 @@ def ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
             for k in range(j):
                 s = s - L[i][k] * L[j][k] * D[k]
             L[i][j] = s / D[j]
-    y = [None] * n
+    y: list[Any] = [None] * n
     for i in range(n):
         s = b[i]
         for k in range(i):
             s = s - L[i][k] * y[k]
         y[i] = s
-    xs = [None] * n
+    xs: list[Any] = [None] * n
     for i in reversed(range(n)):
         s = y[i] / D[i]
         for k in range(i + 1, n):
@@ -280,6 +285,7 @@ def ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
 
 
 def quat_to_dcm(q):
+    """Direction cosines (body to inertial) of the unit quaternion q = (w, x, y, z)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
     return ca.vertcat(
         ca.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
@@ -289,6 +295,7 @@ def quat_to_dcm(q):
 
 
 def quat_mul(a, b):
+    """The quaternion product a (x) b, (w, x, y, z) convention."""
     aw, av = a[0], a[1:4]
     bw, bv = b[0], b[1:4]
     return ca.vertcat(aw * bw - ca.dot(av, bv), aw * bv + bw * av + ca.cross(av, bv))
@@ -317,6 +324,7 @@ class Model:
 
 
 def build(v: Vehicle) -> Model:
+    """The verified model of systems (1)/(2) for vehicle ``v`` as CasADi SX, with its layouts."""
     lx, lu, lp = layouts(v)
     x, X = lx.symbols()
     u, U = lu.symbols()

@@ -15,7 +15,7 @@ accelerations: a_op, d omega/dt and each bob's acceleration relative to the body
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import sympy as sp
@@ -60,7 +60,7 @@ class Case:
         S = skew(self.r_pe)
         return self.J_com - self.m_e * S @ S
 
-    def rotated(self, C: np.ndarray) -> "Case":
+    def rotated(self, C: np.ndarray) -> Case:
         """The same physical case with every vector's components taken in the frame C^T."""
         rot = lambda v: v @ C  # noqa: E731  rows are vectors: (C^T v)^T = v^T C
         return Case(self.m_e, rot(self.r_pe), C.T @ self.J_com @ C, rot(self.F), rot(self.T),
@@ -134,7 +134,7 @@ def newton_euler(c: Case):
 # ----------------------------------------------------------------------------------------------
 
 
-@lru_cache(maxsize=None)
+@cache
 def _derived_functions(n: int, frame: str = "inertial"):
     from .systems import CoupledSystem
 

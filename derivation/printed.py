@@ -15,8 +15,8 @@ before comparing. Nothing here says what the right answer is.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import sympy as sp
 

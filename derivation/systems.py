@@ -55,7 +55,7 @@ class PendulumSymbols:
     g: sp.Matrix
 
     @classmethod
-    def make(cls, i: int) -> "PendulumSymbols":
+    def make(cls, i: int) -> PendulumSymbols:
         return cls(
             i=i,
             m=sp.Symbol(f"m_a{i}", positive=True),

@@ -21,9 +21,9 @@ form is itself checked against the derivation before it is shown.
 from __future__ import annotations
 
 import random
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Callable
 
 import sympy as sp
 

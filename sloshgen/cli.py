@@ -165,6 +165,7 @@ def cmd_bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
     ap = argparse.ArgumentParser(prog="sloshgen", description=DESCRIPTION)
     ap.add_argument("--version", action="version", version=f"sloshgen {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -230,6 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv``; the exit status (0, 1 environment/run, 2 input, 130 Ctrl-C)."""
     ap = build_parser()
     args = ap.parse_args(argv)
     try:

@@ -111,6 +111,7 @@ def _terminal_nan(v: Vehicle) -> dict:
 
 def run_batch(v: Vehicle, base: dict, study: Study, seed: int, indices: list[int], lib: bytes,
               digest: str) -> list[dict]:
+    """The rows of runs ``indices`` (run -1: the nominal), computed in this process (a Dask task)."""
     kern = _worker_kernels(v, lib, digest)
     return [run_one(v, base, study, seed, i, kern) for i in indices]
 
@@ -121,6 +122,7 @@ def run_batch(v: Vehicle, base: dict, study: Study, seed: int, indices: list[int
 
 
 def batches(runs: int, size: int) -> list[list[int]]:
+    """Run indices 0..runs-1 in groups of ``size``."""
     return [list(range(a, min(runs, a + size))) for a in range(0, runs, size)]
 
 
@@ -284,6 +286,7 @@ def terminal_errors(o: Outcome, v: Vehicle) -> dict[str, np.ndarray]:
 
 
 def statistics(o: Outcome, v: Vehicle) -> dict:
+    """Counts, failures and percentiles of the terminal errors against the nominal run."""
     errs = terminal_errors(o, v)
     failed = [r for r in o.rows if r["status"] != "ok"]
     stats = {}
@@ -302,6 +305,7 @@ def statistics(o: Outcome, v: Vehicle) -> dict:
 
 
 def statistics_text(s: dict) -> str:
+    """The statistics as the terminal shows them."""
     lines = [f"{s['runs']} runs: {s['ok']} ok, {s['failed']} failed; {s['computed_batches']} batches "
              f"computed, {s['skipped_batches']} resumed from disk, {s['wall_s']:.1f} s"]
     if s.get("damaged_batches_recomputed"):
@@ -316,6 +320,7 @@ def statistics_text(s: dict) -> str:
 
 
 def plots(out: Path, o: Outcome, v: Vehicle, study: Study) -> list[str]:
+    """Histograms of the terminal errors and scatter plots of each offset; the file names."""
     import matplotlib
 
     matplotlib.use("Agg")

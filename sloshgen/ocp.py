@@ -29,17 +29,21 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from sloshgen.codegen.config import Vehicle
+from sloshgen.codegen.model import Model
 
-from .mission.scenario import param_sizes
+from .kernels import Kernels
+from .kernels import prepare as kernels_prepare
+from .mission.scenario import Scenario, param_sizes
 from .mission.scenario import parse as parse_scenario
 from .mission.studies import Study
 from .rk4 import rk4_step
-from .simulate import _offsets, initial_state, scenario_functions, thrust_body
+from .simulate import ScenarioFunctions, _offsets, initial_state, scenario_functions, thrust_body
 from .validate import ConfigError
 
 KERNELS = ("external", "sx", "mx")
@@ -63,6 +67,7 @@ def quat_conj_mul(a, b):
 
 
 def target_quaternion(angle_deg: float) -> np.ndarray:
+    """The attitude reached by a pitch rotation of ``angle_deg`` about body y."""
     h = math.radians(angle_deg) / 2
     return np.array([math.cos(h), 0.0, math.sin(h), 0.0])
 
@@ -71,23 +76,23 @@ def target_quaternion(angle_deg: float) -> np.ndarray:
 class Setup:
     study: Study
     vehicle: Vehicle
-    model: object
-    scenario: object
-    functions: object
+    model: Model
+    scenario: Scenario
+    functions: ScenarioFunctions
     x0: np.ndarray
     ode: ca.Function
     kernel: str
-    kernels: object  # the compiled kernels: replays run on them whatever ``kernel`` the NLP uses
+    kernels: Kernels  # the compiled kernels: replays run on them whatever ``kernel`` the NLP uses
 
 
 def setup(v: Vehicle, st: Study, kernel: str = "external") -> Setup:
-    from .kernels import prepare
+    """The study's vehicle, scenario, compiled kernels and initial state, with the ODE in form ``kernel``."""
 
     if kernel not in KERNELS:
         raise ConfigError(f"--kernel: expected one of {', '.join(KERNELS)}, got {kernel!r}")
     vs = study_vehicle(v)
     sc = parse_scenario(st.name, dict(st.base), vs, param_sizes(vs))
-    k = prepare(vs, derivatives=kernel == "external")
+    k = kernels_prepare(vs, derivatives=kernel == "external")
     m = k.model
     if kernel == "external":
         ode = k.external("ode", derivatives=True)
@@ -116,6 +121,7 @@ def control_inputs(s: Setup):
         u = u + ca.DM(e) * w
     else:
         b = s.scenario.burn
+        assert b is not None  # a gimbal study runs on a burn (checked by study_from_config)
         Rb = thrust_body(b, w * math.radians(st.bound))
         TR = ca.cross(ca.DM(list(b.gimbal_point)), Rb)
         oR, _ = ou["R"]
@@ -207,6 +213,7 @@ def rigid_torque(s: Setup, w, t, com, u):
     if st.control == "torque":
         return ca.vertcat(0, st.bound * w, 0)
     b = s.scenario.burn
+    assert b is not None
     Rb = thrust_body(b, w * math.radians(st.bound))
     return ca.cross(ca.DM(list(b.gimbal_point)) - com, Rb)
 
@@ -228,7 +235,7 @@ class Solution:
         return self.w
 
 
-def _ipopt_opts(exact_hessian: bool, max_iter: int, expand: bool = False) -> dict:
+def _ipopt_opts(exact_hessian: bool, max_iter: int, expand: bool = False) -> dict[str, Any]:
     o = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
          "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": max_iter, "expand": expand}
     if not exact_hessian:
@@ -322,7 +329,7 @@ def _solve_ms(s: Setup, Phi, nx, x0, N, Msub, T_guess, terminal, soft, warm, exa
             lbg += lo
             ubg += hi
     opti_vars = ca.vertcat(*Z, *Wc, *([Tn] if Tn is not None else []))
-    nlp = {"x": opti_vars, "f": J, "g": ca.vertcat(*g)}
+    nlp: dict[str, Any] = {"x": opti_vars, "f": J, "g": ca.vertcat(*g)}
     t_build = time.perf_counter()
     solver = ca.nlpsol("solver", "ipopt", nlp, _ipopt_opts(exact_hessian, max_iter,
                                                            expand=kernel == "sx"))
@@ -354,11 +361,11 @@ def _solve_ms(s: Setup, Phi, nx, x0, N, Msub, T_guess, terminal, soft, warm, exa
     lb, ub = np.array(lbg), np.array(ubg)
     viol = float(np.max(np.maximum(0, np.maximum(lb - gval, gval - ub)))) if gval.size else 0.0
     keep = {k: stats[k] for k in ("return_status", "success", "iter_count") if k in stats}
-    timings = {"build_s": t_build}
-    for k in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l"):
-        if f"n_call_{k}" in stats and stats[f"n_call_{k}"]:
-            timings[k] = {"calls": int(stats[f"n_call_{k}"]), "total_s": float(stats[f"t_wall_{k}"]),
-                          "per_call_ms": 1e3 * float(stats[f"t_wall_{k}"]) / stats[f"n_call_{k}"]}
+    timings: dict[str, Any] = {"build_s": t_build}
+    for fn in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l"):
+        if f"n_call_{fn}" in stats and stats[f"n_call_{fn}"]:
+            timings[fn] = {"calls": int(stats[f"n_call_{fn}"]), "total_s": float(stats[f"t_wall_{fn}"]),
+                           "per_call_ms": 1e3 * float(stats[f"t_wall_{fn}"]) / stats[f"n_call_{fn}"]}
     return Solution(Topt, st.start + np.linspace(0, Topt, N + 1), xs, ws, keep,
                     float(res["f"]), viol, wall, timings)
 
@@ -369,6 +376,7 @@ def _solve_ms(s: Setup, Phi, nx, x0, N, Msub, T_guess, terminal, soft, warm, exa
 
 
 def initial_guess_from(s: Setup, Phi, w: np.ndarray, T: float) -> np.ndarray:
+    """Nodes of the multiple-shooting NLP from integrating controls ``w`` over horizon ``T``."""
     st = s.study
     N, Msub = st.intervals, st.substeps
     h = T / (N * Msub)
@@ -379,6 +387,7 @@ def initial_guess_from(s: Setup, Phi, w: np.ndarray, T: float) -> np.ndarray:
 
 
 def state_scale(m, xs: np.ndarray) -> np.ndarray:
+    """Per-state scaling of the NLP: the largest magnitude along ``xs``, at least 1."""
     nat = np.ones(m.layout_x.size)
     return np.maximum(nat, np.max(np.abs(xs), axis=0))
 
@@ -483,6 +492,7 @@ class Replay:
 
 
 def replay(s: Setup, sol: Solution, integrator: str = "dop853") -> Replay:
+    """Replay the programme of ``sol`` through the simulator (``integrator``) and measure it."""
     from .results import derive
     from .simulate import run
 
@@ -501,7 +511,7 @@ def replay(s: Setup, sol: Solution, integrator: str = "dop853") -> Replay:
     q = r.trajectory.x[i_end, oq:oq + 4]
     err = np.array(quat_conj_mul(ca.DM(qT), ca.DM(q))).ravel()
     metrics = {
-        "attitude_error_deg_at_end": float(2 * math.degrees(math.asin(min(1.0, np.linalg.norm(err[1:4]))))),
+        "attitude_error_deg_at_end": float(2 * math.degrees(math.asin(min(1.0, float(np.linalg.norm(err[1:4])))))),
         "rate_deg_s_at_end": float(math.degrees(np.linalg.norm(r.trajectory.x[i_end, ow:ow + 3]))),
         "max_rate_deg_s_after": float(math.degrees(np.max(np.linalg.norm(r.trajectory.x[after, ow:ow + 3], axis=1)))),
     }

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -76,6 +77,7 @@ def run(v, st: Study, kernel: str = "external", say=lambda m: None) -> StudyResu
 
 
 def summary(s, opt, comps, replays, kernel, wall) -> dict:
+    """``solution.json``'s content: the optimum, IPOPT's statistics, replays, comparisons."""
     st = s.study
     return {
         "study": st.name, "description": st.description, "vehicle": s.vehicle.name,
@@ -96,6 +98,7 @@ def summary(s, opt, comps, replays, kernel, wall) -> dict:
 
 
 def summary_text(sm: dict) -> str:
+    """The study's summary as the terminal shows it."""
     o = sm["optimum"]
     lines = [f"study {sm['study']}: {sm['description']}",
              f"  {sm['transcription']}; kernel {sm['kernel']}",
@@ -111,13 +114,14 @@ def summary_text(sm: dict) -> str:
                  + "  ".join(f"{t} slosh at end / after [deg]" for t in tanks))
     for label, m in rows:
         lines.append(f"    {label:<26} {m['attitude_error_deg_at_end']:>12.2e}  {m['rate_deg_s_at_end']:>12.2e}  "
-                     + "  ".join(f"{m['deflection_deg_at_end_' + t]:>14.3g} / {m['max_deflection_deg_after_' + t]:<10.3g}"
-                                 for t in tanks))
+                     + "  ".join(f"{m['deflection_deg_at_end_' + t]:>14.3g} / "
+                                 f"{m['max_deflection_deg_after_' + t]:<10.3g}" for t in tanks))
     return "\n".join(lines)
 
 
 def write_npz(path, res: StudyResult) -> None:
-    arrays = {"T": res.optimum.T, "t_nodes": res.optimum.t_nodes, "x_nodes": res.optimum.x,
+    """``solution.npz``: nodes, controls and every replayed trajectory."""
+    arrays: dict[str, Any] = {"T": res.optimum.T, "t_nodes": res.optimum.t_nodes, "x_nodes": res.optimum.x,
               "controls": np.asarray(res.optimum.w) * res.setup.study.bound}
     for label, rp in res.replays.items():
         key = label.replace(" ", "_").replace("(", "").replace(")", "")
@@ -129,6 +133,7 @@ def write_npz(path, res: StudyResult) -> None:
 
 
 def plot_study(out, res: StudyResult) -> list[str]:
+    """``controls.png``, ``attitude.png``, ``slosh.png`` into ``out``; the file names."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -172,19 +177,19 @@ def plot_study(out, res: StudyResult) -> list[str]:
     made.append("attitude.png")
 
     tanks = [tk.name for tk in res.setup.vehicle.tanks]
-    fig, ax = plt.subplots(len(tanks), 1, figsize=(8, 3 * len(tanks)), sharex=True, squeeze=False)
+    fig, axs = plt.subplots(len(tanks), 1, figsize=(8, 3 * len(tanks)), sharex=True, squeeze=False)
     for i, tk in enumerate(tanks):
         for label in labels:
             d = res.replays[label].derived
             name = "optimum (slosh-aware)" if label == "optimum" else label
-            ax[i, 0].semilogy(d.get("t"), np.maximum(d.get(f"deflection_{tk}"), 1e-6), label=name)
+            axs[i, 0].semilogy(d.get("t"), np.maximum(d.get(f"deflection_{tk}"), 1e-6), label=name)
         if st.terminal == "hard":
-            ax[i, 0].axhline(st.slosh_deg, color="k", lw=0.6, ls=":")
-        ax[i, 0].axvline(st.start + res.optimum.T, color="grey", lw=0.6)
-        ax[i, 0].set_ylabel(f"{tk} deflection [deg]")
-    ax[-1, 0].set_xlabel("t [s]")
-    ax[0, 0].legend(fontsize=8)
-    ax[0, 0].set_title(f"study {st.name}: slosh during and after the manoeuvre")
+            axs[i, 0].axhline(st.slosh_deg, color="k", lw=0.6, ls=":")
+        axs[i, 0].axvline(st.start + res.optimum.T, color="grey", lw=0.6)
+        axs[i, 0].set_ylabel(f"{tk} deflection [deg]")
+    axs[-1, 0].set_xlabel("t [s]")
+    axs[0, 0].legend(fontsize=8)
+    axs[0, 0].set_title(f"study {st.name}: slosh during and after the manoeuvre")
     fig.tight_layout()
     fig.savefig(out / "slosh.png", dpi=110)
     plt.close(fig)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -58,6 +59,7 @@ def attitude_matrices(m: Model, x: np.ndarray) -> np.ndarray:
 
 
 def derive(m: Model, fns: ScenarioFunctions, invariants_fn: ca.Function, tr: Trajectory) -> Derived:
+    """Physical quantities and invariants along trajectory ``tr`` (the columns of the outputs)."""
     v = m.vehicle
     n = tr.t.size
     inp = fns.inputs.map(n)
@@ -155,6 +157,7 @@ def conservation(m: Model, sc: Scenario) -> dict[str, str]:
 
 
 def drift_summary(m: Model, sc: Scenario, d: Derived) -> dict:
+    """Each invariant's largest drift, and whether the scenario conserves it."""
     why = conservation(m, sc)
     out = {}
     inv = d.invariants
@@ -177,6 +180,7 @@ def drift_summary(m: Model, sc: Scenario, d: Derived) -> dict:
 
 
 def summary(m: Model, sc: Scenario, tr: Trajectory, d: Derived, wall: float, kernel: str) -> dict:
+    """``summary.json``'s content: the scenario, integrator, peaks, fill, drift."""
     v = m.vehicle
     tanks = {}
     for tk in v.tanks:
@@ -212,6 +216,7 @@ def summary(m: Model, sc: Scenario, tr: Trajectory, d: Derived, wall: float, ker
 
 
 def summary_text(s: dict) -> str:
+    """The simulation summary as the terminal shows it."""
     lines = [f"scenario {s['scenario']}: {s['description']}",
              f"  {s['vehicle']} ({s['frame']} axes, {s['pendulums']} pendulums), {s['kernel']}, "
              f"{s['integrator']}"
@@ -242,30 +247,35 @@ def summary_text(s: dict) -> str:
 
 
 def write_csv(path, d: Derived) -> None:
+    """``trajectory.csv``: a header row ``name [unit]``, one row per output time."""
     header = ",".join(f"{n} [{u}]" for n, u, _ in d.columns)
     data = np.column_stack([val for _, _, val in d.columns])
     np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.17g")
 
 
 def read_csv(path) -> tuple[list[str], np.ndarray]:
+    """The header and the data of a CSV written by :func:`write_csv` (or the C driver)."""
     with open(path, encoding="utf-8") as fh:
         header = fh.readline().strip().split(",")
     return header, np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
 
 
 def write_npz(path, tr: Trajectory, d: Derived) -> None:
-    arrays = {n: val for n, _, val in d.columns}
+    """``trajectory.npz``: the CSV's columns as arrays plus the x, u, p matrices."""
+    arrays: dict[str, Any] = {n: val for n, _, val in d.columns}
     np.savez_compressed(path, x=tr.x, u=d.u, p=d.p, columns=np.array([n for n, _, _ in d.columns]),
                         units=np.array([u for _, u, _ in d.columns]), **arrays)
 
 
 def write_json(path, obj) -> None:
+    """``obj`` as indented JSON (numpy scalars as floats)."""
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(obj, fh, indent=1, default=float)
         fh.write("\n")
 
 
 def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
+    """Attitude, slosh, translation, invariant (and, for a burn, mass) plots into ``out``; names."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -99,6 +99,7 @@ class ScenarioFunctions:
 
 
 def scenario_functions(m: Model, sc: Scenario) -> ScenarioFunctions:
+    """The scenario's inputs(t, x, tm), Baumgarte stabilisation and projection as CasADi functions."""
     v = m.vehicle
     body = v.frame == "body"
     t = ca.SX.sym("t")
@@ -143,8 +144,8 @@ def scenario_functions(m: Model, sc: Scenario) -> ScenarioFunctions:
         body_force["R"] = Rb
         body_force["T_R"] = ca.cross(ca.DM(list(b.gimbal_point)), Rb) + body_force.get(
             "T_R", ca.SX.zeros(3, 1))
-    for k, val in body_force.items():
-        uv[k] = to_model(val)
+    for key, val in body_force.items():
+        uv[key] = to_model(val)
     u = ca.vertcat(*[ca.reshape(uv[e.name], e.size, 1) for e in m.layout_u.entries])
     p = ca.vertcat(*[ca.reshape(pv[e.name], e.size, 1) for e in m.layout_p.entries])
     inputs = ca.Function("sc_inputs", [t, x, tm], [ca.densify(u), ca.densify(p)], ["t", "x", "tm"],
@@ -159,10 +160,10 @@ def scenario_functions(m: Model, sc: Scenario) -> ScenarioFunctions:
         alpha, beta = sc.drift.baumgarte
         inv = ca.Function("inv", [m.x, m.u, m.p], [m.invariants["rod_length"], m.invariants["rod_rate"]])
         c2, cd = inv(x, us, ps)
-        for k, tk in enumerate(v.tanks):
+        for i, tk in enumerate(v.tanks):
             o_l, _ = ou[f"l_{tk.name}"]
             o_dd, _ = ou[f"ddl_{tk.name}"]
-            u_eff[o_dd] = us[o_dd] - (2 * alpha * cd[k] + beta * beta * 0.5 * c2[k]) / us[o_l]
+            u_eff[o_dd] = us[o_dd] - (2 * alpha * cd[i] + beta * beta * 0.5 * c2[i]) / us[o_l]
     stabilise = ca.Function("sc_stabilise", [x, us, ps], [ca.densify(u_eff)], ["x", "u", "p"], ["u_eff"])
 
     # projection onto |r_da| = l, r_da . r-dot_da = l l-dot and the attitude manifold
@@ -211,6 +212,7 @@ def scenario_functions(m: Model, sc: Scenario) -> ScenarioFunctions:
 
 
 def euler_321(yaw, pitch, roll) -> np.ndarray:
+    """Direction cosines (body to inertial) of yaw-pitch-roll (3-2-1) angles in radians."""
     cy, sy, cp, sp, cr, sr = (math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch),
                               math.cos(roll), math.sin(roll))
     Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
@@ -226,6 +228,7 @@ def dcm_to_euler_321(C: np.ndarray) -> np.ndarray:
 
 
 def dcm_to_quat(C: np.ndarray) -> np.ndarray:
+    """The unit quaternion (w, x, y, z) of direction cosines ``C``."""
     w = math.sqrt(max(0.0, 1 + C[0, 0] + C[1, 1] + C[2, 2])) / 2
     if w > 1e-3:
         return np.array([w, (C[2, 1] - C[1, 2]) / (4 * w), (C[0, 2] - C[2, 0]) / (4 * w),
@@ -252,6 +255,7 @@ def _deflected(n: np.ndarray, theta: float, phi: float):
 
 
 def initial_state(m: Model, sc: Scenario, fns: ScenarioFunctions) -> np.ndarray:
+    """The state x(0) from the scenario's physical initial conditions, on the constraints."""
     v = m.vehicle
     ini = sc.initial
     C = euler_321(*(math.radians(a) for a in ini.get("attitude_deg", (0.0, 0.0, 0.0))))
@@ -365,6 +369,7 @@ def _segmented(sc: Scenario, fns: ScenarioFunctions, t_out, xs, advance, tick) -
 
 def integrate(sc: Scenario, F: ca.Function, fns: ScenarioFunctions, x0: np.ndarray,
               ode_with_derivatives: ca.Function | None = None, progress=None) -> Trajectory:
+    """Integrate x' = F(t, x) over the scenario's grid with its integrator (restarting at kinks)."""
     nx = x0.size
     K = sc.n_output
     t_out = np.linspace(0.0, sc.duration, K + 1)

@@ -34,10 +34,12 @@ def umask() -> int:
 
 
 def file_mode() -> int:
+    """The mode of a new file under the umask."""
     return 0o666 & ~umask()
 
 
 def dir_mode() -> int:
+    """The mode of a new directory under the umask."""
     return 0o777 & ~umask()
 
 
@@ -101,7 +103,7 @@ def _write_temp(path: Path, data: str | bytes) -> Path:
             os.fchmod(fh.fileno(), file_mode())
     except BaseException as exc:
         os.unlink(tmp)
-        if _environmental(exc):
+        if isinstance(exc, OSError) and _environmental(exc):
             raise os_problem(path, exc) from None
         raise
     return Path(tmp)
@@ -155,16 +157,15 @@ class Staging:
         os.chmod(self.stage, dir_mode())
         return self.stage
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> None:
         assert self.stage is not None
         try:
             if exc_type is None:
                 self._publish()
         finally:
             shutil.rmtree(self.stage, ignore_errors=True)
-        if _environmental(exc):
+        if isinstance(exc, OSError) and _environmental(exc):
             raise os_problem(self.out, exc) from None
-        return False
 
     def _publish(self) -> None:
         assert self.stage is not None

@@ -8,13 +8,13 @@ the output's text. Templates hold no logic beyond loops over the plain context d
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import jinja2
 
 
-@lru_cache(maxsize=None)
+@cache
 def environment(directory: Path) -> jinja2.Environment:
     """The environment that loads templates from ``directory``."""
     return jinja2.Environment(loader=jinja2.FileSystemLoader(str(directory)),

@@ -46,7 +46,8 @@ def vector(x, where: str) -> tuple[float, float, float]:
     """A list of three finite numbers."""
     if not isinstance(x, list) or len(x) != 3:
         raise ConfigError(f"{where}: expected a list of 3 numbers, got {x!r}")
-    return tuple(number(v, f"{where}[{k}]") for k, v in enumerate(x))
+    a, b, c = (number(v, f"{where}[{k}]") for k, v in enumerate(x))
+    return a, b, c
 
 
 def choice(x, where: str, options) -> str:
@@ -83,7 +84,7 @@ def keys(table: dict, where: str, allowed: set[str], required: frozenset[str] | 
         raise ConfigError(f"{where}.{missing[0]}: missing")
 
 
-def inertia(x, where: str) -> tuple[tuple[float, float, float], ...]:
+def inertia(x, where: str) -> tuple[tuple[float, ...], ...]:
     """A symmetric positive definite 3x3 matrix given as a list of rows."""
     if not isinstance(x, list) or len(x) != 3 or any(not isinstance(r, list) or len(r) != 3 for r in x):
         raise ConfigError(f"{where}: expected a 3x3 list of lists")

@@ -1,4 +1,5 @@
 import sympy as sp
+
 from sloshgen.derivation.algebra import (
     Rules,
     S,

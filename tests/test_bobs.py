@@ -1,6 +1,7 @@
 """Step 2, (14)-(20): reactions eliminated, relative and absolute derivatives separated."""
 
 import sympy as sp
+
 from sloshgen.derivation.algebra import S, freeze
 from sloshgen.derivation.bobs import BodyWithBobs, system20_residual
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+
 from sloshgen.codegen import config, emit, model
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,11 +1,12 @@
 """The CasADi functions against the sympy derivation of systems (1) and (2) at random points."""
 
-from functools import lru_cache
+from functools import cache
 
 import casadi as ca
 import numpy as np
 import pytest
 import sympy as sp
+
 from sloshgen.codegen import config, functions, model
 from sloshgen.derivation.crosscheck import random_rotation, skew
 from sloshgen.derivation.systems import CoupledSystem
@@ -13,7 +14,7 @@ from sloshgen.derivation.systems import CoupledSystem
 TOL = 1e-12
 
 
-@lru_cache(maxsize=None)
+@cache
 def _sympy(n, frame):
     s = CoupledSystem(n, frame)
     syms = sorted(set().union(s.mass_matrix.free_symbols, s.forcing.free_symbols,

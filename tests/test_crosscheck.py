@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from sloshgen.derivation import crosscheck as X
 
 TOL = 1e-12

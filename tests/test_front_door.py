@@ -214,7 +214,7 @@ def test_compiler_error_publishes_nothing(tmp_path):
 def test_compiler_warning_publishes_nothing(tmp_path):
     real = shutil.which("cc")
     env = fake_cc(tmp_path, f'echo "x.c:1:1: warning: the fake compiler warns" >&2; exec {real} "$@"')
-    p = run("generate", "--compile", "--quiet", "--out", "g", cwd=tmp_path, env=env)
+    p = run("generate", "--pendulums", "1", "--compile", "--quiet", "--out", "g", cwd=tmp_path, env=env)
     one_line(p, 1, "warnings are errors", "x.c:1:1: warning: the fake compiler warns")
     assert not (tmp_path / "g").exists()
 

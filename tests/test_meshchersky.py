@@ -1,6 +1,7 @@
 """Step 1, (3)-(13): the balances of the body of variable mass."""
 
 import sympy as sp
+
 from sloshgen.derivation.algebra import S, freeze
 from sloshgen.derivation.meshchersky import RigidBodyOfVariableMass, system13_residual
 

@@ -1,6 +1,7 @@
 """Step 3, (21)-(27): the spherical pendulum of variable length."""
 
 import sympy as sp
+
 from sloshgen.derivation.algebra import S, sq
 from sloshgen.derivation.pendulum import SphericalPendulum
 

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sloshgen.codegen import config
-from sloshgen.codegen.model import layouts
 
 from sloshgen import kernels, mission, results, simulate
+from sloshgen.codegen import config
+from sloshgen.codegen.model import layouts
 from sloshgen.mission import scenario
 
 
@@ -137,6 +137,7 @@ def test_rod_length_enters_the_kernel_only_through_l_lddot_plus_ldot_squared():
     """The premise of the Baumgarte stabilisation: xdot is unchanged when (l, l', l'') change with
     l l'' + l'^2 kept fixed, in both frames."""
     import casadi as ca
+
     from sloshgen.codegen.model import build, default_values, pack
 
     rng = np.random.default_rng(3)

@@ -4,6 +4,7 @@ import random
 
 import pytest
 import sympy as sp
+
 from sloshgen.derivation.blocks import Concrete, assemble, blocks, concrete_pendulum
 from sloshgen.derivation.exact import Evaluator
 from sloshgen.derivation.systems import CoupledSystem, frozen_aggregates

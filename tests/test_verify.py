@@ -4,6 +4,7 @@ import dataclasses
 
 import pytest
 import sympy as sp
+
 from sloshgen.derivation import printed as P
 from sloshgen.derivation import verify as V
 

@@ -31,6 +31,7 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -197,7 +198,7 @@ def run(ns: list[int], repeats: int, out: Path | None, quick: bool = False, say=
     budget = 0.02 if quick else 0.2
     reps_c = 2000 if quick else 50000
     results = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.platform()}",
-               "python": platform.python_version(), "casadi": ca.__version__, "peers": have, "rows": []}
+               "python": platform.python_version(), "casadi": emit.CASADI_VERSION, "peers": have, "rows": []}
     rng = np.random.default_rng(1)
     for n in ns:
         v = vehicle(n)
@@ -208,8 +209,8 @@ def run(ns: list[int], repeats: int, out: Path | None, quick: bool = False, say=
         P = peers.params_of(v)
         ode_ext = k.external("ode")
         sg = peers.Sloshgen(m, ode_ext, P)
-        impls = {}
-        notes = {}
+        impls: dict[str, Any] = {}
+        notes: dict[str, Any] = {}
         if have["pinocchio"]:
             impls["pinocchio"] = peers.Pinocchio(P)
         if have["mujoco"]:
@@ -249,8 +250,8 @@ def run(ns: list[int], repeats: int, out: Path | None, quick: bool = False, say=
             calls["pydy Python"] = lambda: impls["pydy"].call(xd)
         calls["sloshgen Python (ctypes)"] = ctypes_caller(k, x, sg.u, sg.p)
         samples: dict[str, list[float]] = {}
-        with tempfile.TemporaryDirectory() as tmp:
-            tmp = Path(tmp)
+        with tempfile.TemporaryDirectory() as tmpdir:
+            tmp = Path(tmpdir)
             exe = sloshgen_c(k, sg, x, reps_c, 1, tmp)
             mj_exe = mujoco_c(impls["mujoco"], qm, vm, reps_c, 1, tmp) if "mujoco" in impls else None
             if "mujoco" in impls and mj_exe is None:

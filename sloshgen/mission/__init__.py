@@ -23,6 +23,7 @@ from sloshgen.codegen.config import Vehicle
 from sloshgen.validate import keys
 
 from . import dispersions, studies
+from .dispersions import Study as DispersionStudy
 from .scenario import Scenario, ScenarioError, param_sizes, parse
 
 BUILTIN_MISSION = Path(__file__).parent / "upper_stage.toml"
@@ -79,11 +80,11 @@ class Mission:
         """The optimal-control study ``name`` with this mission's ``[study.<name>]`` overrides."""
         return studies.study_from_config(name, self.tables)
 
-    def dispersions(self) -> dispersions.Study:
+    def dispersions(self) -> DispersionStudy:
         """The ``[montecarlo]`` study (refused in one line when the file has none)."""
         return dispersions.parse(self.tables, self.tables.get("scenario", {}))
 
-    def nominal_table(self, study: dispersions.Study) -> dict:
+    def nominal_table(self, study: DispersionStudy) -> dict:
         """The raw scenario table a Monte Carlo study disperses: its scenario, its overrides."""
         return dict(self.scenario_table(study.scenario), **study.overrides)
 

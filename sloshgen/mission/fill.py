@@ -38,10 +38,12 @@ def _tanh(x):
 
 
 def fill_height(tf, t):
+    """Liquid height of tank ``tf`` at time ``t`` of a burn (constant drain rate)."""
     return tf.fill - tf.flow * t / (tf.density * math.pi * tf.radius ** 2)
 
 
 def slosh_parameters(tf, h) -> dict:
+    """SP-106 first-mode pendulum analog of tank ``tf`` at fill height ``h``: l, m_1, bob and hinge positions."""
     R = tf.radius
     m_liq = tf.density * math.pi * R * R * h
     th = _tanh(XI * h / R)

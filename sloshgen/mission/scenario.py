@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from sloshgen.codegen.config import Vehicle
 from sloshgen.limits import MAX_OUTPUT_SAMPLES, MAX_STEPS
@@ -71,7 +72,7 @@ class Burn:
     gimbal_deg: Program  # (pitch, yaw) of the thrust direction in body axes
     dry_mass: float
     dry_com: tuple[float, float, float]
-    dry_inertia: tuple[tuple[float, float, float], ...]
+    dry_inertia: tuple[tuple[float, ...], ...]
     tanks: dict[str, TankFill]
 
 
@@ -104,7 +105,7 @@ class Scenario:
 
     def breakpoints(self) -> list[float]:
         """Kinks of the input programs inside (0, duration): adaptive integration restarts there."""
-        ts = set()
+        ts: set[float] = set()
         progs = list(self.inputs.values()) + ([self.burn.gimbal_deg] if self.burn else [])
         for prog in progs:
             ts.update(t for t in prog.breakpoints() if 0.0 < t < self.duration)
@@ -212,7 +213,7 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     ini = data.get("initial", {})
     keys(ini, f"{w}.initial", {"position", "velocity", "attitude_deg", "omega", "deflection_deg",
                                 "deflection_rate_deg"})
-    initial = {}
+    initial: dict[str, Any] = {}
     for k in ("position", "velocity", "attitude_deg", "omega"):
         if k in ini:
             initial[k] = vector(ini[k], f"{w}.initial.{k}")

@@ -71,7 +71,7 @@ def study_from_config(name: str, data: dict) -> Study:
     allowed = {"bound", "rate_bound", "angle_deg", "intervals", "substeps", "horizon",
                "effort_weight", "slosh_deg", "slosh_rate_deg", "coast_after"}
     keys(table, where, allowed)
-    kw = {}
+    kw: dict[str, float] = {}
     for k, val in table.items():
         if k in ("intervals", "substeps"):
             if isinstance(val, bool) or not isinstance(val, int) or not 1 <= val <= 400:
@@ -83,4 +83,4 @@ def study_from_config(name: str, data: dict) -> Study:
                 raise ConfigError(f"{where}.angle_deg: expected 0 < |angle| < 180, got {val}")
         else:
             kw[k] = number(val, f"{where}.{k}", positive=k != "coast_after", nonneg=True)
-    return replace(st, **kw)
+    return replace(st, **kw)  # type: ignore[arg-type]  # keys checked against Study's fields above
