@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import logging
 import math
 import os
 import tempfile
@@ -25,10 +26,21 @@ from pathlib import Path
 import numpy as np
 
 from sloshgen.codegen.config import Vehicle
+from sloshgen.codegen.model import build
 
-from .errors import os_problem
+from . import kernels as kern
+from .errors import InputError, os_problem
+from .kernels import Kernels
+from .limits import MAX_RUNS
 from .mission.dispersions import MonteCarloError, Study, add_offset, sample
+from .mission.scenario import param_sizes
+from .mission.scenario import parse as parse_scenario
+from .results import derive
+from .simulate import run
 from .staging import write_atomic
+
+# pyarrow, distributed and matplotlib are imported where used: a serial study needs no Dask,
+# a --no-plots one no matplotlib, and worker processes start faster without them
 
 # ----------------------------------------------------------------------------------------------
 # One run, one batch (executed on the workers)
@@ -41,10 +53,6 @@ def _worker_kernels(v: Vehicle, lib: bytes, digest: str):
     """Model and compiled functions in this process, from the shipped library bytes."""
     key = (v.name, digest)
     if key not in _CACHE:
-        from sloshgen.codegen.model import build
-
-        from .kernels import Kernels
-
         d = Path(tempfile.gettempdir()) / f"sloshgen-mc-{os.getuid()}" / digest
         d.mkdir(parents=True, exist_ok=True)
         path = d / f"lib{v.name}_primal.so"
@@ -60,11 +68,6 @@ def _worker_kernels(v: Vehicle, lib: bytes, digest: str):
 
 def run_one(v: Vehicle, base: dict, study: Study, seed: int, index: int, kern) -> dict:
     """One flight: sample, validate, integrate; a row of the results table (never raises)."""
-    from .mission.scenario import param_sizes
-    from .mission.scenario import parse as parse_scenario
-    from .results import derive
-    from .simulate import run
-
     k, inv = kern
     offsets = sample(study, seed, index) if index >= 0 else {t: 0.0 for t in study.targets}
     row = {"run": index, "status": "ok", "error": ""}
@@ -396,8 +399,6 @@ def plots_of(r: MonteCarlo) -> list[str]:
 
 def _quiet_dask() -> None:
     """Ctrl-C tears the cluster down mid-task; its warnings about that are noise to the user."""
-    import logging
-
     for name in ("distributed", "tornado", "asyncio"):
         logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
@@ -411,12 +412,6 @@ def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, workers: int
     ``out`` and, with ``resume``, the batches on disk are checked before anything is compiled or
     started; each finished batch is written at once, so an interrupted study can be resumed.
     """
-    import logging
-
-    from . import kernels as kern
-    from .errors import InputError
-    from .limits import MAX_RUNS
-
     if not 1 <= runs <= MAX_RUNS:
         raise InputError(f"--runs: expected 1..{MAX_RUNS} runs, got {runs}")
     if seed < 0:
