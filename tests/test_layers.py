@@ -86,3 +86,31 @@ def test_every_import_looks_down():
 def test_the_check_can_fail():
     assert layer_of("sloshgen.simulate") == "engines" and layer_of("sloshgen.codegen.emit") == "codegen"
     assert "engines" not in LAYERS["codegen"] | {"codegen", "base"}
+
+
+def test_the_wheel_lists_every_package_and_its_data():
+    """An installed wheel has what the checkout has: every package of the tree and its
+    templates and TOML files (an editable install would hide a missing one)."""
+    from sloshgen.codegen.config import tomllib  # tomli before Python 3.11
+
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    dirs = {"sloshgen": ROOT / "sloshgen", **{k: ROOT / v for k, v in cfg["package-dir"].items()}}
+    listed = set(cfg["packages"])
+    found = set()
+    for name, d in dirs.items():
+        for init in d.rglob("__init__.py"):
+            rel = init.parent.relative_to(d).parts
+            pkg = ".".join((name, *rel))
+            if not any(pkg.startswith(other + ".") or pkg == other for other in dirs if other != name
+                       and other.startswith(name + ".")):
+                found.add(pkg)
+    assert found <= listed, found - listed
+    data = cfg["package-data"]
+    for pkg in listed:
+        d = dirs.get(pkg) or ROOT.joinpath(*pkg.split("."))
+        needed = {p.relative_to(d).as_posix() for p in d.rglob("*") if p.suffix in (".j2", ".toml")
+                  and not any(q.name == "__init__.py" for q in p.parent.glob("__init__.py")
+                              if p.parent != d)}
+        patterns = data.get(pkg, [])
+        for f in needed:
+            assert any(Path(f).match(pat) for pat in patterns), (pkg, f)
