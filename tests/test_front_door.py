@@ -557,3 +557,16 @@ def test_ctrl_c_on_monte_carlo_prints_one_line(tmp_path):
     lines = [ln for ln in err.replace("\r", "\n").splitlines() if ln.strip()]
     assert lines[-1] == "sloshgen: interrupted", err[-3000:]
     assert not any("distributed" in ln or "Traceback" in ln for ln in lines), err[-3000:]
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler and make")
+def test_readme_library_example_runs_as_written(tmp_path):
+    import re
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    [code] = re.findall(r"^```python\n(.*?)^```", text, flags=re.S | re.M)
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "C driver (RK4" in p.stdout
+    assert (tmp_path / "runs" / "switch-12s" / "summary.json").is_file()
