@@ -72,10 +72,13 @@ def preflight_dir(value: str | Path, field: str) -> Path:
     out = Path(value)
     if out.exists() and not out.is_dir():
         raise InputError(f"{field}: {out} exists and is not a directory")
-    base = _nearest_existing(_parent(out)) if not out.exists() else out
+    # the staging directory is made beside ``out``, so that is where writing must work
+    base = _nearest_existing(_parent(out))
     if not base.is_dir():
         raise InputError(f"{field}: {base} is not a directory, cannot create {out} in it")
     _probe(base, out)
+    if out.is_dir():  # publishing renames into it
+        _probe(out, out)
     return out
 
 
