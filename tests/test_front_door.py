@@ -481,10 +481,11 @@ def test_truncated_batch_is_found_first_and_recomputed(tmp_path):
 def test_infeasible_optimisation_writes_nothing(tmp_path):
     # 60 deg with 1 N m of torque in at most 2 s: no programme reaches the target
     cfg = tmp_path / "v.toml"
-    cfg.write_text(CONFIG + "\n[study.slew]\nbound = 1.0\nhorizon = 2.0\nintervals = 8\n")
+    # (16 intervals: enough freedom that IPOPT proves infeasibility, not a too-small NLP)
+    cfg.write_text(CONFIG + "\n[study.slew]\nbound = 1.0\nhorizon = 2.0\nintervals = 16\n")
     p = run("optimize", "slew", "--config", str(cfg), "--no-plots", "--quiet", "--out", "opt",
             cwd=tmp_path)
-    one_line(p, 1, "IPOPT did not converge", "no solution written")
+    one_line(p, 1, "IPOPT did not converge", "Infeasible_Problem_Detected", "no solution written")
     assert not (tmp_path / "opt").exists()
 
 
