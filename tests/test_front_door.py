@@ -527,17 +527,17 @@ def test_verify_announces_every_step(result, progress_labels):
 
 
 def test_ci_runs_the_readme_commands_verbatim():
-    import importlib.util
+    """`.ci/run` holds the README's two set-up commands (the first two ```sh blocks) as lines of
+    its own, so a README command that does not work cannot land."""
+    import re
 
-    # the helper is a script of .ci/, loaded from its file as CI runs it
-    spec = importlib.util.spec_from_file_location("readme_commands", ROOT / ".ci" / "readme_commands.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    cmds = mod.commands((ROOT / "README.md").read_text(encoding="utf-8"))
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    cmds = [c.strip() for c in re.findall(r"^```sh\n(.*?)^```", readme, flags=re.S | re.M)[:2]]
     assert len(cmds) == 2 and all("\n" not in c for c in cmds)
     assert "sloshgen simulate --c-driver" in cmds[0] and cmds[1].endswith("pytest")
-    ci = (ROOT / ".ci" / "run").read_text()
-    assert "readme_commands.py 0" in ci and "readme_commands.py 1" in ci
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert cmds[0] in ci and cmds[1] in ci
+    assert ci.index(cmds[0]) < ci.index(cmds[1])
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler and make")
