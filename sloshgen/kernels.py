@@ -136,20 +136,20 @@ def prepare(v: Vehicle, derivatives: bool = False, say=None) -> Kernels:
     clean_stale(root)
     d = root / f"{v.name}-{content_key(v, files)[:16]}"
     primal, full = f"lib{v.name}_primal.so", f"lib{v.name}.so"
-    wanted = [primal, full] if derivatives else [primal]
-    missing = [lib for lib in wanted if not _verified(d, lib)]
+    ok = {lib: _verified(d, lib) for lib in (primal, full)}  # each library hashed once
+    missing = [lib for lib in ([primal, full] if derivatives else [primal]) if not ok[lib]]
     if missing:
         if say:
             damaged = [lib for lib in missing if (d / lib).exists()]
             say(f"compiling the {v.name} kernels (cached in {d})" + (
                 f"; {', '.join(damaged)} failed verification, rebuilding" if damaged else ""))
         _build(d, root, files, missing)
-        bad = [lib for lib in missing if not _verified(d, lib)]
+        ok.update({lib: _verified(d, lib) for lib in missing})
+        bad = [lib for lib in missing if not ok[lib]]
         if bad:
             raise BuildError(f"kernel cache: {d / bad[0]} does not match the library just built "
                              "(another process writing the same cache?)")
-    return Kernels(model=m, directory=d, primal=d / primal,
-                   full=d / full if _verified(d, full) else None)
+    return Kernels(model=m, directory=d, primal=d / primal, full=d / full if ok[full] else None)
 
 
 def _build(d: Path, root: Path, files: dict[str, str], libs: list[str]) -> None:
