@@ -102,8 +102,7 @@ def cmd_simulate(args) -> int:
     out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-{sc.name}", "--out")
     bar = _bar(args, sc.n_output, f"{sc.name} ({sc.integrator})", "out")
     try:
-        result = simulation.simulate(m, sc.name, duration=args.duration, integrator=args.integrator,
-                                     c_driver=args.c_driver, say=_say(args),
+        result = simulation.simulate(m, sc, c_driver=args.c_driver, say=_say(args),
                                      progress=lambda i: bar.update(i - bar.n))
     finally:
         bar.close()
@@ -119,7 +118,7 @@ def cmd_optimize(args) -> int:
     m = mission.load(args.config)
     st = m.study(args.study)
     out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-optimize-{st.name}", "--out")
-    result = optimize.optimize(m, args.study, kernel=args.kernel, say=_say(args))
+    result = optimize.optimize(m, st, kernel=args.kernel, say=_say(args))
     names = result.write(out, plots=not args.no_plots)
     print(result.text())
     print(f"wrote {out}/: " + ", ".join(names))

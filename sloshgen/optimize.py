@@ -45,10 +45,10 @@ class StudyResult:
         return summary_text(self.summary)
 
 
-def optimize(mission, study: str, kernel: str = "external", say=lambda m: None) -> StudyResult:
-    """Solve the mission's study ``study``; an optimiser that does not converge is a
-    :class:`~sloshgen.errors.RunError` (nothing to write)."""
-    st = mission.study(study)
+def optimize(mission, study: str | Study, kernel: str = "external", say=lambda m: None) -> StudyResult:
+    """Solve the mission's study ``study`` (a name, or a study from :meth:`Mission.study`); an
+    optimiser that does not converge is a :class:`~sloshgen.errors.RunError` (nothing to write)."""
+    st = study if isinstance(study, Study) else mission.study(study)
     res = run(mission.vehicle, st, kernel=kernel, say=say)
     stats = res.optimum.stats
     if not stats.get("success", False):

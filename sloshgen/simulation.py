@@ -72,13 +72,15 @@ class Simulation:
         return "\n".join(lines)
 
 
-def simulate(mission: Mission, scenario: str | None = None, *, duration: float | None = None,
+def simulate(mission: Mission, scenario: str | Scenario | None = None, *, duration: float | None = None,
              integrator: str | None = None, c_driver: bool = False,
              say: Callable[[str], None] = lambda msg: None,
              progress: Callable[[int], None] | None = None) -> Simulation:
-    """Simulate ``scenario`` of ``mission`` (command-line overrides applied) on the compiled
-    kernels; with ``c_driver`` also run the generated C RK4 driver and compare."""
-    sc = mission.scenario(scenario, duration=duration, integrator=integrator)
+    """Simulate ``scenario`` of ``mission`` (a name, with command-line overrides applied, or a
+    scenario already validated by :meth:`Mission.scenario`) on the compiled kernels; with
+    ``c_driver`` also run the generated C RK4 driver and compare."""
+    sc = (scenario if isinstance(scenario, Scenario)
+          else mission.scenario(scenario, duration=duration, integrator=integrator))
     if c_driver and sc.duration / sc.step > MAX_STEPS:
         raise InputError(f"--c-driver: {sc.duration:g} s at the RK4 step {sc.step:g} s is "
                          f"{sc.duration / sc.step:.3g} steps, at most {MAX_STEPS:.3g}")
