@@ -269,6 +269,14 @@ def run_build(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
 
 
+def compiler() -> str:
+    """The C compiler every build uses: ``$CC``, else ``cc``; a missing one is a BuildError."""
+    cc = os.environ.get("CC", "cc")
+    if shutil.which(cc) is None:
+        raise BuildError(f"C compiler {cc!r} not found: compiling the kernels needs one (set CC)")
+    return cc
+
+
 def first_diagnostic(stderr: str) -> str:
     """The line a user needs from a compiler's output: its first error, else its first warning."""
     lines = [ln.strip() for ln in stderr.strip().splitlines() if ln.strip()]
@@ -286,12 +294,10 @@ def compile_tree(out: Path, cc: str | None = None, targets: tuple[str, ...] = ()
     The one C build of sloshgen: ``generate --compile`` and the runtime kernel cache both run it,
     so what ships is what runs. ``strict`` makes any compiler warning an error.
     """
-    cc = cc or os.environ.get("CC", "cc")
+    cc = cc or compiler()
     make = shutil.which("make")
     if make is None:
         raise BuildError("make not found: compiling the kernels needs make and a C compiler")
-    if shutil.which(cc) is None:
-        raise BuildError(f"C compiler {cc!r} not found: compiling the kernels needs one (set CC)")
     proc = run_build([make, "-s", "-j2", f"CC={cc}", *targets], Path(out))
     if proc.returncode != 0:
         raise BuildError("compilation failed: " + first_diagnostic(proc.stderr))

@@ -8,7 +8,6 @@ Python path evaluates, so both integrate the same equations with the same scheme
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import tempfile
 from pathlib import Path
@@ -66,9 +65,7 @@ def render(m: Model, sc: Scenario, fns: ScenarioFunctions, x0: np.ndarray) -> di
 
 def build(directory: Path, kernel_dir: Path, name: str) -> Path:
     """Compile the C driver in ``directory`` against the kernel sources of ``kernel_dir``."""
-    cc = os.environ.get("CC", "cc")
-    if shutil.which(cc) is None:
-        raise SimulationError(f"C compiler {cc!r} not found: the C driver needs one")
+    cc = emit.compiler()
     flags = emit.C_BACKEND.cflags.split() + [emit.C_BACKEND.opt_primal]
     cmd = [cc, *flags, "-I", str(kernel_dir), "-o", PROGRAM, DRIVER, "scenario.c",
            str(kernel_dir / f"{name}.c"), "-lm"]

@@ -322,7 +322,7 @@ def statistics_text(s: dict) -> str:
     return "\n".join(lines)
 
 
-def plots(out: Path, o: Outcome, v: Vehicle, study: Study) -> list[str]:
+def plot_study(out: Path, o: Outcome, v: Vehicle, study: Study) -> list[str]:
     """Histograms of the terminal errors and scatter plots of each offset; the file names."""
     import matplotlib
 
@@ -385,16 +385,11 @@ class MonteCarlo:
                      json.dumps(self.statistics, indent=1, default=float) + "\n")
         names = ["results.parquet", "summary.json", "study.json", "batches/"]
         if plots and self.statistics["ok"]:
-            names += plots_of(self)
+            names += plot_study(self.out, self.outcome, self.vehicle, self.study)
         return names
 
     def text(self) -> str:
         return statistics_text(self.statistics)
-
-
-def plots_of(r: MonteCarlo) -> list[str]:
-    """The histograms and scatter plots of a finished study (``plots`` writes them)."""
-    return plots(r.out, r.outcome, r.vehicle, r.study)
 
 
 def _quiet_dask() -> None:

@@ -14,6 +14,7 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
+from typing import TypeGuard
 
 from .errors import InputError, os_problem
 
@@ -94,7 +95,7 @@ def preflight_file(value: str | Path, field: str) -> Path:
     return path
 
 
-def _environmental(exc: BaseException | None) -> bool:
+def _environmental(exc: BaseException | None) -> TypeGuard[OSError]:
     return isinstance(exc, OSError) and exc.errno in ENVIRONMENT_ERRNOS
 
 
@@ -106,7 +107,7 @@ def _write_temp(path: Path, data: str | bytes) -> Path:
             os.fchmod(fh.fileno(), file_mode())
     except BaseException as exc:
         os.unlink(tmp)
-        if isinstance(exc, OSError) and _environmental(exc):
+        if _environmental(exc):
             raise os_problem(path, exc) from None
         raise
     return Path(tmp)
@@ -167,7 +168,7 @@ class Staging:
                 self._publish()
         finally:
             shutil.rmtree(self.stage, ignore_errors=True)
-        if isinstance(exc, OSError) and _environmental(exc):
+        if _environmental(exc):
             raise os_problem(self.out, exc) from None
 
     def _publish(self) -> None:
