@@ -25,9 +25,6 @@ DESCRIPTION = ("Derive, verify and generate C for the equations of motion of a s
                "propellant slosh (Kibzun & Miroshkin 2009), and simulate, optimise and disperse "
                "them with the compiled kernels.")
 
-# Kept for callers of the earlier API: bad input is an InputError.
-UsageError = InputError
-
 
 def _say(args):
     if args.quiet:

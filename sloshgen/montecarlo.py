@@ -129,7 +129,8 @@ def batches(runs: int, size: int) -> list[list[int]]:
     return [list(range(a, min(runs, a + size))) for a in range(0, runs, size)]
 
 
-def _write_table(path: Path, rows: list[dict]) -> None:
+def write_table(path: Path, rows: list[dict]) -> None:
+    """Rows as a Parquet table at ``path``, written atomically (a batch, or the results)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -238,7 +239,7 @@ def execute(v: Vehicle, base: dict, study: Study, seed: int, runs: int, out: Pat
     if client is None:
         for b in pl.todo:
             rows = run_batch(v, base, study, seed, pl.batches[b], lib, digest)
-            _write_table(bdir / f"batch-{b:05d}.parquet", rows)
+            write_table(bdir / f"batch-{b:05d}.parquet", rows)
             tick(len(rows))
     else:
         from distributed import as_completed
@@ -250,18 +251,13 @@ def execute(v: Vehicle, base: dict, study: Study, seed: int, runs: int, out: Pat
         for fut in as_completed(futures):
             b = futures[fut]
             rows = fut.result()
-            _write_table(bdir / f"batch-{b:05d}.parquet", rows)
+            write_table(bdir / f"batch-{b:05d}.parquet", rows)
             tick(len(rows))
     rows = []
     for b in range(len(pl.batches)):
         rows += _read_rows(bdir / f"batch-{b:05d}.parquet")
     rows.sort(key=lambda r: r["run"])
     return Outcome(rows, nominal, pl.todo, pl.skipped, time.perf_counter() - t0, pl.damaged)
-
-
-def write_table(path: Path, rows: list[dict]) -> None:
-    """The results table (one row per run) as Parquet, written atomically."""
-    _write_table(path, rows)
 
 
 # ----------------------------------------------------------------------------------------------
