@@ -120,20 +120,21 @@ def load(path: str | Path | None = None) -> Mission:
     else:
         data = config.read_toml(path)
         source = Path(path).name
-    keys(data, "config", set(config.VEHICLE_TABLES) | set(MISSION_TABLES))
-    vehicle = config.parse({k: val for k, val in data.items() if k in config.VEHICLE_TABLES}, source)
     tables = {k: val for k, val in data.items() if k in MISSION_TABLES}
-    return _validated(vehicle, tables, source)
+    return _validated(_vehicle(data, source), tables, source)
 
 
 def vehicle_of(path: str | Path | None = None) -> Vehicle:
     """Only the vehicle of a mission (or vehicle) file: what ``generate`` needs."""
     if path is None:
         return config.load()
-    data = config.read_toml(path)
+    return _vehicle(config.read_toml(path), Path(path).name)
+
+
+def _vehicle(data: dict, source: str) -> Vehicle:
+    """The vehicle of a mission file's tables; a table neither layer knows is refused."""
     keys(data, "config", set(config.VEHICLE_TABLES) | set(MISSION_TABLES))
-    return config.parse({k: val for k, val in data.items() if k in config.VEHICLE_TABLES},
-                        Path(path).name)
+    return config.parse({k: val for k, val in data.items() if k in config.VEHICLE_TABLES}, source)
 
 
 __all__ = ["Mission", "load", "vehicle_of", "builtin_text", "BUILTIN_MISSION"]
