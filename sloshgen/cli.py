@@ -130,8 +130,9 @@ def cmd_montecarlo(args) -> int:
     bar = _bar(args, args.runs, "runs", "run")
     try:
         result = montecarlo.monte_carlo(m, out, runs=args.runs, seed=args.seed,
-                                        workers=args.workers, scheduler=args.scheduler,
-                                        resume=args.resume, say=_say(args), progress=bar.update)
+                                        workers=args.workers, threads=args.threads,
+                                        scheduler=args.scheduler, resume=args.resume, say=_say(args),
+                                        progress=bar.update)
     finally:
         bar.close()
     names = result.write(plots=not args.no_plots)
@@ -209,6 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (tcp://host:8786)")
     c.add_argument("--workers", type=int, default=2, metavar="W",
                    help="local cluster size when no --scheduler (default 2; 0: serial, no Dask)")
+    c.add_argument("--threads", type=int, default=1, metavar="T",
+                   help="threads of the C engine per batch (default 1; results do not depend on it)")
     c.add_argument("--resume", action="store_true", help="skip the batches already in --out")
     c.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-montecarlo)")
     c.add_argument("--no-plots", action="store_true", help="skip the PNG plots")

@@ -133,15 +133,26 @@ def prepare(v: Vehicle, derivatives: bool = False, say=None) -> Kernels:
     m = build(v)
     files = emit.render_files(m)
     root = cache_root()
-    clean_stale(root)
     d = root / f"{v.name}-{content_key(v, files)[:16]}"
     primal, full = f"lib{v.name}_primal.so", f"lib{v.name}.so"
-    ok = {lib: _verified(d, lib) for lib in (primal, full)}  # each library hashed once
-    missing = [lib for lib in ([primal, full] if derivatives else [primal]) if not ok[lib]]
+    ok = ensure(d, files, [primal, full] if derivatives else [primal], (full,), say,
+                f"the {v.name} kernels")
+    return Kernels(model=m, directory=d, primal=d / primal, full=d / full if ok[full] else None)
+
+
+def ensure(d: Path, files: dict[str, str], need: list[str], also: tuple[str, ...] | list[str] = (), say=None,
+           what: str = "") -> dict[str, bool]:
+    """Make the libraries ``need`` of the tree ``files`` present and verified in cache directory
+    ``d`` (built with the tree's Makefile when missing or damaged); whether each of ``need`` and
+    ``also`` (checked, not built) is there. The one cache of every C build sloshgen runs."""
+    root = d.parent
+    clean_stale(root)
+    ok = {lib: _verified(d, lib) for lib in [*need, *also]}  # each library hashed once
+    missing = [lib for lib in need if not ok[lib]]
     if missing:
         if say:
             damaged = [lib for lib in missing if (d / lib).exists()]
-            say(f"compiling the {v.name} kernels (cached in {d})" + (
+            say(f"compiling {what} (cached in {d})" + (
                 f"; {', '.join(damaged)} failed verification, rebuilding" if damaged else ""))
         _build(d, root, files, missing)
         ok.update({lib: _verified(d, lib) for lib in missing})
@@ -149,7 +160,7 @@ def prepare(v: Vehicle, derivatives: bool = False, say=None) -> Kernels:
         if bad:
             raise BuildError(f"kernel cache: {d / bad[0]} does not match the library just built "
                              "(another process writing the same cache?)")
-    return Kernels(model=m, directory=d, primal=d / primal, full=d / full if ok[full] else None)
+    return ok
 
 
 def _build(d: Path, root: Path, files: dict[str, str], libs: list[str]) -> None:

@@ -14,6 +14,13 @@ MAX_OUTPUT_SAMPLES = 1_000_000
 #: Fixed steps (RK4) of one simulation or replay: 10^8 steps is about an hour on the Python path.
 MAX_STEPS = 100_000_000
 
+#: Steps of the adaptive C integrator between two restarts (output times, kinks): beyond it a
+#: run is stopped as diverging rather than left running for hours.
+MAX_SEGMENT_STEPS = 1_000_000
+
+#: Threads of one C engine call (a Monte Carlo batch); the engine's pool has 64 slots.
+MAX_THREADS = 64
+
 #: Runs of one Monte Carlo study.
 MAX_RUNS = 1_000_000
 

@@ -2,9 +2,12 @@
 themselves, their validation and sampling are :mod:`sloshgen.mission.dispersions`).
 
 Execution: batches of ``batch`` runs are Dask tasks on a ``LocalCluster`` (default) or the
-scheduler at ``--scheduler``. The kernel is compiled once on the client and its shared library
-shipped to the workers as bytes (scattered once): workers need no compiler and every run uses the
-same binary, so results do not depend on which worker ran them. Workers must share the client's
+scheduler at ``--scheduler``. Each task samples and validates its runs in Python, then integrates
+all of them in one call of the C engine (:mod:`sloshgen.engine`; the scenario's numbers are the
+engine's runtime input theta, so nothing is rebuilt per run; ``threads`` threads per call) and
+evaluates their outputs in one more. The engine is compiled once on the client and its shared
+library shipped to the workers as bytes (scattered once): workers need no compiler and every run
+uses the same binary, so results do not depend on which worker ran them. Workers must share the client's
 platform (the library is x86-64/glibc code where it was built). Each finished batch is written to
 ``batches/batch-NNNNN.parquet`` at once (a lost worker loses no completed result); ``--resume``
 with the same seed and study skips the batches already on disk.
@@ -12,7 +15,6 @@ with the same seed and study skips the batches already on disk.
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import logging
@@ -26,17 +28,18 @@ from pathlib import Path
 import numpy as np
 
 from sloshgen.codegen.config import Vehicle
-from sloshgen.codegen.model import build
+from sloshgen.codegen.model import Model, build
 
+from . import engine as c_engine
 from . import kernels as kern
+from .engine import LIBRARY, Engine, settings, status_text
 from .errors import InputError, os_problem
-from .kernels import Kernels
-from .limits import MAX_RUNS
+from .limits import MAX_RUNS, MAX_THREADS
 from .mission.dispersions import MonteCarloError, Study, add_offset, sample
-from .mission.scenario import param_sizes
+from .mission.scenario import Scenario, param_sizes
 from .mission.scenario import parse as parse_scenario
 from .results import derive
-from .simulate import run
+from .simulate import ScenarioFunctions, Trajectory, initial_state, scenario_functions
 from .staging import write_atomic
 
 # pyarrow, distributed and matplotlib are imported where used: a serial study needs no Dask,
@@ -49,55 +52,127 @@ from .staging import write_atomic
 _CACHE: dict = {}
 
 
-def _worker_kernels(v: Vehicle, lib: bytes, digest: str):
-    """Model and compiled functions in this process, from the shipped library bytes."""
-    key = (v.name, digest)
+@dataclass
+class _Worker:
+    """What a process needs to run batches of a study: the model, the base scenario and its
+    functions, the engine loaded from the shipped library."""
+
+    model: Model
+    base: Scenario
+    functions: ScenarioFunctions
+    engine: Engine
+
+
+def _worker(v: Vehicle, base: dict, study: Study, lib: bytes, digest: str) -> _Worker:
+    """This process's engine of the study, from the shipped library bytes (built once per process)."""
+    key = (v.name, digest, study.digest())
     if key not in _CACHE:
         d = Path(tempfile.gettempdir()) / f"sloshgen-mc-{os.getuid()}" / digest
         d.mkdir(parents=True, exist_ok=True)
-        path = d / f"lib{v.name}_primal.so"
+        path = d / LIBRARY
         if not path.exists() or hashlib.sha256(path.read_bytes()).hexdigest() != digest:
             tmp = path.with_suffix(f".{os.getpid()}.tmp")
             tmp.write_bytes(lib)
             os.replace(tmp, path)
         m = build(v)
-        k = Kernels(model=m, directory=d, primal=path, full=None)
-        _CACHE[key] = (k, k.external("invariants"))
+        sc = parse_scenario(study.scenario, base, v, param_sizes(v), consistency=False)
+        fns = scenario_functions(m, sc)
+        _CACHE[key] = _Worker(m, sc, fns, Engine.load(m, fns.shape, path))
     return _CACHE[key]
 
 
-def run_one(v: Vehicle, base: dict, study: Study, seed: int, index: int, kern) -> dict:
-    """One flight: sample, validate, integrate; a row of the results table (never raises)."""
-    k, inv = kern
-    offsets = sample(study, seed, index) if index >= 0 else {t: 0.0 for t in study.targets}
-    row = {"run": index, "status": "ok", "error": ""}
-    row.update({f"d:{t}": val for t, val in offsets.items()})
-    raw = copy.deepcopy(base)
-    for t, val in offsets.items():
-        add_offset(raw, t, val)
-    t0 = time.perf_counter()
-    try:
-        sc = parse_scenario(study.scenario, raw, v, param_sizes(v), consistency=False)
-        r = run(v, sc, kernels=k)
-        d = derive(r.model, r.functions, inv, r.trajectory)
-    except Exception as exc:  # a failed run is data, not a crash of the study
-        row.update(status="failed", error=f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
-        row.update(_terminal_nan(v))
-        row["wall_s"] = time.perf_counter() - t0
-        return row
-    for a in ("yaw", "pitch", "roll"):
-        row[f"{a}_deg"] = float(d.get(a)[-1])
-    for j in range(3):
-        row[f"omega_body_{j}_deg_s"] = float(d.get(f"omega_body[{j}]")[-1])
-        row[f"v_op_{j}_m_s"] = float(d.get(f"v_op_inertial[{j}]")[-1])
-        row[f"r_op_{j}_m"] = float(d.get(f"r_op_inertial[{j}]")[-1])
-    for tk in v.tanks:
-        row[f"peak_deflection_{tk.name}_deg"] = float(np.max(d.get(f"deflection_{tk.name}")))
-        row[f"final_deflection_{tk.name}_deg"] = float(d.get(f"deflection_{tk.name}")[-1])
-    row["max_rod_residual_m2"] = float(np.max(np.abs(d.invariants["rod_length"])))
-    row["max_attitude_residual"] = float(np.max(np.abs(d.invariants["attitude"])))
-    row["wall_s"] = time.perf_counter() - t0
+def _copy(table):
+    """A deep copy of a TOML table (dicts, lists, scalars): copy.deepcopy's memo costs more
+    than a run's integration share here."""
+    if isinstance(table, dict):
+        return {k: _copy(a) for k, a in table.items()}
+    if isinstance(table, list):
+        return [_copy(a) for a in table]
+    return table
+
+
+def _failed(row: dict, v: Vehicle, error: str) -> dict:
+    row.update(status="failed", error=error)
+    row.update(_terminal_nan(v))
     return row
+
+
+def _error_text(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+
+
+def run_batch(v: Vehicle, base: dict, study: Study, seed: int, indices: list[int], lib: bytes,
+              digest: str, threads: int = 1) -> list[dict]:
+    """The rows of runs ``indices`` (run -1: the nominal), computed in this process (a Dask task):
+    each run sampled, validated and started here, all integrated by one call of the C engine,
+    their outputs evaluated in C in one call as well. A failed run is a row, not an exception."""
+    w = _worker(v, base, study, lib, digest)
+    m = w.model
+    sizes = param_sizes(v)
+    rows, x0s, thetas, breaks, live = [], [], [], [], []
+    for index in indices:
+        offsets = sample(study, seed, index) if index >= 0 else {t: 0.0 for t in study.targets}
+        row = {"run": index, "status": "ok", "error": ""}
+        row.update({f"d:{t}": val for t, val in offsets.items()})
+        rows.append(row)
+        raw = _copy(base)
+        for t, val in offsets.items():
+            add_offset(raw, t, val)
+        try:
+            sc = parse_scenario(study.scenario, raw, v, sizes, consistency=False)
+            fns = scenario_functions(m, sc)
+            if fns.shape is not w.functions.shape:
+                raise MonteCarloError("the dispersed scenario has another shape than the nominal")
+            x0s.append(initial_state(m, sc, fns))
+        except Exception as exc:  # a failed run is data, not a crash of the study
+            _failed(row, v, _error_text(exc))
+            row["wall_s"] = 0.0
+            continue
+        thetas.append(fns.theta)
+        breaks.append(sc.breakpoints())
+        live.append(row)
+    if not live:
+        return _ordered(rows, v, study)
+    xs, stats, status = w.engine.run_batch(w.base, np.array(x0s), np.array(thetas), breaks, threads)
+    K = xs.shape[1]
+    times = np.linspace(0.0, w.base.duration, K)
+    ok = [i for i, rc in enumerate(status) if rc == 0]
+    for i, rc in enumerate(status):
+        live[i]["wall_s"] = stats[i]["wall_s"]
+        if rc:
+            _failed(live[i], v, f"SimulationError: {w.base.integrator} (C engine): "
+                                f"{status_text(int(rc), settings(w.base))} at t = {stats[i]['t_fail']:.6g} s")
+    if not ok:
+        return _ordered(rows, v, study)
+    n = len(ok)
+    tr = Trajectory(np.tile(times, n), xs[ok].reshape(n * K, -1), w.base.integrator)
+    theta_rows = np.repeat(np.array(thetas)[ok], K, axis=0)
+    d = derive(m, tr, w.engine.along(tr.t, tr.x, theta_rows))
+
+    def per_run(name: str) -> np.ndarray:
+        return d.get(name).reshape(n, K)
+
+    cols = {f"{a}_deg": per_run(a)[:, -1] for a in ("yaw", "pitch", "roll")}
+    for j in range(3):
+        cols[f"omega_body_{j}_deg_s"] = per_run(f"omega_body[{j}]")[:, -1]
+        cols[f"v_op_{j}_m_s"] = per_run(f"v_op_inertial[{j}]")[:, -1]
+        cols[f"r_op_{j}_m"] = per_run(f"r_op_inertial[{j}]")[:, -1]
+    for tk in v.tanks:
+        defl = per_run(f"deflection_{tk.name}")
+        cols[f"peak_deflection_{tk.name}_deg"] = np.max(defl, axis=1)
+        cols[f"final_deflection_{tk.name}_deg"] = defl[:, -1]
+    cols["max_rod_residual_m2"] = np.max(np.abs(d.invariants["rod_length"]).reshape(n, -1), axis=1)
+    cols["max_attitude_residual"] = np.max(np.abs(d.invariants["attitude"]).reshape(n, -1), axis=1)
+    for j, i in enumerate(ok):
+        live[i].update({k: float(a[j]) for k, a in cols.items()})
+    return _ordered(rows, v, study)
+
+
+def _ordered(rows: list[dict], v: Vehicle, study: Study) -> list[dict]:
+    """The rows with the same columns in one order, whichever runs failed."""
+    order = (["run", "status", "error"] + [f"d:{t}" for t in study.targets] + list(_terminal_nan(v))
+             + ["wall_s"])
+    return [{k: r[k] for k in order} for r in rows]
 
 
 def _terminal_nan(v: Vehicle) -> dict:
@@ -110,13 +185,6 @@ def _terminal_nan(v: Vehicle) -> dict:
     out["max_rod_residual_m2"] = math.nan
     out["max_attitude_residual"] = math.nan
     return out
-
-
-def run_batch(v: Vehicle, base: dict, study: Study, seed: int, indices: list[int], lib: bytes,
-              digest: str) -> list[dict]:
-    """The rows of runs ``indices`` (run -1: the nominal), computed in this process (a Dask task)."""
-    kern = _worker_kernels(v, lib, digest)
-    return [run_one(v, base, study, seed, i, kern) for i in indices]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -222,7 +290,7 @@ def plan(v: Vehicle, study: Study, seed: int, runs: int, out: Path, resume: bool
 
 def execute(v: Vehicle, base: dict, study: Study, seed: int, runs: int, out: Path, lib: bytes,
             digest: str, client=None, resume: bool = False, progress=None,
-            checked: Plan | None = None) -> Outcome:
+            checked: Plan | None = None, threads: int = 1) -> Outcome:
     """Run every batch (on ``client``, or serially in this process when it is None)."""
     pl = checked or plan(v, study, seed, runs, out, resume)
     bdir = out / "batches"
@@ -238,14 +306,14 @@ def execute(v: Vehicle, base: dict, study: Study, seed: int, runs: int, out: Pat
     nominal = run_batch(v, base, study, seed, [-1], lib, digest)[0]
     if client is None:
         for b in pl.todo:
-            rows = run_batch(v, base, study, seed, pl.batches[b], lib, digest)
+            rows = run_batch(v, base, study, seed, pl.batches[b], lib, digest, threads)
             write_table(bdir / f"batch-{b:05d}.parquet", rows)
             tick(len(rows))
     else:
         from distributed import as_completed
 
         [lib_f] = client.scatter([lib], broadcast=True, hash=False)
-        futures = {client.submit(run_batch, v, base, study, seed, pl.batches[b], lib_f, digest,
+        futures = {client.submit(run_batch, v, base, study, seed, pl.batches[b], lib_f, digest, threads,
                                  key=f"sloshgen-mc-{digest[:8]}-{seed}-{b}", pure=False, retries=3): b
                    for b in pl.todo}
         for fut in as_completed(futures):
@@ -388,6 +456,16 @@ class MonteCarlo:
         return statistics_text(self.statistics)
 
 
+def engine_library(v: Vehicle, study: Study, base: dict, say=lambda msg: None) -> tuple[bytes, str]:
+    """The C engine of the study's scenario shape (compiled once, cached) as the bytes shipped
+    to the workers, and its SHA-256: one binary for every run of the study."""
+    k = kern.prepare(v, say=say)
+    nominal = parse_scenario(study.scenario, base, v, param_sizes(v), consistency=False)
+    eng = c_engine.prepare(k, scenario_functions(k.model, nominal).shape, say=say)
+    lib = eng.library.read_bytes()
+    return lib, hashlib.sha256(lib).hexdigest()
+
+
 def _quiet_dask() -> None:
     """Ctrl-C tears the cluster down mid-task; its warnings about that are noise to the user."""
     for name in ("distributed", "tornado", "asyncio"):
@@ -396,9 +474,10 @@ def _quiet_dask() -> None:
 
 def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, workers: int = 2,
                 scheduler: str | None = None, resume: bool = False, say=lambda msg: None,
-                progress=None) -> MonteCarlo:
+                progress=None, threads: int = 1) -> MonteCarlo:
     """Run the mission's ``[montecarlo]`` study into ``out``: ``runs`` runs from ``seed`` on a
-    local Dask cluster of ``workers`` (0: serially here) or on ``scheduler``.
+    local Dask cluster of ``workers`` (0: serially here) or on ``scheduler``, each batch one call
+    of the C engine on ``threads`` threads.
 
     ``out`` and, with ``resume``, the batches on disk are checked before anything is compiled or
     started; each finished batch is written at once, so an interrupted study can be resumed.
@@ -409,6 +488,8 @@ def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, workers: int
         raise InputError(f"--seed: expected a non-negative integer, got {seed}")
     if workers < 0:
         raise InputError(f"--workers: expected 0 (serial, no Dask) or more, got {workers}")
+    if not 1 <= threads <= MAX_THREADS:
+        raise InputError(f"--threads: expected 1..{MAX_THREADS} threads per batch, got {threads}")
     v = mission.vehicle
     study = mission.dispersions()
     base = mission.nominal_table(study)
@@ -416,9 +497,7 @@ def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, workers: int
     if pl.damaged:
         say(f"{len(pl.damaged)} batch file(s) in {out}/batches cannot be read whole; "
             "recomputing them")
-    k = kern.prepare(v, say=say)
-    lib = k.primal.read_bytes()
-    digest = hashlib.sha256(lib).hexdigest()
+    lib, digest = engine_library(v, study, base, say)
     client = cluster = None
     try:
         if scheduler:
@@ -439,7 +518,7 @@ def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, workers: int
                                    dashboard_address=None, silence_logs=logging.ERROR)
             client = Client(cluster)
         o = execute(v, base, study, seed, runs, out, lib, digest, client=client, resume=resume,
-                    progress=progress, checked=pl)
+                    progress=progress, checked=pl, threads=threads)
     except KeyboardInterrupt:
         _quiet_dask()
         raise
@@ -450,6 +529,6 @@ def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, workers: int
             cluster.close()
     stats = statistics(o, v)
     stats.update({"scenario": study.scenario, "seed": seed, "batch": study.batch,
-                  "workers": "scheduler " + scheduler if scheduler else workers,
-                  "kernel_sha256": digest, "nominal": o.nominal})
+                  "workers": "scheduler " + scheduler if scheduler else workers, "threads": threads,
+                  "engine_sha256": digest, "nominal": o.nominal})
     return MonteCarlo(out, o, stats, v, study)

@@ -493,13 +493,13 @@ class Replay:
 
 def replay(s: Setup, sol: Solution, integrator: str = "dop853") -> Replay:
     """Replay the programme of ``sol`` through the simulator (``integrator``) and measure it."""
-    from .results import derive
+    from .results import evaluate
     from .simulate import run
 
     k = s.kernels
     sc = replay_scenario(s, sol, integrator)
     r = run(s.vehicle, sc, kernels=k)
-    d = derive(r.model, r.functions, k.external("invariants"), r.trajectory)
+    d = evaluate(r, k.external("invariants"))
     st = s.study
     t = r.trajectory.t
     end = st.start + sol.T

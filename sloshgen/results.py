@@ -25,13 +25,7 @@ import numpy as np
 from sloshgen.codegen.model import Model
 
 from .mission.scenario import Scenario
-from .simulate import (
-    ScenarioFunctions,
-    Trajectory,
-    _offsets,
-    attitude_sx,
-    dcm_to_euler_321,
-)
+from .simulate import Run, ScenarioFunctions, Trajectory, _offsets
 
 
 @dataclass
@@ -49,26 +43,42 @@ class Derived:
         raise KeyError(name)
 
 
-def attitude_matrices(m: Model, x: np.ndarray) -> np.ndarray:
-    """C (body -> inertial) at every row of ``x``: the simulator's own ``attitude_sx``, so the
-    plots and summaries read the state with the conventions the integration used."""
-    xs = ca.SX.sym("x", m.layout_x.size)
-    f = ca.Function("C", [xs], [ca.reshape(attitude_sx(m, xs), 9, 1)])
-    flat = np.array(f.map(x.shape[0])(x.T)).T  # rows: C column-major
-    return flat.reshape(-1, 3, 3).transpose(0, 2, 1)
-
-
-def derive(m: Model, fns: ScenarioFunctions, invariants_fn: ca.Function, tr: Trajectory) -> Derived:
-    """Physical quantities and invariants along trajectory ``tr`` (the columns of the outputs)."""
-    v = m.vehicle
+def along(fns: ScenarioFunctions, invariants_fn: ca.Function, tr: Trajectory,
+          theta: np.ndarray | None = None) -> dict[str, Any]:
+    """The inputs u, p, direction cosines C and invariants at the samples of ``tr``, evaluated by
+    CasADi (what :meth:`sloshgen.engine.Engine.along` computes in C); ``theta`` (one row per
+    sample) evaluates several runs of one shape, concatenated, at once."""
     n = tr.t.size
-    inp = fns.inputs.map(n)
-    U, P = inp(tr.t.reshape(1, -1), tr.x.T, tr.t.reshape(1, -1))
+    th = fns.theta if theta is None else theta.T
+    U, P = fns.shape.inputs.map(n)(tr.t.reshape(1, -1), tr.x.T, tr.t.reshape(1, -1), th)
     U, P = np.array(U.full()).T, np.array(P.full()).T
     inv = invariants_fn.map(n)(tr.x.T, U.T, P.T)
     invariants = {invariants_fn.name_out(k): np.array(val.full()).T for k, val in enumerate(inv)}
+    flat = np.array(fns.shape.attitude.map(n)(tr.x.T)).T  # rows: C column-major
+    return {"u": U, "p": P, "C": flat.reshape(-1, 3, 3).transpose(0, 2, 1), "invariants": invariants}
+
+
+def euler_321(C: np.ndarray) -> np.ndarray:
+    """(yaw, pitch, roll) in rad of each of the direction cosine matrices ``C`` (n, 3, 3), the
+    vectorised :func:`sloshgen.simulate.dcm_to_euler_321`."""
+    return np.stack([np.arctan2(C[:, 1, 0], C[:, 0, 0]), -np.arcsin(np.clip(C[:, 2, 0], -1.0, 1.0)),
+                     np.arctan2(C[:, 2, 1], C[:, 2, 2])], axis=1)
+
+
+def evaluate(r: Run, invariants_fn: ca.Function) -> Derived:
+    """The derived quantities of run ``r``, its outputs evaluated by its C engine if it has one."""
+    tr = r.trajectory
+    at = (r.engine.along(tr.t, tr.x, r.functions.theta) if r.engine is not None
+          else along(r.functions, invariants_fn, tr))
+    return derive(r.model, tr, at)
+
+
+def derive(m: Model, tr: Trajectory, at: dict[str, Any]) -> Derived:
+    """Physical quantities and invariants along trajectory ``tr`` (the columns of the outputs),
+    from the inputs, attitude and invariants ``at`` its samples (:func:`along` or the engine's)."""
+    v = m.vehicle
+    U, P, C, invariants = at["u"], at["p"], at["C"], at["invariants"]
     ox, ou, op = _offsets(m.layout_x), _offsets(m.layout_u), _offsets(m.layout_p)
-    C = attitude_matrices(m, tr.x)
     body = v.frame == "body"
 
     def to_body(name):  # model-frame vectors of the state, in body components
@@ -86,7 +96,7 @@ def derive(m: Model, fns: ScenarioFunctions, invariants_fn: ca.Function, tr: Tra
         for k in range(e.size):
             label = e.name if e.size == 1 else f"{e.name}[{k}]"
             cols.append((label, e.unit, tr.x[:, off + k]))
-    eul = np.degrees(np.array([dcm_to_euler_321(c) for c in C]))
+    eul = np.degrees(euler_321(C))
     for k, a in enumerate(("yaw", "pitch", "roll")):
         cols.append((a, "deg", eul[:, k]))
     wb = to_body("omega")
@@ -380,7 +390,5 @@ def compare(ref: Trajectory, other: Trajectory, sc: Scenario) -> dict:
         raise ValueError("the trajectories are not on the same time grid")
     scale = np.maximum(1.0, np.max(np.abs(ref.x), axis=0))
     diff = np.max(np.abs(ref.x - other.x) / scale)
-    same = sc.integrator == "rk4"
     return {"max_relative_difference": float(diff),
-            "compared_with": ("Python RK4, same step: round-off only" if same else
-                              f"{sc.integrator} rtol {sc.rtol:g}: RK4 truncation error")}
+            "compared_with": f"{ref.integrator}: the same engine code, so 0 expected"}

@@ -17,14 +17,16 @@ small functions built from the scenario with CasADi and, for the C driver, gener
   re-orthonormalised by two Newton polar iterations (X <- (3 X - X X^T X) / 2), a quaternion
   normalised.
 
-Integrators: ``dop853`` (scipy, adaptive 8th order), ``cvodes`` (CasADi's SUNDIALS, BDF with the
-generated Jacobian), ``rk4`` (fixed step; the same scheme as the generated C driver).
+Integrators: ``dop853`` (adaptive 8th order) and ``rk4`` (fixed step) run in the C engine
+(:mod:`sloshgen.engine`), with :func:`integrate` (scipy's DOP853, CasADi's RK4) as the reference
+they are tested against; ``cvodes`` (CasADi's SUNDIALS, BDF with the generated Jacobian).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -36,12 +38,79 @@ from .errors import RunError
 from .mission import fill
 from .mission.scenario import (
     FORCE_INPUTS,
+    Burn,
+    Drift,
     Program,
     Scenario,
     ScenarioError,
+    TankFill,
     nominal_orbit,
 )
 from .rk4 import rk4_step
+
+# ----------------------------------------------------------------------------------------------
+# The scenario's numbers as a runtime vector theta
+# ----------------------------------------------------------------------------------------------
+
+
+def _map_numbers(sc: Scenario, f) -> Scenario:
+    """``sc`` with every number the scenario functions read replaced by ``f(name, value)``: the
+    programs' times and values, parameter overrides, Baumgarte gains and the burn's numbers.
+
+    The one traversal behind :func:`theta_of` (the values, in this order) and the symbolic
+    scenario the functions are built from, so the two can never disagree on the order.
+    """
+    def prog(where: str, pr: Program) -> Program:
+        t = tuple(f(f"{where}.t[{k}]", a) for k, a in enumerate(pr.t))
+        val = tuple(tuple(f(f"{where}.value[{k}][{j}]", a) for j, a in enumerate(row))
+                    for k, row in enumerate(pr.value))
+        return Program(t, val, pr.hold)
+
+    def vec(where: str, xs) -> tuple:
+        return tuple(f(f"{where}[{k}]", a) for k, a in enumerate(xs))
+
+    inputs = {k: prog(f"inputs.{k}", pr) for k, pr in sorted(sc.inputs.items())}
+    parameters = {k: vec(f"parameters.{k}", vals) for k, vals in sorted(sc.parameters.items())}
+    baum = sc.drift.baumgarte
+    drift = Drift(None if baum is None else vec("drift.baumgarte", baum), sc.drift.project)
+    burn = None
+    if sc.burn is not None:
+        b = sc.burn
+        tanks = {}
+        for name, tf in b.tanks.items():
+            w = f"burn.tank.{name}"
+            tanks[name] = TankFill(*(f(f"{w}.{fld}", getattr(tf, fld))
+                                     for fld in ("radius", "density", "bottom", "fill", "flow")))
+        burn = Burn(f("burn.exhaust_velocity", b.exhaust_velocity),
+                    vec("burn.gimbal_point", b.gimbal_point), prog("burn.gimbal_deg", b.gimbal_deg),
+                    f("burn.dry_mass", b.dry_mass), vec("burn.dry_com", b.dry_com),
+                    tuple(vec(f"burn.dry_inertia[{i}]", row) for i, row in enumerate(b.dry_inertia)),
+                    tanks)
+    return replace(sc, inputs=inputs, parameters=parameters, drift=drift, burn=burn)
+
+
+def theta_of(sc: Scenario) -> tuple[tuple[str, ...], np.ndarray]:
+    """The names (scenario-table paths) and values of the scenario's runtime vector theta."""
+    names: list[str] = []
+    vals: list[float] = []
+
+    def take(name, value):
+        names.append(name)
+        vals.append(float(value))
+        return value
+
+    _map_numbers(sc, take)
+    return tuple(names), np.array(vals)
+
+
+def shape_key(sc: Scenario) -> str:
+    """What the scenario functions are built from, without the numbers (theta carries those):
+    which inputs and programs (with their lengths and interpolation), parameters, burn, drift."""
+    skeleton = _map_numbers(sc, lambda name, value: 0.0)
+    skeleton = replace(skeleton, name="", description="", duration=0.0, output_step=0.0,
+                       integrator="", rtol=0.0, atol=0.0, step=0.0, initial={}, sources={})
+    return repr(skeleton)
+
 
 # ----------------------------------------------------------------------------------------------
 # Scenario functions in CasADi
@@ -49,21 +118,21 @@ from .rk4 import rk4_step
 
 
 def _program_sx(prog: Program, t, tm):
-    """A program as an SX expression; a held (piecewise-constant) one is sampled at ``tm``, the
-    middle of the integration segment, so a step never sees the value of the next interval."""
+    """A program as an SX expression of its (symbolic) knots and values; a held (piecewise-constant)
+    one is sampled at ``tm``, the middle of the integration segment, so a step never sees the
+    value of the next interval; a linear one is held constant outside its table."""
+    n = len(prog.t)
     cols = []
     for k in range(prog.width):
         vals = [row[k] for row in prog.value]
-        if prog.hold:
-            expr = ca.SX(vals[0])
-            for j in range(1, len(vals)):
+        expr = ca.SX(0) + vals[0]
+        for j in range(1, n):
+            if prog.hold:
                 expr = expr + (vals[j] - vals[j - 1]) * (tm >= prog.t[j])
-            cols.append(expr)
-        elif len(prog.t) == 1:
-            cols.append(ca.SX(vals[0]))
-        else:
-            tc = ca.fmin(ca.fmax(t, prog.t[0]), prog.t[-1])
-            cols.append(ca.pw_lin(tc, ca.DM(list(prog.t)), ca.DM(vals)))
+            else:
+                seg = ca.fmin(ca.fmax(t, prog.t[j - 1]), prog.t[j]) - prog.t[j - 1]
+                expr = expr + (vals[j] - vals[j - 1]) / (prog.t[j] - prog.t[j - 1]) * seg
+        cols.append(expr)
     return ca.vertcat(*cols)
 
 
@@ -91,15 +160,61 @@ def _offsets(layout) -> dict[str, tuple[int, int]]:
     return {e.name: (off, e.size) for e, off in layout.offsets()}
 
 
-@dataclass
-class ScenarioFunctions:
+@dataclass(frozen=True)
+class ScenarioShape:
+    """The scenario functions of one scenario shape, with the scenario's numbers as the runtime
+    input ``theta`` (:func:`theta_of`), so one build (and one C library) serves every scenario
+    of the shape, e.g. every run of a Monte Carlo study:
+
+    * ``inputs(t, x, tm, theta) -> (u, p)``, ``stabilise(x, u, p, theta) -> u_eff``,
+      ``project(x, u, p) -> x`` (see the module docstring);
+    * ``theta_names``: the scenario-table path of each entry of theta.
+    """
+
     inputs: ca.Function
     stabilise: ca.Function
     project: ca.Function
+    attitude: ca.Function  # x -> C (body -> inertial), column-major: how outputs read the state
+    theta_names: tuple[str, ...]
+    key: str
+    inputs_use_x: bool = True  # False: u, p depend on time only (body axes), so a C loop may
+    inputs_use_tm: bool = True  # reuse them between stages at one time (tm: held programs)
+
+
+@dataclass
+class ScenarioFunctions:
+    """A scenario's functions: its shape's, with its own theta."""
+
+    shape: ScenarioShape
+    theta: np.ndarray
+
+    def inputs(self, t, x, tm):
+        return self.shape.inputs(t, x, tm, self.theta)
+
+    def stabilise(self, x, u, p):
+        return self.shape.stabilise(x, u, p, self.theta)
+
+    def project(self, x, u, p):
+        return self.shape.project(x, u, p)
+
+
+_SHAPES: dict[tuple[int, str], tuple[Model, ScenarioShape]] = {}
 
 
 def scenario_functions(m: Model, sc: Scenario) -> ScenarioFunctions:
-    """The scenario's inputs(t, x, tm), Baumgarte stabilisation and projection as CasADi functions."""
+    """The scenario's inputs, Baumgarte stabilisation and projection (built once per shape and
+    model in a process) with the scenario's theta."""
+    names, theta = theta_of(sc)
+    key = (id(m), shape_key(sc))
+    if key not in _SHAPES:  # the model is kept with its shape, so its id is not reused
+        _SHAPES[key] = (m, _build_shape(m, sc, names, key[1]))
+    return ScenarioFunctions(_SHAPES[key][1], theta)
+
+
+def _build_shape(m: Model, sc_numbers: Scenario, names: tuple[str, ...], key: str) -> ScenarioShape:
+    th = ca.SX.sym("theta", len(names))
+    it = iter(range(len(names)))
+    sc = _map_numbers(sc_numbers, lambda name, value: th[next(it)])
     v = m.vehicle
     body = v.frame == "body"
     t = ca.SX.sym("t")
@@ -113,7 +228,7 @@ def scenario_functions(m: Model, sc: Scenario) -> ScenarioFunctions:
         uv[k] = ca.SX.zeros(3, 1)
     pv = {e.name: ca.SX(ca.DM(d["p"][e.name])) for e in m.layout_p.entries}
     for k, vals in sc.parameters.items():
-        pv[k] = ca.SX(ca.DM(list(vals)))
+        pv[k] = ca.SX(ca.vertcat(*vals))
     body_force = {k: _program_sx(prog, t, tm) for k, prog in sc.inputs.items()}
     if sc.burn is not None:
         b = sc.burn
@@ -142,14 +257,18 @@ def scenario_functions(m: Model, sc: Scenario) -> ScenarioFunctions:
         g = _program_sx(b.gimbal_deg, t, tm) * (math.pi / 180)
         Rb = thrust_body(b, g[0], g[1])
         body_force["R"] = Rb
-        body_force["T_R"] = ca.cross(ca.DM(list(b.gimbal_point)), Rb) + body_force.get(
+        body_force["T_R"] = ca.cross(ca.vertcat(*b.gimbal_point), Rb) + body_force.get(
             "T_R", ca.SX.zeros(3, 1))
-    for key, val in body_force.items():
-        uv[key] = to_model(val)
+    for inp, val in body_force.items():
+        uv[inp] = to_model(val)
     u = ca.vertcat(*[ca.reshape(uv[e.name], e.size, 1) for e in m.layout_u.entries])
     p = ca.vertcat(*[ca.reshape(pv[e.name], e.size, 1) for e in m.layout_p.entries])
-    inputs = ca.Function("sc_inputs", [t, x, tm], [ca.densify(u), ca.densify(p)], ["t", "x", "tm"],
-                         ["u", "p"])
+    # the fill model and its time derivatives repeat subexpressions (tanh of the fill height,
+    # the tank's mass): eliminated once here, every right-hand side of the C engine is cheaper
+    up = ca.cse(ca.vertcat(u, p))
+    u, p = up[:m.layout_u.size], up[m.layout_u.size:]
+    inputs = ca.Function("sc_inputs", [t, x, tm, th], [ca.densify(u), ca.densify(p)],
+                         ["t", "x", "tm", "theta"], ["u", "p"])
 
     # Baumgarte: rewrite l-ddot (see the module docstring)
     us = ca.SX.sym("u", m.layout_u.size)
@@ -164,7 +283,8 @@ def scenario_functions(m: Model, sc: Scenario) -> ScenarioFunctions:
             o_l, _ = ou[f"l_{tk.name}"]
             o_dd, _ = ou[f"ddl_{tk.name}"]
             u_eff[o_dd] = us[o_dd] - (2 * alpha * cd[i] + beta * beta * 0.5 * c2[i]) / us[o_l]
-    stabilise = ca.Function("sc_stabilise", [x, us, ps], [ca.densify(u_eff)], ["x", "u", "p"], ["u_eff"])
+    stabilise = ca.Function("sc_stabilise", [x, us, ps, th], [ca.densify(u_eff)], ["x", "u", "p", "theta"],
+                            ["u_eff"])
 
     # projection onto |r_da| = l, r_da . r-dot_da = l l-dot and the attitude manifold
     ox = _offsets(m.layout_x)
@@ -200,10 +320,13 @@ def scenario_functions(m: Model, sc: Scenario) -> ScenarioFunctions:
     project = ca.Function("sc_project", [x, us, ps], [ca.densify(xn)], ["x", "u", "p"], ["x_proj"])
     # the C driver passes plain dense arrays: every output must be dense (CasADi's C writes only
     # the structural non-zeros of a sparse output)
-    for f in (inputs, stabilise, project):
+    for f in (inputs, stabilise, project):  # (sc_attitude is densified below)
         if not all(f.sparsity_out(k).is_dense() for k in range(f.n_out())):
             raise RuntimeError(f"{f.name()}: sparse output")
-    return ScenarioFunctions(inputs, stabilise, project)
+    attitude = ca.Function("sc_attitude", [x], [ca.densify(ca.reshape(attitude_sx(m, x), 9, 1))], ["x"],
+                           ["C"])
+    return ScenarioShape(inputs, stabilise, project, attitude, names, key, bool(ca.depends_on(up, x)),
+                         bool(ca.depends_on(up, tm)))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -449,18 +572,27 @@ class Run:
     x0: np.ndarray
     trajectory: Trajectory
     wall_s: float
+    engine: Any = None  # the C engine that integrated it (sloshgen.engine.Engine), if one did
 
 
-def run(v: Vehicle, sc: Scenario, kernels=None, backend: str = "compiled", progress=None) -> Run:
-    """Integrate scenario ``sc``: ``backend`` "compiled" (the C kernel) or "sx" (CasADi's VM)."""
+def run(v: Vehicle, sc: Scenario, kernels=None, backend: str = "compiled", progress=None,
+        engine: str = "c", say=None) -> Run:
+    """Integrate scenario ``sc``: ``backend`` "compiled" (the C kernel) or "sx" (CasADi's VM).
+
+    ``engine`` "c" integrates rk4 and dop853 in the C engine (:mod:`sloshgen.engine`); "python"
+    runs the reference loops of :func:`integrate` (scipy's DOP853, CasADi's RK4) on the same
+    functions, which the tests compare it with. CVODES is CasADi's in either case.
+    """
     import time
 
     from sloshgen.codegen.model import build
 
     from .kernels import prepare
 
+    if engine not in ("c", "python"):
+        raise ValueError(f"engine: expected c or python, got {engine!r}")
     if backend == "compiled":
-        kernels = kernels or prepare(v, derivatives=sc.integrator == "cvodes")
+        kernels = kernels or prepare(v, derivatives=sc.integrator == "cvodes", say=say)
         m = kernels.model
         ode = kernels.external("ode")
         ode_d = kernels.external("ode", derivatives=True) if sc.integrator == "cvodes" else None
@@ -468,10 +600,18 @@ def run(v: Vehicle, sc: Scenario, kernels=None, backend: str = "compiled", progr
         m = build(v)
         ode = ca.Function(f"{m.name}_ode", [m.x, m.u, m.p], [m.xdot])
         ode_d = ode
+        engine = "python"
     else:
         raise ValueError(f"backend: expected compiled or sx, got {backend!r}")
     fns = scenario_functions(m, sc)
     x0 = initial_state(m, sc, fns)
+    if engine == "c" and sc.integrator != "cvodes":
+        from . import engine as c_engine
+
+        eng = c_engine.prepare(kernels, fns.shape, say=say)
+        t0 = time.perf_counter()
+        tr = eng.run(sc, x0, fns.theta, progress=progress)
+        return Run(m, sc, fns, x0, tr, time.perf_counter() - t0, eng)
     F = rhs_function(ode, fns, x0.size)
     t0 = time.perf_counter()
     tr = integrate(sc, F, fns, x0, ode_with_derivatives=ode_d, progress=progress)

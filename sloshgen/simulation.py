@@ -6,9 +6,10 @@ writes its outputs (all or nothing) and describes itself.
     print(sim.text())
     sim.write("runs/switch")
 
-The integration is :func:`sloshgen.simulate.run` on the compiled kernels; the outputs are those
-of :mod:`sloshgen.results`; ``c_driver`` also renders, builds and runs the C RK4 driver
-(:mod:`sloshgen.cdriver`) in a temporary directory and compares it with the Python path.
+The integration is :func:`sloshgen.simulate.run` on the compiled kernels (rk4 and dop853 in the
+C engine, :mod:`sloshgen.engine`); the outputs are those of :mod:`sloshgen.results`; ``c_driver``
+also writes the engine's tree with the scenario as a standalone C program (``driver.c``), builds
+and runs it in a temporary directory and compares it with the run in this process.
 """
 
 from __future__ import annotations
@@ -19,11 +20,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import cdriver, results
+from . import engine, results
 from . import kernels as kern
 from . import simulate as sim
 from .errors import InputError
-from .limits import MAX_STEPS
 from .mission import Mission
 from .mission.scenario import Scenario
 from .staging import Staging
@@ -67,8 +67,8 @@ class Simulation:
         lines = [results.summary_text(self.summary)]
         if "c_driver" in self.summary:
             c = self.summary["c_driver"]
-            lines.append(f"  C driver (RK4, h = {self.scenario.step:g} s): max difference from the "
-                         f"Python path {c['max_relative_difference']:.2e} ({c['compared_with']})")
+            lines.append(f"  C driver ({self.scenario.integrator}): max difference from this run "
+                         f"{c['max_relative_difference']:.2e} ({c['compared_with']})")
         return "\n".join(lines)
 
 
@@ -81,24 +81,27 @@ def simulate(mission: Mission, scenario: str | Scenario | None = None, *, durati
     ``c_driver`` also run the generated C RK4 driver and compare."""
     sc = (scenario if isinstance(scenario, Scenario)
           else mission.scenario(scenario, duration=duration, integrator=integrator))
-    if c_driver and sc.duration / sc.step > MAX_STEPS:
-        raise InputError(f"--c-driver: {sc.duration:g} s at the RK4 step {sc.step:g} s is "
-                         f"{sc.duration / sc.step:.3g} steps, at most {MAX_STEPS:.3g}")
+    if c_driver and sc.integrator == "cvodes":
+        raise InputError("--c-driver: the C engine integrates with rk4 or dop853, not cvodes "
+                         "(choose one with --integrator)")
     v = mission.vehicle
     k = kern.prepare(v, derivatives=sc.integrator == "cvodes", say=say)
-    r = sim.run(v, sc, kernels=k, progress=progress)
-    d = results.derive(r.model, r.functions, k.external("invariants"), r.trajectory)
-    summ = results.summary(r.model, sc, r.trajectory, d, r.wall_s, f"compiled kernel {k.primal.name}")
+    r = sim.run(v, sc, kernels=k, progress=progress, say=say)
+    d = results.evaluate(r, k.external("invariants"))
+    what = (f"C engine {r.engine.library.name} (kernel {k.primal.name})" if r.engine
+            else f"compiled kernel {k.primal.name}")
+    summ = results.summary(r.model, sc, r.trajectory, d, r.wall_s, what)
     out = Simulation(r, d, summ)
     if c_driver:
-        files = cdriver.render(r.model, sc, r.functions, r.x0)
+        files = engine.render(r.model, r.functions.shape, k.directory)
+        files[engine.DRIVER] = engine.render_driver(r.model, sc, r.functions, r.x0)
         tmp = Path(tempfile.mkdtemp(prefix="sloshgen-cdriver-"))
         try:
             for rel, text in files.items():
                 (tmp / rel).write_text(text, encoding="utf-8", newline="\n")
-            say("building and running the C RK4 driver")
-            prog = cdriver.build(tmp, k.directory, v.name)
-            ctr = cdriver.run(prog, tmp / "trajectory_c.csv")
+            say("building and running the standalone C driver")
+            prog = engine.build_driver(tmp)
+            ctr = engine.run_driver(prog, tmp / "trajectory_c.csv")
             out.c_trajectory_csv = (tmp / "trajectory_c.csv").read_bytes()
         finally:
             shutil.rmtree(tmp, ignore_errors=True)

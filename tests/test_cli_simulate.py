@@ -27,12 +27,14 @@ def test_simulate_writes_trajectory_summary_plots_and_runs_the_c_driver(tmp_path
     names = {f.name for f in out.iterdir()}
     assert {"trajectory.csv", "trajectory.npz", "summary.json", "attitude.png", "slosh.png",
             "translation.png", "invariants.png", "mass.png", "c_driver", "trajectory_c.csv"} <= names
-    assert {f.name for f in (out / "c_driver").iterdir()} == {"rk4_driver.c", "scenario.c", "scenario.h"}
+    assert {f.name for f in (out / "c_driver").iterdir()} == {
+        "driver.c", "sloshgen_engine.c", "sloshgen_engine.h", "scenario.c", "scenario.h", "Makefile",
+        "upper_stage.c", "upper_stage.h", "upper_stage_api.h"}
     header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
     assert header[0] == "t [s]" and "omega[1] [rad/s]" in header and "deflection_fuel [deg]" in header
     s = json.loads((out / "summary.json").read_text())
     assert s["scenario"] == "switch" and s["integrator"] == "dop853" and s["duration_s"] == 12.0
-    assert s["c_driver"]["max_relative_difference"] < 1e-8
+    assert s["c_driver"]["max_relative_difference"] == 0.0  # the same engine, built standalone
     assert s["body_mass_kg"]["final"] < s["body_mass_kg"]["initial"]
     assert s["tanks"]["fuel"]["max_deflection_deg"] > 1.0  # the switch at t = 10 s excites slosh
     assert "C driver" in p.stdout and "invariants:" in p.stdout

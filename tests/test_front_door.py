@@ -569,5 +569,5 @@ def test_readme_library_example_runs_as_written(tmp_path):
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
                        env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
-    assert "C driver (RK4" in p.stdout
+    assert "C driver (dop853): max difference from this run 0.00e+00" in p.stdout
     assert (tmp_path / "runs" / "switch-12s" / "summary.json").is_file()

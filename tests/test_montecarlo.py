@@ -1,6 +1,5 @@
 """Monte Carlo on Dask: same results as serial, fault tolerance, resume, bad specs refused."""
 
-import hashlib
 import os
 import subprocess
 import sys
@@ -11,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from sloshgen import kernels, mission
+from sloshgen import mission
 from sloshgen import montecarlo as mc
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,10 +32,8 @@ def load(extra_mc: str = "", replace: tuple = ()):
 
 @pytest.fixture(scope="module")
 def lib():
-    v, _, _ = load()
-    k = kernels.prepare(v)
-    data = k.primal.read_bytes()
-    return data, hashlib.sha256(data).hexdigest()
+    v, study, base = load()
+    return mc.engine_library(v, study, base)
 
 
 def strip(rows):

@@ -22,7 +22,7 @@ def go(v, raw, **kw):
     sc = make(v, raw)
     r = simulate.run(v, sc, **kw)
     k = kernels.prepare(v)
-    d = results.derive(r.model, r.functions, k.external("invariants"), r.trajectory)
+    d = results.evaluate(r, k.external("invariants"))
     return r, d
 
 
@@ -207,25 +207,6 @@ def test_rocket_equation_for_a_burn_with_draining_tanks():
     assert np.max(np.abs(d.invariants["rod_length"])) < 1e-10
 
 
-def test_c_driver_reproduces_the_python_path(tmp_path):
-    from sloshgen import cdriver
-
-    v, raw = builtin("burn")
-    sc = make(v, dict(raw, duration=3.0))
-    k = kernels.prepare(v)
-    rk = simulate.run(v, replace(sc, integrator="rk4"), kernels=k)
-    files = cdriver.render(rk.model, rk.scenario, rk.functions, rk.x0)
-    for rel, text in files.items():
-        (tmp_path / rel).write_text(text)
-    prog = cdriver.build(tmp_path, k.directory, v.name)
-    ct = cdriver.run(prog, tmp_path / "c.csv")
-    same = results.compare(rk.trajectory, ct, rk.scenario)
-    assert same["max_relative_difference"] < 1e-12
-    ad = simulate.run(v, sc, kernels=k)  # DOP853, rtol 1e-10
-    assert results.compare(ad.trajectory, ct, sc)["max_relative_difference"] < 1e-8
-    assert "Do not edit" in files["rk4_driver.c"] and "sloshgen" in files["scenario.c"].splitlines()[1]
-
-
 def test_cvodes_agrees_with_dop853():
     v, raw = builtin("switch")
     sc = make(v, dict(raw, duration=11.0, output_step=0.1))
@@ -333,6 +314,6 @@ def test_the_one_rk4_step_is_fourth_order_taylor_on_a_linear_ode():
         P = P + term
     got = rk4_step(lambda t, y: A @ y, 0.0, x, h)
     np.testing.assert_allclose(got, P @ x, rtol=1e-13, atol=1e-13)
-    # and it is the C driver's loop: the template writes the same stages in the same order
-    tpl = (Path(__file__).resolve().parents[1] / "sloshgen" / "templates" / "rk4_driver.c.j2").read_text()
+    # and it is the C engine's loop: the template writes the same stages in the same order
+    tpl = (Path(__file__).resolve().parents[1] / "sloshgen" / "templates" / "engine.c.j2").read_text()
     assert "x[i] = x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);" in tpl

@@ -185,6 +185,10 @@ def parse(data: dict, scenarios: dict) -> Study:
     return Study(name, overrides, tuple(disp), tuple(groups), batch)
 
 
+#: Scenario entries every run of a study shares: the time grid and the integrator's settings.
+GRID = ("duration", "output_step", "step", "rtol", "atol")
+
+
 def _target(path, where: str, base: dict) -> str:
     if not isinstance(path, str) or not _PATH.match(path):
         raise MonteCarloError(f"{where}: {path!r} is not a path like burn.tank.fuel.fill or initial.omega[1]")
@@ -194,6 +198,9 @@ def _target(path, where: str, base: dict) -> str:
         raise MonteCarloError(f"{where}: unknown parameter {path!r} (not in the scenario table)") from None
     if isinstance(val, bool) or not isinstance(val, (int, float)):
         raise MonteCarloError(f"{where}: {path!r} is not a number in the scenario table")
+    if path in GRID:
+        raise MonteCarloError(f"{where}: {path!r} sets the integration grid, the same for every run "
+                              "(one engine call integrates a batch); set it in [montecarlo]")
     return path
 
 

@@ -1,0 +1,163 @@
+"""The C engine (sloshgen/engine.py) against the Python reference loops on the same functions:
+RK4 to the bit, DOP853 to round-off of scipy's own algorithm; one build per scenario shape; batches
+independent of threads and of their neighbours; failures as one line."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from sloshgen import engine, kernels, mission, results, simulate
+from sloshgen.codegen import config
+from sloshgen.codegen.model import layouts
+from sloshgen.mission import scenario
+from sloshgen.simulate import SimulationError
+
+
+def make(v, raw, name="t"):
+    psizes = {e.name: e.size for e in layouts(v)[2].entries}
+    return scenario.parse(name, raw, v, psizes)
+
+
+def builtin(name):
+    m = mission.load()
+    return m.vehicle, m.scenario_table(name)
+
+
+FREE = {"duration": 2.0, "output_step": 0.05, "rtol": 1e-10, "atol": 1e-10, "step": 0.005,
+        "initial": {"omega": [0.03, 0.08, -0.05],
+                    "deflection_deg": {"oxidizer": [12.0, 30.0], "fuel": [7.0, 200.0]}},
+        "parameters": {"mu": 0.0},
+        "inputs": {"T_e": {"t": [0.0, 0.5, 1.25], "value": [[0, 0, 0], [300.0, -800.0, 500.0], [0, 0, 0]],
+                           "interpolation": "hold"},
+                   "F_e": {"t": [0.2, 1.7], "value": [[100.0, 0, 0], [0, 50.0, -20.0]]}},
+        "drift": {"baumgarte": [5.0, 5.0]}}
+
+
+def cases():
+    """(id, vehicle, raw scenario): body and inertial axes, held and linear programs, a burn,
+    projection on and off, quaternion and direction cosines."""
+    v = config.load()
+    vi = config.with_overrides(v, frame="inertial")
+    vq = replace(v, attitude="quaternion")
+    vb, burn = builtin("switch")
+    return [("body-held-linear", v, FREE),
+            ("inertial-projected", vi, dict(FREE, drift={"project": True})),
+            ("quaternion", vq, FREE),
+            ("burn-gimbal", vb, dict(burn, duration=12.0, output_step=0.1))]
+
+
+CASES = cases()
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_c_engine_reproduces_the_python_loops(case):
+    _, v, raw = case
+    k = kernels.prepare(v)
+    for integ in ("rk4", "dop853"):
+        sc = make(v, dict(raw, integrator=integ))
+        c = simulate.run(v, sc, kernels=k)
+        py = simulate.run(v, sc, kernels=k, engine="python")
+        assert c.trajectory.integrator == f"{integ} (C engine)" and py.trajectory.integrator == integ
+        assert np.array_equal(c.trajectory.t, py.trajectory.t)
+        diff = results.compare(py.trajectory, c.trajectory, sc)["max_relative_difference"]
+        if integ == "rk4":  # the same operations in the same order
+            assert diff == 0.0, diff
+            assert c.trajectory.stats["rhs_evaluations"] == py.trajectory.stats["rhs_evaluations"]
+        else:  # scipy's algorithm: the same steps up to the summation order of its dot products
+            assert diff < 1e-10, diff
+            n_c, n_py = c.trajectory.stats["rhs_evaluations"], py.trajectory.stats["rhs_evaluations"]
+            assert abs(n_c - n_py) <= 0.02 * n_py, (n_c, n_py)
+        # the outputs evaluated in C are CasADi's
+        inv = k.external("invariants")
+        a = c.engine.along(c.trajectory.t, c.trajectory.x, c.functions.theta)
+        b = results.along(c.functions, inv, c.trajectory)
+        for key in ("u", "p", "C"):
+            np.testing.assert_allclose(a[key], b[key], rtol=1e-13, atol=1e-13)
+        for key in b["invariants"]:
+            np.testing.assert_allclose(a["invariants"][key], b["invariants"][key], rtol=1e-12, atol=1e-9)
+
+
+def test_one_build_serves_every_scenario_of_a_shape():
+    v, raw = builtin("switch")
+    k = kernels.prepare(v)
+    a = make(v, dict(raw, duration=4.0, integrator="rk4"))
+    changed = dict(raw["burn"], exhaust_velocity=3100.0,
+                   gimbal_deg=dict(raw["burn"]["gimbal_deg"], t=[1.0, 1.2, 2.0, 2.4, 3.0, 3.2]))
+    b = make(v, dict(raw, duration=4.0, integrator="rk4", burn=changed))
+    fa, fb = simulate.scenario_functions(k.model, a), simulate.scenario_functions(k.model, b)
+    assert fa.shape is fb.shape and not np.array_equal(fa.theta, fb.theta)
+    ea, eb = engine.prepare(k, fa.shape), engine.prepare(k, fb.shape)
+    assert ea.library == eb.library
+    ra, rb = simulate.run(v, a, kernels=k), simulate.run(v, b, kernels=k)
+    assert np.max(np.abs(ra.trajectory.x - rb.trajectory.x)) > 1e-3  # theta reached the C code
+    for sc, r in ((a, ra), (b, rb)):
+        py = simulate.run(v, sc, kernels=k, engine="python")
+        assert np.array_equal(py.trajectory.x, r.trajectory.x)
+
+
+def test_batch_is_independent_of_threads_and_of_neighbours():
+    v, raw = builtin("switch")
+    k = kernels.prepare(v)
+    sc = make(v, dict(raw, duration=3.0, integrator="rk4", output_step=0.05, step=0.005))
+    fns = simulate.scenario_functions(k.model, sc)
+    eng = engine.prepare(k, fns.shape)
+    x0 = simulate.initial_state(k.model, sc, fns)
+    rng = np.random.default_rng(1)
+    X0 = x0 + rng.normal(scale=1e-3, size=(5, x0.size)) * (np.abs(x0) > 1e-9)
+    TH = fns.theta * (1 + rng.normal(scale=1e-3, size=(5, fns.theta.size)))
+    one, _, st1 = eng.run_batch(sc, X0, TH, [sc.breakpoints()] * 5, threads=1)
+    three, _, st3 = eng.run_batch(sc, X0, TH, [sc.breakpoints()] * 5, threads=3)
+    assert not st1.any() and not st3.any()
+    assert np.array_equal(one, three)
+    alone, _, _ = eng.run_batch(sc, X0[2:3], TH[2:3], [sc.breakpoints()])
+    assert np.array_equal(alone[0], one[2])
+    single = eng.run(sc, X0[2], TH[2])
+    assert np.array_equal(single.x, one[2])
+    assert np.max(np.abs(one[0] - one[1])) > 1e-6
+
+
+def test_standalone_driver_is_the_engine(tmp_path):
+    """The --c-driver tree builds with no warning and its program gives the library's bits."""
+    v, raw = builtin("burn")
+    k = kernels.prepare(v)
+    sc = make(v, dict(raw, duration=2.0))
+    r = simulate.run(v, sc, kernels=k)
+    files = engine.render(r.model, r.functions.shape, k.directory)
+    files[engine.DRIVER] = engine.render_driver(r.model, sc, r.functions, r.x0)
+    for rel, text in files.items():
+        (tmp_path / rel).write_text(text)
+    from sloshgen.codegen import emit
+
+    emit.compile_tree(tmp_path, targets=(engine.PROGRAM,), strict=True)
+    ct = engine.run_driver(tmp_path / engine.PROGRAM, tmp_path / "c.csv")
+    assert np.array_equal(ct.x, r.trajectory.x) and np.array_equal(ct.t, r.trajectory.t)
+    assert "Do not edit" in files[engine.DRIVER] and "Do not edit" in files["sloshgen_engine.c"]
+
+
+def test_a_diverging_run_stops_with_one_line():
+    v = config.load()
+    sc = make(v, dict(FREE, integrator="rk4", parameters={"mu": 0.0, "m_e": 1e-300}))
+    with pytest.raises(SimulationError) as err:
+        simulate.run(v, sc)
+    msg = str(err.value)
+    assert "rk4 (C engine): the state became non-finite at t = " in msg and "\n" not in msg
+
+
+def test_dop853_stops_at_its_step_limit(monkeypatch):
+    v = config.load()
+    sc = make(v, dict(FREE, integrator="dop853", output_step=1.0))
+    monkeypatch.setattr(engine, "MAX_SEGMENT_STEPS", 3)
+    with pytest.raises(SimulationError, match=r"more than 3 steps between two output times at t = "):
+        simulate.run(v, sc)
+
+
+def test_engine_settings_are_checked_in_c():
+    v, raw = builtin("coast")
+    k = kernels.prepare(v)
+    sc = make(v, dict(raw, duration=1.0, integrator="rk4"))
+    fns = simulate.scenario_functions(k.model, sc)
+    eng = engine.prepare(k, fns.shape)
+    x0 = simulate.initial_state(k.model, sc, fns)
+    with pytest.raises(SimulationError, match="invalid integration settings"):
+        eng.run(replace(sc, step=-0.1), x0, fns.theta)
