@@ -11,7 +11,6 @@ over the serial time. Writes ``montecarlo.md``.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import platform
 import statistics
 import sys
@@ -19,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from sloshgen import kernels, mission
+from sloshgen import mission
 from sloshgen import montecarlo as mc
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,9 +35,7 @@ def main() -> int:
     v = m.vehicle
     study = m.dispersions()
     base = m.nominal_table(study)
-    k = kernels.prepare(v)
-    lib = k.primal.read_bytes()
-    digest = hashlib.sha256(lib).hexdigest()
+    lib, digest = mc.engine_library(v, study, base)
     mc.run_batch(v, base, study, 0, [0], lib, digest)  # warm this process's caches
     clusters = {}
     startup = {}
@@ -46,7 +43,7 @@ def main() -> int:
         t0 = time.perf_counter()
         cl = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
         c = Client(cl)
-        c.submit(mc.run_batch, v, base, study, 0, [0], lib, digest, pure=False).result()  # warm up
+        c.run(mc.run_batch, v, base, study, 0, [0], lib, digest)  # every worker loads its engine
         startup[n] = time.perf_counter() - t0
         clusters[n] = (cl, c)
     times = {"serial": [], 1: [], 2: []}

@@ -99,7 +99,7 @@ def cmd_simulate(args) -> int:
     out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-{sc.name}", "--out")
     bar = _bar(args, sc.n_output, f"{sc.name} ({sc.integrator})", "out")
     try:
-        result = simulation.simulate(m, sc, c_driver=args.c_driver, say=_say(args),
+        result = simulation.simulate(m, sc, c_driver=args.c_driver, engine=args.engine, say=_say(args),
                                      progress=lambda i: bar.update(i - bar.n))
     finally:
         bar.close()
@@ -186,8 +186,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, metavar="T", help="override the scenario's duration [s]")
     s.add_argument("--integrator", choices=["dop853", "cvodes", "rk4"], help="override the integrator")
     s.add_argument("--frame", choices=["inertial", "body"], help="system (1) or system (2)")
+    s.add_argument("--engine", choices=["c", "python"], default="c",
+                   help="integration loops: the C engine (default) or the Python reference loops "
+                        "(scipy's DOP853, CasADi's RK4) on the same functions")
     s.add_argument("--c-driver", action="store_true",
-                   help="also build and run the generated C RK4 driver and compare")
+                   help="also write, build and run the scenario as a standalone C program and compare")
     s.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-<scenario>)")
     s.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     s.add_argument("--quiet", action="store_true", help="no progress on stderr")

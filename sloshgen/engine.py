@@ -348,7 +348,10 @@ def prepare(k: Kernels, shape: ScenarioShape, say=None) -> Engine:
     """The engine of kernels ``k`` and scenario shape ``shape``: built once, cached, loaded."""
     files = render(k.model, shape, k.directory)
     d = cache_root() / f"{k.model.name}-engine-{key(k, files)[:16]}"
-    ensure(d, files, [LIBRARY], say=say, what=f"the {k.model.name} simulation engine")
+    # the kernel's object from its own build (same compiler, flags and source): only the engine
+    # and the scenario functions are compiled per shape
+    ensure(d, files, [LIBRARY], say=say, what=f"the {k.model.name} simulation engine",
+           objects=(k.directory / f"{k.model.name}.o",))
     return Engine.load(k.model, shape, d / LIBRARY)
 
 

@@ -141,10 +141,14 @@ def prepare(v: Vehicle, derivatives: bool = False, say=None) -> Kernels:
 
 
 def ensure(d: Path, files: dict[str, str], need: list[str], also: tuple[str, ...] | list[str] = (), say=None,
-           what: str = "") -> dict[str, bool]:
+           what: str = "", objects: tuple[Path, ...] = ()) -> dict[str, bool]:
     """Make the libraries ``need`` of the tree ``files`` present and verified in cache directory
     ``d`` (built with the tree's Makefile when missing or damaged); whether each of ``need`` and
-    ``also`` (checked, not built) is there. The one cache of every C build sloshgen runs."""
+    ``also`` (checked, not built) is there. The one cache of every C build sloshgen runs.
+
+    ``objects``: objects already compiled from sources of the tree with the same flags (the
+    kernel's, for the engine), copied in after the sources so that make does not compile them
+    again."""
     root = d.parent
     clean_stale(root)
     ok = {lib: _verified(d, lib) for lib in [*need, *also]}  # each library hashed once
@@ -154,7 +158,7 @@ def ensure(d: Path, files: dict[str, str], need: list[str], also: tuple[str, ...
             damaged = [lib for lib in missing if (d / lib).exists()]
             say(f"compiling {what} (cached in {d})" + (
                 f"; {', '.join(damaged)} failed verification, rebuilding" if damaged else ""))
-        _build(d, root, files, missing)
+        _build(d, root, files, missing, objects)
         ok.update({lib: _verified(d, lib) for lib in missing})
         bad = [lib for lib in missing if not ok[lib]]
         if bad:
@@ -163,7 +167,8 @@ def ensure(d: Path, files: dict[str, str], need: list[str], also: tuple[str, ...
     return ok
 
 
-def _build(d: Path, root: Path, files: dict[str, str], libs: list[str]) -> None:
+def _build(d: Path, root: Path, files: dict[str, str], libs: list[str],
+           objects: tuple[Path, ...] = ()) -> None:
     try:
         stage = Path(tempfile.mkdtemp(prefix=f".build-{os.getpid()}-", dir=root))
     except OSError as exc:
@@ -175,6 +180,9 @@ def _build(d: Path, root: Path, files: dict[str, str], libs: list[str]) -> None:
                 (stage / lib).unlink(missing_ok=True)
         else:
             emit.stage_files(files, stage)
+            for obj in objects:
+                if obj.is_file():
+                    shutil.copyfile(obj, stage / obj.name)  # newer than its source: not rebuilt
         emit.compile_tree(stage, targets=tuple(libs), strict=False)
         sums = {**_manifest(stage), **{lib: _sha256(stage / lib) for lib in libs}}
         (stage / MANIFEST).write_text(json.dumps(sums, indent=1, sort_keys=True) + "\n")

@@ -505,7 +505,7 @@ def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, workers: int
 
             say(f"connecting to the Dask scheduler at {scheduler}")
             try:
-                client = Client(scheduler, timeout=20)
+                client = Client(scheduler, timeout=10)
             except OSError as exc:
                 raise InputError(f"--scheduler: cannot connect to {scheduler}: {exc}") from None
         elif workers > 0:

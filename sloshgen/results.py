@@ -390,5 +390,6 @@ def compare(ref: Trajectory, other: Trajectory, sc: Scenario) -> dict:
         raise ValueError("the trajectories are not on the same time grid")
     scale = np.maximum(1.0, np.max(np.abs(ref.x), axis=0))
     diff = np.max(np.abs(ref.x - other.x) / scale)
-    return {"max_relative_difference": float(diff),
-            "compared_with": f"{ref.integrator}: the same engine code, so 0 expected"}
+    what = ("the same engine code, so 0 expected" if ref.integrator.endswith("(C engine)") else
+            "the Python reference loop: round-off for rk4, the tolerance for dop853")
+    return {"max_relative_difference": float(diff), "compared_with": f"{ref.integrator}: {what}"}

@@ -20,8 +20,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import engine, results
+from . import engine as c_engine
 from . import kernels as kern
+from . import results
 from . import simulate as sim
 from .errors import InputError
 from .mission import Mission
@@ -73,12 +74,13 @@ class Simulation:
 
 
 def simulate(mission: Mission, scenario: str | Scenario | None = None, *, duration: float | None = None,
-             integrator: str | None = None, c_driver: bool = False,
+             integrator: str | None = None, c_driver: bool = False, engine: str = "c",
              say: Callable[[str], None] = lambda msg: None,
              progress: Callable[[int], None] | None = None) -> Simulation:
     """Simulate ``scenario`` of ``mission`` (a name, with command-line overrides applied, or a
-    scenario already validated by :meth:`Mission.scenario`) on the compiled kernels; with
-    ``c_driver`` also run the generated C RK4 driver and compare."""
+    scenario already validated by :meth:`Mission.scenario`) on the compiled kernels, in the C
+    engine (``engine="c"``) or the Python reference loops (``"python"``); with ``c_driver`` also
+    build and run the scenario as a standalone C program and compare."""
     sc = (scenario if isinstance(scenario, Scenario)
           else mission.scenario(scenario, duration=duration, integrator=integrator))
     if c_driver and sc.integrator == "cvodes":
@@ -86,22 +88,22 @@ def simulate(mission: Mission, scenario: str | Scenario | None = None, *, durati
                          "(choose one with --integrator)")
     v = mission.vehicle
     k = kern.prepare(v, derivatives=sc.integrator == "cvodes", say=say)
-    r = sim.run(v, sc, kernels=k, progress=progress, say=say)
+    r = sim.run(v, sc, kernels=k, progress=progress, say=say, engine=engine)
     d = results.evaluate(r, k.external("invariants"))
     what = (f"C engine {r.engine.library.name} (kernel {k.primal.name})" if r.engine
             else f"compiled kernel {k.primal.name}")
     summ = results.summary(r.model, sc, r.trajectory, d, r.wall_s, what)
     out = Simulation(r, d, summ)
     if c_driver:
-        files = engine.render(r.model, r.functions.shape, k.directory)
-        files[engine.DRIVER] = engine.render_driver(r.model, sc, r.functions, r.x0)
+        files = c_engine.render(r.model, r.functions.shape, k.directory)
+        files[c_engine.DRIVER] = c_engine.render_driver(r.model, sc, r.functions, r.x0)
         tmp = Path(tempfile.mkdtemp(prefix="sloshgen-cdriver-"))
         try:
             for rel, text in files.items():
                 (tmp / rel).write_text(text, encoding="utf-8", newline="\n")
             say("building and running the standalone C driver")
-            prog = engine.build_driver(tmp)
-            ctr = engine.run_driver(prog, tmp / "trajectory_c.csv")
+            prog = c_engine.build_driver(tmp)
+            ctr = c_engine.run_driver(prog, tmp / "trajectory_c.csv")
             out.c_trajectory_csv = (tmp / "trajectory_c.csv").read_bytes()
         finally:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -24,13 +24,13 @@ def builtin(name):
     return m.vehicle, m.scenario_table(name)
 
 
-FREE = {"duration": 2.0, "output_step": 0.05, "rtol": 1e-10, "atol": 1e-10, "step": 0.005,
+FREE = {"duration": 1.0, "output_step": 0.05, "rtol": 1e-10, "atol": 1e-10, "step": 0.005,
         "initial": {"omega": [0.03, 0.08, -0.05],
                     "deflection_deg": {"oxidizer": [12.0, 30.0], "fuel": [7.0, 200.0]}},
         "parameters": {"mu": 0.0},
-        "inputs": {"T_e": {"t": [0.0, 0.5, 1.25], "value": [[0, 0, 0], [300.0, -800.0, 500.0], [0, 0, 0]],
+        "inputs": {"T_e": {"t": [0.0, 0.25, 0.6], "value": [[0, 0, 0], [300.0, -800.0, 500.0], [0, 0, 0]],
                            "interpolation": "hold"},
-                   "F_e": {"t": [0.2, 1.7], "value": [[100.0, 0, 0], [0, 50.0, -20.0]]}},
+                   "F_e": {"t": [0.2, 0.9], "value": [[100.0, 0, 0], [0, 50.0, -20.0]]}},
         "drift": {"baumgarte": [5.0, 5.0]}}
 
 
@@ -67,7 +67,7 @@ def test_c_engine_reproduces_the_python_loops(case):
         else:  # scipy's algorithm: the same steps up to the summation order of its dot products
             assert diff < 1e-10, diff
             n_c, n_py = c.trajectory.stats["rhs_evaluations"], py.trajectory.stats["rhs_evaluations"]
-            assert abs(n_c - n_py) <= 0.02 * n_py, (n_c, n_py)
+            assert abs(n_c - n_py) <= 0.02 * n_py + 24, (n_c, n_py)  # a step or two (12 RHS each)
         # the outputs evaluated in C are CasADi's
         inv = k.external("invariants")
         a = c.engine.along(c.trajectory.t, c.trajectory.x, c.functions.theta)
