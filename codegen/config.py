@@ -46,6 +46,7 @@ class Tank:
     suspension: tuple[float, float, float]
     length: float
     rest_direction: tuple[float, float, float] = (-1.0, 0.0, 0.0)
+    damping_ratio: float = 0.0  # of the slosh mode (model.damping; an extension beyond the paper)
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,7 @@ class Vehicle:
     tanks: tuple[Tank, ...]
     bake: tuple[str, ...] = field(default=())
     source: str = "built-in default"
+    damping: bool = False  # slosh damping on the bobs (c_<tank> parameters): beyond the paper
 
     @property
     def n(self) -> int:
@@ -75,11 +77,14 @@ def parse(data: dict, source: str) -> Vehicle:
     """Validate the vehicle tables ``data`` (``source`` names them in generated preambles)."""
     keys(data, "config", set(VEHICLE_TABLES), {"model", "body", "tank"})
     model = data["model"]
-    keys(model, "model", {"name", "frame", "attitude", "gravity"}, {"name"})
+    keys(model, "model", {"name", "frame", "attitude", "gravity", "damping"}, {"name"})
     name = identifier(model["name"], "model.name")
     frame = choice(model.get("frame", "body"), "model.frame", FRAMES)
     attitude = choice(model.get("attitude", "dcm"), "model.attitude", ATTITUDES)
     gravity = choice(model.get("gravity", "uniform"), "model.gravity", GRAVITIES)
+    damping = model.get("damping", False)
+    if not isinstance(damping, bool):
+        raise ConfigError(f"model.damping: expected true or false, got {damping!r}")
     grav = data.get("gravity", {})
     keys(grav, "gravity", {"mu", "g"})
     mu = number(grav.get("mu", 3.986004418e14), "gravity.mu", positive=True)
@@ -99,7 +104,7 @@ def parse(data: dict, source: str) -> Vehicle:
     names = set()
     for k, t in enumerate(tanks_raw):
         where = f"tank[{k}]"
-        keys(t, where, {"name", "bob_mass", "suspension", "length", "rest_direction"},
+        keys(t, where, {"name", "bob_mass", "suspension", "length", "rest_direction", "damping_ratio"},
               {"name", "bob_mass", "suspension", "length"})
         tname = identifier(t["name"], f"{where}.name")
         if tname in names:
@@ -109,12 +114,20 @@ def parse(data: dict, source: str) -> Vehicle:
         norm = math.sqrt(sum(v * v for v in rest))
         if norm < 1e-12:
             raise ConfigError(f"{where}.rest_direction: must not be the zero vector (degenerate rod)")
+        zeta = number(t.get("damping_ratio", 0.0), f"{where}.damping_ratio", nonneg=True)
+        if zeta >= 1.0:
+            raise ConfigError(f"{where}.damping_ratio: {zeta} is not below 1 (critical damping); "
+                              "slosh damping ratios are a few per cent at most")
+        if zeta > 0 and not damping:
+            raise ConfigError(f"{where}.damping_ratio: needs model.damping = true (the kernels "
+                              "then carry a damping parameter per tank)")
         tanks.append(Tank(
             name=tname,
             bob_mass=number(t["bob_mass"], f"{where}.bob_mass", positive=True),
             suspension=vector(t["suspension"], f"{where}.suspension"),
             length=number(t["length"], f"{where}.length", positive=True),
             rest_direction=(rest[0] / norm, rest[1] / norm, rest[2] / norm),
+            damping_ratio=zeta,
         ))
     cg = data.get("codegen", {})
     keys(cg, "codegen", {"bake"})
@@ -127,7 +140,7 @@ def parse(data: dict, source: str) -> Vehicle:
                               f"(one of {', '.join(sorted(PARAM_NAMES))})")
     return Vehicle(name=name, frame=frame, attitude=attitude, gravity=gravity, mu=mu, g=g,
                    body_mass=mass, body_com=com, body_inertia=J, tanks=tuple(tanks),
-                   bake=tuple(sorted(set(bake))), source=source)
+                   bake=tuple(sorted(set(bake))), source=source, damping=damping)
 
 
 def read_toml(path: str | Path) -> dict:

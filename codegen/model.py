@@ -204,6 +204,10 @@ def layouts(v: Vehicle) -> tuple[Layout, Layout, Layout]:
         w = f"tank[{k}].name"
         p.add(f"m_{t.name}", 1, "-", "kg", f"bob mass of tank {t.name}", w)
         p.add(f"rho_pd_{t.name}", 3, "body", "m", f"suspension point of tank {t.name} from p", w)
+        if v.damping:
+            p.add(f"c_{t.name}", 1, "-", "1/s", f"slosh damping of tank {t.name}: force -m c (bob "
+                  "velocity relative to the suspension point, across the rod) on the bob, its "
+                  "reaction on the tank at the bob (beyond the paper)", w)
     if v.gravity == "uniform" and "gravity.g" not in v.bake:
         p.add("g", 3, "inertial", "m/s^2", "uniform gravitational acceleration")
     if v.gravity == "central" and "gravity.mu" not in v.bake:
@@ -230,7 +234,18 @@ def default_values(v: Vehicle) -> dict[str, dict[str, list[float]]]:
         u.update({f"l_{t.name}": [t.length], f"dl_{t.name}": [0.0], f"ddl_{t.name}": [0.0],
                   f"vd_{t.name}": [0.0] * 3, f"ad_{t.name}": [0.0] * 3})
         p.update({f"m_{t.name}": [t.bob_mass], f"rho_pd_{t.name}": list(t.suspension)})
+        p[f"c_{t.name}"] = [damping_rate(v, t, math.sqrt(sum(a * a for a in u["R"])))]
     return {"x": x, "u": u, "p": p}
+
+
+def damping_rate(v: Vehicle, t, thrust: float) -> float:
+    """c = 2 zeta omega of tank ``t``: its damping ratio at the pendulum's small-oscillation
+    frequency omega = sqrt(a / l) under the specific force a = thrust / total mass (the
+    heavy-body frequency; SP-106's omega^2 = (a xi / R) tanh(xi h / R) for the same analog)."""
+    import math
+
+    total = v.body_mass + sum(k.bob_mass for k in v.tanks)
+    return 2.0 * t.damping_ratio * math.sqrt(thrust / total / t.length)
 
 
 def pack(layout: Layout, values: dict) -> list[float]:
@@ -390,6 +405,15 @@ def build(v: Vehicle) -> Model:
         rd_pd = to_model(U[f"vd_{t.name}"])
         rdd_pd = to_model(U[f"ad_{t.name}"])
         g_a = gravity_at(r_pa)
+        g_bob = g_a
+        if v.damping:
+            # slosh damping, an extension beyond the paper: D = -m c (r-dot_da across the rod) on
+            # the bob, -D on the tank wall at the bob. The pair is internal and has no moment, so
+            # F and T keep only gravity; the bob's applied force per unit mass becomes g + D/m,
+            # and the blocks' body rows receive -D through Q (g + D/m) (Q D = -D across the rod).
+            r_da, rd_da = r_pa - r_pd, rd_pa - rd_pd
+            across = rd_da - ca.dot(r_da, rd_da) / ca.dot(r_da, r_da) * r_da
+            g_bob = g_a - Pp[f"c_{t.name}"] * across
         M = M + m
         first = first + m * r_pa
         Jp = Jp - m * ca.mtimes(skew(r_pa), skew(r_pa))
@@ -397,7 +421,7 @@ def build(v: Vehicle) -> Model:
         T = T + m * ca.cross(r_pa, g_a)
         pends.append(Pend(m=Mx(m), r_pa=Mx(r_pa), rd_pa=Mx(rd_pa), r_da=Mx(r_pa - r_pd),
                           rd_da=Mx(rd_pa - rd_pd), rdd_pd=Mx(rdd_pd), l=Mx(U[f"l_{t.name}"]),
-                          dl=Mx(U[f"dl_{t.name}"]), ddl=Mx(U[f"ddl_{t.name}"]), g=Mx(g_a)))
+                          dl=Mx(U[f"dl_{t.name}"]), ddl=Mx(U[f"ddl_{t.name}"]), g=Mx(g_bob)))
         tanks.append((t, m, r_pa, rd_pa, r_pd, rd_pd, g_a))
     bl = blocks(CasadiOps, Mx(M), Mx(first), Mx(Jp), Mx(F), Mx(T), Mx(w), pends,
                 transport=Mx(v_op) if body else None)

@@ -49,6 +49,9 @@ class Case:
     dl: np.ndarray
     ddl: np.ndarray
     g: np.ndarray  # gravity at each bob, (N, 3)
+    # slosh damping (beyond the paper): rate c_i of the force -m_i c_i (r-dot_da across the rod)
+    # on bob i, its reaction on the body at the bob; None: undamped, the paper's model
+    c: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -66,7 +69,7 @@ class Case:
         return Case(self.m_e, rot(self.r_pe), C.T @ self.J_com @ C, rot(self.F), rot(self.T),
                     rot(self.R), rot(self.T_R), rot(self.omega), rot(self.v_op), self.m,
                     rot(self.r_pd), rot(self.rd_pd), rot(self.rdd_pd), rot(self.r_pa),
-                    rot(self.rd_pa), self.l, self.dl, self.ddl, rot(self.g))
+                    rot(self.rd_pa), self.l, self.dl, self.ddl, rot(self.g), self.c)
 
 
 def random_case(n: int, rng: np.random.Generator, moving_suspension: bool = True) -> Case:
@@ -122,6 +125,13 @@ def newton_euler(c: Case):
         v_rel = np.cross(w, r_da[i]) + (c.rd_pa[i] - c.rd_pd[i])
         known_d = W @ W @ c.r_pd[i] + 2 * W @ c.rd_pd[i] + c.rdd_pd[i]
         b[row] = c.dl[i] ** 2 + c.l[i] * c.ddl[i] - v_rel @ v_rel + r_da[i] @ known_d
+    for i in range(n if c.c is not None else 0):
+        # the damping pair: D on the bob, -D on the body at the same point
+        rd_da = c.rd_pa[i] - c.rd_pd[i]
+        D = -c.m[i] * c.c[i] * (rd_da - (r_da[i] @ rd_da) / (r_da[i] @ r_da[i]) * r_da[i])
+        b[bob(i)] += D
+        b[0:3] -= D
+        b[3:6] -= np.cross(c.r_pa[i] - c.r_pe, D)
     x = np.linalg.solve(A, b)
     a, dw = x[ia], x[iw]
     rel = np.array([x[bob(i)] - a - np.cross(dw, c.r_pa[i]) - 2 * W @ c.rd_pa[i]

@@ -141,6 +141,19 @@ def cmd_montecarlo(args) -> int:
     return 0
 
 
+def cmd_linearize(args) -> int:
+    from . import linearize
+
+    m = mission.load(args.config)
+    cond = m.condition(args.condition)
+    out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-linearize-{cond.name}", "--out")
+    result = linearize.linearize(m, cond, say=_say(args))
+    names = result.write(out, plots=not args.no_plots)
+    print(result.text())
+    print(f"wrote {out}/: " + ", ".join(names))
+    return 0
+
+
 def cmd_bench(args) -> int:
     try:
         ns = [int(a) for a in args.pendulums.split(",")]
@@ -220,6 +233,13 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     c.add_argument("--quiet", action="store_true", help="no progress on stderr")
     c.set_defaults(func=cmd_montecarlo)
+    li = sub.add_parser("linearize", help="linear model on the constraint manifold at a condition of flight")
+    li.add_argument("--config", metavar="FILE.toml", help="vehicle, scenarios and [condition.*] (default: built-in)")
+    li.add_argument("--condition", metavar="NAME", help="which [condition.NAME] (default: the first)")
+    li.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-linearize-<condition>)")
+    li.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    li.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    li.set_defaults(func=cmd_linearize)
     b = sub.add_parser("bench", help="benchmark the kernels against Pinocchio, MuJoCo and PyDy")
     b.add_argument("--pendulums", default="1,2,3,5,10,20", metavar="N,N,...", help="values of N")
     b.add_argument("--repeats", type=int, default=5, help="interleaved repeats (default 5)")

@@ -80,7 +80,9 @@ def _map_numbers(sc: Scenario, f) -> Scenario:
         for name, tf in b.tanks.items():
             w = f"burn.tank.{name}"
             tanks[name] = TankFill(*(f(f"{w}.{fld}", getattr(tf, fld))
-                                     for fld in ("radius", "density", "bottom", "fill", "flow")))
+                                     for fld in ("radius", "density", "bottom", "fill", "flow")),
+                                   *(None if getattr(tf, fld) is None else f(f"{w}.{fld}", getattr(tf, fld))
+                                     for fld in ("damping_ratio", "viscosity")))
         burn = Burn(f("burn.exhaust_velocity", b.exhaust_velocity),
                     vec("burn.gimbal_point", b.gimbal_point), prog("burn.gimbal_deg", b.gimbal_deg),
                     f("burn.dry_mass", b.dry_mass), vec("burn.dry_com", b.dry_com),
@@ -256,6 +258,14 @@ def _build_shape(m: Model, sc_numbers: Scenario, names: tuple[str, ...], key: st
             uv[f"ad_{tk.name}"] = ca.jacobian(vd, t)
         g = _program_sx(b.gimbal_deg, t, tm) * (math.pi / 180)
         Rb = thrust_body(b, g[0], g[1])
+        if v.damping:  # c = 2 zeta omega at the fill level, omega^2 = a / l (heavy-body frequency)
+            a = ca.norm_2(Rb) / (pv["m_e"] + sum(pv[f"m_{tk.name}"] for tk in v.tanks))
+            for tk in v.tanks:
+                tf = b.tanks[tk.name]
+                h = fill.fill_height(tf, t)
+                zeta = (fill.damping_ratio_sp106(tf, h, a) if tf.viscosity is not None
+                        else tf.damping_ratio if tf.damping_ratio is not None else tk.damping_ratio)
+                pv[f"c_{tk.name}"] = 2 * zeta * ca.sqrt(a / uv[f"l_{tk.name}"])
         body_force["R"] = Rb
         body_force["T_R"] = ca.cross(ca.vertcat(*b.gimbal_point), Rb) + body_force.get(
             "T_R", ca.SX.zeros(3, 1))

@@ -22,12 +22,12 @@ from sloshgen.codegen import config
 from sloshgen.codegen.config import Vehicle
 from sloshgen.validate import keys
 
-from . import dispersions, studies
+from . import conditions, dispersions, studies
 from .dispersions import Study as DispersionStudy
 from .scenario import Scenario, ScenarioError, param_sizes, parse
 
 BUILTIN_MISSION = Path(__file__).parent / "upper_stage.toml"
-MISSION_TABLES = ("scenario", "study", "montecarlo")
+MISSION_TABLES = ("scenario", "study", "montecarlo", "condition")
 
 
 def builtin_text() -> str:
@@ -80,6 +80,18 @@ class Mission:
         """The optimal-control study ``name`` with this mission's ``[study.<name>]`` overrides."""
         return studies.study_from_config(name, self.tables)
 
+    def condition(self, name: str | None = None) -> conditions.Condition:
+        """The condition of flight ``name`` (default: the first) for ``sloshgen linearize``."""
+        table = self.tables.get("condition", {})
+        if not table:
+            raise conditions.ConditionError("condition: the configuration defines no "
+                                            "[condition.<name>] table")
+        name = name or next(iter(table))
+        if name not in table:
+            raise conditions.ConditionError(f"--condition: no condition {name!r} (the configuration "
+                                            f"has {', '.join(table)})")
+        return conditions.parse(name, table[name], self.scenarios)
+
     def dispersions(self) -> DispersionStudy:
         """The ``[montecarlo]`` study (refused in one line when the file has none)."""
         return dispersions.parse(self.tables, self.tables.get("scenario", {}))
@@ -106,6 +118,11 @@ def _validated(v: Vehicle, tables: dict, source: str) -> Mission:
     for name in named:
         studies.study_from_config(name, tables)
     m = Mission(v, scenarios, tables, source)
+    named = tables.get("condition", {})
+    if not isinstance(named, dict):
+        raise conditions.ConditionError("condition: expected tables [condition.<name>]")
+    for name, table in named.items():
+        conditions.parse(name, table, scenarios)
     if "montecarlo" in tables:
         st = m.dispersions()
         parse(st.scenario, m.nominal_table(st), v, sizes)  # the nominal run must be valid

@@ -56,6 +56,29 @@ def slosh_parameters(tf, h) -> dict:
     return {"m_liq": m_liq, "l": l, "m1": m1, "x1": x1, "hinge": x1 + l, "m0": m0, "x0": x0, "h": h}
 
 
+def _sinh_cosh(x):
+    if isinstance(x, (int, float)):
+        return math.sinh(x), math.cosh(x)
+    import casadi
+
+    return casadi.sinh(x), casadi.cosh(x)
+
+
+def damping_ratio_sp106(tf, h, a):
+    """Damping ratio of the first slosh mode of a smooth-walled flat-bottomed cylinder of radius R
+    filled to ``h``, liquid of kinematic viscosity nu, under the specific force ``a``: the formula
+    of Mikishev and Dorozhkin (1961) in NASA SP-106 (Abramson 1966), ch. 4, and Dodge (SwRI 2000),
+    ch. 3 (its logarithmic decrement 4.98 sqrt(nu) R^(-3/4) a^(-1/4) [...] over 2 pi):
+
+        zeta = 0.79 sqrt(nu / sqrt(a R^3)) (1 + 0.318 / sinh(1.84 h/R) (1 + (1 - h/R) / cosh(1.84 h/R)))
+
+    Smooth walls give a few hundredths of a per cent; baffles raise it to several per cent (give
+    ``damping_ratio`` instead)."""
+    R = tf.radius
+    sh, ch = _sinh_cosh(1.84 * h / R)
+    return 0.79 * (tf.viscosity / (a * R ** 3) ** 0.5) ** 0.5 * (1 + 0.318 / sh * (1 + (1 - h / R) / ch))
+
+
 def body_properties(burn, t, lateral: dict | None = None) -> dict:
     """Mass, centre of mass (from p) and inertia about it of the dry stage plus fixed liquid."""
     lateral = lateral or {}

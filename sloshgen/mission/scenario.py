@@ -63,6 +63,8 @@ class TankFill:
     bottom: float  # body x station of the tank bottom (the liquid settles towards -x)
     fill: float  # initial liquid height
     flow: float  # drain rate, kg/s
+    damping_ratio: float | None = None  # of the slosh mode, given (model.damping)
+    viscosity: float | None = None  # kinematic, m^2/s: the damping ratio from SP-106 instead
 
 
 @dataclass(frozen=True)
@@ -260,7 +262,8 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
         raise ScenarioError(f"{w}.inputs.R: a burn computes the reactive force; do not give it too")
     if burn:
         clash = sorted(k for k in parameters
-                       if k in ("rho_pe", "J_com") or k.startswith(("m_", "rho_pd_")))
+                       if k in ("rho_pe", "J_com") or k.startswith(("m_", "rho_pd_"))
+                       or (v.damping and k.startswith("c_")))
         if clash:
             raise ScenarioError(f"{w}.parameters.{clash[0]}: set by the burn's fill model")
     desc = data.get("description", "")
@@ -311,13 +314,24 @@ def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> B
     for t in v.tanks:
         tw = f"{w}.tank.{t.name}"
         x = tt[t.name]
-        keys(x, tw, {"radius", "density", "bottom", "fill", "flow"},
+        keys(x, tw, {"radius", "density", "bottom", "fill", "flow", "damping_ratio", "viscosity"},
               {"radius", "density", "bottom", "fill", "flow"})
+        damp = {k: number(x[k], f"{tw}.{k}", positive=k == "viscosity", nonneg=k == "damping_ratio")
+                for k in ("damping_ratio", "viscosity") if k in x}
+        if damp and not v.damping:
+            raise ScenarioError(f"{tw}.{next(iter(damp))}: needs model.damping = true (the kernels "
+                                "then carry a damping parameter per tank)")
+        if len(damp) == 2:
+            raise ScenarioError(f"{tw}.viscosity: give damping_ratio or viscosity (SP-106's "
+                                "smooth-wall damping from it), not both")
+        if damp.get("damping_ratio", 0.0) >= 1.0:
+            raise ScenarioError(f"{tw}.damping_ratio: {damp['damping_ratio']} is not below 1 "
+                                "(critical damping)")
         tf = TankFill(radius=number(x["radius"], f"{tw}.radius", positive=True),
                       density=number(x["density"], f"{tw}.density", positive=True),
                       bottom=number(x["bottom"], f"{tw}.bottom"),
                       fill=number(x["fill"], f"{tw}.fill", positive=True),
-                      flow=number(x["flow"], f"{tw}.flow", nonneg=True))
+                      flow=number(x["flow"], f"{tw}.flow", nonneg=True), **damp)
         h_end = tf.fill - tf.flow * duration / (tf.density * math.pi * tf.radius ** 2)
         if h_end < 0.1 * tf.radius:
             raise ScenarioError(f"{tw}.flow: the tank drains to a fill height of {h_end:.3g} m "

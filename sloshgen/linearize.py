@@ -1,0 +1,306 @@
+"""Linear models on the constraint manifold: ``sloshgen linearize``.
+
+The Cartesian model is not linearised by a plain Jacobian: each bob has 6 states for 4 degrees of
+freedom (|r_da| = l and r_da . r-dot_da = l l-dot, eqs. (21)-(27)) and the direction cosines 9
+states for 3, so ``jac_<model>_ode`` at an equilibrium carries zero and constraint-drift
+eigenvalues that are not motions. Here the state is parametrised exactly on the manifold,
+
+    x = phi(z),  z = (dtheta (3), domega (3), dv (3), per tank (alpha, beta, alpha-dot, beta-dot)),
+
+with the attitude C = C* R(dtheta) (a body-fixed rotation, R from the quaternion (1, dtheta/2)),
+omega = domega and v'_op = dv in body axes, and each bob on its sphere,
+r_da = l (n + alpha e1 + beta e2) / sqrt(1 + alpha^2 + beta^2), r-dot_da its time derivative,
+n the direction the bob hangs in (against the specific force of the thrust; the tank's rest
+direction without one) and (e1, e2) perpendicular to it (body y and z for n = -x). The reduced
+dynamics z-dot = T(z)^+ f(phi(z), u(w), p), T = d phi / d z, are exact on the manifold; A and B are
+their Jacobians at z = 0 by CasADi's algorithmic differentiation of the model's SX expressions.
+
+Simplifications, stated: a condition freezes its scenario at one time (mass properties, lengths,
+suspension points, thrust, damping at that time; l-dot = l-ddot = 0); the position of p is not a
+coordinate (held at the nominal orbit, so gravity gradients of a displaced vehicle are left out),
+and the nominal v'_op is zero (the motion does not depend on it: Galilean invariance); the model is
+linearised in body axes (system (2)) whatever the vehicle's frame.
+
+Outputs: A, B, C, D with named states, inputs and outputs (``linear.npz``, ``linear.mat``), the
+modes (frequency, damping ratio, participation of the attitude and of each tank), a pole map and
+Bode plots from the gimbal pitch angle to the pitch rate and to each tank's deflection.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from sloshgen.codegen.model import Model, quat_to_dcm
+
+from . import kernels as kern
+from .mission import Mission
+from .mission.conditions import Condition, ConditionError
+from .mission.scenario import nominal_orbit
+from .simulate import _offsets, scenario_functions, thrust_body
+from .staging import Staging
+
+#: Residual rates of a condition (rad/s^2, 1/s^2 and rad/s) above which it is not an equilibrium.
+EQUILIBRIUM_TOL = 1e-8
+
+
+@dataclass
+class Linearization:
+    """A, B, C, D of the reduced model at a condition, with names, the modes and what it is."""
+
+    condition: Condition
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    states: list[str]
+    inputs: list[str]
+    outputs: list[str]
+    acceleration: np.ndarray  # the steady specific force of the condition, body axes, m/s^2
+    modes: list[dict]
+    T: np.ndarray  # the tangent basis d phi / d z at the condition (rows: the model's states)
+    x0: np.ndarray  # the condition's state, inputs and parameters
+    u0: np.ndarray
+    p0: np.ndarray
+    model: Model
+
+    def state_space(self):
+        """The model as a python-control ``StateSpace`` with named signals."""
+        import control
+
+        return control.ss(self.A, self.B, self.C, self.D, states=self.states, inputs=self.inputs,
+                          outputs=self.outputs, name=self.condition.name)
+
+    def frequency_response(self, w: np.ndarray) -> np.ndarray:
+        """G(j w) for every output and input: (len(w), outputs, inputs)."""
+        n = self.A.shape[0]
+        return np.array([self.C @ np.linalg.solve(1j * wk * np.eye(n) - self.A, self.B) + self.D
+                         for wk in w])
+
+    def text(self) -> str:
+        c = self.condition
+        a = float(np.linalg.norm(self.acceleration))
+        lines = [f"condition {c.name}: scenario {c.scenario} at t = {c.time:g} s"
+                 + (f" ({c.description})" if c.description else ""),
+                 f"  {len(self.states)} states on the constraint manifold (3 attitude, 3 rate, 3 velocity, "
+                 f"4 per pendulum), {len(self.inputs)} inputs, {len(self.outputs)} outputs; "
+                 f"steady specific force {a:.4g} m/s^2",
+                 f"  {'mode':<6} {'freq [Hz]':>10} {'damping':>10}  participation"]
+        for k, md in enumerate(self.modes):
+            part = ", ".join(f"{n} {v:.2f}" for n, v in md["participation"].items() if v >= 0.01)
+            lines.append(f"  {k + 1:<6} {md['frequency_hz']:>10.5g} {md['damping_ratio']:>10.4g}  {part}")
+        zero = sum(1 for ev in np.linalg.eigvals(self.A) if abs(ev) < 1e-7)
+        lines.append(f"  {zero} zero eigenvalue(s): rigid-body motions without restoring force")
+        return "\n".join(lines)
+
+    def write(self, out: str | Path, plots: bool = True) -> list[str]:
+        """``linear.npz``, ``linear.mat``, ``modes.json`` and the plots, all or nothing."""
+        from scipy.io import savemat
+
+        arrays = {"A": self.A, "B": self.B, "C": self.C, "D": self.D,
+                  "states": np.array(self.states), "inputs": np.array(self.inputs),
+                  "outputs": np.array(self.outputs)}
+        staged = Staging(out)
+        with staged as stage:
+            np.savez(str(stage / "linear.npz"), A=self.A, B=self.B, C=self.C, D=self.D,
+                     states=arrays["states"], inputs=arrays["inputs"], outputs=arrays["outputs"])
+            savemat(stage / "linear.mat", {k: (np.array(v, dtype=object) if v.dtype.kind == "U" else v)
+                                           for k, v in arrays.items()})
+            doc = {"condition": self.condition.__dict__, "acceleration_m_s2": self.acceleration.tolist(),
+                   "states": self.states, "inputs": self.inputs, "outputs": self.outputs,
+                   "modes": self.modes}
+            (stage / "modes.json").write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+            if plots:
+                self._plots(stage)
+        return staged.names
+
+    def _plots(self, out: Path) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        ev = np.linalg.eigvals(self.A)
+        fig, ax = plt.subplots(figsize=(6, 5))
+        ax.plot(ev.real, ev.imag, "x", ms=9)
+        ax.axvline(0, color="k", lw=0.6)
+        ax.set_xlabel("Re [1/s]")
+        ax.set_ylabel("Im [rad/s]")
+        ax.set_title(f"poles, condition {self.condition.name}")
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / "poles.png", dpi=100)
+        plt.close(fig)
+        if "gimbal_pitch" not in self.inputs:
+            return
+        j = self.inputs.index("gimbal_pitch")
+        w = np.logspace(-2, 2, 800)
+        G = self.frequency_response(w)
+        rows = [self.outputs.index("omega_y")] + [i for i, o in enumerate(self.outputs) if o.endswith("defl_z")]
+        fig, ax = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+        for i in rows:
+            ax[0].loglog(w / (2 * math.pi), np.abs(G[:, i, j]), label=f"{self.outputs[i]} / gimbal pitch")
+            ax[1].semilogx(w / (2 * math.pi), np.degrees(np.unwrap(np.angle(G[:, i, j]))))
+        for md in self.modes:
+            if md["frequency_hz"] > 0:
+                for a in ax:
+                    a.axvline(md["frequency_hz"], color="0.7", lw=0.6, ls="--")
+        ax[0].set_ylabel("|G| [deg/s per rad, deg per rad]")
+        ax[0].legend(fontsize=8)
+        ax[1].set_ylabel("phase [deg]")
+        ax[1].set_xlabel("frequency [Hz]")
+        ax[0].set_title(f"Bode from the gimbal pitch angle, condition {self.condition.name}")
+        fig.tight_layout()
+        fig.savefig(out / "bode.png", dpi=100)
+        plt.close(fig)
+
+
+def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(e1, e2) perpendicular to the unit vector n, e1 from body y (z if n is near y), e2 = e1 x n."""
+    ref = np.array([0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    e1 = ref - ref.dot(n) * n
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(e1, n)
+
+
+def linearize(mission: Mission, condition: str | Condition | None = None, say=lambda msg: None) -> Linearization:
+    """The linear model of ``mission`` at ``condition`` (a name, default the first, or one
+    already validated by :meth:`Mission.condition`)."""
+    cond = condition if isinstance(condition, Condition) else mission.condition(condition)
+    sc = mission.scenarios[cond.scenario]
+    v = replace(mission.vehicle, frame="body")
+    k = kern.prepare(v, say=say)
+    m = k.model
+    fns = scenario_functions(m, sc)
+    ox, ou, op = _offsets(m.layout_x), _offsets(m.layout_u), _offsets(m.layout_p)
+    nx = m.layout_x.size
+    # the condition's inputs and parameters (the state enters only through held programs' tm)
+    x_probe = np.zeros(nx)
+    if "q" in ox:
+        x_probe[ox["q"][0]] = 1.0
+    else:
+        x_probe[ox["E"][0]:ox["E"][0] + 9] = np.eye(3).ravel(order="F")
+    u0, p0 = (np.array(a.full()).ravel() for a in fns.inputs(cond.time, x_probe, cond.time))
+    for tk in v.tanks:  # frozen: the drain stops at the condition
+        for name in (f"dl_{tk.name}", f"ddl_{tk.name}", f"vd_{tk.name}", f"ad_{tk.name}"):
+            o, n = ou[name]
+            u0[o:o + n] = 0.0
+    M = (p0[op["m_e"][0]] if "m_e" in op else v.body_mass) + sum(p0[op[f"m_{t.name}"][0]] for t in v.tanks)
+    force = u0[ou["R"][0]:ou["R"][0] + 3] + u0[ou["F_e"][0]:ou["F_e"][0] + 3]
+    a_s = force / M
+    r_op, _ = nominal_orbit(v)
+
+    # z and w, symbolic
+    nz = 9 + 4 * v.n
+    z = ca.SX.sym("z", nz)
+    inputs = (["gimbal_pitch", "gimbal_yaw"] if sc.burn is not None else []) + [
+        "T_e_x", "T_e_y", "T_e_z", "F_e_x", "F_e_y", "F_e_z"]
+    w = ca.SX.sym("w", len(inputs))
+    dth, dom, dv = z[0:3], z[3:6], z[6:9]
+    dq = ca.vertcat(1, dth / 2) / ca.sqrt(1 + ca.dot(dth, dth) / 4)
+    Cb = quat_to_dcm(dq)  # C = C* R(dtheta), C* = I
+    x = ca.SX.zeros(nx)
+    if "q" in ox:
+        x[ox["q"][0]:ox["q"][0] + 4] = dq
+    else:
+        x[ox["E"][0]:ox["E"][0] + 9] = ca.reshape(Cb.T, 9, 1)
+    x[ox["rho_op"][0]:ox["rho_op"][0] + 3] = ca.mtimes(Cb.T, ca.DM(r_op))
+    x[ox["v_op"][0]:ox["v_op"][0] + 3] = dv
+    x[ox["omega"][0]:ox["omega"][0] + 3] = dom
+    states = ["theta_x", "theta_y", "theta_z", "omega_x", "omega_y", "omega_z", "v_x", "v_y", "v_z"]
+    for i, tk in enumerate(v.tanks):
+        o = 9 + 4 * i
+        al, be, dal, dbe = z[o], z[o + 1], z[o + 2], z[o + 3]
+        hang_dir: np.ndarray = (-a_s / np.linalg.norm(a_s) if np.linalg.norm(a_s) > 1e-12
+                                else np.array(tk.rest_direction))
+        e1, e2 = _basis(hang_dir)
+        n_dm = ca.DM(hang_dir)
+        ang = ca.vertcat(al, be)
+        d = (n_dm + al * ca.DM(e1) + be * ca.DM(e2)) / ca.sqrt(1 + al * al + be * be)
+        l = u0[ou[f"l_{tk.name}"][0]]
+        r_da = l * d
+        rd_da = ca.mtimes(ca.jacobian(r_da, ang), ca.vertcat(dal, dbe))
+        pd = p0[op[f"rho_pd_{tk.name}"][0]:op[f"rho_pd_{tk.name}"][0] + 3]
+        x[ox[f"r_{tk.name}"][0]:ox[f"r_{tk.name}"][0] + 3] = ca.DM(pd) + r_da
+        x[ox[f"v_{tk.name}"][0]:ox[f"v_{tk.name}"][0] + 3] = rd_da
+        states += [f"{tk.name}_defl_y", f"{tk.name}_defl_z", f"{tk.name}_rate_y", f"{tk.name}_rate_z"]
+    # the inputs: gimbal angles about the condition's, external moment and force (body axes)
+    u = ca.SX(ca.DM(u0))
+    off = 0
+    if sc.burn is not None:
+        oR, oT = ou["R"][0], ou["T_R"][0]
+        g0 = np.radians([float(a) for a in _gimbal_at(sc, cond.time)])
+        R0 = np.array(thrust_body(sc.burn, g0[0], g0[1])).ravel()
+        scale = np.linalg.norm(u0[oR:oR + 3]) / max(np.linalg.norm(R0), 1e-300)
+        Rw = scale * thrust_body(sc.burn, g0[0] + w[0], g0[1] + w[1])
+        u[oR:oR + 3] = Rw
+        gp = ca.DM(list(sc.burn.gimbal_point))
+        u[oT:oT + 3] = ca.DM(u0[oT:oT + 3]) + ca.cross(gp, Rw - ca.DM(u0[oR:oR + 3]))
+        off = 2
+    oTe, oFe = ou["T_e"][0], ou["F_e"][0]
+    u[oTe:oTe + 3] = ca.DM(u0[oTe:oTe + 3]) + w[off:off + 3]
+    u[oFe:oFe + 3] = ca.DM(u0[oFe:oFe + 3]) + w[off + 3:off + 6]
+    f = ca.substitute(m.xdot, ca.vertcat(m.x, m.u, m.p), ca.vertcat(x, u, ca.DM(p0)))
+    T = ca.jacobian(x, z)
+    keep = [i for i in range(nx) if not ox["rho_op"][0] <= i < ox["rho_op"][0] + 3]
+    Ts = T[keep, :]
+    zdot = ca.solve(ca.mtimes(Ts.T, Ts), ca.mtimes(Ts.T, f[keep]))
+    fn = ca.Function("lin", [z, w], [zdot, ca.jacobian(zdot, z), ca.jacobian(zdot, w), T, x])
+    zd0, A, B, T0, x0 = (np.array(a) for a in fn(np.zeros(nz), np.zeros(len(inputs))))
+    zd0 = zd0.ravel()
+    residual = np.delete(zd0, [6, 7, 8])
+    if np.max(np.abs(residual)) > EQUILIBRIUM_TOL * max(1.0, float(np.linalg.norm(a_s))):
+        worst = states[[i for i in range(nz) if i not in (6, 7, 8)][int(np.argmax(np.abs(residual)))]]
+        raise ConditionError(f"condition.{cond.name}: not an equilibrium of flight: d/dt {worst} = "
+                             f"{np.max(np.abs(residual)):.3g} at the condition (a thrust line off the "
+                             "centre of mass, a deflected gimbal, an applied moment?)")
+    # outputs: attitude and rates in degrees, velocity, deflections in degrees
+    outputs = ["theta_x", "theta_y", "theta_z", "omega_x", "omega_y", "omega_z", "v_x", "v_y", "v_z"]
+    Cm = np.zeros((9 + 2 * v.n, nz))
+    Cm[0:6, 0:6] = np.degrees(np.eye(6))
+    Cm[6:9, 6:9] = np.eye(3)
+    for i, tk in enumerate(v.tanks):
+        Cm[9 + 2 * i, 9 + 4 * i] = math.degrees(1.0)
+        Cm[10 + 2 * i, 10 + 4 * i] = math.degrees(1.0)
+        outputs += [f"{tk.name}_defl_y", f"{tk.name}_defl_z"]
+    D = np.zeros((Cm.shape[0], len(inputs)))
+    lin = Linearization(cond, A, B, Cm, D, states, inputs, outputs, a_s, [], T0, x0.ravel(), u0, p0, m)
+    lin.modes = modes(lin, [t.name for t in v.tanks])
+    return lin
+
+
+def _gimbal_at(sc, t: float) -> tuple[float, float]:
+    """The gimbal program's (pitch, yaw) in degrees at time ``t`` (linear between knots)."""
+    prog = sc.burn.gimbal_deg
+    ts = np.array(prog.t)
+    vals = np.array(prog.value)
+    if prog.hold:
+        k = max(0, int(np.searchsorted(ts, t, side="right")) - 1)
+        return tuple(vals[k])
+    return tuple(np.interp(t, ts, vals[:, j]) for j in range(vals.shape[1]))
+
+
+def modes(lin: Linearization, tanks: list[str]) -> list[dict]:
+    """Oscillatory and decaying modes of A (zero eigenvalues left out), slowest first: frequency,
+    damping ratio and the share of the attitude and of each tank in the mode's configuration."""
+    ev, V = np.linalg.eig(lin.A)
+    out = []
+    for k in np.argsort(np.abs(ev)):
+        lam = ev[k]
+        if abs(lam) < 1e-7 or lam.imag < -1e-12:
+            continue
+        vec = V[:, k]
+        groups = {"attitude": np.linalg.norm(vec[0:3])}
+        for i, name in enumerate(tanks):
+            groups[name] = np.linalg.norm(vec[9 + 4 * i: 11 + 4 * i])
+        total = sum(groups.values()) or 1.0
+        out.append({"eigenvalue": [float(lam.real), float(lam.imag)],
+                    "frequency_hz": float(abs(lam) / (2 * math.pi)),
+                    "damping_ratio": float(-lam.real / abs(lam)),
+                    "participation": {n: float(g / total) for n, g in groups.items()}})
+    return out

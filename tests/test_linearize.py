@@ -1,0 +1,166 @@
+"""`sloshgen linearize`: the reduced linear model on the constraint manifold, checked against
+SP-106's slosh frequency (heavy body), the closed-form frequency of a pendulum on a free
+translating body, a small-amplitude nonlinear simulation with damping, and a finite-difference
+linearisation of the compiled kernel on the same tangent basis."""
+
+import json
+import math
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sloshgen import kernels, linearize, mission, results, simulate
+from sloshgen.mission import fill
+from sloshgen.mission.conditions import ConditionError
+
+ROOT = Path(__file__).resolve().parents[1]
+XI = fill.XI
+
+
+def mission_with(extra: str, damping: bool = False, pendulums: int = 2):
+    text = mission.builtin_text()
+    if damping:
+        text = text.replace('gravity = "central"\n', 'gravity = "central"\ndamping = true\n', 1)
+        text = text.replace('rest_direction = [-1.0, 0.0, 0.0]\n', 'rest_direction = [-1.0, 0.0, 0.0]\n'
+                            'damping_ratio = 0.02\n')
+    if pendulums == 1:  # drop the fuel tank and the built-in tables that name it
+        head, tail = text.split('[[tank]]\nname = "fuel"', 1)
+        text = head + "\n" + tail.split("\n\n", 1)[1]
+        text = text.split("# Scenarios for")[0]
+    path = Path(tempfile.mkdtemp()) / "m.toml"
+    path.write_text(text + "\n" + extra)
+    return mission.load(path)
+
+
+THRUST = """
+[scenario.steady]
+duration = 20.0
+output_step = 0.01
+rtol = 1e-11
+atol = 1e-11
+inputs = {{ R = [{F}, 0.0, 0.0] }}
+parameters = {{ mu = 0.0{params} }}
+initial = {{ deflection_deg = {{ {defl} }} }}
+
+[condition.steady]
+scenario = "steady"
+"""
+
+
+def steady(F=2.0e4, params="", defl="oxidizer = [0.5, 90.0]", **kw):
+    return mission_with(THRUST.format(F=F, params=params, defl=defl), **kw)
+
+
+def slosh(lin):
+    return sorted({round(md["frequency_hz"], 9) for md in lin.modes if md["participation"]["attitude"] < 0.5})
+
+
+def test_heavy_body_slosh_frequencies_are_sp106s():
+    big = 1e9
+    m = steady(F=3.0 * big, params=f", m_e = {big}, J_com = [{big * 10}, {big * 10}, {big * 10}, 0.0, 0.0, 0.0]")
+    lin = linearize.linearize(m, "steady")
+    v = m.vehicle
+    a = float(np.linalg.norm(lin.acceleration))
+    # SP-106 for the tanks these analogs stand for (codegen/vehicles/upper_stage.toml): R, h = 1 m
+    expect = []
+    for tk, R, h in zip(v.tanks, (1.0, 0.8), (1.0, 1.0)):
+        w2 = a * XI / R * math.tanh(XI * h / R)
+        expect.append(math.sqrt(w2) / (2 * math.pi))
+        assert abs(tk.length - R / (XI * math.tanh(XI * h / R))) < 5e-4  # the analog's own l
+    got = slosh(lin)
+    assert len(got) == 2
+    for g, e in zip(got, sorted(expect)):
+        assert abs(g / e - 1) < 1e-3, (got, expect)
+
+
+def test_pendulum_on_a_free_translating_body_has_the_closed_form_frequency():
+    """Rotation locked by a huge inertia, translation free: omega^2 = F / (m_e l) exactly."""
+    m = steady(params=", J_com = [1e15, 1e15, 1e15, 0.0, 0.0, 0.0]", pendulums=1)
+    lin = linearize.linearize(m, "steady")
+    tk = m.vehicle.tanks[0]
+    expect = math.sqrt(2.0e4 / (m.vehicle.body_mass * tk.length)) / (2 * math.pi)
+    got = slosh(lin)
+    assert len(got) == 1 and abs(got[0] / expect - 1) < 1e-9, (got, expect)
+
+
+def test_small_amplitude_simulation_has_the_linear_frequency_and_decay():
+    m = steady(damping=True, pendulums=1)
+    lin = linearize.linearize(m, "steady")
+    [md] = [md for md in lin.modes if md["participation"]["attitude"] < 0.5][:1]
+    assert 0.005 < md["damping_ratio"] < 0.05
+    v = m.vehicle
+    sc = m.scenarios["steady"]
+    k = kernels.prepare(v)
+    r = simulate.run(v, sc, kernels=k)
+    d = results.evaluate(r, k.external("invariants"))
+    th, t = d.get("deflection_oxidizer"), r.trajectory.t
+    peaks = [i for i in range(1, len(th) - 1) if th[i] > th[i - 1] and th[i] >= th[i + 1]]
+    cycles = (len(peaks) - 1) / 2  # an angle from the rest direction: two peaks per period
+    period = (t[peaks[-1]] - t[peaks[0]]) / cycles
+    decrement = math.log(th[peaks[0]] / th[peaks[-1]]) / cycles
+    zeta = decrement / math.sqrt(4 * math.pi ** 2 + decrement ** 2)
+    wd = md["frequency_hz"] * math.sqrt(1 - md["damping_ratio"] ** 2)  # the damped frequency
+    assert abs(1 / period / wd - 1) < 2e-3, (1 / period, wd)
+    assert abs(zeta / md["damping_ratio"] - 1) < 0.03, (zeta, md["damping_ratio"])
+
+
+def test_reduced_model_equals_finite_differences_of_the_compiled_kernel():
+    m = mission.load()
+    lin = linearize.linearize(m, "ignition")
+    k = kernels.prepare(m.vehicle)
+    ode = k.external("ode")
+    ox = {e.name: o for e, o in k.model.layout_x.offsets()}
+    keep = [i for i in range(lin.T.shape[0]) if not ox["rho_op"] <= i < ox["rho_op"] + 3]
+    Ts = lin.T[keep]
+    A = np.zeros_like(lin.A)
+    for j in range(A.shape[1]):
+        eps = 1e-6  # rad, rad/s, m/s: p moves by eps |r_op| on the orbit, still linear
+        fp = np.array(ode(lin.x0 + eps * lin.T[:, j], lin.u0, lin.p0)).ravel()
+        fm = np.array(ode(lin.x0 - eps * lin.T[:, j], lin.u0, lin.p0)).ravel()
+        A[:, j] = np.linalg.lstsq(Ts, ((fp - fm) / (2 * eps))[keep], rcond=None)[0]
+    scale = np.abs(lin.A).max()
+    assert np.max(np.abs(A - lin.A)) < 1e-6 * scale
+    # the plain Jacobian of the full state has spurious zero modes the reduction removes
+    n = lin.x0.size
+    J = np.zeros((n, n))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = 1e-6
+        J[:, j] = (np.array(ode(lin.x0 + e, lin.u0, lin.p0)) - np.array(ode(lin.x0 - e, lin.u0, lin.p0))).ravel() / 2e-6
+    zero_full = sum(abs(e) < 1e-7 for e in np.linalg.eigvals(J))
+    zero_red = sum(abs(e) < 1e-7 for e in np.linalg.eigvals(lin.A))
+    assert zero_full > zero_red
+
+
+def test_state_space_and_files(tmp_path):
+    m = mission.load()
+    lin = linearize.linearize(m, "ignition")
+    ss = lin.state_space()
+    assert ss.nstates == 17 and "gimbal_pitch" in ss.input_labels and "omega_y" in ss.output_labels
+    names = lin.write(tmp_path / "lin")
+    assert {"linear.npz", "linear.mat", "modes.json", "poles.png", "bode.png"} <= set(names)
+    z = np.load(tmp_path / "lin" / "linear.npz")
+    np.testing.assert_array_equal(z["A"], lin.A)
+    from scipy.io import loadmat
+
+    mat = loadmat(tmp_path / "lin" / "linear.mat")
+    np.testing.assert_array_equal(mat["B"], lin.B)
+    doc = json.loads((tmp_path / "lin" / "modes.json").read_text())
+    assert doc["modes"][0]["frequency_hz"] > 0 and doc["condition"]["name"] == "ignition"
+
+
+def test_a_condition_off_equilibrium_is_refused_in_one_line(tmp_path):
+    m = mission_with('[condition.turning]\nscenario = "switch"\ntime = 11.0\n')
+    with pytest.raises(ConditionError, match=r"condition.turning: not an equilibrium of flight"):
+        linearize.linearize(m, "turning")
+    bad = Path(tempfile.mkdtemp()) / "b.toml"
+    bad.write_text(mission.builtin_text() + '\n[condition.late]\nscenario = "burn"\ntime = 99.0\n')
+    p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "linearize", "--config", str(bad), "--out",
+                        str(tmp_path / "x")], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2 and p.stderr.strip().count("\n") == 0
+    assert "condition.late.time: 99.0 s is after the end of scenario burn" in p.stderr
+    assert not (tmp_path / "x").exists()
