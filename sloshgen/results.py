@@ -162,8 +162,24 @@ def conservation(m: Model, sc: Scenario) -> dict[str, str]:
     out = {}
     out["momentum"] = "; ".join(r for r in (why_f, grav) if r)
     out["angular_momentum"] = "; ".join(r for r in (why_f, grav if grav == "uniform gravity" else "") if r)
-    out["energy"] = "; ".join(r for r in (why_f, "variable mass and rod length" if sc.burn else "") if r)
+    out["energy"] = "; ".join(r for r in (why_f, "variable mass and rod length" if sc.burn else "",
+                                          "slosh damping" if damped(m, sc) else "") if r)
     return out
+
+
+def damped(m: Model, sc: Scenario) -> bool:
+    """Whether scenario ``sc`` damps the slosh (a damping ratio, a viscosity or a rate set)."""
+    from sloshgen.codegen.model import default_values
+
+    v = m.vehicle
+    if not v.damping:
+        return False
+    if sc.burn is not None:
+        return any((tf.viscosity or 0) > 0 or (tf.damping_ratio if tf.damping_ratio is not None
+                                               else tk.damping_ratio) > 0
+                   for tk, tf in ((tk, sc.burn.tanks[tk.name]) for tk in v.tanks))
+    p = default_values(v)["p"]
+    return any(sc.parameters.get(f"c_{tk.name}", p[f"c_{tk.name}"])[0] > 0 for tk in v.tanks)
 
 
 def drift_summary(m: Model, sc: Scenario, d: Derived) -> dict:

@@ -23,8 +23,8 @@ XI = fill.XI
 
 def mission_with(extra: str, damping: bool = False, pendulums: int = 2):
     text = mission.builtin_text()
-    if damping:
-        text = text.replace('gravity = "central"\n', 'gravity = "central"\ndamping = true\n', 1)
+    if damping:  # the built-in vehicle has model.damping = true and no damping ratios
+        assert "damping = true" in text
         text = text.replace('rest_direction = [-1.0, 0.0, 0.0]\n', 'rest_direction = [-1.0, 0.0, 0.0]\n'
                             'damping_ratio = 0.02\n')
     if pendulums == 1:  # drop the fuel tank and the built-in tables that name it

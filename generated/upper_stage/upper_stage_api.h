@@ -19,7 +19,7 @@
 
 #define UPPER_STAGE_NX 30
 #define UPPER_STAGE_NU 30
-#define UPPER_STAGE_NP 19
+#define UPPER_STAGE_NP 21
 #define UPPER_STAGE_NPEND 2
 #define UPPER_STAGE_X_RHO_OP 0
 #define UPPER_STAGE_X_V_OP 3
@@ -48,9 +48,11 @@
 #define UPPER_STAGE_P_J_COM 4
 #define UPPER_STAGE_P_M_OXIDIZER 10
 #define UPPER_STAGE_P_RHO_PD_OXIDIZER 11
-#define UPPER_STAGE_P_M_FUEL 14
-#define UPPER_STAGE_P_RHO_PD_FUEL 15
-#define UPPER_STAGE_P_MU 18
+#define UPPER_STAGE_P_C_OXIDIZER 14
+#define UPPER_STAGE_P_M_FUEL 15
+#define UPPER_STAGE_P_RHO_PD_FUEL 16
+#define UPPER_STAGE_P_C_FUEL 19
+#define UPPER_STAGE_P_MU 20
 
 
 /* state x (30 entries):
@@ -81,21 +83,23 @@
  *   [27..29] ad_fuel (body, m/s^2): acceleration of the suspension point relative to the body
  */
 
-/* parameters p (19 entries):
+/* parameters p (21 entries):
  *   [0..0] m_e (-, kg): mass of the body without the bobs
  *   [1..3] rho_pe (body, m): centre of mass of the body from p
  *   [4..9] J_com (body, kg m^2): inertia of the body about its centre of mass: xx, yy, zz, xy, xz, yz
  *   [10..10] m_oxidizer (-, kg): bob mass of tank oxidizer
  *   [11..13] rho_pd_oxidizer (body, m): suspension point of tank oxidizer from p
- *   [14..14] m_fuel (-, kg): bob mass of tank fuel
- *   [15..17] rho_pd_fuel (body, m): suspension point of tank fuel from p
- *   [18..18] mu (-, m^3/s^2): gravitational parameter of the central body
+ *   [14..14] c_oxidizer (-, 1/s): slosh damping of tank oxidizer: force -m c (bob velocity relative to the suspension point, across the rod) on the bob, its reaction on the tank at the bob (beyond the paper)
+ *   [15..15] m_fuel (-, kg): bob mass of tank fuel
+ *   [16..18] rho_pd_fuel (body, m): suspension point of tank fuel from p
+ *   [19..19] c_fuel (-, 1/s): slosh damping of tank fuel: force -m c (bob velocity relative to the suspension point, across the rod) on the bob, its reaction on the tank at the bob (beyond the paper)
+ *   [20..20] mu (-, m^3/s^2): gravitational parameter of the central body
  */
 
 
 /* Mass matrices: M (6x6, symmetric positive definite) of M q = f, q = (v-dot'_op, omega-dot') in body axes; M_full ((6+3N) square) of the block system [[M, 0], [-A, I]] (q, r-ddot_pa) = (f, b).
  *   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
- *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
+ *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], c_oxidizer, m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], c_fuel, mu
  *   out M: 6x6, dense, column-major
  *   out M_full: 12x12, 114 structural non-zeros in CasADi's compressed-column order (see upper_stage_mass_matrix_sparsity_out)
  * Returns 0 on success. */
@@ -114,7 +118,7 @@ static inline int upper_stage_mass_matrix_eval(const casadi_real* x, const casad
 /* Right-hand sides: f (6) of M q = f and f_full = (f, b_1, ..., b_N) of the block system.
  *   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
  *   in  u: F_e[0], F_e[1], F_e[2], T_e[0], T_e[1], T_e[2], R[0], R[1], R[2], T_R[0], T_R[1], T_R[2], l_oxidizer, dl_oxidizer, ddl_oxidizer, vd_oxidizer[0], vd_oxidizer[1], vd_oxidizer[2], ad_oxidizer[0], ad_oxidizer[1], ad_oxidizer[2], l_fuel, dl_fuel, ddl_fuel, vd_fuel[0], vd_fuel[1], vd_fuel[2], ad_fuel[0], ad_fuel[1], ad_fuel[2]
- *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
+ *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], c_oxidizer, m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], c_fuel, mu
  *   out f: 6x1, dense, column-major
  *   out f_full: 12x1, dense, column-major
  * Returns 0 on success. */
@@ -122,7 +126,7 @@ static inline int upper_stage_rhs_eval(const casadi_real* x, const casadi_real* 
   const casadi_real* arg[3];
   casadi_real* res[2];
   casadi_int iw[1];
-  casadi_real w[155];
+  casadi_real w[162];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;
@@ -134,7 +138,7 @@ static inline int upper_stage_rhs_eval(const casadi_real* x, const casadi_real* 
 /* Explicit first-order form xdot = F(x, u, p): M q = f solved by LDL^T inside the kernel.
  *   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
  *   in  u: F_e[0], F_e[1], F_e[2], T_e[0], T_e[1], T_e[2], R[0], R[1], R[2], T_R[0], T_R[1], T_R[2], l_oxidizer, dl_oxidizer, ddl_oxidizer, vd_oxidizer[0], vd_oxidizer[1], vd_oxidizer[2], ad_oxidizer[0], ad_oxidizer[1], ad_oxidizer[2], l_fuel, dl_fuel, ddl_fuel, vd_fuel[0], vd_fuel[1], vd_fuel[2], ad_fuel[0], ad_fuel[1], ad_fuel[2]
- *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
+ *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], c_oxidizer, m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], c_fuel, mu
  *   out xdot: 30x1, dense, column-major
  * Returns 0 on success. */
 static inline int upper_stage_ode_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* xdot) {
@@ -152,7 +156,7 @@ static inline int upper_stage_ode_eval(const casadi_real* x, const casadi_real* 
 /* Accelerations (q, r-ddot_pa_1, ..., r-ddot_pa_N), relative accelerations of the bobs in the model's frame.
  *   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
  *   in  u: F_e[0], F_e[1], F_e[2], T_e[0], T_e[1], T_e[2], R[0], R[1], R[2], T_R[0], T_R[1], T_R[2], l_oxidizer, dl_oxidizer, ddl_oxidizer, vd_oxidizer[0], vd_oxidizer[1], vd_oxidizer[2], ad_oxidizer[0], ad_oxidizer[1], ad_oxidizer[2], l_fuel, dl_fuel, ddl_fuel, vd_fuel[0], vd_fuel[1], vd_fuel[2], ad_fuel[0], ad_fuel[1], ad_fuel[2]
- *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
+ *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], c_oxidizer, m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], c_fuel, mu
  *   out acc: 12x1, dense, column-major
  * Returns 0 on success. */
 static inline int upper_stage_accelerations_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* acc) {
@@ -170,7 +174,7 @@ static inline int upper_stage_accelerations_eval(const casadi_real* x, const cas
 /* Invariants: total energy (kinetic + gravitational), linear momentum and angular momentum about o in inertial axes, rod residuals |r_da|^2 - l^2 and r_da . r-dot_da - l l-dot per pendulum, attitude residual (||C^T C - I||_F or |q|^2 - 1).
  *   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
  *   in  u: F_e[0], F_e[1], F_e[2], T_e[0], T_e[1], T_e[2], R[0], R[1], R[2], T_R[0], T_R[1], T_R[2], l_oxidizer, dl_oxidizer, ddl_oxidizer, vd_oxidizer[0], vd_oxidizer[1], vd_oxidizer[2], ad_oxidizer[0], ad_oxidizer[1], ad_oxidizer[2], l_fuel, dl_fuel, ddl_fuel, vd_fuel[0], vd_fuel[1], vd_fuel[2], ad_fuel[0], ad_fuel[1], ad_fuel[2]
- *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], mu
+ *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], c_oxidizer, m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], c_fuel, mu
  *   out energy: 1x1, dense, column-major
  *   out momentum: 3x1, dense, column-major
  *   out angular_momentum: 3x1, dense, column-major
