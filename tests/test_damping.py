@@ -175,3 +175,28 @@ def test_sp106_damping_of_a_burn_decays_the_slosh_at_its_rate():
     assert 2e-3 < zeta < 0.05
     assert abs(decrement / (2 * math.pi * zeta / math.sqrt(1 - zeta ** 2)) - 1) < 0.02, (decrement, zeta)
     assert abs(period / (2 * math.pi * math.sqrt(l / a)) - 1) < 2e-3
+
+
+def test_monte_carlo_disperses_the_damping(tmp_path):
+    """The viscosity is a number of the scenario, so a runtime input of the engine: dispersing it
+    needs no rebuild, and more viscous fuel leaves less fuel slosh."""
+    from sloshgen import montecarlo as mc
+
+    text = mission.builtin_text().replace("duration = 20.0\nintegrator = \"rk4\"", "duration = 16.0\nintegrator = \"rk4\"")
+    head, tail = text.split("[[montecarlo.dispersion]]", 1)  # the viscosity alone is dispersed
+    text = head + "[condition." + tail.split("[condition.", 1)[1]
+    text += ('\n[[montecarlo.dispersion]]\ntarget = "burn.tank.fuel.viscosity"\ndistribution = "uniform"\n'
+             'low = 0.0\nhigh = 3e-3\n')
+    path = tmp_path / "m.toml"
+    path.write_text(text)
+    m = mission.load(path)
+    study = m.dispersions()
+    base = m.nominal_table(study)
+    v = m.vehicle
+    lib, digest = mc.engine_library(v, study, base)
+    rows = mc.run_batch(v, base, study, 3, list(range(6)), lib, digest)
+    assert all(r["status"] == "ok" for r in rows)
+    nu = np.array([r["d:burn.tank.fuel.viscosity"] for r in rows])
+    final = np.array([r["final_deflection_fuel_deg"] for r in rows])
+    assert np.ptp(nu) > 1e-3
+    assert np.all(np.diff(final[np.argsort(nu)]) < 0), (nu, final)
