@@ -65,7 +65,7 @@ class _Worker:
 
 def _worker(v: Vehicle, base: dict, study: Study, lib: bytes, digest: str) -> _Worker:
     """This process's engine of the study, from the shipped library bytes (built once per process)."""
-    key = (v.name, digest, study.digest())
+    key = (v.name, digest, study.digest(), json.dumps(base, sort_keys=True, default=str))
     if key not in _CACHE:
         d = Path(tempfile.gettempdir()) / f"sloshgen-mc-{os.getuid()}" / digest
         d.mkdir(parents=True, exist_ok=True)
