@@ -87,6 +87,50 @@ def test_pendulum_on_a_free_translating_body_has_the_closed_form_frequency():
     assert len(got) == 1 and abs(got[0] / expect - 1) < 1e-9, (got, expect)
 
 
+def _planar_slosh_omega2(m_e, x_e, J, m, x_h, l, F):
+    """omega^2 of one pendulum on a free rigid body under a body-fixed thrust F at p, in the
+    plane: an own Lagrange model in (X, Z, theta, phi) with the thrust as a generalised force,
+    linearised about the uniformly accelerating motion (sympy, sharing nothing with the kernels)."""
+    import sympy as sp
+
+    t, eps, w2 = sp.symbols("t eps w2")
+    X, Z, th, ph = (sp.Function(n)(t) for n in ("X", "Z", "th", "ph"))
+    dz, dth, dph = (sp.Function(n)(t) for n in ("dz", "dth", "dph"))
+
+    def R(a):
+        return sp.Matrix([[sp.cos(a), -sp.sin(a)], [sp.sin(a), sp.cos(a)]])
+
+    P = sp.Matrix([X, Z])
+    G = P + R(th) * sp.Matrix([x_e, 0])
+    B = P + R(th) * (sp.Matrix([x_h, 0]) + l * sp.Matrix([-sp.cos(ph), -sp.sin(ph)]))
+    T = (m_e * G.diff(t).dot(G.diff(t)) + J * th.diff(t) ** 2 + m * B.diff(t).dot(B.diff(t))) / 2
+    thrust = F * R(th) * sp.Matrix([1, 0])
+    sub = {X: F / (m_e + m) * t ** 2 / 2, Z: eps * dz, th: eps * dth, ph: eps * dph}
+    small = [dz, dth, dph]
+    Mm, K = sp.zeros(3, 3), sp.zeros(3, 3)
+    for i, qi in enumerate([Z, th, ph]):
+        e = sp.diff(T.diff(qi.diff(t)), t) - T.diff(qi) - thrust.dot(P.diff(qi))
+        e = sp.expand(sp.diff(e.subs(sub).doit(), eps).subs(eps, 0))
+        for j, v in enumerate(small):
+            Mm[i, j] = e.coeff(v.diff(t, 2))
+            K[i, j] = e.subs({s.diff(t, 2): 0 for s in small}).subs({s.diff(t): 0 for s in small}).coeff(v)
+    roots = [complex(r) for r in sp.Poly(sp.expand((K - w2 * Mm).det()), w2).nroots()]
+    return max(r.real for r in roots)
+
+
+def test_pendulum_on_a_free_rigid_body_has_the_planar_lagrange_frequency():
+    m = steady(pendulums=1)
+    lin = linearize.linearize(m, "steady")
+    v = m.vehicle
+    tk = v.tanks[0]
+    w2 = _planar_slosh_omega2(v.body_mass, v.body_com[0], v.body_inertia[1][1], tk.bob_mass,
+                              tk.suspension[0], tk.length, 2.0e4)
+    got = slosh(lin)
+    assert len(got) == 1 and abs(got[0] / (math.sqrt(w2) / (2 * math.pi)) - 1) < 1e-9, (got, w2)
+    # and the rotation matters: locking it (previous test) gives another frequency
+    assert abs(w2 - 2.0e4 / (v.body_mass * tk.length)) > 0.05 * w2
+
+
 def test_small_amplitude_simulation_has_the_linear_frequency_and_decay():
     m = steady(damping=True, pendulums=1)
     lin = linearize.linearize(m, "steady")
