@@ -22,8 +22,8 @@ from .staging import (
 __all__ = ["main", "build_parser", "write_atomic"]
 
 DESCRIPTION = ("Derive, verify and generate C for the equations of motion of a spacecraft with "
-               "propellant slosh (Kibzun & Miroshkin 2009), and simulate, optimise and disperse "
-               "them with the compiled kernels.")
+               "propellant slosh (Kibzun & Miroshkin 2009), and simulate, optimise, disperse and "
+               "linearise them with the compiled kernels.")
 
 
 def _say(args):
