@@ -1,13 +1,16 @@
 """Simulation of a scenario with the compiled kernels.
 
-The right-hand side is the compiled ``<model>_ode`` kernel (``casadi.external``), fed by three
-small functions built from the scenario with CasADi and, for the C driver, generated to C:
+The right-hand side is the compiled ``<model>_ode`` kernel, fed by small functions built from
+the scenario with CasADi and generated to C for the engine. Every number of the scenario they
+read (program knots and values, parameter overrides, Baumgarte gains, the burn's numbers) is the
+runtime vector ``theta`` (:func:`theta_of`), so they are built once per scenario *shape*
+(:class:`ScenarioShape`) and serve every scenario of it:
 
-* ``inputs(t, x, tm) -> (u, p)``: the programs of forces and moments (given in body axes, turned
-  into the model's frame), the burn (thrust from the drain rates and the gimbal program, the fill
-  model's mass properties, rod lengths l(t), l-dot, l-ddot and suspension-point motion, all
-  differentiated exactly), parameter overrides;
-* ``stabilise(x, u, p) -> u``: Baumgarte stabilisation of the rod constraints. The kernel enforces
+* ``inputs(t, x, tm, theta) -> (u, p)``: the programs of forces and moments (given in body axes,
+  turned into the model's frame), the burn (thrust from the drain rates and the gimbal program, the
+  fill model's mass properties, rod lengths l(t), l-dot, l-ddot and suspension-point motion, all
+  differentiated exactly, and the slosh damping at each fill level), parameter overrides;
+* ``stabilise(x, u, p, theta) -> u``: Baumgarte stabilisation of the rod constraints. The kernel enforces
   the twice-differentiated constraint (eqs. (22)-(27)) through l l-ddot + l-dot^2 only (a test
   shows xdot depends on l, l-dot, l-ddot only through that sum), so replacing l-ddot by
   l-ddot - (2 alpha c' + beta^2 c) / l, with c = (|r_da|^2 - l^2) / 2, makes the coupled system
