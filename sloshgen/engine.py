@@ -38,7 +38,7 @@ from sloshgen.codegen import emit
 from sloshgen.codegen.model import Model
 
 from .kernels import Kernels, cache_root, ensure
-from .limits import MAX_SEGMENT_STEPS
+from .limits import MAX_SEGMENT_STEPS, MAX_THREADS
 from .mission.scenario import Scenario
 from .simulate import ScenarioFunctions, ScenarioShape, SimulationError, Trajectory
 from .templating import environment
@@ -110,10 +110,7 @@ def _dop853_context() -> dict:
     from scipy.integrate._ivp import dop853_coefficients as dc
 
     n = dc.N_STAGES
-
-    def fmt(values) -> str:
-        return ", ".join(repr(float(a)) for a in values)
-
+    fmt = emit._fmt
     return {"stages": n, "c": fmt(dc.C[:n]), "b": fmt(dc.B), "e3": fmt(dc.E3), "e5": fmt(dc.E5),
             "a": [fmt(row[:n]) for row in dc.A[:n]]}
 
@@ -146,7 +143,7 @@ def render(m: Model, shape: ScenarioShape, kernel_dir: Path) -> dict[str, str]:
         "driver": DRIVER, "inputs_use_x": int(shape.inputs_use_x),
         "inputs_use_tm": int(shape.inputs_use_tm), "ninv": int(offsets[-1]),
         "inv_args": ", ".join(f"v + {o}" for o in offsets[:-1]),
-        "inv_doc": ", ".join(f"{n} ({k})" for n, k in inv),
+        "inv_doc": ", ".join(f"{n} ({k})" for n, k in inv), "max_threads": MAX_THREADS,
     }
     env = environment(TEMPLATES)
     for template, out in (("engine.c.j2", "sloshgen_engine.c"), ("engine.h.j2", "sloshgen_engine.h"),
@@ -174,8 +171,8 @@ def render_driver(m: Model, sc: Scenario, fns: ScenarioFunctions, x0: np.ndarray
     bps = sc.breakpoints()
     comps = m.layout_x.components()
 
-    def fmt(values) -> str:
-        return ", ".join(repr(float(a)) for a in values) or "0"
+    def fmt(values) -> str:  # C needs at least one initialiser in an array
+        return emit._fmt(values) or "0"
 
     ctx = {"name": m.name, "scenario": sc.name, "program": PROGRAM,
            "x0": fmt(x0), "x_doc": ", ".join(comps), "theta": fmt(fns.theta),
@@ -248,10 +245,11 @@ class Engine:
         xs = np.empty((K + 1, nx))
         xs[0] = x0
         t[0] = 0.0
-        bps = np.array(sc.breakpoints() or [0.0], dtype=np.float64)
-        nb = len(sc.breakpoints())
+        kinks = sc.breakpoints()
+        bps = np.array(kinks or [0.0], dtype=np.float64)  # a valid pointer without kinks
+        nb = len(kinks)
         th = self._theta(theta)
-        total = {"rhs_evaluations": 0, "steps": 0, "rejected_steps": 0}
+        total: dict[str, int] = {}
         per, k0 = 8, 0
         while k0 < K:
             st.k_first, st.k_last = k0, min(K, k0 + per)
@@ -268,13 +266,11 @@ class Engine:
                                       f"at t = {stats.t_fail:.6g} s")
             t[k0 + 1:k0 + n + 1] = tb[1:]
             xs[k0 + 1:k0 + n + 1] = xb[1:]
-            for key, val in stats.as_dict("dop853").items():
-                total[key] += val
+            for key, val in stats.as_dict(sc.integrator).items():
+                total[key] = total.get(key, 0) + val
             k0 = st.k_last
             if progress:
                 progress(k0)
-        if sc.integrator != "dop853":
-            del total["rejected_steps"]
         return Trajectory(t, xs, f"{sc.integrator} (C engine)", total)
 
     def run_batch(self, sc: Scenario, x0: np.ndarray, theta: np.ndarray, breaks: list[list[float]],

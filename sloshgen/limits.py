@@ -18,7 +18,7 @@ MAX_STEPS = 100_000_000
 #: run is stopped as diverging rather than left running for hours.
 MAX_SEGMENT_STEPS = 1_000_000
 
-#: Threads of one C engine call (a Monte Carlo batch); the engine's pool has 64 slots.
+#: Threads of one C engine call (a Monte Carlo batch): the size of the engine's thread pool.
 MAX_THREADS = 64
 
 #: Runs of one Monte Carlo study.

@@ -42,7 +42,7 @@ from . import kernels as kern
 from .mission import Mission
 from .mission.conditions import Condition, ConditionError
 from .mission.scenario import nominal_orbit
-from .simulate import _offsets, scenario_functions, thrust_body
+from .simulate import _offsets, _program_sx, scenario_functions, thrust_body
 from .staging import Staging
 
 #: Residual rates of a condition (rad/s^2, 1/s^2 and rad/s) above which it is not an equilibrium.
@@ -234,10 +234,9 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
     off = 0
     if sc.burn is not None:
         oR, oT = ou["R"][0], ou["T_R"][0]
-        g0 = np.radians([float(a) for a in _gimbal_at(sc, cond.time)])
-        R0 = np.array(thrust_body(sc.burn, g0[0], g0[1])).ravel()
-        scale = np.linalg.norm(u0[oR:oR + 3]) / max(np.linalg.norm(R0), 1e-300)
-        Rw = scale * thrust_body(sc.burn, g0[0] + w[0], g0[1] + w[1])
+        # the gimbal program at the condition, by the simulator's own program evaluation
+        g0 = np.radians(np.array(ca.evalf(_program_sx(sc.burn.gimbal_deg, cond.time, cond.time))).ravel())
+        Rw = thrust_body(sc.burn, g0[0] + w[0], g0[1] + w[1])
         u[oR:oR + 3] = Rw
         gp = ca.DM(list(sc.burn.gimbal_point))
         u[oT:oT + 3] = ca.DM(u0[oT:oT + 3]) + ca.cross(gp, Rw - ca.DM(u0[oR:oR + 3]))
@@ -272,17 +271,6 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
     lin = Linearization(cond, A, B, Cm, D, states, inputs, outputs, a_s, [], T0, x0.ravel(), u0, p0, m)
     lin.modes = modes(lin, [t.name for t in v.tanks])
     return lin
-
-
-def _gimbal_at(sc, t: float) -> tuple[float, float]:
-    """The gimbal program's (pitch, yaw) in degrees at time ``t`` (linear between knots)."""
-    prog = sc.burn.gimbal_deg
-    ts = np.array(prog.t)
-    vals = np.array(prog.value)
-    if prog.hold:
-        k = max(0, int(np.searchsorted(ts, t, side="right")) - 1)
-        return tuple(vals[k])
-    return tuple(np.interp(t, ts, vals[:, j]) for j in range(vals.shape[1]))
 
 
 def modes(lin: Linearization, tanks: list[str]) -> list[dict]:

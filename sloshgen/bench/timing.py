@@ -60,10 +60,6 @@ def _env():
     return environment(TEMPLATES)
 
 
-def _floats(a) -> str:
-    return ", ".join(repr(float(v)) for v in a)
-
-
 def sloshgen_c(k, sg, x, reps: int, blocks: int, tmp: Path) -> Path:
     """Render and build the C harness of the kernels; returns the executable."""
     m = k.model
@@ -83,8 +79,8 @@ def sloshgen_c(k, sg, x, reps: int, blocks: int, tmp: Path) -> Path:
                         'printf("jacobian %.3f\\n", (now_ns() - t0) / reps);'])
     nf = 6 + 3 * m.vehicle.n
     src = _env().get_template("sloshgen_harness.c.j2").render(
-        name=name, nx=x.size, nu=sg.u.size, np_=sg.p.size, x0=_floats(x), u0=_floats(sg.u),
-        p0=_floats(sg.p), reps=reps, blocks=blocks, nfull=nf, nfull2=nf * nf, jac_nnz=max(1, sum(nnz)),
+        name=name, nx=x.size, nu=sg.u.size, np_=sg.p.size, x0=emit._fmt(x), u0=emit._fmt(sg.u),
+        p0=emit._fmt(sg.p), reps=reps, blocks=blocks, nfull=nf, nfull2=nf * nf, jac_nnz=max(1, sum(nnz)),
         jac_sz_arg=max(4, jf.sz_arg()), jac_sz_res=max(3, jf.sz_res()), jac_sz_iw=max(1, jf.sz_iw()),
         jac_sz_w=max(1, jf.sz_w()), jac_lines=jac_lines)
     c = tmp / "sloshgen_harness.c"
@@ -118,7 +114,7 @@ def mujoco_c(mj: peers.MuJoCo, q, v, reps: int, blocks: int, tmp: Path) -> tuple
     if not inc.is_dir() or not libs:
         return None
     src = _env().get_template("mujoco_harness.c.j2").render(
-        nq=q.size, nv=v.size, qpos=_floats(q), qvel=_floats(v), reps=reps, blocks=blocks)
+        nq=q.size, nv=v.size, qpos=emit._fmt(q), qvel=emit._fmt(v), reps=reps, blocks=blocks)
     c = tmp / "mujoco_harness.c"
     c.write_text(src)
     xml = tmp / "model.xml"
