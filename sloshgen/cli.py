@@ -209,8 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress on stderr")
     s.set_defaults(func=cmd_simulate)
     o = sub.add_parser("optimize", help="optimal-control study (IPOPT) on the compiled kernels")
-    o.add_argument("study", choices=["slew", "switch"], help="slew: slosh-free slew; switch: thrust "
-                   "program switch during a burn")
+    o.add_argument("study", choices=["slew", "slew_robust", "switch"], help="slew: slosh-free slew; "
+                   "slew_robust: the slew for an ensemble of dispersed vehicles, checked by Monte Carlo; "
+                   "switch: thrust program switch during a burn")
     o.add_argument("--config", metavar="FILE.toml", help="vehicle (default: built-in); [study.NAME] "
                    "overrides the study's parameters")
     o.add_argument("--kernel", choices=["external", "sx", "mx"], default="external",

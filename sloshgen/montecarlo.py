@@ -101,11 +101,25 @@ def _error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
 
 
-def run_batch(v: Vehicle, base: dict, study: Study, seed: int, indices: list[int], lib: bytes,
-              digest: str, threads: int = 1) -> list[dict]:
-    """The rows of runs ``indices`` (run -1: the nominal), computed in this process (a Dask task):
-    each run sampled, validated and started here, all integrated by one call of the C engine,
-    their outputs evaluated in C in one call as well. A failed run is a row, not an exception."""
+@dataclass
+class Batch:
+    """Runs of a study integrated by one engine call: every run's row, the rows that started
+    (``live``) with their theta, and their outputs ``xs`` (live, outputs, states) with the
+    engine's per-run status (0: ok) and statistics."""
+
+    worker: _Worker
+    rows: list[dict]
+    live: list[dict]
+    thetas: list[np.ndarray]
+    xs: np.ndarray | None = None
+    status: np.ndarray | None = None
+    stats: list[dict] | None = None
+
+
+def integrate_batch(v: Vehicle, base: dict, study: Study, seed: int, indices: list[int], lib: bytes,
+                    digest: str, threads: int = 1) -> Batch:
+    """Runs ``indices`` (run -1: the nominal) sampled, validated and started in this process and
+    integrated by one call of the C engine; a run that cannot start is a failed row."""
     w = _worker(v, base, study, lib, digest)
     m = w.model
     sizes = param_sizes(v)
@@ -131,9 +145,22 @@ def run_batch(v: Vehicle, base: dict, study: Study, seed: int, indices: list[int
         thetas.append(fns.theta)
         breaks.append(sc.breakpoints())
         live.append(row)
+    b = Batch(w, rows, live, thetas)
+    if live:
+        b.xs, b.stats, b.status = w.engine.run_batch(w.base, np.array(x0s), np.array(thetas), breaks, threads)
+    return b
+
+
+def run_batch(v: Vehicle, base: dict, study: Study, seed: int, indices: list[int], lib: bytes,
+              digest: str, threads: int = 1) -> list[dict]:
+    """The rows of runs ``indices`` (run -1: the nominal), computed in this process (a Dask task):
+    :func:`integrate_batch`, then every run's outputs evaluated in C in one call as well. A failed
+    run is a row, not an exception."""
+    b = integrate_batch(v, base, study, seed, indices, lib, digest, threads)
+    w, m, rows, live, thetas = b.worker, b.worker.model, b.rows, b.live, b.thetas
     if not live:
         return _ordered(rows, v, study)
-    xs, stats, status = w.engine.run_batch(w.base, np.array(x0s), np.array(thetas), breaks, threads)
+    xs, stats, status = b.xs, b.stats, b.status
     K = xs.shape[1]
     times = np.linspace(0.0, w.base.duration, K)
     ok = [i for i, rc in enumerate(status) if rc == 0]

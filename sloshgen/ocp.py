@@ -26,6 +26,7 @@ exact Hessian, replayed on the slosh model node by node.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -44,6 +45,7 @@ from .mission.scenario import parse as parse_scenario
 from .mission.studies import Study
 from .rk4 import rk4_step
 from .simulate import ScenarioFunctions, _offsets, initial_state, scenario_functions, thrust_body
+from .errors import RunError
 from .validate import ConfigError
 
 KERNELS = ("external", "sx", "mx")
@@ -106,13 +108,15 @@ def setup(v: Vehicle, st: Study, kernel: str = "external") -> Setup:
 
 
 def control_inputs(s: Setup):
-    """u(t, x, w), p(t): the scenario's inputs with the decision variable w (normalised) placed."""
+    """u(t, x, w, theta), p: the scenario's inputs (numbers ``theta``, :func:`~sloshgen.simulate.theta_of`)
+    with the decision variable w (normalised) placed."""
     m = s.model
     st = s.study
     t = ca.MX.sym("t")
     x = ca.MX.sym("x", m.layout_x.size)
     w = ca.MX.sym("w")
-    u, p = s.functions.inputs(t, x, t)  # the base scenario holds no programme: tm unused
+    th = ca.MX.sym("theta", s.functions.theta.size)
+    u, p = s.functions.shape.inputs(t, x, t, th)  # the base scenario holds no programme: tm unused
     ou = _offsets(m.layout_u)
     if st.control == "torque":
         o, _ = ou["T_e"]
@@ -133,33 +137,37 @@ def control_inputs(s: Setup):
         put[oR:oR + 3] = Rb
         put[oT:oT + 3] = TR
         u = u * ca.DM(sel) + put
-    return ca.Function("ctrl", [t, x, w], [u, p], ["t", "x", "w"], ["u", "p"])
+    return ca.Function("ctrl", [t, x, w, th], [u, p], ["t", "x", "w", "theta"], ["u", "p"])
 
 
 def rk4_interval(s: Setup, ode_call) -> ca.Function:
-    """Phi(t0, h, x, w): ``substeps`` RK4 steps of size h over one control interval."""
+    """Phi(t0, h, x, w, theta): ``substeps`` RK4 steps of size h over one control interval."""
     m = s.model
     nx = m.layout_x.size
     ctrl = control_inputs(s)
     t0, h = ca.MX.sym("t0"), ca.MX.sym("h")
     X = ca.MX.sym("x", nx)
     W = ca.MX.sym("w")
+    TH = ca.MX.sym("theta", s.functions.theta.size)
 
     def F(t, x):
-        u, p = ctrl(t, x, W)
-        return ode_call(x, s.functions.stabilise(x, u, p), p)
+        u, p = ctrl(t, x, W, TH)
+        return ode_call(x, s.functions.shape.stabilise(x, u, p, TH), p)
 
     x = X
     for j in range(s.study.substeps):
         x = rk4_step(F, t0 + j * h, x, h)
-    return ca.Function("Phi", [t0, h, X, W], [x], ["t0", "h", "x", "w"], ["xf"])
+    return ca.Function("Phi", [t0, h, X, W, TH], [x], ["t0", "h", "x", "w", "theta"], ["xf"])
 
 
-def slosh_terms(s: Setup, x, t):
-    """Per tank: lateral offset of r_da from the rest direction (m) and r-dot_da (m/s), body axes."""
+def slosh_terms(s: Setup, x, t, theta=None, shape=None):
+    """Per tank: lateral offset of r_da from the rest direction (m) and r-dot_da (m/s), body axes,
+    rod length and bob mass, for the scenario numbers ``theta`` (default: the study's) of the
+    scenario shape ``shape`` (default: the study's)."""
     m = s.model
     ox, ou, op = _offsets(m.layout_x), _offsets(m.layout_u), _offsets(m.layout_p)
-    u, p = s.functions.inputs(t, x, t)
+    th = s.functions.theta if theta is None else theta
+    u, p = (shape or s.functions.shape).inputs(t, x, t, th)
     out = []
     for tk in s.vehicle.tanks:
         o = ox[f"r_{tk.name}"][0]
@@ -229,6 +237,7 @@ class Solution:
     constraint_violation: float
     solve_s: float
     timings: dict = field(default_factory=dict)
+    members: np.ndarray | None = None  # (members, intervals+1, nx): every member's nodes
 
     @property
     def controls(self) -> np.ndarray:
@@ -265,12 +274,12 @@ def solve_rigid(s: Setup, abrupt: bool = False) -> Solution:
     xx = X
     for j in range(Msub):
         xx = rk4_step(lambda tt, y: f(tt, y, c), t0 + j * h, xx, h)
-    Phi = ca.Function("Phi_rigid", [t0, h, X, c], [xx])
+    Phi = ca.Function("Phi_rigid", [t0, h, X, c, ca.MX.sym("theta", 0)], [xx])
     x0 = np.array([1.0, 0, 0, 0, 0, 0, 0])
     qT = target_quaternion(st.angle_deg)
     T_guess = st.horizon if not st.free_time else min(st.horizon, _rigid_time_guess(s))
-    sol = _solve_ms(s, Phi, 7, x0, N, Msub, T_guess,
-                    terminal=lambda xN: ca.vertcat(quat_conj_mul(ca.DM(qT), xN[0:4])[1:4], xN[4:7]),
+    sol = _solve_ms(s, Phi, 7, [Member("nominal", np.zeros(0), x0)], N, Msub, T_guess,
+                    terminal=lambda xN, tN, th: ca.vertcat(quat_conj_mul(ca.DM(qT), xN[0:4])[1:4], xN[4:7]),
                     soft=None, warm=None, exact_hessian=True, scale=np.ones(7))
     return sol
 
@@ -283,11 +292,25 @@ def _rigid_time_guess(s: Setup) -> float:
     return 2 * math.sqrt(math.radians(abs(st.angle_deg)) * Jyy / st.bound)
 
 
-def _solve_ms(s: Setup, Phi, nx, x0, N, Msub, T_guess, terminal, soft, warm, exact_hessian,
-              scale, kernel: str = "mx", max_iter: int = 3000) -> Solution:
-    """Multiple shooting NLP: nodes z_k (x = scale * z), controls w_k in [-1, 1], time T."""
+@dataclass(frozen=True)
+class Member:
+    """One vehicle of the transcription: its label, scenario numbers theta and initial state."""
+
+    label: str
+    theta: np.ndarray
+    x0: np.ndarray
+
+
+def _solve_ms(s: Setup, Phi, nx, members: list[Member], N, Msub, T_guess, terminal, soft, warm,
+              exact_hessian, scale, kernel: str = "mx", max_iter: int = 3000, path=None) -> Solution:
+    """Multiple shooting NLP: controls w_k in [-1, 1] shared by every member, time T, and per
+    member nodes z_k (x = scale * z). ``terminal(xN, tN, theta)``: equalities at the end;
+    ``soft(xN, tN, theta)``: (cost, [(expr, lo, hi)]) at the end; ``path(xk, tk, theta)``:
+    [(expr, lo, hi)] at every node after the first. The control's rate bound holds between
+    neighbouring intervals and from and to rest (zero) at the ends of the manoeuvre."""
     st = s.study
-    Z = [ca.MX.sym(f"z{k}", nx) for k in range(N + 1)]
+    nm = len(members)
+    Z = [[ca.MX.sym(f"z{i}_{k}", nx) for k in range(N + 1)] for i in range(nm)]
     Wc = [ca.MX.sym(f"w{k}") for k in range(N)]
     sc = ca.DM(scale)
     if st.free_time:
@@ -298,37 +321,40 @@ def _solve_ms(s: Setup, Phi, nx, x0, N, Msub, T_guess, terminal, soft, warm, exa
         T = ca.DM(st.horizon)
     h = T / (N * Msub)
     g, lbg, ubg = [], [], []
-    g.append(Z[0] * sc - ca.DM(x0))
-    lbg += [0.0] * nx
-    ubg += [0.0] * nx
-    effort = 0
-    for k in range(N):
-        xk = Z[k] * sc
-        xn = Phi(st.start + k * Msub * h, h, xk, Wc[k])
-        g.append((xn - Z[k + 1] * sc) / sc)
-        lbg += [0.0] * nx
-        ubg += [0.0] * nx
-        effort = effort + Wc[k] ** 2 * (T / N)
-        if st.rate_bound is not None and k > 0:
-            g.append((Wc[k] - Wc[k - 1]) * st.bound / (T / N))
-            lbg.append(-st.rate_bound)
-            ubg.append(st.rate_bound)
-    xN = Z[N] * sc
-    term = terminal(xN)
-    g.append(term)
-    lbg += [0.0] * term.shape[0]
-    ubg += [0.0] * term.shape[0]
-    J = st.effort_weight * effort
+
+    def add(expr, lo, hi):
+        g.append(expr)
+        n = expr.shape[0]
+        lbg.extend(lo if isinstance(lo, list) else [lo] * n)
+        ubg.extend(hi if isinstance(hi, list) else [hi] * n)
+
+    J = 0
+    if st.rate_bound is not None:  # rate from rest, between intervals, back to rest
+        ext = [0.0] + Wc + [0.0]
+        for k in range(N + 1):
+            add((ext[k + 1] - ext[k]) * st.bound / (T / N), -st.rate_bound, st.rate_bound)
+    for i, mb in enumerate(members):
+        th = ca.DM(mb.theta)
+        add(Z[i][0] * sc - ca.DM(mb.x0), 0.0, 0.0)
+        for k in range(N):
+            xk = Z[i][k] * sc
+            xn = Phi(st.start + k * Msub * h, h, xk, Wc[k], th)
+            add((xn - Z[i][k + 1] * sc) / sc, 0.0, 0.0)
+            if path is not None:
+                for expr, lo, hi in path(Z[i][k + 1] * sc, st.start + (k + 1) * Msub * h, th):
+                    add(expr, lo, hi)
+        xN = Z[i][N] * sc
+        add(terminal(xN, st.start + T, th), 0.0, 0.0)
+        if soft is not None:
+            cost, cons = soft(xN, st.start + T, th)
+            J = J + cost
+            for expr, lo, hi in cons:
+                add(expr, lo, hi)
+    effort = sum(Wc[k] ** 2 * (T / N) for k in range(N))
+    J = J + st.effort_weight * effort
     if st.free_time:
         J = J + T
-    if soft is not None:
-        cost, cons = soft(xN, st.start + T)
-        J = J + cost
-        for expr, lo, hi in cons:
-            g.append(expr)
-            lbg += lo
-            ubg += hi
-    opti_vars = ca.vertcat(*Z, *Wc, *([Tn] if Tn is not None else []))
+    opti_vars = ca.vertcat(*[z for zi in Z for z in zi], *Wc, *([Tn] if Tn is not None else []))
     nlp: dict[str, Any] = {"x": opti_vars, "f": J, "g": ca.vertcat(*g)}
     t_build = time.perf_counter()
     solver = ca.nlpsol("solver", "ipopt", nlp, _ipopt_opts(exact_hessian, max_iter,
@@ -337,24 +363,26 @@ def _solve_ms(s: Setup, Phi, nx, x0, N, Msub, T_guess, terminal, soft, warm, exa
     nv = opti_vars.shape[0]
     lbx = -np.inf * np.ones(nv)
     ubx = np.inf * np.ones(nv)
-    o = (N + 1) * nx
+    o = nm * (N + 1) * nx
     lbx[o:o + N] = -1.0
     ubx[o:o + N] = 1.0
     if Tn is not None:
         lbx[-1] = 0.05
         ubx[-1] = st.horizon / T_guess
+    tail = [np.ones(1)] if Tn is not None else []
     if warm is None:
-        z0 = np.concatenate([np.asarray(x0) / scale] * (N + 1) + [np.zeros(N)]
-                            + ([np.ones(1)] if Tn is not None else []))
+        z0 = np.concatenate([np.asarray(mb.x0) / scale for mb in members for _ in range(N + 1)]
+                            + [np.zeros(N)] + tail)
     else:
-        wx, ww, wT = warm
+        wx, ww, wT = warm  # wx: (members, N + 1, nx), or (N + 1, nx) for one member
+        wx = np.asarray(wx).reshape(nm, N + 1, nx)
         z0 = np.concatenate([(wx / scale).ravel(), ww] + ([np.array([wT / T_guess])] if Tn is not None else []))
     t_start = time.perf_counter()
     res = solver(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     wall = time.perf_counter() - t_start
     stats = solver.stats()
     zopt = np.array(res["x"]).ravel()
-    xs = zopt[:o].reshape(N + 1, nx) * scale
+    xs = zopt[:o].reshape(nm, N + 1, nx) * scale
     ws = zopt[o:o + N]
     Topt = float(zopt[-1] * T_guess) if Tn is not None else st.horizon
     gval = np.array(res["g"]).ravel()
@@ -366,8 +394,8 @@ def _solve_ms(s: Setup, Phi, nx, x0, N, Msub, T_guess, terminal, soft, warm, exa
         if f"n_call_{fn}" in stats and stats[f"n_call_{fn}"]:
             timings[fn] = {"calls": int(stats[f"n_call_{fn}"]), "total_s": float(stats[f"t_wall_{fn}"]),
                            "per_call_ms": 1e3 * float(stats[f"t_wall_{fn}"]) / stats[f"n_call_{fn}"]}
-    return Solution(Topt, st.start + np.linspace(0, Topt, N + 1), xs, ws, keep,
-                    float(res["f"]), viol, wall, timings)
+    return Solution(Topt, st.start + np.linspace(0, Topt, N + 1), xs[0], ws, keep,
+                    float(res["f"]), viol, wall, timings, members=xs)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -375,33 +403,78 @@ def _solve_ms(s: Setup, Phi, nx, x0, N, Msub, T_guess, terminal, soft, warm, exa
 # ----------------------------------------------------------------------------------------------
 
 
-def initial_guess_from(s: Setup, Phi, w: np.ndarray, T: float) -> np.ndarray:
+def initial_guess_from(s: Setup, Phi, w: np.ndarray, T: float, member: Member | None = None) -> np.ndarray:
     """Nodes of the multiple-shooting NLP from integrating controls ``w`` over horizon ``T``."""
     st = s.study
     N, Msub = st.intervals, st.substeps
+    mb = member or nominal_member(s)
     h = T / (N * Msub)
-    xs = [s.x0]
+    xs = [mb.x0]
     for k in range(N):
-        xs.append(np.array(Phi(st.start + k * Msub * h, h, xs[-1], w[k])).ravel())
+        xs.append(np.array(Phi(st.start + k * Msub * h, h, xs[-1], w[k], mb.theta)).ravel())
     return np.array(xs)
 
 
 def state_scale(m, xs: np.ndarray) -> np.ndarray:
-    """Per-state scaling of the NLP: the largest magnitude along ``xs``, at least 1."""
+    """Per-state scaling of the NLP: the largest magnitude along ``xs`` (any leading axes), at least 1."""
     nat = np.ones(m.layout_x.size)
+    xs = np.asarray(xs).reshape(-1, m.layout_x.size)
     return np.maximum(nat, np.max(np.abs(xs), axis=0))
 
 
-def solve(s: Setup, rigid: Solution | None = None, max_iter: int = 3000) -> tuple[Solution, Solution]:
-    """The slosh-aware optimum (warm-started from the rigid one, which is returned too)."""
+def nominal_member(s: Setup) -> Member:
+    return Member("nominal", s.functions.theta, s.x0)
+
+
+def ensemble(s: Setup) -> list[Member]:
+    """The members of a robust study: the nominal, then per dispersion the vehicle with that entry
+    at -k and +k standard deviations (k = ``ensemble_sigma``; a uniform one at its low and high
+    end, a truncated normal clipped to its bounds); each member's numbers as theta, its initial
+    state (the pendulums at rest at their own rod length) from the scenario it makes."""
+    from .mission.dispersions import add_offset
+
+    st = s.study
+    out = [nominal_member(s)]
+    for d in st.dispersions:
+        if d.distribution == "uniform":
+            offsets = (d.low, d.high)
+        else:
+            k = st.ensemble_sigma * d.sigma
+            offsets = (-k, k) if d.distribution == "normal" else (max(-k, d.low), min(k, d.high))
+        for off in offsets:
+            raw = json.loads(json.dumps(st.base))
+            add_offset(raw, d.target, off)
+            sc = parse_scenario(f"{st.name}_member", raw, s.vehicle, param_sizes(s.vehicle))
+            fns = scenario_functions(s.model, sc)
+            if fns.shape is not s.functions.shape:
+                raise ConfigError(f"study.{st.name}.dispersion: {d.target} changes the scenario's shape")
+            out.append(Member(f"{d.target} {off:+g}", fns.theta, initial_state(s.model, sc, fns)))
+    return out
+
+
+def _slosh_path(s: Setup):
+    """Every deflection within ``slosh_max_deg``: |lateral offset|^2 <= (l sin theta_max)^2."""
+    lim = math.sin(math.radians(s.study.slosh_max_deg)) ** 2
+
+    def path(xk, tk, th):
+        return [(ca.sumsqr(lat) / l ** 2, -ca.inf, lim) for tk_, lat, rd, l, mb in slosh_terms(s, xk, tk, th)]
+    return path
+
+
+def solve(s: Setup, rigid: Solution | None = None, max_iter: int = 3000,
+          warm: Solution | None = None) -> tuple[Solution, Solution]:
+    """The slosh-aware optimum (warm-started from the rigid one, which is returned too, or from
+    ``warm``); a robust study solves for its whole :func:`ensemble` at once."""
     st = s.study
     m = s.model
     N, Msub = st.intervals, st.substeps
     nx = m.layout_x.size
     rigid = rigid or solve_rigid(s)
     Phi = rk4_interval(s, s.ode)
-    T0 = rigid.T
-    warm_x = initial_guess_from(s, Phi, rigid.w, T0)
+    start = warm or rigid
+    T0 = start.T
+    members = ensemble(s) if st.robust else [nominal_member(s)]
+    warm_x = np.array([initial_guess_from(s, Phi, start.w, T0, mb) for mb in members])
     scale = state_scale(m, warm_x)
     ox = _offsets(m.layout_x)
     qT = target_quaternion(st.angle_deg)
@@ -410,34 +483,47 @@ def solve(s: Setup, rigid: Solution | None = None, max_iter: int = 3000) -> tupl
     def attitude_rate(xN):
         return ca.vertcat(quat_conj_mul(ca.DM(qT), xN[oq:oq + 4])[1:4], xN[ow:ow + 3])
 
+    pos = math.sin(math.radians(st.slosh_deg))
+    rate = math.radians(st.slosh_rate_deg)
     if st.terminal == "hard":
-        def terminal(xN):
+        def terminal(xN, tN, th):
             return attitude_rate(xN)
 
-        def soft(xN, tN):
+        def soft(xN, tN, th):
             cons = []
-            for tk, lat, rd, l, mb in slosh_terms(s, xN, tN):
-                pos = math.sin(math.radians(st.slosh_deg))
-                rate = math.radians(st.slosh_rate_deg)
+            for tk, lat, rd, l, mb in slosh_terms(s, xN, tN, th):
                 cons.append((lat / l, [-pos] * 3, [pos] * 3))
                 cons.append((rd / l, [-rate] * 3, [rate] * 3))
             return 0, cons
-    else:
-        def terminal(xN):
+    elif st.terminal == "bounds":  # every member within the bounds (norms, squared: smooth)
+        def terminal(xN, tN, th):
             return ca.MX.zeros(0, 1)
 
-        def soft(xN, tN):
+        def soft(xN, tN, th):
+            e = attitude_rate(xN)
+            cons = [(ca.sumsqr(e[0:3]), -ca.inf, math.sin(math.radians(st.pointing_deg) / 2) ** 2),
+                    (ca.sumsqr(e[3:6]), -ca.inf, math.radians(st.pointing_rate_deg) ** 2)]
+            for tk, lat, rd, l, mb in slosh_terms(s, xN, tN, th):
+                cons.append((ca.sumsqr(lat) / l ** 2, -ca.inf, pos ** 2))
+                cons.append((ca.sumsqr(rd) / l ** 2, -ca.inf, rate ** 2))
+            return 0, cons
+    else:
+        def terminal(xN, tN, th):
+            return ca.MX.zeros(0, 1)
+
+        def soft(xN, tN, th):
             err = attitude_rate(xN)
             cost = 0
-            for tk, lat, rd, l, mb in slosh_terms(s, xN, tN):
+            for tk, lat, rd, l, mb in slosh_terms(s, xN, tN, th):
                 cost = cost + (ca.sumsqr(lat / l) / math.radians(st.slosh_deg) ** 2
                                + ca.sumsqr(rd / l) / math.radians(st.slosh_rate_deg) ** 2)
             # attitude in units of 0.01 deg, rate in 0.01 deg/s: terminal error dominates slosh
             cost = cost + ca.sumsqr(err[0:3]) / math.radians(0.005) ** 2 \
                 + ca.sumsqr(err[3:6]) / math.radians(0.01) ** 2
             return cost, []
-    sol = _solve_ms(s, Phi, nx, s.x0, N, Msub, T0, terminal, soft, (warm_x, rigid.w, T0),
-                    exact_hessian=False, scale=scale, kernel=s.kernel, max_iter=max_iter)
+    sol = _solve_ms(s, Phi, nx, members, N, Msub, T0, terminal, soft, (warm_x, start.w, T0),
+                    exact_hessian=False, scale=scale, kernel=s.kernel, max_iter=max_iter,
+                    path=_slosh_path(s))
     return sol, rigid
 
 
@@ -449,6 +535,12 @@ def solve(s: Setup, rigid: Solution | None = None, max_iter: int = 3000) -> tupl
 def replay_scenario(s: Setup, sol: Solution, integrator: str):
     """The scenario that flies the control programme ``sol.w`` (held per interval), from t = 0
     (the manoeuvre starts at ``study.start``) to ``coast_after`` seconds past its end."""
+    name, raw = replay_table(s, sol, integrator)
+    return parse_scenario(name, raw, s.vehicle, param_sizes(s.vehicle))
+
+
+def replay_table(s: Setup, sol: Solution, integrator: str) -> tuple[str, dict]:
+    """The raw scenario table of :func:`replay_scenario` and its name."""
     st = s.study
     N, Msub = st.intervals, st.substeps
     h = sol.T / (N * Msub)
@@ -481,7 +573,7 @@ def replay_scenario(s: Setup, sol: Solution, integrator: str):
             raw["inputs"]["T_e"] = prog
         else:
             raw["burn"]["gimbal_deg"] = prog
-    return parse_scenario(f"{st.name}_replay", raw, s.vehicle, param_sizes(s.vehicle))
+    return f"{st.name}_replay", raw
 
 
 @dataclass
@@ -515,9 +607,11 @@ def replay(s: Setup, sol: Solution, integrator: str = "dop853") -> Replay:
         "rate_deg_s_at_end": float(math.degrees(np.linalg.norm(r.trajectory.x[i_end, ow:ow + 3]))),
         "max_rate_deg_s_after": float(math.degrees(np.max(np.linalg.norm(r.trajectory.x[after, ow:ow + 3], axis=1)))),
     }
+    during = (t >= st.start - 1e-9) & (t <= end + 1e-9)
     for tk in s.vehicle.tanks:
         th = d.get(f"deflection_{tk.name}")
         metrics[f"deflection_deg_at_end_{tk.name}"] = float(th[i_end])
+        metrics[f"max_deflection_deg_during_{tk.name}"] = float(np.max(th[during]))
         metrics[f"max_deflection_deg_after_{tk.name}"] = float(np.max(th[after]))
     # nodes of the optimised trajectory against the replay at the same times
     N = st.intervals
@@ -539,3 +633,62 @@ def initial_state_at_start(s: Setup) -> np.ndarray:
     raw = dict(s.study.base, duration=s.study.start, output_step=s.study.start, rtol=1e-12, atol=1e-12)
     sc = parse_scenario(f"{s.study.name}_approach", raw, s.vehicle, param_sizes(s.vehicle))
     return run(s.vehicle, sc, kernels=s.kernels).trajectory.x[-1]
+
+
+# ----------------------------------------------------------------------------------------------
+# Robust studies: the programme flown by every dispersed vehicle of a Monte Carlo set
+# ----------------------------------------------------------------------------------------------
+
+
+def terminal_measures(s: Setup, shape) -> ca.Function:
+    """(x, t, theta) -> [attitude error (deg), rate (deg/s), then per tank deflection (deg) and
+    r-dot_da across the rod / l (deg/s)]: the quantities a robust study bounds at the end, for
+    the numbers theta of scenario shape ``shape``."""
+    m = s.model
+    ox = _offsets(m.layout_x)
+    x = ca.MX.sym("x", m.layout_x.size)
+    t = ca.MX.sym("t")
+    th = ca.MX.sym("theta", len(shape.theta_names))
+    qT = target_quaternion(s.study.angle_deg)
+    e = quat_conj_mul(ca.DM(qT), x[ox["q"][0]:ox["q"][0] + 4])
+    d = 180 / math.pi
+    out = [2 * d * ca.asin(ca.fmin(1, ca.norm_2(e[1:4]))), d * ca.norm_2(x[ox["omega"][0]:ox["omega"][0] + 3])]
+    for tk, lat, rd, l, mb in slosh_terms(s, x, t, th, shape):
+        out += [d * ca.asin(ca.fmin(1, ca.norm_2(lat) / l)), d * ca.norm_2(rd) / l]
+    return ca.Function("terminal_measures", [x, t, th], [ca.vertcat(*out)])
+
+
+def dispersed_check(s: Setup, sol: Solution, runs: int, seed: int = 0, threads: int = 2,
+                    say=lambda msg: None) -> dict:
+    """Fly ``sol``'s programme on ``runs`` vehicles drawn from the study's dispersions (the Monte
+    Carlo engine, DOP853 at rtol 1e-11) and measure each at the end of the manoeuvre against the
+    study's terminal bounds: the fraction within all of them, and percentiles of each measure."""
+    from .mission.dispersions import Study as DispersionStudy
+    from .montecarlo import engine_library, integrate_batch
+
+    st = s.study
+    name, raw = replay_table(s, sol, "dop853")
+    raw.pop("description", None)
+    dstudy = DispersionStudy(name, {}, st.dispersions, (), runs)
+    lib, digest = engine_library(s.vehicle, dstudy, raw, say=say)
+    b = integrate_batch(s.vehicle, raw, dstudy, seed, list(range(runs)), lib, digest, threads)
+    if b.xs is None or len(b.live) < runs or np.any(b.status):
+        failed = runs - (0 if b.status is None else int(np.sum(np.asarray(b.status) == 0)))
+        raise RunError(f"study.{st.name}: {failed} of {runs} dispersed replays failed")
+    sc = b.worker.base
+    t = np.linspace(0.0, sc.duration, b.xs.shape[1])
+    end = st.start + sol.T
+    i_end = int(np.argmin(np.abs(t - end)))
+    f = terminal_measures(s, b.worker.functions.shape)
+    vals = np.array([np.array(f(b.xs[i, i_end], t[i_end], b.thetas[i])).ravel() for i in range(runs)])
+    bounds = [st.pointing_deg, st.pointing_rate_deg] + [st.slosh_deg, st.slosh_rate_deg] * len(s.vehicle.tanks)
+    names = ["attitude_error_deg", "rate_deg_s"] + [f"{a}_{tk.name}" for tk in s.vehicle.tanks
+                                                    for a in ("deflection_deg", "deflection_rate_deg_s")]
+    ok = np.all(vals <= np.array(bounds) * (1 + 1e-9), axis=1)
+    return {"runs": runs, "seed": seed, "within_all_bounds": float(np.mean(ok)),
+            "end_time_s": float(t[i_end]),
+            "measures": {n: {"bound": bd, "p50": float(np.percentile(vals[:, j], 50)),
+                             "p95": float(np.percentile(vals[:, j], 95)), "max": float(np.max(vals[:, j])),
+                             "within": float(np.mean(vals[:, j] <= bd * (1 + 1e-9)))}
+                         for j, (n, bd) in enumerate(zip(names, bounds))},
+            "values": vals}

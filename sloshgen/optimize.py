@@ -9,7 +9,7 @@ comparison metrics), ``solution.npz`` (nodes, controls, replayed trajectories) a
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -30,6 +30,7 @@ class StudyResult:
     comparisons: dict  # label -> Solution (rigid-body programmes)
     replays: dict  # label -> Replay (DOP853), plus "optimum (rk4)"
     summary: dict
+    robust_values: dict = field(default_factory=dict)  # label -> (runs, measures) of a robust check
 
     def write(self, out, plots: bool = True) -> list[str]:
         """``solution.json``, ``solution.npz`` and the plots into ``out``, all or nothing."""
@@ -52,9 +53,20 @@ def optimize(mission, study: str | Study, kernel: str = "external", say=lambda m
     res = run(mission.vehicle, st, kernel=kernel, say=say)
     stats = res.optimum.stats
     if not stats.get("success", False):
-        raise RunError(f"optimize {st.name}: IPOPT did not converge "
-                       f"({stats.get('return_status', 'unknown status')}); no solution written")
+        raise RunError(not_converged(st, stats))
     return res
+
+
+def not_converged(st: Study, stats: dict) -> str:
+    """One line: why there is no solution, naming the bounds to loosen when they are the cause."""
+    status = stats.get("return_status", "unknown status")
+    if "Infeasible" in status:
+        names = ["bound", "rate_bound", "slosh_max_deg", "slosh_deg", "slosh_rate_deg", "horizon"]
+        if st.robust:
+            names += ["pointing_deg", "pointing_rate_deg", "ensemble_sigma"]
+        return (f"optimize {st.name}: the bounds cannot all be met (IPOPT: {status}); loosen one of "
+                f"study.{st.name}.{{{', '.join(names)}}}; no solution written")
+    return f"optimize {st.name}: IPOPT did not converge ({status}); no solution written"
 
 
 def run(v, st: Study, kernel: str = "external", say=lambda m: None) -> StudyResult:
@@ -66,19 +78,46 @@ def run(v, st: Study, kernel: str = "external", say=lambda m: None) -> StudyResu
     comps = {"rigid optimum": rigid}
     if st.control == "gimbal":
         comps["abrupt switch"] = ocp.solve_rigid(s, abrupt=True)
-    say(f"slosh-aware optimum with the {kernel} kernel (IPOPT)")
-    opt, _ = ocp.solve(s, rigid)
+    robust = None
+    if st.robust:
+        say("nominal optimum (the nominal vehicle alone, same bounds)")
+        nominal, _ = ocp.solve(replace(s, study=replace(st, dispersions=())), rigid)
+        if not nominal.stats.get("success", False):
+            raise RunError(not_converged(st, nominal.stats).replace(f"optimize {st.name}:",
+                                                                   f"optimize {st.name} (nominal):"))
+        members = ocp.ensemble(s)
+        say(f"robust optimum over {len(members)} vehicles with the {kernel} kernel (IPOPT)")
+        opt, _ = ocp.solve(s, rigid, warm=nominal)
+        comps["nominal optimum"] = nominal
+        robust = {"members": [mb.label for mb in members]}
+    else:
+        say(f"slosh-aware optimum with the {kernel} kernel (IPOPT)")
+        opt, _ = ocp.solve(s, rigid)
     say("replaying through the simulator")
     replays = {"optimum": ocp.replay(s, opt, "dop853"), "optimum (rk4)": ocp.replay(s, opt, "rk4")}
     for label, sol in comps.items():
         replays[label] = ocp.replay(s, sol, "dop853")
-    summ = summary(s, opt, comps, replays, kernel, time.perf_counter() - t0)
-    return StudyResult(s, opt, comps, replays, summ)
+    if robust is not None and opt.stats.get("success", False):
+        say(f"both programmes on {st.mc_runs} dispersed vehicles (Monte Carlo engine)")
+        robust["check"] = {label: ocp.dispersed_check(s, sol, st.mc_runs, say=say)
+                           for label, sol in (("robust", opt), ("nominal", comps["nominal optimum"]))}
+    summ = summary(s, opt, comps, replays, kernel, time.perf_counter() - t0, robust)
+    values = {k: c["values"] for k, c in (robust or {}).get("check", {}).items()}
+    return StudyResult(s, opt, comps, replays, summ, values)
 
 
-def summary(s, opt, comps, replays, kernel, wall) -> dict:
-    """``solution.json``'s content: the optimum, IPOPT's statistics, replays, comparisons."""
+def summary(s, opt, comps, replays, kernel, wall, robust=None) -> dict:
+    """``solution.json``'s content: the optimum, IPOPT's statistics, replays, comparisons, and for
+    a robust study its ensemble and the dispersed check of the robust and nominal programmes."""
     st = s.study
+    extra = {}
+    if robust is not None:
+        extra["robust"] = {"members": robust["members"], "ensemble_sigma": st.ensemble_sigma,
+                           "bounds": {"pointing_deg": st.pointing_deg, "pointing_rate_deg_s": st.pointing_rate_deg,
+                                      "slosh_deg": st.slosh_deg, "slosh_rate_deg_s": st.slosh_rate_deg},
+                           "check": {k: {a: b for a, b in c.items() if a != "values"}
+                                     for k, c in robust.get("check", {}).items()}}
+    rates = np.abs(np.diff(np.concatenate([[0.0], opt.w, [0.0]]))) * st.bound / (opt.T / st.intervals)
     return {
         "study": st.name, "description": st.description, "vehicle": s.vehicle.name,
         "kernel": kernel, "transcription": f"multiple shooting, {st.intervals} intervals x "
@@ -93,6 +132,10 @@ def summary(s, opt, comps, replays, kernel, wall) -> dict:
         "comparisons": {label: {"T_s": sol.T, "ipopt": sol.stats,
                                 "replay_on_slosh_model": replays[label].metrics}
                         for label, sol in comps.items()},
+        "path": {"slosh_max_deg": st.slosh_max_deg, "max_control_rate": float(np.max(rates)),
+                 "max_deflection_deg_during": {tk.name: replays["optimum"].metrics[
+                     f"max_deflection_deg_during_{tk.name}"] for tk in s.vehicle.tanks}},
+        **extra,
         "wall_s": round(wall, 2),
     }
 
@@ -116,6 +159,19 @@ def summary_text(sm: dict) -> str:
         lines.append(f"    {label:<26} {m['attitude_error_deg_at_end']:>12.2e}  {m['rate_deg_s_at_end']:>12.2e}  "
                      + "  ".join(f"{m['deflection_deg_at_end_' + t]:>14.3g} / "
                                  f"{m['max_deflection_deg_after_' + t]:<10.3g}" for t in tanks))
+    pa = sm["path"]
+    lines.append(f"  path: largest deflection during the manoeuvre "
+                 + ", ".join(f"{t} {pa['max_deflection_deg_during'][t]:.3g}" for t in tanks)
+                 + f" deg (bound {pa['slosh_max_deg']:g}); largest control rate {pa['max_control_rate']:.4g} "
+                 f"{sm['control']['unit']}/s (bound {sm['control']['rate_bound']})")
+    rb = sm.get("robust")
+    if rb is not None:
+        lines.append(f"  robust over {len(rb['members'])} vehicles; T = {o['T_s']:.4f} s against the nominal "
+                     f"optimum's {sm['comparisons']['nominal optimum']['T_s']:.4f} s")
+        for label, c in rb["check"].items():
+            worst = ", ".join(f"{k} p95 {v['p95']:.3g} (<= {v['bound']:g})" for k, v in c["measures"].items())
+            lines.append(f"    {label} programme on {c['runs']} dispersed vehicles: "
+                         f"{100 * c['within_all_bounds']:.1f} % within every bound; {worst}")
     return "\n".join(lines)
 
 
@@ -129,6 +185,10 @@ def write_npz(path, res: StudyResult) -> None:
         arrays[f"replay_{key}_x"] = rp.run.trajectory.x
     for label, sol in res.comparisons.items():
         arrays[f"{label.replace(' ', '_')}_controls"] = np.asarray(sol.w) * res.setup.study.bound
+    for label, vals in res.robust_values.items():  # columns: the measures of solution.json's check
+        arrays[f"dispersed_{label}_measures"] = vals
+    if res.optimum.members is not None:
+        arrays["x_nodes_members"] = res.optimum.members
     np.savez_compressed(path, **arrays)
 
 
@@ -144,13 +204,22 @@ def plot_study(out, res: StudyResult) -> list[str]:
     unit = "T_e,y [N m]" if st.control == "torque" else "gimbal pitch [deg]"
     series = [("optimum (slosh-aware)", res.optimum)] + list(res.comparisons.items())
 
-    fig, ax = plt.subplots(figsize=(8, 3.5))
+    fig, axc = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    ax = axc[0]
     for label, sol in series:
         tt = st.start + np.linspace(0, sol.T, st.intervals + 1)
         ax.step(tt, np.append(sol.w, sol.w[-1]) * st.bound, where="post", label=label)
-    ax.set_xlabel("t [s]")
+        # the rate bound holds between intervals and from and to rest: jump / interval length
+        jumps = np.diff(np.concatenate([[0.0], sol.w, [0.0]])) * st.bound / (sol.T / st.intervals)
+        axc[1].plot(tt, jumps, ".-", label=label)
+    for a, lim in ((ax, st.bound), (axc[1], st.rate_bound)):
+        if lim is not None:
+            for sgn in (-1, 1):
+                a.axhline(sgn * lim, color="k", lw=0.6, ls=":")
     ax.set_ylabel(unit)
-    ax.set_title(f"study {st.name}: control programmes")
+    axc[1].set_ylabel("jump / interval [" + ("N m/s]" if st.control == "torque" else "deg/s]"))
+    axc[1].set_xlabel("t [s]")
+    ax.set_title(f"study {st.name}: control programmes and their rates (dotted: bounds)")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "controls.png", dpi=110)
@@ -183,15 +252,41 @@ def plot_study(out, res: StudyResult) -> list[str]:
             d = res.replays[label].derived
             name = "optimum (slosh-aware)" if label == "optimum" else label
             axs[i, 0].semilogy(d.get("t"), np.maximum(d.get(f"deflection_{tk}"), 1e-6), label=name)
-        if st.terminal == "hard":
+        if st.terminal in ("hard", "bounds"):
             axs[i, 0].axhline(st.slosh_deg, color="k", lw=0.6, ls=":")
+        axs[i, 0].axhline(st.slosh_max_deg, color="r", lw=0.6, ls="--")
         axs[i, 0].axvline(st.start + res.optimum.T, color="grey", lw=0.6)
         axs[i, 0].set_ylabel(f"{tk} deflection [deg]")
     axs[-1, 0].set_xlabel("t [s]")
     axs[0, 0].legend(fontsize=8)
-    axs[0, 0].set_title(f"study {st.name}: slosh during and after the manoeuvre")
+    axs[0, 0].set_title(f"study {st.name}: slosh during and after the manoeuvre "
+                        "(dashed: path bound, dotted: terminal)")
     fig.tight_layout()
     fig.savefig(out / "slosh.png", dpi=110)
     plt.close(fig)
     made.append("slosh.png")
+    check = res.summary.get("robust", {}).get("check")
+    if check:
+        made.append(plot_dispersed(out, res, plt))
     return made
+
+
+def plot_dispersed(out, res: StudyResult, plt) -> str:
+    """``dispersed.png``: each terminal measure of the robust and the nominal programme over the
+    dispersed vehicles (sorted, as a fraction of its bound)."""
+    check = res.summary["robust"]["check"]
+    names = list(next(iter(check.values()))["measures"])
+    fig, axs = plt.subplots(1, len(names), figsize=(2.2 * len(names), 3.4), sharey=True)
+    for j, n in enumerate(names):
+        for label, c in res.robust_values.items():
+            bound = check[label]["measures"][n]["bound"]
+            axs[j].plot(np.sort(c[:, j]) / bound, np.linspace(0, 1, c.shape[0]), label=label)
+        axs[j].axvline(1.0, color="k", lw=0.6, ls=":")
+        axs[j].set_xlabel(n.replace("_", " ") + "\n/ bound", fontsize=7)
+    axs[0].set_ylabel("fraction of runs")
+    axs[0].legend(fontsize=7)
+    fig.suptitle(f"study {res.setup.study.name}: terminal measures on the dispersed vehicles")
+    fig.tight_layout()
+    fig.savefig(out / "dispersed.png", dpi=110)
+    plt.close(fig)
+    return "dispersed.png"

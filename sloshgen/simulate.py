@@ -91,7 +91,8 @@ def _map_numbers(sc: Scenario, f) -> Scenario:
                     f("burn.dry_mass", b.dry_mass), vec("burn.dry_com", b.dry_com),
                     tuple(vec(f"burn.dry_inertia[{i}]", row) for i, row in enumerate(b.dry_inertia)),
                     tanks)
-    return replace(sc, inputs=inputs, parameters=parameters, drift=drift, burn=burn)
+    rods = {k: f(f"rod_length.{k}", val) for k, val in sorted(sc.rod_length.items())}
+    return replace(sc, inputs=inputs, parameters=parameters, drift=drift, burn=burn, rod_length=rods)
 
 
 def theta_of(sc: Scenario) -> tuple[tuple[str, ...], np.ndarray]:
@@ -235,6 +236,8 @@ def _build_shape(m: Model, sc_numbers: Scenario, names: tuple[str, ...], key: st
     for k, vals in sc.parameters.items():
         pv[k] = ca.SX(ca.vertcat(*vals))
     body_force = {k: _program_sx(prog, t, tm) for k, prog in sc.inputs.items()}
+    for k, val in sc.rod_length.items():  # a constant rod: l-dot and l-ddot stay zero
+        uv[f"l_{k}"] = ca.SX(val)
     if sc.burn is not None:
         b = sc.burn
         for need in ("m_e", "rho_pe", "J_com"):

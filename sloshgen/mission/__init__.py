@@ -20,6 +20,7 @@ from pathlib import Path
 
 from sloshgen.codegen import config
 from sloshgen.codegen.config import Vehicle
+from sloshgen.codegen.model import default_values
 from sloshgen.validate import keys
 
 from . import conditions, dispersions, studies
@@ -78,7 +79,7 @@ class Mission:
 
     def study(self, name: str) -> studies.Study:
         """The optimal-control study ``name`` with this mission's ``[study.<name>]`` overrides."""
-        return studies.study_from_config(name, self.tables)
+        return studies.study_from_config(name, self.tables, default_values(self.vehicle))
 
     def condition(self, name: str | None = None) -> conditions.Condition:
         """The condition of flight ``name`` (default: the first) for ``sloshgen linearize``."""

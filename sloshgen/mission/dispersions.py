@@ -117,34 +117,7 @@ def parse(data: dict, scenarios: dict) -> Study:
         overrides = {k: mc[k] for k in ("duration", "integrator", "step", "output_step", "rtol", "atol")
                      if k in mc}
         base = dict(scenarios[name], **overrides)
-        disp = []
-        for k, d in enumerate(mc.get("dispersion", [])):
-            where = f"{w}.dispersion[{k}]"
-            keys(d, where, {"target", "distribution", "sigma", "low", "high"}, {"target", "distribution"})
-            target = _target(d["target"], f"{where}.target", base)
-            dist = d["distribution"]
-            if dist not in DISTRIBUTIONS:
-                raise MonteCarloError(f"{where}.distribution: expected one of {', '.join(DISTRIBUTIONS)}, "
-                                      f"got {dist!r}")
-            sigma = low = high = 0.0
-            if dist in ("normal", "truncnormal"):
-                if "sigma" not in d:
-                    raise MonteCarloError(f"{where}.sigma: missing")
-                sigma = number(d["sigma"], f"{where}.sigma")
-                if sigma < 0:
-                    raise MonteCarloError(f"{where}.sigma: a standard deviation must not be negative, "
-                                          f"got {sigma}")
-            if dist in ("uniform", "truncnormal"):
-                for b in ("low", "high"):
-                    if b not in d:
-                        raise MonteCarloError(f"{where}.{b}: missing")
-                low, high = number(d["low"], f"{where}.low"), number(d["high"], f"{where}.high")
-                if low >= high:
-                    raise MonteCarloError(f"{where}.low: must be below high ({low} >= {high})")
-                if dist == "truncnormal" and not low <= 0.0 <= high:
-                    raise MonteCarloError(f"{where}: bounds [{low}, {high}] on the offset exclude the "
-                                          "mean (offset 0, the nominal value)")
-            disp.append(Dispersion(target, dist, sigma, low, high))
+        disp = list(parse_dispersions(mc.get("dispersion", []), f"{w}.dispersion", base))
         groups = []
         for k, g in enumerate(mc.get("group", [])):
             where = f"{w}.group[{k}]"
@@ -184,6 +157,44 @@ def parse(data: dict, scenarios: dict) -> Study:
         raise MonteCarloError(str(exc)) from None
     return Study(name, overrides, tuple(disp), tuple(groups), batch)
 
+
+
+def parse_dispersions(items, where: str, base: dict) -> tuple[Dispersion, ...]:
+    """The ``dispersion`` entries of a table (``[[montecarlo.dispersion]]``, or a robust study's),
+    each validated against the scenario table ``base`` it offsets."""
+    if not isinstance(items, list):
+        raise MonteCarloError(f"{where}: expected a list of tables ([[...dispersion]])")
+    disp = []
+    for k, d in enumerate(items):
+        at = f"{where}[{k}]"
+        if not isinstance(d, dict):
+            raise MonteCarloError(f"{at}: expected a table")
+        keys(d, at, {"target", "distribution", "sigma", "low", "high"}, {"target", "distribution"})
+        target = _target(d["target"], f"{at}.target", base)
+        dist = d["distribution"]
+        if dist not in DISTRIBUTIONS:
+            raise MonteCarloError(f"{at}.distribution: expected one of {', '.join(DISTRIBUTIONS)}, "
+                                  f"got {dist!r}")
+        sigma = low = high = 0.0
+        if dist in ("normal", "truncnormal"):
+            if "sigma" not in d:
+                raise MonteCarloError(f"{at}.sigma: missing")
+            sigma = number(d["sigma"], f"{at}.sigma")
+            if sigma < 0:
+                raise MonteCarloError(f"{at}.sigma: a standard deviation must not be negative, "
+                                      f"got {sigma}")
+        if dist in ("uniform", "truncnormal"):
+            for b in ("low", "high"):
+                if b not in d:
+                    raise MonteCarloError(f"{at}.{b}: missing")
+            low, high = number(d["low"], f"{at}.low"), number(d["high"], f"{at}.high")
+            if low >= high:
+                raise MonteCarloError(f"{at}.low: must be below high ({low} >= {high})")
+            if dist == "truncnormal" and not low <= 0.0 <= high:
+                raise MonteCarloError(f"{at}: bounds [{low}, {high}] on the offset exclude the "
+                                      "mean (offset 0, the nominal value)")
+        disp.append(Dispersion(target, dist, sigma, low, high))
+    return tuple(disp)
 
 #: Scenario entries every run of a study shares: the time grid and the integrator's settings.
 GRID = ("duration", "output_step", "step", "rtol", "atol")

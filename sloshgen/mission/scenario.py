@@ -100,6 +100,7 @@ class Scenario:
     drift: Drift
     burn: Burn | None = None
     sources: dict = field(default_factory=dict)
+    rod_length: dict[str, float] = field(default_factory=dict)  # tank -> constant l [m]
 
     @property
     def n_output(self) -> int:
@@ -183,7 +184,7 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     """
     w = f"scenario.{name}"
     keys(data, w, {"description", "duration", "output_step", "integrator", "rtol", "atol", "step",
-                    "initial", "inputs", "parameters", "drift", "burn"}, {"duration"})
+                    "initial", "inputs", "parameters", "drift", "burn", "rod_length"}, {"duration"})
     duration = number(data["duration"], f"{w}.duration", positive=True)
     output_step = number(data.get("output_step", min(0.01, duration / 100)), f"{w}.output_step",
                        positive=True)
@@ -266,6 +267,13 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
                        or (v.damping and k.startswith("c_")))
         if clash:
             raise ScenarioError(f"{w}.parameters.{clash[0]}: set by the burn's fill model")
+    rods = data.get("rod_length", {})
+    if not isinstance(rods, dict):
+        raise ScenarioError(f"{w}.rod_length: expected a table of tank = length [m]")
+    keys(rods, f"{w}.rod_length", {tk.name for tk in v.tanks})
+    if rods and burn:
+        raise ScenarioError(f"{w}.rod_length: set by the burn's fill model")
+    rod_length = {k: number(val, f"{w}.rod_length.{k}", positive=True) for k, val in rods.items()}
     desc = data.get("description", "")
     if not isinstance(desc, str):
         raise ScenarioError(f"{w}.description: expected a string")
@@ -278,7 +286,8 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
                                         f"at {tk} s is not on the RK4 step grid (step {step})")
     return Scenario(name=name, description=desc, duration=duration, output_step=output_step,
                     integrator=integrator, rtol=rtol, atol=atol, step=step, initial=initial,
-                    inputs=inputs, parameters=parameters, drift=Drift(baum, project), burn=burn)
+                    inputs=inputs, parameters=parameters, drift=Drift(baum, project), burn=burn,
+                    rod_length=rod_length)
 
 
 def _check_masses(parameters: dict, where: str) -> None:

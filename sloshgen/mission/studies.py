@@ -1,11 +1,23 @@
-"""Optimal-control studies of a mission: the built-in ``slew`` and ``switch`` and their
-``[study.<name>]`` overrides, validated (the engine that solves them is :mod:`sloshgen.ocp`)."""
+"""Optimal-control studies of a mission: the built-in ``slew``, ``slew_robust`` and ``switch``
+and their ``[study.<name>]`` overrides, validated (the engine that solves them is
+:mod:`sloshgen.ocp`).
+
+Path bound on slosh: ``slosh_max_deg`` (default 5 deg) bounds every pendulum's deflection from
+its rest direction at every node of the transcription. The pendulum analog is a small-amplitude
+model: it reproduces the first lateral mode of a tank for free-surface wave heights up to about
+0.1 to 0.2 tank radii (Abramson, NASA SP-106, 1966, ch. 2 and 4; Dodge, "The new dynamic behavior
+of liquids in moving containers", SwRI 2000, ch. 1), which for the built-in tanks (l / R of 0.6
+and 0.45) is a deflection of 5 to 10 deg; 5 deg keeps the optimum inside that range.
+"""
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field, replace
 
 from sloshgen.validate import ConfigError, keys, number
+
+from .dispersions import Dispersion, parse_dispersions
 
 
 @dataclass(frozen=True)
@@ -16,7 +28,7 @@ class Study:
     description: str
     control: str  # "torque": T_e about body y [N m]; "gimbal": thrust pitch angle [deg]
     bound: float
-    rate_bound: float | None  # gimbal rate limit [deg/s]
+    rate_bound: float | None  # control rate limit [N m/s or deg/s]
     angle_deg: float  # commanded pitch change
     intervals: int
     substeps: int
@@ -29,12 +41,26 @@ class Study:
     terminal: str  # "hard": slosh at rest as constraints; "soft": slosh energy minimised
     coast_after: float  # replay on past the manoeuvre [s]
     base: dict = field(default_factory=dict)  # raw scenario table: the vehicle's flight condition
+    slosh_max_deg: float = 5.0  # path bound: every deflection at every node [deg]
+    # robust studies: the ensemble is the nominal plus, per dispersion, the vehicle with that
+    # entry offset by -+ ensemble_sigma standard deviations (uniform: its low and high ends);
+    # every member must end within the terminal bounds (pointing, rate, slosh) at once
+    dispersions: tuple[Dispersion, ...] = ()
+    ensemble_sigma: float = 2.0
+    pointing_deg: float = 0.1  # terminal attitude error bound of a robust study [deg]
+    pointing_rate_deg: float = 0.05  # terminal rate bound of a robust study [deg/s]
+    mc_runs: int = 200  # Monte Carlo check of a robust study: runs over the full dispersions
+
+    @property
+    def robust(self) -> bool:
+        return bool(self.dispersions)
 
 
 SLEW = Study(
     name="slew", description="60 deg pitch slew under a 2 kN settling thrust with 1.5 kN m of "
-    "torque: minimum time plus effort, ending at rest with the propellant at rest",
-    control="torque", bound=1500.0, rate_bound=None, angle_deg=60.0, intervals=30, substeps=2,
+    "torque (1.5 kN m/s): minimum time plus effort, ending at rest with the propellant at rest, "
+    "slosh within 5 deg throughout",
+    control="torque", bound=1500.0, rate_bound=1500.0, angle_deg=60.0, intervals=30, substeps=2,
     free_time=True, horizon=30.0, start=0.0, effort_weight=0.1, slosh_deg=0.1,
     slosh_rate_deg=0.1, terminal="hard", coast_after=20.0,
     base={"duration": 1.0, "inputs": {"R": [2000.0, 0.0, 0.0]}, "parameters": {"mu": 0.0}},
@@ -49,12 +75,38 @@ SWITCH = Study(
     slosh_rate_deg=0.1, terminal="soft", coast_after=15.0, base={},
 )
 
-STUDIES = {"slew": SLEW, "switch": SWITCH}
+#: The dispersed vehicles of the robust slew: thrust, rod lengths (the fill level), the fuel bob's
+#: mass and the dry body's centre of mass; each target's nominal is the vehicle's default value.
+ROBUST_DISPERSIONS = (
+    Dispersion("inputs.R[0]", "normal", sigma=50.0),  # settling thrust, N (2.5 %)
+    Dispersion("rod_length.oxidizer", "normal", sigma=0.015),  # m (2.6 %)
+    Dispersion("rod_length.fuel", "normal", sigma=0.012),  # m (2.7 %)
+    Dispersion("parameters.m_fuel[0]", "normal", sigma=15.0),  # kg
+    Dispersion("parameters.rho_pe[0]", "normal", sigma=0.02),  # m
+)
+
+SLEW_ROBUST = replace(
+    SLEW, name="slew_robust", description="the slew, robust: minimum time plus effort such that "
+    "every member of an ensemble of dispersed vehicles (thrust, rod lengths, fuel bob mass, centre "
+    "of mass at -+2 sigma) ends within 1 deg and 0.05 deg/s of the target with slosh below "
+    "0.5 deg and 0.5 deg/s", slosh_deg=0.5, slosh_rate_deg=0.5, dispersions=ROBUST_DISPERSIONS,
+    terminal="bounds", pointing_deg=1.0, pointing_rate_deg=0.05)
+# Why 1 deg of pointing: one open-loop torque programme cannot bring vehicles of different
+# inertia to the same attitude (the angle is the torque's double integral over J); the bob mass
+# and centre-of-mass dispersions spread J_yy by about 1 %, 0.6 deg of the 60 deg. The rate can be
+# held tight (zero net impulse stops every member), and the slosh is what the programme shapes.
+
+STUDIES = {"slew": SLEW, "slew_robust": SLEW_ROBUST, "switch": SWITCH}
+
+#: Base-table entries a robust study may disperse without setting them: filled with the vehicle's
+#: default values by :func:`sloshgen.ocp.setup` before the targets are checked.
+_FILLED = ("inputs.", "parameters.", "rod_length.")
 
 
-def study_from_config(name: str, data: dict) -> Study:
+def study_from_config(name: str, data: dict, defaults: dict | None = None) -> Study:
     """The built-in study, with overrides from a ``[study.<name>]`` table of the configuration
-    (``data``: the mission file's tables)."""
+    (``data``: the mission file's tables); ``defaults`` (the vehicle's default values) fill the
+    entries a robust study disperses (:func:`filled_base`)."""
     if name not in STUDIES:
         raise ConfigError(f"study: unknown study {name!r} (one of {', '.join(STUDIES)})")
     st = STUDIES[name]
@@ -69,18 +121,62 @@ def study_from_config(name: str, data: dict) -> Study:
     table = studies.get(name, {})
     where = f"study.{name}"
     allowed = {"bound", "rate_bound", "angle_deg", "intervals", "substeps", "horizon",
-               "effort_weight", "slosh_deg", "slosh_rate_deg", "coast_after"}
+               "effort_weight", "slosh_deg", "slosh_rate_deg", "coast_after", "slosh_max_deg"}
+    if st.robust:
+        allowed |= {"dispersion", "ensemble_sigma", "pointing_deg", "pointing_rate_deg", "mc_runs"}
     keys(table, where, allowed)
-    kw: dict[str, float] = {}
+    kw: dict = {}
     for k, val in table.items():
-        if k in ("intervals", "substeps"):
-            if isinstance(val, bool) or not isinstance(val, int) or not 1 <= val <= 400:
-                raise ConfigError(f"{where}.{k}: expected an integer in 1..400, got {val!r}")
+        if k in ("intervals", "substeps", "mc_runs"):
+            top = 100000 if k == "mc_runs" else 400
+            if isinstance(val, bool) or not isinstance(val, int) or not 1 <= val <= top:
+                raise ConfigError(f"{where}.{k}: expected an integer in 1..{top}, got {val!r}")
             kw[k] = val
+        elif k == "dispersion":
+            kw[k] = val  # checked against the filled base table below
+        elif k == "slosh_max_deg":
+            kw[k] = number(val, f"{where}.{k}", positive=True)
+            if kw[k] >= 90:
+                raise ConfigError(f"{where}.slosh_max_deg: expected a deflection below 90 deg, got {val}")
         elif k == "angle_deg":
             kw[k] = number(val, f"{where}.{k}")
             if not 0 < abs(kw[k]) < 180:
                 raise ConfigError(f"{where}.angle_deg: expected 0 < |angle| < 180, got {val}")
         else:
             kw[k] = number(val, f"{where}.{k}", positive=k != "coast_after", nonneg=True)
-    return replace(st, **kw)  # type: ignore[arg-type]  # keys checked against Study's fields above
+    items = kw.pop("dispersion", None)
+    st = replace(st, **kw)
+    if st.robust:
+        if st.control != "torque":
+            raise ConfigError(f"{where}: a robust study needs torque control")
+        if items is None:
+            items = [dict(target=d.target, distribution=d.distribution, sigma=d.sigma, low=d.low,
+                          high=d.high) for d in st.dispersions]
+        if not isinstance(items, list) or not items:
+            raise ConfigError(f"{where}.dispersion: expected a non-empty list of tables")
+        if defaults is None:
+            raise ConfigError(f"{where}: a robust study needs the vehicle's default values")
+        targets = [d.get("target") for d in items if isinstance(d, dict)]
+        base = filled_base(st.base, [t for t in targets if isinstance(t, str)], defaults)
+        st = replace(st, base=base, dispersions=parse_dispersions(items, f"{where}.dispersion", base))
+    return st
+
+
+def filled_base(base: dict, targets, defaults: dict) -> dict:
+    """``base`` with every ``inputs.*``/``parameters.*`` entry named in ``targets`` present, set
+    to the vehicle's default (``defaults``: :func:`sloshgen.codegen.model.default_values`) where
+    the base does not set it, so a dispersion may offset it."""
+    out = copy.deepcopy(base)
+    for t in targets:
+        if not t.startswith(_FILLED):
+            continue
+        group, rest = t.split(".", 1)
+        name = rest.split("[", 1)[0]
+        if group == "rod_length":
+            if f"l_{name}" in defaults["u"] and name not in out.get(group, {}):
+                out.setdefault(group, {})[name] = float(defaults["u"][f"l_{name}"][0])
+            continue
+        pool = defaults["u" if group == "inputs" else "p"]
+        if name in pool and name not in out.get(group, {}):
+            out.setdefault(group, {})[name] = [float(a) for a in pool[name]]
+    return out
