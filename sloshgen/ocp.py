@@ -155,9 +155,14 @@ def rk4_interval(s: Setup, ode_call) -> ca.Function:
         return ode_call(x, s.functions.shape.stabilise(x, u, p, TH), p)
 
     x = X
+    mids = []
     for j in range(s.study.substeps):
         x = rk4_step(F, t0 + j * h, x, h)
-    return ca.Function("Phi", [t0, h, X, W, TH], [x], ["t0", "h", "x", "w", "theta"], ["xf"])
+        mids.append(x)
+    # the states at the inner substeps too: the path bound holds at every RK4 step, not only at
+    # the nodes, which halves the gaps a swing could peak in (2 substeps)
+    inner = ca.horzcat(*mids[:-1]) if len(mids) > 1 else ca.MX.zeros(nx, 0)
+    return ca.Function("Phi", [t0, h, X, W, TH], [x, inner], ["t0", "h", "x", "w", "theta"], ["xf", "inner"])
 
 
 def slosh_terms(s: Setup, x, t, theta=None, shape=None):
@@ -306,7 +311,8 @@ def _solve_ms(s: Setup, Phi, nx, members: list[Member], N, Msub, T_guess, termin
     """Multiple shooting NLP: controls w_k in [-1, 1] shared by every member, time T, and per
     member nodes z_k (x = scale * z). ``terminal(xN, tN, theta)``: equalities at the end;
     ``soft(xN, tN, theta)``: (cost, [(expr, lo, hi)]) at the end; ``path(xk, tk, theta)``:
-    [(expr, lo, hi)] at every node after the first. The control's rate bound holds between
+    [(expr, lo, hi)] at every node after the first and at the inner RK4 steps (``Phi``'s second
+    output, when it has one). The control's rate bound holds between
     neighbouring intervals and from and to rest (zero) at the ends of the manoeuvre."""
     st = s.study
     nm = len(members)
@@ -338,11 +344,15 @@ def _solve_ms(s: Setup, Phi, nx, members: list[Member], N, Msub, T_guess, termin
         add(Z[i][0] * sc - ca.DM(mb.x0), 0.0, 0.0)
         for k in range(N):
             xk = Z[i][k] * sc
-            xn = Phi(st.start + k * Msub * h, h, xk, Wc[k], th)
+            out = Phi(st.start + k * Msub * h, h, xk, Wc[k], th)
+            xn, inner = (out, None) if Phi.n_out() == 1 else out
             add((xn - Z[i][k + 1] * sc) / sc, 0.0, 0.0)
             if path is not None:
-                for expr, lo, hi in path(Z[i][k + 1] * sc, st.start + (k + 1) * Msub * h, th):
-                    add(expr, lo, hi)
+                points = [(inner[:, j], st.start + (k * Msub + j + 1) * h) for j in range(inner.shape[1])]
+                points.append((Z[i][k + 1] * sc, st.start + (k + 1) * Msub * h))
+                for xp, tp in points:
+                    for expr, lo, hi in path(xp, tp, th):
+                        add(expr, lo, hi)
         xN = Z[i][N] * sc
         add(terminal(xN, st.start + T, th), 0.0, 0.0)
         if soft is not None:
@@ -411,7 +421,7 @@ def initial_guess_from(s: Setup, Phi, w: np.ndarray, T: float, member: Member | 
     h = T / (N * Msub)
     xs = [mb.x0]
     for k in range(N):
-        xs.append(np.array(Phi(st.start + k * Msub * h, h, xs[-1], w[k], mb.theta)).ravel())
+        xs.append(np.array(Phi(st.start + k * Msub * h, h, xs[-1], w[k], mb.theta)[0]).ravel())
     return np.array(xs)
 
 
@@ -453,11 +463,11 @@ def ensemble(s: Setup) -> list[Member]:
 
 
 def _slosh_path(s: Setup):
-    """Every deflection within ``slosh_max_deg``: |lateral offset|^2 <= (l sin theta_max)^2."""
+    """Every deflection within ``slosh_max_deg``: |lateral offset|^2 / (l sin theta_max)^2 <= 1."""
     lim = math.sin(math.radians(s.study.slosh_max_deg)) ** 2
 
     def path(xk, tk, th):
-        return [(ca.sumsqr(lat) / l ** 2, -ca.inf, lim) for tk_, lat, rd, l, mb in slosh_terms(s, xk, tk, th)]
+        return [(ca.sumsqr(lat) / (l ** 2 * lim), -ca.inf, 1.0) for tk_, lat, rd, l, mb in slosh_terms(s, xk, tk, th)]
     return path
 
 
@@ -495,17 +505,17 @@ def solve(s: Setup, rigid: Solution | None = None, max_iter: int = 3000,
                 cons.append((lat / l, [-pos] * 3, [pos] * 3))
                 cons.append((rd / l, [-rate] * 3, [rate] * 3))
             return 0, cons
-    elif st.terminal == "bounds":  # every member within the bounds (norms, squared: smooth)
-        def terminal(xN, tN, th):
+    elif st.terminal == "bounds":  # every member within the bounds: squared norms (smooth) over
+        def terminal(xN, tN, th):  # the squared bound, so IPOPT's absolute tolerance is relative
             return ca.MX.zeros(0, 1)
 
         def soft(xN, tN, th):
             e = attitude_rate(xN)
-            cons = [(ca.sumsqr(e[0:3]), -ca.inf, math.sin(math.radians(st.pointing_deg) / 2) ** 2),
-                    (ca.sumsqr(e[3:6]), -ca.inf, math.radians(st.pointing_rate_deg) ** 2)]
+            cons = [(ca.sumsqr(e[0:3]) / math.sin(math.radians(st.pointing_deg) / 2) ** 2, -ca.inf, 1.0),
+                    (ca.sumsqr(e[3:6]) / math.radians(st.pointing_rate_deg) ** 2, -ca.inf, 1.0)]
             for tk, lat, rd, l, mb in slosh_terms(s, xN, tN, th):
-                cons.append((ca.sumsqr(lat) / l ** 2, -ca.inf, pos ** 2))
-                cons.append((ca.sumsqr(rd) / l ** 2, -ca.inf, rate ** 2))
+                cons.append((ca.sumsqr(lat) / (l * pos) ** 2, -ca.inf, 1.0))
+                cons.append((ca.sumsqr(rd) / (l * rate) ** 2, -ca.inf, 1.0))
             return 0, cons
     else:
         def terminal(xN, tN, th):

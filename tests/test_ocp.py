@@ -2,6 +2,7 @@
 
 from dataclasses import replace
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -73,11 +74,92 @@ def test_switch_study_beats_the_abrupt_switch(vehicle_data):
     assert np.max(np.abs(np.diff(delta))) / (st.horizon / st.intervals) <= st.rate_bound * (1 + 1e-6)
 
 
+def test_rigid_bang_bang_time_is_the_analytic_one(vehicle_data):
+    """The abrupt rigid slew (no rate bound, token effort) takes 2 sqrt(theta J_yy / T_max); J_yy
+    of the frozen vehicle is summed here by hand from the vehicle's default values (the dry body's
+    J_com about its centre of mass, the bobs as point masses at rest, parallel axes)."""
+    from sloshgen.codegen.model import default_values
+
+    v, data = vehicle_data
+    st = study_from_config("slew", data)
+    s = ocp.setup(v, st)
+    d = default_values(v)
+    p, u = d["p"], d["u"]
+    parts = [(p["m_e"][0], np.array(p["rho_pe"]))]
+    for tk in v.tanks:
+        pos = np.array(p[f"rho_pd_{tk.name}"]) + u[f"l_{tk.name}"][0] * np.array(tk.rest_direction)
+        parts.append((p[f"m_{tk.name}"][0], pos))
+    M = sum(a for a, _ in parts)
+    com = sum(a * r for a, r in parts) / M
+    Jyy = p["J_com"][1] + sum(a * ((r - com)[0] ** 2 + (r - com)[2] ** 2) for a, r in parts)
+    T_analytic = 2 * np.sqrt(np.radians(st.angle_deg) * Jyy / st.bound)
+    sol = ocp.solve_rigid(s, abrupt=True)
+    assert sol.stats["success"]
+    assert abs(sol.T - T_analytic) < 2e-4 * T_analytic, (sol.T, T_analytic)
+    assert np.max(np.abs(sol.w)) > 1 - 1e-6  # saturated: bang-bang
+
+
+def test_path_and_rate_bounds_are_active_and_the_replay_keeps_them(slew):
+    st = slew.setup.study
+    s = slew.setup
+    o = slew.optimum
+    # nodes: the largest deflection is at its bound (the slosh limit shapes the optimum)
+    terms = [ocp.slosh_terms(s, ca.DM(o.x[k]), st.start + k * o.T / st.intervals)
+             for k in range(1, st.intervals + 1)]
+    sines = np.array([[float(np.linalg.norm(np.array(lat).ravel())) / float(l) for _, lat, _, l, _ in row]
+                      for row in terms])
+    peak = np.degrees(np.arcsin(sines.max()))
+    assert abs(peak - st.slosh_max_deg) < 1e-5, peak
+    # the control's rate bound (from rest, between intervals, back to rest) is active too
+    jumps = np.abs(np.diff(np.concatenate([[0.0], o.w, [0.0]]))) * st.bound / (o.T / st.intervals)
+    assert abs(jumps.max() - st.rate_bound) < 1e-6 * st.rate_bound
+    # the dense DOP853 replay exceeds the bound (held at every RK4 step) only by the
+    # transcription's error
+    m = slew.replays["optimum"].metrics
+    for tk in s.vehicle.tanks:
+        assert m[f"max_deflection_deg_during_{tk.name}"] <= st.slosh_max_deg + 0.02
+    # without the bounds the optimum swings far beyond them and jumps faster
+    free = replace(st, slosh_max_deg=89.0, rate_bound=None)
+    loose, _ = ocp.solve(replace(s, study=free), slew.comparisons["rigid optimum"])
+    assert loose.stats["success"] and loose.T < o.T
+    rp = ocp.replay(replace(s, study=free), loose).metrics
+    assert max(rp[f"max_deflection_deg_during_{tk.name}"] for tk in s.vehicle.tanks) > 2 * st.slosh_max_deg
+
+
+def test_robust_programme_keeps_the_bounds_where_the_nominal_one_fails(vehicle_data):
+    """A small robust study (thrust and fuel rod length at -+3 sigma: 5 vehicles) against the
+    nominal optimum under the same bounds, both flown on 40 vehicles drawn from the dispersions."""
+    v, data = vehicle_data
+    full = mission.load().study("slew_robust")
+    st = replace(full, intervals=16, mc_runs=40,
+                 dispersions=tuple(d for d in full.dispersions if d.target in ("inputs.R[0]", "rod_length.fuel")))
+    res = optimize.run(v, st)
+    assert res.optimum.stats["success"]
+    assert res.optimum.members.shape[0] == 5
+    chk = res.summary["robust"]["check"]
+    assert chk["robust"]["within_all_bounds"] >= 0.9
+    assert chk["nominal"]["within_all_bounds"] <= 0.5
+    assert res.optimum.T > res.comparisons["nominal optimum"].T  # robustness costs time
+    # every member's last node (what the RK4 replay reproduces to round-off) is within the bounds
+    s = res.setup
+    f = ocp.terminal_measures(s, s.functions.shape)
+    bounds = np.array([st.pointing_deg, st.pointing_rate_deg] + [st.slosh_deg, st.slosh_rate_deg] * len(v.tanks))
+    for mb, xs in zip(ocp.ensemble(s), res.optimum.members):
+        vals = np.array(f(xs[-1], st.start + res.optimum.T, mb.theta)).ravel()
+        assert np.all(vals <= bounds * (1 + 1e-6)), (mb.label, vals)
+
+
 @pytest.mark.parametrize("table,fragment", [
     ("[study.slew]\nintervals = 0", "study.slew.intervals: expected an integer"),
     ("[study.slew]\nbound = -5.0", "study.slew.bound: must be positive"),
     ("[study.slew]\nangle_deg = 200.0", "study.slew.angle_deg"),
     ("[study.slew]\nweather = 1", "study.slew.weather: unknown key"),
+    ("[study.slew]\nslosh_max_deg = 95.0", "study.slew.slosh_max_deg: expected a deflection below 90"),
+    ("[study.slew]\nensemble_sigma = 2.0", "study.slew.ensemble_sigma: unknown key"),
+    ("[[study.slew_robust.dispersion]]\ntarget = \"rod_length.lox\"\ndistribution = \"normal\"\nsigma = 0.01",
+     "study.slew_robust.dispersion[0].target: unknown parameter 'rod_length.lox'"),
+    ("[[study.slew_robust.dispersion]]\ntarget = \"inputs.R[0]\"\ndistribution = \"gauss\"",
+     "study.slew_robust.dispersion[0].distribution: expected one of"),
 ])
 def test_bad_study_table_is_refused_in_one_line(tmp_path, table, fragment):
     import os
@@ -89,7 +171,8 @@ def test_bad_study_table_is_refused_in_one_line(tmp_path, table, fragment):
     cfg = tmp_path / "c.toml"
     cfg.write_text(mission.builtin_text() + "\n" + table + "\n")
     out = tmp_path / "o"
-    p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", "slew", "--config", str(cfg),
+    name = "slew_robust" if "slew_robust" in table else "slew"
+    p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", name, "--config", str(cfg),
                         "--quiet", "--out", str(out)], capture_output=True, text=True,
                        env={**os.environ, "PYTHONPATH": str(root)}, cwd=root)
     assert p.returncode == 2 and fragment in p.stderr, p.stderr
@@ -117,3 +200,22 @@ def test_optimize_cli_writes_solution_and_plots(tmp_path):
     assert s["optimum"]["ipopt"]["success"] and s["kernel"] == "external"
     assert s["optimum"]["evaluations"]["nlp_jac_g"]["calls"] > 0
     assert "Solve_Succeeded" in p.stdout
+
+
+def test_infeasible_bounds_give_one_line_and_no_files(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = tmp_path / "c.toml"
+    # 5 N m/s from rest cannot turn the vehicle 60 deg within 10 s
+    cfg.write_text(mission.builtin_text() + "\n[study.slew]\nintervals = 20\nrate_bound = 5.0\nhorizon = 10.0\n")
+    out = tmp_path / "o"
+    p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", "slew", "--config", str(cfg),
+                        "--quiet", "--out", str(out)], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(root)}, cwd=root)
+    assert p.returncode != 0 and "the bounds cannot all be met" in p.stderr, p.stderr
+    assert "study.slew.{bound, rate_bound" in p.stderr
+    assert p.stderr.strip().count("\n") == 0 and "Traceback" not in p.stderr and not out.exists()

@@ -117,7 +117,7 @@ def _validated(v: Vehicle, tables: dict, source: str) -> Mission:
     named = tables.get("study", {})
     keys(named, "study", set(studies.STUDIES))
     for name in named:
-        studies.study_from_config(name, tables)
+        studies.study_from_config(name, tables, default_values(v))
     m = Mission(v, scenarios, tables, source)
     named = tables.get("condition", {})
     if not isinstance(named, dict):

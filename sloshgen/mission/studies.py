@@ -3,7 +3,7 @@ and their ``[study.<name>]`` overrides, validated (the engine that solves them i
 :mod:`sloshgen.ocp`).
 
 Path bound on slosh: ``slosh_max_deg`` (default 5 deg) bounds every pendulum's deflection from
-its rest direction at every node of the transcription. The pendulum analog is a small-amplitude
+its rest direction at every RK4 step of the transcription. The pendulum analog is a small-amplitude
 model: it reproduces the first lateral mode of a tank for free-surface wave heights up to about
 0.1 to 0.2 tank radii (Abramson, NASA SP-106, 1966, ch. 2 and 4; Dodge, "The new dynamic behavior
 of liquids in moving containers", SwRI 2000, ch. 1), which for the built-in tanks (l / R of 0.6
@@ -46,7 +46,7 @@ class Study:
     # entry offset by -+ ensemble_sigma standard deviations (uniform: its low and high ends);
     # every member must end within the terminal bounds (pointing, rate, slosh) at once
     dispersions: tuple[Dispersion, ...] = ()
-    ensemble_sigma: float = 2.0
+    ensemble_sigma: float = 3.0
     pointing_deg: float = 0.1  # terminal attitude error bound of a robust study [deg]
     pointing_rate_deg: float = 0.05  # terminal rate bound of a robust study [deg/s]
     mc_runs: int = 200  # Monte Carlo check of a robust study: runs over the full dispersions
@@ -88,7 +88,7 @@ ROBUST_DISPERSIONS = (
 SLEW_ROBUST = replace(
     SLEW, name="slew_robust", description="the slew, robust: minimum time plus effort such that "
     "every member of an ensemble of dispersed vehicles (thrust, rod lengths, fuel bob mass, centre "
-    "of mass at -+2 sigma) ends within 1 deg and 0.05 deg/s of the target with slosh below "
+    "of mass at -+3 sigma) ends within 1 deg and 0.05 deg/s of the target with slosh below "
     "0.5 deg and 0.5 deg/s", slosh_deg=0.5, slosh_rate_deg=0.5, dispersions=ROBUST_DISPERSIONS,
     terminal="bounds", pointing_deg=1.0, pointing_rate_deg=0.05)
 # Why 1 deg of pointing: one open-loop torque programme cannot bring vehicles of different
