@@ -251,7 +251,8 @@ class Solution:
 
 def _ipopt_opts(exact_hessian: bool, max_iter: int, expand: bool = False) -> dict[str, Any]:
     o = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
-         "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": max_iter, "expand": expand}
+         "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": max_iter, "expand": expand,
+         "show_eval_warnings": False}  # a NaN at a trial point is IPOPT's to handle (it backtracks)
     if not exact_hessian:
         o["ipopt.hessian_approximation"] = "limited-memory"
     return o

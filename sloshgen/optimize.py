@@ -81,7 +81,12 @@ def run(v, st: Study, kernel: str = "external", say=lambda m: None) -> StudyResu
     robust = None
     if st.robust:
         say("nominal optimum (the nominal vehicle alone, same bounds)")
-        nominal, _ = ocp.solve(replace(s, study=replace(st, dispersions=())), rigid)
+        # stepping stones: the rigid programme swings the bobs far past the path bound, and from
+        # there the bounded terminal problem's restoration can fail; the exact-target problem
+        # converges from it, and its optimum is a feasible start for the bounded one
+        exact, _ = ocp.solve(replace(s, study=replace(st, dispersions=(), terminal="hard")), rigid)
+        nominal, _ = ocp.solve(replace(s, study=replace(st, dispersions=())), rigid,
+                               warm=exact if exact.stats.get("success") else None)
         if not nominal.stats.get("success", False):
             raise RunError(not_converged(st, nominal.stats).replace(f"optimize {st.name}:",
                                                                    f"optimize {st.name} (nominal):"))

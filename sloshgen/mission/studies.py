@@ -3,11 +3,11 @@ and their ``[study.<name>]`` overrides, validated (the engine that solves them i
 :mod:`sloshgen.ocp`).
 
 Path bound on slosh: ``slosh_max_deg`` (default 5 deg) bounds every pendulum's deflection from
-its rest direction at every RK4 step of the transcription. The pendulum analog is a small-amplitude
-model: it reproduces the first lateral mode of a tank for free-surface wave heights up to about
-0.1 to 0.2 tank radii (Abramson, NASA SP-106, 1966, ch. 2 and 4; Dodge, "The new dynamic behavior
-of liquids in moving containers", SwRI 2000, ch. 1), which for the built-in tanks (l / R of 0.6
-and 0.45) is a deflection of 5 to 10 deg; 5 deg keeps the optimum inside that range.
+its rest direction at every RK4 step of the transcription. The pendulum analog is a linear,
+small-amplitude model of a tank's first lateral mode (Abramson, NASA SP-106, 1966, ch. 4): it
+holds while the free-surface wave stays small against the tank radius R. On the built-in tanks
+the wall wave grows by about 0.015 R per degree of deflection (the unbounded slew's 13.8 and
+17.9 deg came with waves of 0.20 and 0.26 R), so 5 deg is a wave of about 0.07 R.
 """
 
 from __future__ import annotations
