@@ -485,7 +485,8 @@ def test_infeasible_optimisation_writes_nothing(tmp_path):
     cfg.write_text(CONFIG + "\n[study.slew]\nbound = 1.0\nhorizon = 2.0\nintervals = 16\n")
     p = run("optimize", "slew", "--config", str(cfg), "--no-plots", "--quiet", "--out", "opt",
             cwd=tmp_path)
-    one_line(p, 1, "IPOPT did not converge", "Infeasible_Problem_Detected", "no solution written")
+    one_line(p, 1, "the bounds cannot all be met", "Infeasible_Problem_Detected",
+             "loosen one of study.slew.{bound, rate_bound", "no solution written")
     assert not (tmp_path / "opt").exists()
 
 

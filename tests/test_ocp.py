@@ -201,21 +201,3 @@ def test_optimize_cli_writes_solution_and_plots(tmp_path):
     assert s["optimum"]["evaluations"]["nlp_jac_g"]["calls"] > 0
     assert "Solve_Succeeded" in p.stdout
 
-
-def test_infeasible_bounds_give_one_line_and_no_files(tmp_path):
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    cfg = tmp_path / "c.toml"
-    # 5 N m/s from rest cannot turn the vehicle 60 deg within 10 s
-    cfg.write_text(mission.builtin_text() + "\n[study.slew]\nintervals = 20\nrate_bound = 5.0\nhorizon = 10.0\n")
-    out = tmp_path / "o"
-    p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", "slew", "--config", str(cfg),
-                        "--quiet", "--out", str(out)], capture_output=True, text=True,
-                       env={**os.environ, "PYTHONPATH": str(root)}, cwd=root)
-    assert p.returncode != 0 and "the bounds cannot all be met" in p.stderr, p.stderr
-    assert "study.slew.{bound, rate_bound" in p.stderr
-    assert p.stderr.strip().count("\n") == 0 and "Traceback" not in p.stderr and not out.exists()
