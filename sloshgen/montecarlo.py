@@ -161,6 +161,7 @@ def run_batch(v: Vehicle, base: dict, study: Study, seed: int, indices: list[int
     if not live:
         return _ordered(rows, v, study)
     xs, stats, status = b.xs, b.stats, b.status
+    assert xs is not None and stats is not None and status is not None  # set when runs started
     K = xs.shape[1]
     times = np.linspace(0.0, w.base.duration, K)
     ok = [i for i, rc in enumerate(status) if rc == 0]

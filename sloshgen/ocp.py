@@ -38,6 +38,7 @@ import numpy as np
 from sloshgen.codegen.config import Vehicle
 from sloshgen.codegen.model import Model
 
+from .errors import RunError
 from .kernels import Kernels
 from .kernels import prepare as kernels_prepare
 from .mission.scenario import Scenario, param_sizes
@@ -45,7 +46,6 @@ from .mission.scenario import parse as parse_scenario
 from .mission.studies import Study
 from .rk4 import rk4_step
 from .simulate import ScenarioFunctions, _offsets, initial_state, scenario_functions, thrust_body
-from .errors import RunError
 from .validate import ConfigError
 
 KERNELS = ("external", "sx", "mx")
@@ -349,6 +349,7 @@ def _solve_ms(s: Setup, Phi, nx, members: list[Member], N, Msub, T_guess, termin
             xn, inner = (out, None) if Phi.n_out() == 1 else out
             add((xn - Z[i][k + 1] * sc) / sc, 0.0, 0.0)
             if path is not None:
+                inner = inner if inner is not None else ca.MX.zeros(nx, 0)
                 points = [(inner[:, j], st.start + (k * Msub + j + 1) * h) for j in range(inner.shape[1])]
                 points.append((Z[i][k + 1] * sc, st.start + (k + 1) * Msub * h))
                 for xp, tp in points:
@@ -434,6 +435,7 @@ def state_scale(m, xs: np.ndarray) -> np.ndarray:
 
 
 def nominal_member(s: Setup) -> Member:
+    """The study's own vehicle: its scenario numbers and initial state."""
     return Member("nominal", s.functions.theta, s.x0)
 
 

@@ -78,7 +78,7 @@ def run(v, st: Study, kernel: str = "external", say=lambda m: None) -> StudyResu
     comps = {"rigid optimum": rigid}
     if st.control == "gimbal":
         comps["abrupt switch"] = ocp.solve_rigid(s, abrupt=True)
-    robust = None
+    robust: dict[str, Any] | None = None
     if st.robust:
         say("nominal optimum (the nominal vehicle alone, same bounds)")
         # stepping stones: the rigid programme swings the bobs far past the path bound, and from
@@ -165,7 +165,7 @@ def summary_text(sm: dict) -> str:
                      + "  ".join(f"{m['deflection_deg_at_end_' + t]:>14.3g} / "
                                  f"{m['max_deflection_deg_after_' + t]:<10.3g}" for t in tanks))
     pa = sm["path"]
-    lines.append(f"  path: largest deflection during the manoeuvre "
+    lines.append("  path: largest deflection during the manoeuvre "
                  + ", ".join(f"{t} {pa['max_deflection_deg_during'][t]:.3g}" for t in tanks)
                  + f" deg (bound {pa['slosh_max_deg']:g}); largest control rate {pa['max_control_rate']:.4g} "
                  f"{sm['control']['unit']}/s (bound {sm['control']['rate_bound']})")
