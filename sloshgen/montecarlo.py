@@ -35,7 +35,7 @@ from . import kernels as kern
 from .engine import LIBRARY, Engine, settings, status_text
 from .errors import InputError, os_problem
 from .limits import MAX_RUNS, MAX_THREADS
-from .mission.dispersions import MonteCarloError, Study, add_offset, sample
+from .mission.dispersions import MonteCarloError, Study, add_offset, copy_table, sample
 from .mission.scenario import Scenario, param_sizes
 from .mission.scenario import parse as parse_scenario
 from .results import derive
@@ -81,16 +81,6 @@ def _worker(v: Vehicle, base: dict, study: Study, lib: bytes, digest: str) -> _W
     return _CACHE[key]
 
 
-def _copy(table):
-    """A deep copy of a TOML table (dicts, lists, scalars): copy.deepcopy's memo costs more
-    than a run's integration share here."""
-    if isinstance(table, dict):
-        return {k: _copy(a) for k, a in table.items()}
-    if isinstance(table, list):
-        return [_copy(a) for a in table]
-    return table
-
-
 def _failed(row: dict, v: Vehicle, error: str) -> dict:
     row.update(status="failed", error=error)
     row.update(_terminal_nan(v))
@@ -129,7 +119,7 @@ def integrate_batch(v: Vehicle, base: dict, study: Study, seed: int, indices: li
         row = {"run": index, "status": "ok", "error": ""}
         row.update({f"d:{t}": val for t, val in offsets.items()})
         rows.append(row)
-        raw = _copy(base)
+        raw = copy_table(base)
         for t, val in offsets.items():
             add_offset(raw, t, val)
         try:

@@ -26,7 +26,6 @@ exact Hessian, replayed on the slosh model node by node.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -243,6 +242,7 @@ class Solution:
     solve_s: float
     timings: dict = field(default_factory=dict)
     members: np.ndarray | None = None  # (members, intervals+1, nx): every member's nodes
+    member_labels: tuple[str, ...] = ()
 
     @property
     def controls(self) -> np.ndarray:
@@ -280,7 +280,7 @@ def solve_rigid(s: Setup, abrupt: bool = False) -> Solution:
     xx = X
     for j in range(Msub):
         xx = rk4_step(lambda tt, y: f(tt, y, c), t0 + j * h, xx, h)
-    Phi = ca.Function("Phi_rigid", [t0, h, X, c, ca.MX.sym("theta", 0)], [xx])
+    Phi = ca.Function("Phi_rigid", [t0, h, X, c, ca.MX.sym("theta", 0)], [xx, ca.MX.zeros(7, 0)])
     x0 = np.array([1.0, 0, 0, 0, 0, 0, 0])
     qT = target_quaternion(st.angle_deg)
     T_guess = st.horizon if not st.free_time else min(st.horizon, _rigid_time_guess(s))
@@ -313,7 +313,7 @@ def _solve_ms(s: Setup, Phi, nx, members: list[Member], N, Msub, T_guess, termin
     member nodes z_k (x = scale * z). ``terminal(xN, tN, theta)``: equalities at the end;
     ``soft(xN, tN, theta)``: (cost, [(expr, lo, hi)]) at the end; ``path(xk, tk, theta)``:
     [(expr, lo, hi)] at every node after the first and at the inner RK4 steps (``Phi``'s second
-    output, when it has one). The control's rate bound holds between
+    output: the states after each substep but the last). The control's rate bound holds between
     neighbouring intervals and from and to rest (zero) at the ends of the manoeuvre."""
     st = s.study
     nm = len(members)
@@ -345,11 +345,9 @@ def _solve_ms(s: Setup, Phi, nx, members: list[Member], N, Msub, T_guess, termin
         add(Z[i][0] * sc - ca.DM(mb.x0), 0.0, 0.0)
         for k in range(N):
             xk = Z[i][k] * sc
-            out = Phi(st.start + k * Msub * h, h, xk, Wc[k], th)
-            xn, inner = (out, None) if Phi.n_out() == 1 else out
+            xn, inner = Phi(st.start + k * Msub * h, h, xk, Wc[k], th)
             add((xn - Z[i][k + 1] * sc) / sc, 0.0, 0.0)
             if path is not None:
-                inner = inner if inner is not None else ca.MX.zeros(nx, 0)
                 points = [(inner[:, j], st.start + (k * Msub + j + 1) * h) for j in range(inner.shape[1])]
                 points.append((Z[i][k + 1] * sc, st.start + (k + 1) * Msub * h))
                 for xp, tp in points:
@@ -407,7 +405,8 @@ def _solve_ms(s: Setup, Phi, nx, members: list[Member], N, Msub, T_guess, termin
             timings[fn] = {"calls": int(stats[f"n_call_{fn}"]), "total_s": float(stats[f"t_wall_{fn}"]),
                            "per_call_ms": 1e3 * float(stats[f"t_wall_{fn}"]) / stats[f"n_call_{fn}"]}
     return Solution(Topt, st.start + np.linspace(0, Topt, N + 1), xs[0], ws, keep,
-                    float(res["f"]), viol, wall, timings, members=xs)
+                    float(res["f"]), viol, wall, timings, members=xs,
+                    member_labels=tuple(mb.label for mb in members))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -444,7 +443,7 @@ def ensemble(s: Setup) -> list[Member]:
     at -k and +k standard deviations (k = ``ensemble_sigma``; a uniform one at its low and high
     end, a truncated normal clipped to its bounds); each member's numbers as theta, its initial
     state (the pendulums at rest at their own rod length) from the scenario it makes."""
-    from .mission.dispersions import add_offset
+    from .mission.dispersions import add_offset, copy_table
 
     st = s.study
     out = [nominal_member(s)]
@@ -455,7 +454,7 @@ def ensemble(s: Setup) -> list[Member]:
             k = st.ensemble_sigma * d.sigma
             offsets = (-k, k) if d.distribution == "normal" else (max(-k, d.low), min(k, d.high))
         for off in offsets:
-            raw = json.loads(json.dumps(st.base))
+            raw = copy_table(st.base)
             add_offset(raw, d.target, off)
             sc = parse_scenario(f"{st.name}_member", raw, s.vehicle, param_sizes(s.vehicle))
             fns = scenario_functions(s.model, sc)
@@ -681,7 +680,6 @@ def dispersed_check(s: Setup, sol: Solution, runs: int, seed: int = 0, threads: 
 
     st = s.study
     name, raw = replay_table(s, sol, "dop853")
-    raw.pop("description", None)
     dstudy = DispersionStudy(name, {}, st.dispersions, (), runs)
     lib, digest = engine_library(s.vehicle, dstudy, raw, say=say)
     b = integrate_batch(s.vehicle, raw, dstudy, seed, list(range(runs)), lib, digest, threads)

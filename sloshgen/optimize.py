@@ -90,11 +90,11 @@ def run(v, st: Study, kernel: str = "external", say=lambda m: None) -> StudyResu
         if not nominal.stats.get("success", False):
             raise RunError(not_converged(st, nominal.stats).replace(f"optimize {st.name}:",
                                                                    f"optimize {st.name} (nominal):"))
-        members = ocp.ensemble(s)
-        say(f"robust optimum over {len(members)} vehicles with the {kernel} kernel (IPOPT)")
+        say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
+            f"{kernel} kernel (IPOPT)")
         opt, _ = ocp.solve(s, rigid, warm=nominal)
         comps["nominal optimum"] = nominal
-        robust = {"members": [mb.label for mb in members]}
+        robust = {"members": list(opt.member_labels)}
     else:
         say(f"slosh-aware optimum with the {kernel} kernel (IPOPT)")
         opt, _ = ocp.solve(s, rigid)

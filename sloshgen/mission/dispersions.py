@@ -89,6 +89,16 @@ def _get(table, path: str):
     return cur
 
 
+def copy_table(table):
+    """A deep copy of a TOML table (dicts, lists, scalars): copy.deepcopy's memo costs more
+    than a Monte Carlo run's integration share."""
+    if isinstance(table, dict):
+        return {k: copy_table(a) for k, a in table.items()}
+    if isinstance(table, list):
+        return [copy_table(a) for a in table]
+    return table
+
+
 def add_offset(table, path: str, offset: float) -> None:
     """Add ``offset`` to the number at ``path`` of the raw scenario ``table`` (in place)."""
     parts = _split(path)

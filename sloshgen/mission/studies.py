@@ -12,12 +12,11 @@ the wall wave grows by about 0.015 R per degree of deflection (the unbounded sle
 
 from __future__ import annotations
 
-import copy
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 
 from sloshgen.validate import ConfigError, keys, number
 
-from .dispersions import Dispersion, parse_dispersions
+from .dispersions import Dispersion, copy_table, parse_dispersions
 
 
 @dataclass(frozen=True)
@@ -41,7 +40,7 @@ class Study:
     terminal: str  # "hard": slosh at rest as constraints; "soft": slosh energy minimised
     coast_after: float  # replay on past the manoeuvre [s]
     base: dict = field(default_factory=dict)  # raw scenario table: the vehicle's flight condition
-    slosh_max_deg: float = 5.0  # path bound: every deflection at every node [deg]
+    slosh_max_deg: float = 5.0  # path bound: every deflection at every RK4 step [deg]
     # robust studies: the ensemble is the nominal plus, per dispersion, the vehicle with that
     # entry offset by -+ ensemble_sigma standard deviations (uniform: its low and high ends);
     # every member must end within the terminal bounds (pointing, rate, slosh) at once
@@ -99,7 +98,7 @@ SLEW_ROBUST = replace(
 STUDIES = {"slew": SLEW, "slew_robust": SLEW_ROBUST, "switch": SWITCH}
 
 #: Base-table entries a robust study may disperse without setting them: filled with the vehicle's
-#: default values by :func:`sloshgen.ocp.setup` before the targets are checked.
+#: default values by :func:`filled_base` before the targets are checked.
 _FILLED = ("inputs.", "parameters.", "rod_length.")
 
 
@@ -150,8 +149,7 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
         if st.control != "torque":
             raise ConfigError(f"{where}: a robust study needs torque control")
         if items is None:
-            items = [dict(target=d.target, distribution=d.distribution, sigma=d.sigma, low=d.low,
-                          high=d.high) for d in st.dispersions]
+            items = [asdict(d) for d in st.dispersions]
         if not isinstance(items, list) or not items:
             raise ConfigError(f"{where}.dispersion: expected a non-empty list of tables")
         if defaults is None:
@@ -163,10 +161,11 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
 
 
 def filled_base(base: dict, targets, defaults: dict) -> dict:
-    """``base`` with every ``inputs.*``/``parameters.*`` entry named in ``targets`` present, set
-    to the vehicle's default (``defaults``: :func:`sloshgen.codegen.model.default_values`) where
-    the base does not set it, so a dispersion may offset it."""
-    out = copy.deepcopy(base)
+    """``base`` with every ``inputs.*``, ``parameters.*`` and ``rod_length.*`` entry named in
+    ``targets`` present, set to the vehicle's default (``defaults``:
+    :func:`sloshgen.codegen.model.default_values`) where the base does not set it, so a dispersion
+    may offset it."""
+    out = copy_table(base)
     for t in targets:
         if not t.startswith(_FILLED):
             continue
