@@ -214,8 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "switch: thrust program switch during a burn")
     o.add_argument("--config", metavar="FILE.toml", help="vehicle (default: built-in); [study.NAME] "
                    "overrides the study's parameters")
-    o.add_argument("--kernel", choices=["external", "sx", "mx"], default="external",
-                   help="compiled kernel (casadi.external), SX expressions, or MX calling SX")
+    o.add_argument("--kernel", choices=["compiled", "external", "sx", "mx"], default="compiled",
+                   help="shooting intervals with their Jacobians in generated C (default), the "
+                   "compiled ODE kernel (casadi.external) in an MX graph, SX expressions, or MX calling SX")
     o.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-optimize-<study>)")
     o.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     o.add_argument("--quiet", action="store_true", help="no progress on stderr")

@@ -1,9 +1,12 @@
 """Optimal control on the generated kernels: direct multiple shooting with RK4, IPOPT.
 
-The dynamics are the verified model, in one of three interchangeable forms (``kernel=``):
+The dynamics are the verified model, in one of four interchangeable forms (``kernel=``):
 
+* ``compiled`` (the default): each shooting interval and its Jacobian as generated C
+  (:mod:`sloshgen.interval`: the RK4 substeps with their forward sensitivities), one
+  ``casadi.external`` call per interval;
 * ``external``: the compiled C kernel, ``casadi.external`` with its generated ``jac_``/``fwd1_``/
-  ``adj1_`` derivatives, called from an MX graph;
+  ``adj1_`` derivatives, called from an MX graph (the interval's Jacobian by CasADi's MX AD);
 * ``sx``: the same model as CasADi SX expressions, the whole NLP expanded to SX;
 * ``mx``: the SX ODE function called from an MX graph (CasADi's VM, no expansion).
 
@@ -18,7 +21,7 @@ Scaling: every node state is ``x = s * z`` with ``s`` the largest magnitude of t
 the warm start (at least its natural scale: 1 for quaternions and rates, 1 m or 1 m/s for
 position and velocity), controls are normalised by their bounds, time by the rigid solution's.
 Hessian: L-BFGS (``limited-memory``) for every kernel, since the generated kernels carry first
-derivatives only; the same setting for all three keeps the comparison fair.
+derivatives only; the same setting for all four keeps the comparison fair.
 
 Warm start: the rigid-body (frozen propellant) optimum of the same manoeuvre, solved first with
 exact Hessian, replayed on the slosh model node by node.
@@ -47,7 +50,7 @@ from .rk4 import rk4_step
 from .simulate import ScenarioFunctions, _offsets, initial_state, scenario_functions, thrust_body
 from .validate import ConfigError
 
-KERNELS = ("external", "sx", "mx")
+KERNELS = ("compiled", "external", "sx", "mx")
 
 
 def study_vehicle(v: Vehicle) -> Vehicle:
@@ -84,9 +87,11 @@ class Setup:
     ode: ca.Function
     kernel: str
     kernels: Kernels  # the compiled kernels: replays run on them whatever ``kernel`` the NLP uses
+    say: Any = None  # progress messages (compiling)
+    _interval: tuple[int, ca.Function] | None = None  # (substeps, Phi): made once, shared by copies
 
 
-def setup(v: Vehicle, st: Study, kernel: str = "external") -> Setup:
+def setup(v: Vehicle, st: Study, kernel: str = "compiled", say=None) -> Setup:
     """The study's vehicle, scenario, compiled kernels and initial state, with the ODE in form ``kernel``."""
 
     if kernel not in KERNELS:
@@ -101,7 +106,7 @@ def setup(v: Vehicle, st: Study, kernel: str = "external") -> Setup:
         ode = ca.Function(f"{m.name}_ode", [m.x, m.u, m.p], [m.xdot], ["x", "u", "p"], ["xdot"])
     fns = scenario_functions(m, sc)
     x0 = initial_state(m, sc, fns)
-    s = Setup(st, vs, m, sc, fns, x0, ode, kernel, k)
+    s = Setup(st, vs, m, sc, fns, x0, ode, kernel, k, say)
     s.x0 = initial_state_at_start(s)
     return s
 
@@ -162,6 +167,22 @@ def rk4_interval(s: Setup, ode_call) -> ca.Function:
     # the nodes, which halves the gaps a swing could peak in (2 substeps)
     inner = ca.horzcat(*mids[:-1]) if len(mids) > 1 else ca.MX.zeros(nx, 0)
     return ca.Function("Phi", [t0, h, X, W, TH], [x, inner], ["t0", "h", "x", "w", "theta"], ["xf", "inner"])
+
+
+def interval_function(s: Setup) -> ca.Function:
+    """Phi of the NLP in the setup's kernel form: the compiled interval with its generated
+    Jacobian (``compiled``, built and cached on first use), else :func:`rk4_interval`."""
+    if s._interval is None or s._interval[0] != s.study.substeps:
+        if s.kernel == "compiled":
+            from . import interval
+
+            m = s.model
+            Phi, jac = interval.functions(s.ode, control_inputs(s), s.functions.shape.stabilise,
+                                          m.layout_x.size, s.functions.theta.size, s.study.substeps)
+            s._interval = (s.study.substeps, interval.prepare(m, Phi, jac, say=s.say))
+        else:
+            s._interval = (s.study.substeps, rk4_interval(s, s.ode))
+    return s._interval[1]
 
 
 def slosh_terms(s: Setup, x, t, theta=None, shape=None):
@@ -482,7 +503,7 @@ def solve(s: Setup, rigid: Solution | None = None, max_iter: int = 3000,
     N, Msub = st.intervals, st.substeps
     nx = m.layout_x.size
     rigid = rigid or solve_rigid(s)
-    Phi = rk4_interval(s, s.ode)
+    Phi = interval_function(s)
     start = warm or rigid
     T0 = start.T
     members = ensemble(s) if st.robust else [nominal_member(s)]

@@ -46,7 +46,7 @@ class StudyResult:
         return summary_text(self.summary)
 
 
-def optimize(mission, study: str | Study, kernel: str = "external", say=lambda m: None) -> StudyResult:
+def optimize(mission, study: str | Study, kernel: str = "compiled", say=lambda m: None) -> StudyResult:
     """Solve the mission's study ``study`` (a name, or a study from :meth:`Mission.study`); an
     optimiser that does not converge is a :class:`~sloshgen.errors.RunError` (nothing to write)."""
     st = study if isinstance(study, Study) else mission.study(study)
@@ -69,10 +69,11 @@ def not_converged(st: Study, stats: dict) -> str:
     return f"optimize {st.name}: IPOPT did not converge ({status}); no solution written"
 
 
-def run(v, st: Study, kernel: str = "external", say=lambda m: None) -> StudyResult:
+def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResult:
     """Solve study ``st`` for vehicle ``v``: rigid-body programme, slosh-aware optimum, replays."""
     t0 = time.perf_counter()
-    s = ocp.setup(v, st, kernel)
+    s = ocp.setup(v, st, kernel, say=say)
+    ocp.interval_function(s)  # built (or loaded) once, before the copies of s below share it
     say(f"rigid-body programme ({st.name})")
     rigid = ocp.solve_rigid(s)
     comps = {"rigid optimum": rigid}

@@ -20,7 +20,7 @@ def vehicle_data():
 def slew(vehicle_data):
     v, data = vehicle_data
     st = replace(study_from_config("slew", data), intervals=20)
-    return optimize.run(v, st, kernel="external")
+    return optimize.run(v, st)  # the default kernel: compiled intervals
 
 
 def test_slew_converges_and_the_simulator_reproduces_it(slew):
@@ -48,7 +48,7 @@ def test_rigid_programme_leaves_slosh_that_the_optimum_does_not(slew):
         assert rigid[f"max_deflection_deg_after_{tk.name}"] > 100 * opt[f"deflection_deg_at_end_{tk.name}"]
 
 
-def test_external_kernel_and_sx_reach_the_same_optimum(vehicle_data, slew):
+def test_compiled_intervals_and_sx_reach_the_same_optimum(vehicle_data, slew):
     v, _ = vehicle_data
     s = ocp.setup(v, slew.setup.study, "sx")
     sol, _ = ocp.solve(s, slew.comparisons["rigid optimum"])
@@ -197,7 +197,7 @@ def test_optimize_cli_writes_solution_and_plots(tmp_path):
     assert {f.name for f in out.iterdir()} == {"solution.json", "solution.npz", "controls.png",
                                                "attitude.png", "slosh.png"}
     s = json.loads((out / "solution.json").read_text())
-    assert s["optimum"]["ipopt"]["success"] and s["kernel"] == "external"
+    assert s["optimum"]["ipopt"]["success"] and s["kernel"] == "compiled"
     assert s["optimum"]["evaluations"]["nlp_jac_g"]["calls"] > 0
     assert "Solve_Succeeded" in p.stdout
 
