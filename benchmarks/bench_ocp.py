@@ -1,14 +1,24 @@
-"""Optimal control: the compiled kernel versus CasADi SX versus MX, side by side in one run.
+"""Optimal control: the compiled intervals versus the compiled kernel, CasADi SX, MX and rockit,
+side by side in one run.
 
-    python benchmarks/bench_ocp.py [--study slew] [--repeats 3] [--out docs/benchmarks]
+    python benchmarks/bench_ocp.py [--study slew] [--repeats 3] [--no-rockit] [--out docs/benchmarks]
 
-For each kernel form (``external``: the compiled C with its generated derivatives; ``sx``: the
+For each kernel form (``compiled``: every shooting interval and its Jacobian as generated C;
+``external``: the compiled ODE kernel with its generated derivatives in an MX graph; ``sx``: the
 NLP expanded to SX; ``mx``: an MX graph calling the SX ODE function) it solves the same study,
 interleaving the forms across repeats so machine drift cancels, and reports NLP build time, solve
 time, IPOPT iterations and the time per evaluation of the constraints and their Jacobian. It also
 times the ODE and its Jacobian alone (one call evaluated 2000 times through ``map``, so Python's
 overhead is not what is measured). Medians of the repeats, with the spread (half the range).
-Writes ``ocp.md`` and ``ocp.png``.
+
+rockit (the CasADi-based optimal-control toolkit, the ``bench`` extra) solves the identical problem
+in the same run: the same SX right-hand side (the project's model with the scenario's inputs),
+multiple shooting with the same intervals and RK4 substeps, the same state and time scaling,
+bounds (path bound on rockit's integrator grid, rate bounds between intervals and from and to
+rest), cost, warm start (the rigid programme's nodes) and IPOPT options; as rockit's MX graph, its
+NLP expanded to SX, and expanded with the exact Hessian. Its optimum is replayed through the
+simulator's RK4 (nodes against the replay) and compared with the project's T*. Writes ``ocp.md``
+and ``ocp.png``.
 """
 
 from __future__ import annotations
@@ -18,18 +28,20 @@ import platform
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from sloshgen import mission, ocp
+from sloshgen import interval, mission, ocp
 from sloshgen.codegen.model import default_values, pack
 from sloshgen.mission.studies import STUDIES
 
 ROOT = Path(__file__).resolve().parents[1]
 
-KINDS = ("external", "mx", "sx")
+KINDS = ("compiled", "external", "mx", "sx")
+ROCKIT = {"rockit mx": {}, "rockit sx": {"expand": True}, "rockit sx exact": {"expand": True, "exact": True}}
 
 
 def med(xs):
@@ -59,18 +71,94 @@ def ode_timings(s: ocp.Setup, batch: int = 2000) -> dict:
     return out
 
 
+def rockit_solve(s: ocp.Setup, rigid: ocp.Solution, expand: bool = False, exact: bool = False) -> dict:
+    """The study's slosh-aware problem written in rockit (its own transcription of the same
+    problem: see the module's docstring), solved; T*, IPOPT's statistics, build and solve times,
+    and the optimum as an :class:`ocp.Solution` for the replay."""
+    from rockit import FreeTime, MultipleShooting, Ocp
+
+    st = s.study
+    mo = s.model
+    nx, N = mo.layout_x.size, st.intervals
+    F, _ = interval.rhs(s.ode, ocp.control_inputs(s), s.functions.shape.stabilise, nx, s.functions.theta.size)
+    warm_x = ocp.initial_guess_from(s, ocp.interval_function(s), rigid.w, rigid.T)
+    t_start = time.perf_counter()
+    o = Ocp(t0=st.start, T=FreeTime(rigid.T), scale=rigid.T)
+    x = o.state(nx, scale=ca.DM(ocp.state_scale(mo, warm_x)))
+    w = o.control()
+    th = ca.DM(s.functions.theta)
+    o.set_der(x, F(o.t, x, w, th))
+    o.subject_to(o.at_t0(x) == ca.DM(s.x0))
+    o.subject_to(-1 <= (w <= 1))
+    terminal, soft = ocp.end_conditions(s)
+    xT, tT = o.at_tf(x), st.start + o.T
+    o.subject_to(terminal(xT, tT, th) == 0)
+    for expr, lo, hi in soft(xT, tT, th)[1]:
+        o.subject_to(ca.DM(lo) <= (expr <= ca.DM(hi)))
+    for expr, lo, hi in ocp._slosh_path(s)(x, o.t, th):
+        o.subject_to(expr <= hi, grid="integrator", include_first=False)
+    if st.rate_bound is not None:
+        r, b, dt = st.rate_bound, st.bound, o.T / N
+        o.subject_to(-r <= ((o.next(w) - w) * b / dt <= r), include_last=False)
+        o.subject_to(-r <= (o.at_t0(w) * b / dt <= r))
+        o.subject_to(-r <= (o.at_tf(w) * b / dt <= r))
+    o.add_objective(o.T)
+    o.add_objective(st.effort_weight * o.integral(w ** 2, grid="control"))
+    o.method(MultipleShooting(N=N, M=st.substeps, intg="rk"))
+    o.solver("ipopt", ocp._ipopt_opts(exact, 3000, expand=expand))
+    o.set_initial(x, warm_x.T)
+    o.set_initial(w, np.asarray(rigid.w))
+    o.set_initial(o.T, rigid.T)
+    sol = o.solve_limited()  # a failed solve is a row of the table, not an exception
+    total = time.perf_counter() - t_start
+    stats = sol.stats
+    T = float(sol.value(o.T))
+    xs = np.asarray(sol.sample(x, grid="control")[1])
+    ws = np.asarray(sol.sample(w, grid="control")[1]).ravel()[:N]
+    solve_s = float(stats["t_wall_total"])
+    return {"T": T, "iters": int(stats["iter_count"]), "status": stats["return_status"],
+            "solve": solve_s, "build": total - solve_s,
+            "solution": ocp.Solution(T, st.start + np.linspace(0, T, N + 1), xs, ws, {}, 0.0, 0.0, solve_s)}
+
+
+def interval_timings(s: ocp.Setup, batch: int = 300) -> dict:
+    """us per call of the compiled interval and of its Jacobian (through ``map``)."""
+    Phi = ocp.interval_function(s)
+    st = s.study
+    args = [st.start + 0.1, 0.2, s.x0, 0.3, s.functions.theta]
+    A = [np.tile(np.atleast_1d(np.asarray(a, dtype=float))[:, None], batch) for a in args]
+    xf, inner = (np.array(o) for o in Phi(*args))
+    jac = Phi.jacobian()
+    out = {}
+    for name, f, fa in (("Phi", Phi, A), ("jac_Phi", jac, A + [np.tile(xf, batch), np.tile(inner, batch)])):
+        fm = f.map(batch)
+        fm(*fa)
+        t0 = time.perf_counter()
+        fm(*fa)
+        out[name] = (time.perf_counter() - t0) / batch * 1e6
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--study", default="slew", choices=list(STUDIES))
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--no-rockit", action="store_true", help="leave rockit out (it is the slowest part)")
+    ap.add_argument("--grids", default="30,60,120", help="interval counts of the grid sweep (compiled "
+                    "intervals, L-BFGS), comma-separated; empty: none")
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks"))
     args = ap.parse_args()
     m = mission.load()
     v, st = m.vehicle, m.study(args.study)
     setups = {k: ocp.setup(v, st, k) for k in KINDS}
-    rigid = ocp.solve_rigid(setups["external"])
+    t0 = time.perf_counter()
+    ocp.interval_function(setups["compiled"])  # generate and compile (or load from the cache)
+    interval_build = time.perf_counter() - t0
+    rigid = ocp.solve_rigid(setups["compiled"])
     rows = {k: {"build": [], "solve": [], "iters": [], "g": [], "jac_g": [], "ode": [], "jac": [],
                 "T": []} for k in KINDS}
+    rock = {k: {"build": [], "solve": [], "iters": [], "T": [], "status": [], "replay": []}
+            for k in ([] if args.no_rockit else ROCKIT)}
     for rep in range(args.repeats):
         for k in KINDS:
             sol, _ = ocp.solve(setups[k], rigid)
@@ -81,29 +169,82 @@ def main() -> int:
             r["g"].append(sol.timings["nlp_g"]["per_call_ms"])
             r["jac_g"].append(sol.timings["nlp_jac_g"]["per_call_ms"])
             r["T"].append(sol.T)
-            t = ode_timings(setups[k])
-            r["ode"].append(t["ode"])
-            r["jac"].append(t["jac"])
+            if k != "compiled":  # the compiled form calls intervals, timed below
+                t = ode_timings(setups[k])
+                r["ode"].append(t["ode"])
+                r["jac"].append(t["jac"])
             print(f"[{rep + 1}/{args.repeats}] {k}: solve {sol.solve_s:.2f} s, {sol.stats['iter_count']} "
                   f"iterations, {sol.stats['return_status']}, T = {sol.T:.9f}", file=sys.stderr)
-    base = statistics.median(rows["external"]["solve"])
+        for k, kw in ROCKIT.items():
+            if k not in rock:
+                continue
+            res = rockit_solve(setups["compiled"], rigid, **kw)
+            r = rock[k]
+            for n in ("build", "solve", "iters", "T", "status"):
+                r[n].append(res[n])
+            if rep == 0:  # the nodes of rockit's optimum against the simulator's RK4 replay
+                rp = ocp.replay(setups["compiled"], res["solution"], "rk4")
+                r["replay"].append(rp.metrics.get("max_node_difference", float("nan")))
+            print(f"[{rep + 1}/{args.repeats}] {k}: build {res['build']:.2f} s, solve {res['solve']:.2f} s, "
+                  f"{res['iters']} iterations, {res['status']}, T = {res['T']:.9f}", file=sys.stderr)
+    iv = interval_timings(setups["compiled"])
+    ours = rows["compiled"]
+    ours_replay = ocp.replay(setups["compiled"], ocp.solve(setups["compiled"], rigid)[0], "rk4")
+    base = statistics.median(ours["solve"])
     lines = [f"<!-- Generated by benchmarks/bench_ocp.py; study {args.study}, {args.repeats} repeats. -->",
              "", f"Study `{args.study}` ({st.intervals} intervals x {st.substeps} RK4 steps, "
-             f"{setups['external'].model.layout_x.size} states), IPOPT with L-BFGS; machine: "
+             f"{setups['compiled'].model.layout_x.size} states), IPOPT with L-BFGS; machine: "
              f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}, "
              f"CasADi {ca.__version__}. Median ± half range of {args.repeats} interleaved repeats.", "",
-             "| kernel | build NLP [s] | solve [s] | solve / external | iterations | g [ms/call] | "
+             "| kernel | build NLP [s] | solve [s] | solve / compiled | iterations | g [ms/call] | "
              "jac_g [ms/call] | ODE [ns/call] | ODE Jacobian [ns/call] | T* [s] |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for k in KINDS:
         r = rows[k]
-        fmt = {n: med(r[n]) for n in ("build", "solve", "g", "jac_g", "ode", "jac")}
+        fmt = {n: med(r[n]) for n in ("build", "solve", "g", "jac_g")}
+        ode = (f"{med(r['ode'])[0]:.0f} ± {med(r['ode'])[1]:.0f} | {med(r['jac'])[0]:.0f} ± {med(r['jac'])[1]:.0f}"
+               if r["ode"] else "(intervals) | (intervals)")
         lines.append(
             f"| {k} | {fmt['build'][0]:.2f} ± {fmt['build'][1]:.2f} | {fmt['solve'][0]:.2f} ± "
             f"{fmt['solve'][1]:.2f} | {fmt['solve'][0] / base:.1f} | {int(statistics.median(r['iters']))} | "
             f"{fmt['g'][0]:.2f} ± {fmt['g'][1]:.2f} | {fmt['jac_g'][0]:.1f} ± {fmt['jac_g'][1]:.1f} | "
-            f"{fmt['ode'][0]:.0f} ± {fmt['ode'][1]:.0f} | {fmt['jac'][0]:.0f} ± {fmt['jac'][1]:.0f} | "
-            f"{statistics.median(r['T']):.9f} |")
+            f"{ode} | {statistics.median(r['T']):.9f} |")
+    lines += ["", f"`compiled`: one interval (Phi, {st.substeps} RK4 steps) {iv['Phi']:.1f} us per call, "
+              f"its Jacobian (jac_Phi) {iv['jac_Phi']:.1f} us per call; generating and compiling "
+              f"the interval library took {interval_build:.1f} s in this run (0 when cached)."]
+    if rock:
+        lines += ["", "The same problem in rockit, same run (build: transcription and NLP construction; "
+                  "replay: largest node difference against the simulator's RK4, scaled):", "",
+                  "| variant | build [s] | solve [s] | solve / compiled | iterations | status | T* [s] | "
+                  "T* - compiled T* [s] | replay |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        Tc = statistics.median(ours["T"])
+        lines.append(f"| sloshgen compiled | {med(ours['build'])[0]:.2f} | {base:.2f} | 1.0 | "
+                     f"{int(statistics.median(ours['iters']))} | Solve_Succeeded | {Tc:.9f} | 0 | "
+                     f"{ours_replay.metrics.get('max_node_difference', float('nan')):.1e} |")
+        for k, r in rock.items():
+            b, sv = med(r["build"]), med(r["solve"])
+            T = statistics.median(r["T"])
+            lines.append(f"| {k} | {b[0]:.2f} ± {b[1]:.2f} | {sv[0]:.2f} ± {sv[1]:.2f} | {sv[0] / base:.1f} | "
+                         f"{int(statistics.median(r['iters']))} | {r['status'][0]} | {T:.9f} | {T - Tc:+.1e} | "
+                         f"{r['replay'][0]:.1e} |")
+    grids = [int(a) for a in args.grids.split(",") if a.strip()]
+    sweep = []
+    for n in grids:  # finer grids: the same study, the compiled intervals (one build: same shape)
+        sg = ocp.setup(v, replace(st, intervals=n), "compiled")
+        rg = ocp.solve_rigid(sg)
+        sol, _ = ocp.solve(sg, rg)
+        sweep.append((n, sol))
+        print(f"grid {n}: solve {sol.solve_s:.2f} s, {sol.stats['iter_count']} iterations, "
+              f"{sol.stats['return_status']}, T = {sol.T:.6f}", file=sys.stderr)
+    if sweep:
+        lines += ["", "Finer grids, compiled intervals with L-BFGS (one solve each, same run):", "",
+                  "| intervals | solve [s] | iterations | ms per iteration | jac_g [ms/call] | status | T* [s] |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        for n, sol in sweep:
+            it = sol.stats["iter_count"]
+            jac = sol.timings["nlp_jac_g"]["per_call_ms"]
+            lines.append(f"| {n} | {sol.solve_s:.2f} | {it} | {1e3 * sol.solve_s / max(it, 1):.1f} | "
+                         f"{jac:.1f} | {sol.stats['return_status']} | {sol.T:.6f} |")
     text = "\n".join(lines) + "\n"
     print(text)
     out = Path(args.out)
@@ -114,14 +255,20 @@ def main() -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 3, figsize=(11, 3.5))
-    for i, (key, label) in enumerate((("solve", "IPOPT solve [s]"), ("jac_g", "jac_g [ms/call]"),
-                                      ("ode", "ODE [ns/call]"))):
-        vals = [statistics.median(rows[k][key]) for k in KINDS]
-        errs = [(max(rows[k][key]) - min(rows[k][key])) / 2 for k in KINDS]
-        ax[i].bar(KINDS, vals, yerr=errs, color=["tab:green", "tab:orange", "tab:blue"])
-        ax[i].set_ylabel(label)
-    fig.suptitle(f"study {args.study}: compiled kernel vs SX vs MX")
+    names = list(KINDS) + list(rock)
+    solves = [statistics.median(rows[k]["solve"]) if k in rows else statistics.median(rock[k]["solve"]) for k in names]
+    builds = [statistics.median(rows[k]["build"]) if k in rows else statistics.median(rock[k]["build"]) for k in names]
+    fig, ax = plt.subplots(1, 2, figsize=(12, 3.8))
+    colors = ["tab:green"] + ["tab:orange"] * (len(KINDS) - 1) + ["tab:blue"] * len(rock)
+    ax[0].bar(names, solves, color=colors)
+    ax[0].set_ylabel("IPOPT solve [s]")
+    ax[0].set_yscale("log")
+    ax[1].bar(names, builds, color=colors)
+    ax[1].set_ylabel("build NLP [s]")
+    ax[1].set_yscale("log")
+    for a in ax:
+        a.tick_params(axis="x", rotation=30, labelsize=8)
+    fig.suptitle(f"study {args.study}: sloshgen's forms (green: compiled intervals) and rockit (blue), same problem")
     fig.tight_layout()
     fig.savefig(out / "ocp.png", dpi=110)
     return 0

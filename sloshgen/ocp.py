@@ -494,21 +494,13 @@ def _slosh_path(s: Setup):
     return path
 
 
-def solve(s: Setup, rigid: Solution | None = None, max_iter: int = 3000,
-          warm: Solution | None = None) -> tuple[Solution, Solution]:
-    """The slosh-aware optimum (warm-started from the rigid one, which is returned too, or from
-    ``warm``); a robust study solves for its whole :func:`ensemble` at once."""
+def end_conditions(s: Setup):
+    """``terminal(xN, tN, theta)``: the equalities at the end of the manoeuvre, and
+    ``soft(xN, tN, theta)``: (cost, [(expr, lo, hi)]), for the study's ``terminal`` mode: "hard"
+    (at the target at rest, slosh within its boxes), "bounds" (every member within the pointing,
+    rate and slosh bounds) or "soft" (terminal error and slosh energy in the cost)."""
     st = s.study
     m = s.model
-    N, Msub = st.intervals, st.substeps
-    nx = m.layout_x.size
-    rigid = rigid or solve_rigid(s)
-    Phi = interval_function(s)
-    start = warm or rigid
-    T0 = start.T
-    members = ensemble(s) if st.robust else [nominal_member(s)]
-    warm_x = np.array([initial_guess_from(s, Phi, start.w, T0, mb) for mb in members])
-    scale = state_scale(m, warm_x)
     ox = _offsets(m.layout_x)
     qT = target_quaternion(st.angle_deg)
     oq, ow = ox["q"][0], ox["omega"][0]
@@ -554,6 +546,25 @@ def solve(s: Setup, rigid: Solution | None = None, max_iter: int = 3000,
             cost = cost + ca.sumsqr(err[0:3]) / math.radians(0.005) ** 2 \
                 + ca.sumsqr(err[3:6]) / math.radians(0.01) ** 2
             return cost, []
+    return terminal, soft
+
+
+def solve(s: Setup, rigid: Solution | None = None, max_iter: int = 3000,
+          warm: Solution | None = None) -> tuple[Solution, Solution]:
+    """The slosh-aware optimum (warm-started from the rigid one, which is returned too, or from
+    ``warm``); a robust study solves for its whole :func:`ensemble` at once."""
+    st = s.study
+    m = s.model
+    N, Msub = st.intervals, st.substeps
+    nx = m.layout_x.size
+    rigid = rigid or solve_rigid(s)
+    Phi = interval_function(s)
+    start = warm or rigid
+    T0 = start.T
+    members = ensemble(s) if st.robust else [nominal_member(s)]
+    warm_x = np.array([initial_guess_from(s, Phi, start.w, T0, mb) for mb in members])
+    scale = state_scale(m, warm_x)
+    terminal, soft = end_conditions(s)
     sol = _solve_ms(s, Phi, nx, members, N, Msub, T0, terminal, soft, (warm_x, start.w, T0),
                     exact_hessian=False, scale=scale, kernel=s.kernel, max_iter=max_iter,
                     path=_slosh_path(s))
