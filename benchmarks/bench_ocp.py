@@ -1,7 +1,8 @@
 """Optimal control: the compiled intervals versus the compiled kernel, CasADi SX, MX and rockit,
 side by side in one run.
 
-    python benchmarks/bench_ocp.py [--study slew] [--repeats 3] [--no-rockit] [--out docs/benchmarks]
+    python benchmarks/bench_ocp.py [--study slew] [--repeats 3] [--rockit-repeats 1] [--grids 30,60,120]
+                                   [--out docs/benchmarks]
 
 For each kernel form (``compiled``: every shooting interval and its Jacobian as generated C;
 ``external``: the compiled ODE kernel with its generated derivatives in an MX graph; ``sx``: the
@@ -102,10 +103,11 @@ def rockit_solve(s: ocp.Setup, rigid: ocp.Solution, expand: bool = False, exact:
         o.subject_to(-r <= ((o.next(w) - w) * b / dt <= r), include_last=False)
         o.subject_to(-r <= (o.at_t0(w) * b / dt <= r))
         o.subject_to(-r <= (o.at_tf(w) * b / dt <= r))
+    o.subject_to(0.05 * rigid.T <= (o.T <= st.horizon))  # the bounds of the project's NLP on T
     o.add_objective(o.T)
     o.add_objective(st.effort_weight * o.integral(w ** 2, grid="control"))
     o.method(MultipleShooting(N=N, M=st.substeps, intg="rk"))
-    o.solver("ipopt", ocp._ipopt_opts(exact, 3000, expand=expand))
+    o.solver("ipopt", {**ocp._ipopt_opts(exact, 3000, expand=expand), "print_time": True})  # t_wall_total
     o.set_initial(x, warm_x.T)
     o.set_initial(w, np.asarray(rigid.w))
     o.set_initial(o.T, rigid.T)
@@ -119,6 +121,12 @@ def rockit_solve(s: ocp.Setup, rigid: ocp.Solution, expand: bool = False, exact:
     return {"T": T, "iters": int(stats["iter_count"]), "status": stats["return_status"],
             "solve": solve_s, "build": total - solve_s,
             "solution": ocp.Solution(T, st.start + np.linspace(0, T, N + 1), xs, ws, {}, 0.0, 0.0, solve_s)}
+
+
+def rockit_version() -> str:
+    from importlib.metadata import version
+
+    return version("rockit-meco")
 
 
 def interval_timings(s: ocp.Setup, batch: int = 300) -> dict:
@@ -143,7 +151,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--study", default="slew", choices=list(STUDIES))
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--no-rockit", action="store_true", help="leave rockit out (it is the slowest part)")
+    ap.add_argument("--rockit-repeats", type=int, default=1,
+                    help="repeats of each rockit variant (0: leave rockit out; its MX variant takes minutes)")
     ap.add_argument("--grids", default="30,60,120", help="interval counts of the grid sweep (compiled "
                     "intervals, L-BFGS), comma-separated; empty: none")
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks"))
@@ -158,7 +167,7 @@ def main() -> int:
     rows = {k: {"build": [], "solve": [], "iters": [], "g": [], "jac_g": [], "ode": [], "jac": [],
                 "T": []} for k in KINDS}
     rock = {k: {"build": [], "solve": [], "iters": [], "T": [], "status": [], "replay": []}
-            for k in ([] if args.no_rockit else ROCKIT)}
+            for k in (ROCKIT if args.rockit_repeats > 0 else [])}
     for rep in range(args.repeats):
         for k in KINDS:
             sol, _ = ocp.solve(setups[k], rigid)
@@ -175,9 +184,24 @@ def main() -> int:
                 r["jac"].append(t["jac"])
             print(f"[{rep + 1}/{args.repeats}] {k}: solve {sol.solve_s:.2f} s, {sol.stats['iter_count']} "
                   f"iterations, {sol.stats['return_status']}, T = {sol.T:.9f}", file=sys.stderr)
+    iv = interval_timings(setups["compiled"])
+    ours_replay = ocp.replay(setups["compiled"], ocp.solve(setups["compiled"], rigid)[0], "rk4")
+    grids = [int(a) for a in args.grids.split(",") if a.strip()]
+    sweep = []
+    for n in grids:  # finer grids: the same study, the compiled intervals (one build: same shape)
+        sg = ocp.setup(v, replace(st, intervals=n), "compiled")
+        rg = ocp.solve_rigid(sg)
+        sol, _ = ocp.solve(sg, rg)
+        sweep.append((n, sol))
+        print(f"grid {n}: solve {sol.solve_s:.2f} s, {sol.stats['iter_count']} iterations, "
+              f"{sol.stats['return_status']}, T = {sol.T:.6f}", file=sys.stderr)
+    # rockit after the project's own solves and the sweep: its exact-Hessian NLP holds gigabytes,
+    # which slows whatever runs after it in this process
+    for rep in range(args.rockit_repeats):
         for k, kw in ROCKIT.items():
             if k not in rock:
                 continue
+            print(f"[rockit {rep + 1}/{args.rockit_repeats}] {k}: transcribing and solving", file=sys.stderr)
             res = rockit_solve(setups["compiled"], rigid, **kw)
             r = rock[k]
             for n in ("build", "solve", "iters", "T", "status"):
@@ -185,11 +209,11 @@ def main() -> int:
             if rep == 0:  # the nodes of rockit's optimum against the simulator's RK4 replay
                 rp = ocp.replay(setups["compiled"], res["solution"], "rk4")
                 r["replay"].append(rp.metrics.get("max_node_difference", float("nan")))
-            print(f"[{rep + 1}/{args.repeats}] {k}: build {res['build']:.2f} s, solve {res['solve']:.2f} s, "
-                  f"{res['iters']} iterations, {res['status']}, T = {res['T']:.9f}", file=sys.stderr)
-    iv = interval_timings(setups["compiled"])
+            print(f"[rockit {rep + 1}/{args.rockit_repeats}] {k}: build {res['build']:.2f} s, "
+                  f"solve {res['solve']:.2f} s, {res['iters']} iterations, {res['status']}, "
+                  f"T = {res['T']:.9f}", file=sys.stderr)
+
     ours = rows["compiled"]
-    ours_replay = ocp.replay(setups["compiled"], ocp.solve(setups["compiled"], rigid)[0], "rk4")
     base = statistics.median(ours["solve"])
     lines = [f"<!-- Generated by benchmarks/bench_ocp.py; study {args.study}, {args.repeats} repeats. -->",
              "", f"Study `{args.study}` ({st.intervals} intervals x {st.substeps} RK4 steps, "
@@ -213,8 +237,9 @@ def main() -> int:
               f"its Jacobian (jac_Phi) {iv['jac_Phi']:.1f} us per call; generating and compiling "
               f"the interval library took {interval_build:.1f} s in this run (0 when cached)."]
     if rock:
-        lines += ["", "The same problem in rockit, same run (build: transcription and NLP construction; "
-                  "replay: largest node difference against the simulator's RK4, scaled):", "",
+        lines += ["", f"The same problem in rockit {rockit_version()}, same run, {args.rockit_repeats} "
+                  "repeat(s) of each variant (build: transcription and NLP construction; replay: largest "
+                  "node difference against the simulator's RK4, scaled):", "",
                   "| variant | build [s] | solve [s] | solve / compiled | iterations | status | T* [s] | "
                   "T* - compiled T* [s] | replay |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         Tc = statistics.median(ours["T"])
@@ -227,15 +252,6 @@ def main() -> int:
             lines.append(f"| {k} | {b[0]:.2f} ± {b[1]:.2f} | {sv[0]:.2f} ± {sv[1]:.2f} | {sv[0] / base:.1f} | "
                          f"{int(statistics.median(r['iters']))} | {r['status'][0]} | {T:.9f} | {T - Tc:+.1e} | "
                          f"{r['replay'][0]:.1e} |")
-    grids = [int(a) for a in args.grids.split(",") if a.strip()]
-    sweep = []
-    for n in grids:  # finer grids: the same study, the compiled intervals (one build: same shape)
-        sg = ocp.setup(v, replace(st, intervals=n), "compiled")
-        rg = ocp.solve_rigid(sg)
-        sol, _ = ocp.solve(sg, rg)
-        sweep.append((n, sol))
-        print(f"grid {n}: solve {sol.solve_s:.2f} s, {sol.stats['iter_count']} iterations, "
-              f"{sol.stats['return_status']}, T = {sol.T:.6f}", file=sys.stderr)
     if sweep:
         lines += ["", "Finer grids, compiled intervals with L-BFGS (one solve each, same run):", "",
                   "| intervals | solve [s] | iterations | ms per iteration | jac_g [ms/call] | status | T* [s] |",

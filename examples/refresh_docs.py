@@ -19,7 +19,7 @@ from pathlib import Path
 from sloshgen import mission, montecarlo, optimize, simulation
 
 SCENARIOS = ("burn", "switch", "coast")
-STUDIES = ("slew", "switch")
+STUDIES = ("slew", "slew_robust", "switch")
 
 
 def keep(written: Path, dest: Path) -> None:

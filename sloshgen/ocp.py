@@ -488,9 +488,16 @@ def ensemble(s: Setup) -> list[Member]:
 def _slosh_path(s: Setup):
     """Every deflection within ``slosh_max_deg``: |lateral offset|^2 / (l sin theta_max)^2 <= 1."""
     lim = math.sin(math.radians(s.study.slosh_max_deg)) ** 2
+    x, t = ca.MX.sym("x", s.model.layout_x.size), ca.MX.sym("t")
+    th = ca.MX.sym("theta", s.functions.theta.size)
+    terms = slosh_terms(s, x, t, th)
+    # one SX function per point: one call node in the NLP's graph instead of a few dozen MX nodes
+    # (a third of the constraint Jacobian's time in CasADi's virtual machine)
+    f = ca.Function("slosh_path", [x, t, th], [ca.vertcat(*[ca.sumsqr(lat) / (l ** 2 * lim)
+                                                             for tk, lat, rd, l, mb in terms])]).expand()
 
-    def path(xk, tk, th):
-        return [(ca.sumsqr(lat) / (l ** 2 * lim), -ca.inf, 1.0) for tk_, lat, rd, l, mb in slosh_terms(s, xk, tk, th)]
+    def path(xk, tk, theta):
+        return [(f(xk, tk, theta), -ca.inf, 1.0)]
     return path
 
 
