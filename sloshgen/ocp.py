@@ -88,7 +88,8 @@ class Setup:
     kernel: str
     kernels: Kernels  # the compiled kernels: replays run on them whatever ``kernel`` the NLP uses
     say: Any = None  # progress messages (compiling)
-    _interval: tuple[int, ca.Function] | None = None  # (substeps, Phi): made once, shared by copies
+    # (substeps, scenario shape, Phi): made once, shared by copies of the setup for the same grid
+    _interval: tuple[int, Any, ca.Function] | None = None
 
 
 def setup(v: Vehicle, st: Study, kernel: str = "compiled", say=None) -> Setup:
@@ -172,17 +173,17 @@ def rk4_interval(s: Setup, ode_call) -> ca.Function:
 def interval_function(s: Setup) -> ca.Function:
     """Phi of the NLP in the setup's kernel form: the compiled interval with its generated
     Jacobian (``compiled``, built and cached on first use), else :func:`rk4_interval`."""
-    if s._interval is None or s._interval[0] != s.study.substeps:
+    if s._interval is None or s._interval[0] != s.study.substeps or s._interval[1] is not s.functions.shape:
         if s.kernel == "compiled":
             from . import interval
 
             m = s.model
             Phi, jac = interval.functions(s.ode, control_inputs(s), s.functions.shape.stabilise,
                                           m.layout_x.size, s.functions.theta.size, s.study.substeps)
-            s._interval = (s.study.substeps, interval.prepare(m, Phi, jac, say=s.say))
+            s._interval = (s.study.substeps, s.functions.shape, interval.prepare(m, Phi, jac, say=s.say))
         else:
-            s._interval = (s.study.substeps, rk4_interval(s, s.ode))
-    return s._interval[1]
+            s._interval = (s.study.substeps, s.functions.shape, rk4_interval(s, s.ode))
+    return s._interval[2]
 
 
 def slosh_terms(s: Setup, x, t, theta=None, shape=None):
@@ -273,7 +274,10 @@ class Solution:
 def _ipopt_opts(exact_hessian: bool, max_iter: int, expand: bool = False) -> dict[str, Any]:
     o = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
          "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": max_iter, "expand": expand,
-         "show_eval_warnings": False}  # a NaN at a trial point is IPOPT's to handle (it backtracks)
+         "show_eval_warnings": False,  # a NaN at a trial point is IPOPT's to handle (it backtracks)
+         # MUMPS with AMD ordering: IPOPT's own linear algebra 15 % faster on the slew and half
+         # the time per iteration on the robust ensemble than its automatic choice
+         "ipopt.mumps_pivot_order": 0}
     if not exact_hessian:
         o["ipopt.hessian_approximation"] = "limited-memory"
     return o
