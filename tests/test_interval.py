@@ -17,7 +17,7 @@ def _point(s, rng):
     return [s.study.start + 0.3, 0.21, x, 0.37, np.asarray(s.functions.theta)]
 
 
-@pytest.mark.parametrize("name, substeps", [("slew", 2), ("switch", 1)])
+@pytest.mark.parametrize("name, substeps", [("slew", 1), ("switch", 2)])  # switch: the OCP test's build
 def test_compiled_interval_and_its_jacobian_equal_ad_of_rk4(name, substeps):
     m = mission.load()
     st = replace(study_from_config(name, m.tables), substeps=substeps)
