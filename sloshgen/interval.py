@@ -116,33 +116,48 @@ def functions(ode: ca.Function, ctrl: ca.Function, stabilise: ca.Function, nx: i
     return Phi, jac
 
 
-def render(m: Model, Phi: ca.Function, jac: ca.Function) -> dict[str, str]:
-    """The library's tree: ``interval.c`` (Phi), ``interval_jac.c`` (jac_Phi), headers, Makefile."""
+def render(m: Model, units: list[tuple[str, list[ca.Function], str]], library: str, entry: str,
+           what: str) -> dict[str, str]:
+    """A compiled library's tree: per unit ``(stem, functions, opt)`` the C file ``<stem>.c`` and
+    its header (``opt``: ``OPT_PRIMAL`` or ``OPT_DERIVATIVES``, the kernels' two optimisation
+    levels), and the Makefile that links them into ``library``; ``entry`` is the function the
+    engine loads. The one generator of the optimal-control engine's libraries."""
     files = {}
-    with tempfile.TemporaryDirectory(prefix="sloshgen-int-") as tmp:
-        for stem, f in (("interval", Phi), ("interval_jac", jac)):
+    with tempfile.TemporaryDirectory(prefix="sloshgen-ocp-") as tmp:
+        for stem, funs, _ in units:
             cg = ca.CodeGenerator(f"{stem}.c", emit.C_BACKEND.codegen_options())
-            cg.add(f)
+            for f in funs:
+                cg.add(f)
             cg.generate(tmp + os.sep)
             for ext in (".c", ".h"):
                 rel = stem + ext
-                files[rel] = _preamble(m, rel, WHAT) + Path(tmp, rel).read_text(encoding="utf-8")
+                files[rel] = _preamble(m, rel, what) + Path(tmp, rel).read_text(encoding="utf-8")
     be = emit.C_BACKEND
     ctx = {"cflags": be.cflags, "opt_primal": be.opt_primal, "opt_derivatives": be.opt_derivatives,
-           "library": LIBRARY}
-    makefile = environment(TEMPLATES).get_template("interval.mk.j2").render(ctx)
-    files["Makefile"] = _preamble(m, "Makefile", WHAT) + makefile
+           "library": library, "entry": entry,
+           "units": [{"stem": stem, "opt": opt} for stem, _, opt in units],
+           "objects": " ".join(f"{stem}.o" for stem, _, _ in units)}
+    makefile = environment(TEMPLATES).get_template("ocp_library.mk.j2").render(ctx)
+    files["Makefile"] = _preamble(m, "Makefile", what) + makefile
     return dict(sorted(files.items()))
 
 
-def prepare(m: Model, Phi: ca.Function, jac: ca.Function, say=None) -> ca.Function:
-    """``Phi`` as a compiled external with its Jacobian, built once and cached by content."""
-    files = render(m, Phi, jac)
+def build(m: Model, units: list[tuple[str, list[ca.Function], str]], library: str, entry: str,
+          what: str, say=None) -> ca.Function:
+    """``entry`` of the library :func:`render` writes, compiled once and cached by content, loaded
+    as a ``casadi.external`` (which finds the derivatives by their names: ``jac_<entry>``, ...)."""
+    files = render(m, units, library, entry, what)
     h = hashlib.sha256()
     for rel, text in files.items():
         h.update(rel.encode() + b"\0" + text.encode() + b"\0")
     be = emit.C_BACKEND
     h.update(f"{os.environ.get('CC', 'cc')}\0{be.cflags}\0{be.opt_primal}\0{be.opt_derivatives}".encode())
-    d = cache_root() / f"{m.name}-interval-{h.hexdigest()[:16]}"
-    ensure(d, files, [LIBRARY], say=say, what=f"the {m.name} shooting interval")
-    return ca.external("Phi", str(d / LIBRARY))
+    d = cache_root() / f"{m.name}-{Path(library).stem.removeprefix('libsloshgen_')}-{h.hexdigest()[:16]}"
+    ensure(d, files, [library], say=say, what=f"the {m.name} {what}")
+    return ca.external(entry, str(d / library))
+
+
+def prepare(m: Model, Phi: ca.Function, jac: ca.Function, say=None) -> ca.Function:
+    """``Phi`` as a compiled external with its Jacobian, built once and cached by content."""
+    return build(m, [("interval", [Phi], "OPT_PRIMAL"), ("interval_jac", [jac], "OPT_DERIVATIVES")],
+                 LIBRARY, "Phi", WHAT, say=say)

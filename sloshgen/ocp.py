@@ -90,6 +90,8 @@ class Setup:
     say: Any = None  # progress messages (compiling)
     # (substeps, scenario shape, Phi): made once, shared by copies of the setup for the same grid
     _interval: tuple[int, Any, ca.Function] | None = None
+    # (scenario shape, exact Hessian, F): the collocation right-hand side, made once likewise
+    _collocation: tuple[Any, bool, ca.Function] | None = None
 
 
 def setup(v: Vehicle, st: Study, kernel: str = "compiled", say=None) -> Setup:
@@ -184,6 +186,40 @@ def interval_function(s: Setup) -> ca.Function:
         else:
             s._interval = (s.study.substeps, s.functions.shape, rk4_interval(s, s.ode))
     return s._interval[2]
+
+
+def collocation_function(s: Setup) -> ca.Function:
+    """F(t, x, w, theta) of the collocation NLP in the setup's kernel form: compiled with its
+    derivatives (``compiled``; to second order for an exact Hessian), else an MX function calling
+    the ODE in its form."""
+    exact = s.study.hessian == "exact"
+    if s._collocation is None or s._collocation[0] is not s.functions.shape or s._collocation[1] != exact:
+        m = s.model
+        ctrl = control_inputs(s)
+        if s.kernel == "compiled":
+            from . import collocation
+
+            units = collocation.functions(s.ode, ctrl, s.functions.shape.stabilise, m.layout_x.size,
+                                          s.functions.theta.size, exact)
+            F = collocation.prepare(m, units, exact, say=s.say)
+        else:
+            t, x, w = ca.MX.sym("t"), ca.MX.sym("x", m.layout_x.size), ca.MX.sym("w")
+            th = ca.MX.sym("theta", s.functions.theta.size)
+            u, p = ctrl(t, x, w, th)
+            F = ca.Function("F", [t, x, w, th], [s.ode(x, s.functions.shape.stabilise(x, u, p, th), p)])
+        s._collocation = (s.functions.shape, exact, F)
+    return s._collocation[2]
+
+
+def collocation_guess(s: Setup, Phi, nodes: np.ndarray, w: np.ndarray, T: float, member: Member,
+                      tau: np.ndarray) -> np.ndarray:
+    """The free collocation states (intervals, d - 1, nx) of a warm start: each interval's node
+    integrated by the shooting interval ``Phi`` to tau_1 .. tau_{d-1}."""
+    st = s.study
+    N, Msub = st.intervals, st.substeps
+    hk = T / N
+    return np.array([[np.array(Phi(st.start + k * hk, tj * hk / Msub, nodes[k], w[k], member.theta)[0]).ravel()
+                      for tj in tau[1:-1]] for k in range(N)]).reshape(N, len(tau) - 2, -1)
 
 
 def slosh_terms(s: Setup, x, t, theta=None, shape=None):
@@ -333,16 +369,24 @@ class Member:
 
 
 def _solve_ms(s: Setup, Phi, nx, members: list[Member], N, Msub, T_guess, terminal, soft, warm,
-              exact_hessian, scale, kernel: str = "mx", max_iter: int = 3000, path=None) -> Solution:
+              exact_hessian, scale, kernel: str = "mx", max_iter: int = 3000, path=None,
+              colloc=None) -> Solution:
     """Multiple shooting NLP: controls w_k in [-1, 1] shared by every member, time T, and per
     member nodes z_k (x = scale * z). ``terminal(xN, tN, theta)``: equalities at the end;
     ``soft(xN, tN, theta)``: (cost, [(expr, lo, hi)]) at the end; ``path(xk, tk, theta)``:
     [(expr, lo, hi)] at every node after the first and at the inner RK4 steps (``Phi``'s second
     output: the states after each substep but the last). The control's rate bound holds between
-    neighbouring intervals and from and to rest (zero) at the ends of the manoeuvre."""
+    neighbouring intervals and from and to rest (zero) at the ends of the manoeuvre.
+
+    ``colloc = (F, tau, C)``: Radau collocation (:mod:`sloshgen.collocation`) instead of shooting:
+    per interval the collocation states at tau_1..tau_{d-1} are variables, the last point is the
+    next node (Radau's continuity), F(t, x, w, theta) is collocated at each point and the path
+    bound holds there; ``warm`` then carries the collocation states too."""
     st = s.study
     nm = len(members)
     Z = [[ca.MX.sym(f"z{i}_{k}", nx) for k in range(N + 1)] for i in range(nm)]
+    nc = 0 if colloc is None else len(colloc[1]) - 2  # free collocation states per interval
+    Zc = [[[ca.MX.sym(f"c{i}_{k}_{j}", nx) for j in range(nc)] for k in range(N)] for i in range(nm)]
     Wc = [ca.MX.sym(f"w{k}") for k in range(N)]
     sc = ca.DM(scale)
     if st.free_time:
@@ -370,11 +414,20 @@ def _solve_ms(s: Setup, Phi, nx, members: list[Member], N, Msub, T_guess, termin
         add(Z[i][0] * sc - ca.DM(mb.x0), 0.0, 0.0)
         for k in range(N):
             xk = Z[i][k] * sc
-            xn, inner = Phi(st.start + k * Msub * h, h, xk, Wc[k], th)
-            add((xn - Z[i][k + 1] * sc) / sc, 0.0, 0.0)
-            if path is not None:
+            if colloc is None:
+                xn, inner = Phi(st.start + k * Msub * h, h, xk, Wc[k], th)
+                add((xn - Z[i][k + 1] * sc) / sc, 0.0, 0.0)
                 points = [(inner[:, j], st.start + (k * Msub + j + 1) * h) for j in range(inner.shape[1])]
                 points.append((Z[i][k + 1] * sc, st.start + (k + 1) * Msub * h))
+            else:
+                F, tau, C = colloc
+                hk = T / N
+                X = [xk] + [z * sc for z in Zc[i][k]] + [Z[i][k + 1] * sc]
+                points = [(X[j], st.start + (k + tau[j]) * hk) for j in range(1, len(X))]
+                for j, (xp, tp) in enumerate(points, start=1):
+                    slope = sum(float(C[r, j]) * X[r] for r in range(len(X)))
+                    add((hk * F(tp, xp, Wc[k], th) - slope) / sc, 0.0, 0.0)
+            if path is not None:
                 for xp, tp in points:
                     for expr, lo, hi in path(xp, tp, th):
                         add(expr, lo, hi)
@@ -389,16 +442,19 @@ def _solve_ms(s: Setup, Phi, nx, members: list[Member], N, Msub, T_guess, termin
     J = J + st.effort_weight * effort
     if st.free_time:
         J = J + T
-    opti_vars = ca.vertcat(*[z for zi in Z for z in zi], *Wc, *([Tn] if Tn is not None else []))
+    opti_vars = ca.vertcat(*[z for zi in Z for z in zi], *[c for ci in Zc for ck in ci for c in ck], *Wc,
+                           *([Tn] if Tn is not None else []))
     nlp: dict[str, Any] = {"x": opti_vars, "f": J, "g": ca.vertcat(*g)}
     t_build = time.perf_counter()
-    solver = ca.nlpsol("solver", "ipopt", nlp, _ipopt_opts(exact_hessian, max_iter,
-                                                           expand=kernel == "sx"))
+    opts = _ipopt_opts(exact_hessian, max_iter, expand=kernel == "sx")
+    if colloc is not None:  # METIS: on the collocation NLP AMD's orderings cost IPOPT 2 to 5 times
+        opts["ipopt.mumps_pivot_order"] = 5  # the time per iteration and more iterations
+    solver = ca.nlpsol("solver", "ipopt", nlp, opts)
     t_build = time.perf_counter() - t_build
     nv = opti_vars.shape[0]
     lbx = -np.inf * np.ones(nv)
     ubx = np.inf * np.ones(nv)
-    o = nm * (N + 1) * nx
+    o = nm * (N + 1) * nx + nm * N * nc * nx  # nodes, collocation states, then the controls
     lbx[o:o + N] = -1.0
     ubx[o:o + N] = 1.0
     if Tn is not None:
@@ -406,18 +462,20 @@ def _solve_ms(s: Setup, Phi, nx, members: list[Member], N, Msub, T_guess, termin
         ubx[-1] = st.horizon / T_guess
     tail = [np.ones(1)] if Tn is not None else []
     if warm is None:
-        z0 = np.concatenate([np.asarray(mb.x0) / scale for mb in members for _ in range(N + 1)]
+        z0 = np.concatenate([np.asarray(mb.x0) / scale for mb in members for _ in range(N + 1 + N * nc)]
                             + [np.zeros(N)] + tail)
     else:
-        wx, ww, wT = warm  # wx: (members, N + 1, nx), or (N + 1, nx) for one member
+        wx, ww, wT = warm[:3]  # wx: (members, N + 1, nx), or (N + 1, nx) for one member
         wx = np.asarray(wx).reshape(nm, N + 1, nx)
-        z0 = np.concatenate([(wx / scale).ravel(), ww] + ([np.array([wT / T_guess])] if Tn is not None else []))
+        wc = np.asarray(warm[3]).reshape(nm, N, nc, nx) if nc else np.zeros((0, nx))
+        z0 = np.concatenate([(wx / scale).ravel(), (wc / scale).ravel(), ww]
+                            + ([np.array([wT / T_guess])] if Tn is not None else []))
     t_start = time.perf_counter()
     res = solver(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     wall = time.perf_counter() - t_start
     stats = solver.stats()
     zopt = np.array(res["x"]).ravel()
-    xs = zopt[:o].reshape(nm, N + 1, nx) * scale
+    xs = zopt[:nm * (N + 1) * nx].reshape(nm, N + 1, nx) * scale
     ws = zopt[o:o + N]
     Topt = float(zopt[-1] * T_guess) if Tn is not None else st.horizon
     gval = np.array(res["g"]).ravel()
@@ -576,9 +634,18 @@ def solve(s: Setup, rigid: Solution | None = None, max_iter: int = 3000,
     warm_x = np.array([initial_guess_from(s, Phi, start.w, T0, mb) for mb in members])
     scale = state_scale(m, warm_x)
     terminal, soft = end_conditions(s)
-    sol = _solve_ms(s, Phi, nx, members, N, Msub, T0, terminal, soft, (warm_x, start.w, T0),
-                    exact_hessian=False, scale=scale, kernel=s.kernel, max_iter=max_iter,
-                    path=_slosh_path(s))
+    warm_all: tuple = (warm_x, start.w, T0)
+    colloc = None
+    if st.transcription == "radau":
+        from .collocation import radau
+
+        tau, C, _ = radau(st.degree)
+        colloc = (collocation_function(s), tau, C)
+        warm_all += (np.array([collocation_guess(s, Phi, wx, start.w, T0, mb, tau)
+                               for wx, mb in zip(warm_x, members)]),)
+    sol = _solve_ms(s, Phi, nx, members, N, Msub, T0, terminal, soft, warm_all,
+                    exact_hessian=st.hessian == "exact", scale=scale, kernel=s.kernel, max_iter=max_iter,
+                    path=_slosh_path(s), colloc=colloc)
     return sol, rigid
 
 

@@ -96,6 +96,19 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         opt, _ = ocp.solve(s, rigid, warm=nominal)
         comps["nominal optimum"] = nominal
         robust = {"members": list(opt.member_labels)}
+    elif st.transcription == "radau":
+        # collocation's free states make the rigid programme (whose bobs swing far past the path
+        # bound) a poor start: from it L-BFGS does not converge and the exact Hessian takes 275
+        # iterations on the slew; the shooting optimum is one solve away and a close start
+        say(f"multiple-shooting optimum with the {kernel} kernel (the collocation's warm start)")
+        shoot, _ = ocp.solve(replace(s, study=replace(st, transcription="shooting", hessian="limited-memory")),
+                             rigid)
+        if not shoot.stats.get("success", False):
+            raise RunError(not_converged(st, shoot.stats).replace(f"optimize {st.name}:",
+                                                                 f"optimize {st.name} (shooting):"))
+        say(f"Radau collocation optimum, degree {st.degree}, {st.hessian} Hessian (IPOPT)")
+        opt, _ = ocp.solve(s, rigid, warm=shoot)
+        comps["shooting optimum"] = shoot
     else:
         say(f"slosh-aware optimum with the {kernel} kernel (IPOPT)")
         opt, _ = ocp.solve(s, rigid)
@@ -126,8 +139,8 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None) -> dict:
     rates = np.abs(np.diff(np.concatenate([[0.0], opt.w, [0.0]]))) * st.bound / (opt.T / st.intervals)
     return {
         "study": st.name, "description": st.description, "vehicle": s.vehicle.name,
-        "kernel": kernel, "transcription": f"multiple shooting, {st.intervals} intervals x "
-        f"{st.substeps} RK4 steps, controls held per interval", "free_time": st.free_time,
+        "kernel": kernel, "transcription": transcription_text(st), "hessian": st.hessian,
+        "free_time": st.free_time,
         "control": {"kind": st.control, "bound": st.bound, "rate_bound": st.rate_bound,
                     "unit": "N m" if st.control == "torque" else "deg"},
         "optimum": {"T_s": opt.T, "objective": opt.objective, "ipopt": opt.stats,
@@ -146,16 +159,28 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None) -> dict:
     }
 
 
+def transcription_text(st: Study) -> str:
+    """The transcription in words, as ``solution.json`` and the terminal state it."""
+    if st.transcription == "radau":
+        return (f"Radau IIA collocation of degree {st.degree}, {st.intervals} intervals, controls held "
+                "per interval, warm-started from the multiple-shooting optimum")
+    return f"multiple shooting, {st.intervals} intervals x {st.substeps} RK4 steps, controls held per interval"
+
+
 def summary_text(sm: dict) -> str:
     """The study's summary as the terminal shows it."""
     o = sm["optimum"]
     lines = [f"study {sm['study']}: {sm['description']}",
-             f"  {sm['transcription']}; kernel {sm['kernel']}",
+             f"  {sm['transcription']}; kernel {sm['kernel']}, {sm['hessian']} Hessian",
              f"  IPOPT {o['ipopt'].get('return_status')} in {o['ipopt'].get('iter_count')} iterations, "
              f"{o['solve_s']:.2f} s; T = {o['T_s']:.4f} s, objective {o['objective']:.6g}, "
              f"max constraint violation {o['max_constraint_violation']:.1e}",
              f"  replay: nodes vs simulator {sm['replay']['dop853'].get('max_node_difference', float('nan')):.1e} "
              f"(DOP853), {sm['replay']['rk4'].get('max_node_difference', float('nan')):.1e} (RK4, same step)"]
+    if "shooting optimum" in sm["comparisons"]:
+        T_ms = sm["comparisons"]["shooting optimum"]["T_s"]
+        lines.append(f"  against multiple shooting: T = {T_ms:.6f} s; collocation - shooting "
+                     f"{o['T_s'] - T_ms:+.2e} s, the two transcriptions' difference")
     rows = [("optimum (slosh-aware)", sm["replay"]["dop853"])]
     rows += [(label, c["replay_on_slosh_model"]) for label, c in sm["comparisons"].items()]
     tanks = [k[len("deflection_deg_at_end_"):] for k in rows[0][1] if k.startswith("deflection_deg_at_end_")]

@@ -57,6 +57,29 @@ def test_compiled_intervals_and_sx_reach_the_same_optimum(vehicle_data, slew):
     np.testing.assert_allclose(sol.w, slew.optimum.w, atol=1e-5)
 
 
+def test_radau_optimum_is_the_shooting_optimum_to_the_transcriptions_error(slew):
+    st = replace(slew.setup.study, transcription="radau", hessian="exact")
+    s = replace(slew.setup, study=st)
+    rigid, shoot = slew.comparisons["rigid optimum"], slew.optimum
+    exact, _ = ocp.solve(s, rigid, warm=shoot)
+    lbfgs, _ = ocp.solve(replace(s, study=replace(st, hessian="limited-memory")), rigid, warm=shoot)
+    for sol in (shoot, exact, lbfgs):
+        assert sol.stats["success"], sol.stats
+    # one NLP, two Hessians: one optimum
+    assert abs(exact.T - lbfgs.T) < 1e-7 * exact.T
+    np.testing.assert_allclose(exact.w, lbfgs.w, atol=1e-5)
+    # two transcriptions of one problem: the same optimum to their discretisation errors (RK4 with
+    # 2 steps against Radau IIA of order 5 over intervals of 0.8 s: about 1e-4 of T)
+    assert 0 < abs(exact.T - shoot.T) < 1e-3 * shoot.T
+    # the collocation programme flown by the simulator (DOP853) meets the bounds it was solved for
+    r = ocp.replay(s, exact, "dop853").metrics
+    assert r["max_node_difference"] < 1e-4
+    assert r["attitude_error_deg_at_end"] < 1e-3 and r["rate_deg_s_at_end"] < 1e-3
+    for tk in s.vehicle.tanks:
+        assert r[f"deflection_deg_at_end_{tk.name}"] <= st.slosh_deg * 1.01
+        assert r[f"max_deflection_deg_during_{tk.name}"] <= st.slosh_max_deg * 1.01
+
+
 def test_switch_study_beats_the_abrupt_switch(vehicle_data):
     v, data = vehicle_data
     st = study_from_config("switch", data)
@@ -188,7 +211,10 @@ def test_optimize_cli_writes_solution_and_plots(tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     cfg = tmp_path / "c.toml"
-    cfg.write_text(mission.builtin_text() + "\n[study.slew]\nintervals = 20\nangle_deg = 45.0\n")
+    # the second transcription through the CLI: a study table's override, solved after the
+    # shooting optimum it starts from (the default transcription's CLI path: the front-door tests)
+    cfg.write_text(mission.builtin_text() + "\n[study.slew]\nintervals = 20\nangle_deg = 45.0\n"
+                   "transcription = \"radau\"\n")
     out = tmp_path / "o"
     p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", "slew", "--config", str(cfg),
                         "--quiet", "--out", str(out)], capture_output=True, text=True,
@@ -199,5 +225,7 @@ def test_optimize_cli_writes_solution_and_plots(tmp_path):
     s = json.loads((out / "solution.json").read_text())
     assert s["optimum"]["ipopt"]["success"] and s["kernel"] == "compiled"
     assert s["optimum"]["evaluations"]["nlp_jac_g"]["calls"] > 0
-    assert "Solve_Succeeded" in p.stdout
+    assert s["transcription"].startswith("Radau IIA collocation of degree 3")
+    assert s["comparisons"]["shooting optimum"]["ipopt"]["success"]
+    assert "Solve_Succeeded" in p.stdout and "against multiple shooting" in p.stdout
 

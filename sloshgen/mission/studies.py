@@ -49,6 +49,11 @@ class Study:
     pointing_deg: float = 0.1  # terminal attitude error bound of a robust study [deg]
     pointing_rate_deg: float = 0.05  # terminal rate bound of a robust study [deg/s]
     mc_runs: int = 200  # Monte Carlo check of a robust study: runs over the full dispersions
+    # "shooting": multiple shooting on RK4 intervals; "radau": Radau IIA collocation of degree
+    # ``degree`` on the same grid (sloshgen/collocation.py), warm-started from the shooting optimum
+    transcription: str = "shooting"
+    degree: int = 3
+    hessian: str = "limited-memory"  # or "exact" (radau: the compiled second derivatives)
 
     @property
     def robust(self) -> bool:
@@ -96,6 +101,8 @@ SLEW_ROBUST = replace(
 # held tight (zero net impulse stops every member), and the slosh is what the programme shapes.
 
 STUDIES = {"slew": SLEW, "slew_robust": SLEW_ROBUST, "switch": SWITCH}
+TRANSCRIPTIONS = ("shooting", "radau")
+HESSIANS = ("limited-memory", "exact")
 
 #: Base-table entries a robust study may disperse without setting them: filled with the vehicle's
 #: default values by :func:`filled_base` before the targets are checked.
@@ -120,14 +127,20 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
     table = studies.get(name, {})
     where = f"study.{name}"
     allowed = {"bound", "rate_bound", "angle_deg", "intervals", "substeps", "horizon",
-               "effort_weight", "slosh_deg", "slosh_rate_deg", "coast_after", "slosh_max_deg"}
+               "effort_weight", "slosh_deg", "slosh_rate_deg", "coast_after", "slosh_max_deg",
+               "transcription", "degree", "hessian"}
     if st.robust:
         allowed |= {"dispersion", "ensemble_sigma", "pointing_deg", "pointing_rate_deg", "mc_runs"}
     keys(table, where, allowed)
     kw: dict = {}
     for k, val in table.items():
-        if k in ("intervals", "substeps", "mc_runs"):
-            top = 100000 if k == "mc_runs" else 400
+        if k in ("transcription", "hessian"):
+            choices = TRANSCRIPTIONS if k == "transcription" else HESSIANS
+            if val not in choices:
+                raise ConfigError(f"{where}.{k}: expected one of {', '.join(choices)}, got {val!r}")
+            kw[k] = val
+        elif k in ("intervals", "substeps", "mc_runs", "degree"):
+            top = {"mc_runs": 100000, "degree": 9}.get(k, 400)
             if isinstance(val, bool) or not isinstance(val, int) or not 1 <= val <= top:
                 raise ConfigError(f"{where}.{k}: expected an integer in 1..{top}, got {val!r}")
             kw[k] = val
@@ -145,6 +158,12 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
             kw[k] = number(val, f"{where}.{k}", positive=k != "coast_after", nonneg=True)
     items = kw.pop("dispersion", None)
     st = replace(st, **kw)
+    if st.hessian == "exact" and st.transcription != "radau":
+        raise ConfigError(f"{where}.hessian: \"exact\" needs transcription = \"radau\" (the compiled "
+                          "shooting intervals carry first derivatives only)")
+    if st.transcription == "radau" and st.robust:
+        raise ConfigError(f"{where}.transcription: \"radau\" is for a nominal study (a robust study "
+                          "solves its ensemble by shooting)")
     if st.robust:
         if st.control != "torque":
             raise ConfigError(f"{where}: a robust study needs torque control")
