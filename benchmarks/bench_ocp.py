@@ -2,7 +2,7 @@
 side by side in one run.
 
     python benchmarks/bench_ocp.py [--study slew] [--repeats 3] [--rockit-repeats 1] [--grids 30,60,120]
-                                   [--out docs/benchmarks]
+                                   [--exact-max 60] [--out docs/benchmarks]
 
 For each kernel form (``compiled``: every shooting interval and its Jacobian as generated C;
 ``external``: the compiled ODE kernel with its generated derivatives in an MX graph; ``sx``: the
@@ -18,8 +18,12 @@ multiple shooting with the same intervals and RK4 substeps, the same state and t
 bounds (path bound on rockit's integrator grid, rate bounds between intervals and from and to
 rest), cost, warm start (the rigid programme's nodes) and IPOPT options; as rockit's MX graph, its
 NLP expanded to SX, and expanded with the exact Hessian. Its optimum is replayed through the
-simulator's RK4 (nodes against the replay) and compared with the project's T*. Writes ``ocp.md``
-and ``ocp.png``.
+simulator's RK4 (nodes against the replay) and compared with the project's T*.
+
+The grid sweep solves each grid by shooting and then by the second transcription, Radau IIA
+collocation (``transcription = "radau"``), from the shooting optimum with L-BFGS and with the
+compiled exact Hessian, and on the study's own grid once more with the exact Hessian from the rigid
+programme (collocation standing alone). Writes ``ocp.md`` and ``ocp.png``.
 """
 
 from __future__ import annotations
@@ -155,6 +159,8 @@ def main() -> int:
                     help="repeats of each rockit variant (0: leave rockit out; its MX variant takes minutes)")
     ap.add_argument("--grids", default="30,60,120", help="interval counts of the grid sweep (compiled "
                     "intervals, L-BFGS), comma-separated; empty: none")
+    ap.add_argument("--exact-max", type=int, default=60,
+                    help="largest grid of the sweep solved by collocation with the exact Hessian too")
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks"))
     args = ap.parse_args()
     m = mission.load()
@@ -188,6 +194,8 @@ def main() -> int:
     ours_replay = ocp.replay(setups["compiled"], ocp.solve(setups["compiled"], rigid)[0], "rk4")
     grids = [int(a) for a in args.grids.split(",") if a.strip()]
     sweep = []
+    colloc = []  # (intervals, hessian, start, solution, shooting solution)
+    builds: dict[str, float] = {}
     for n in grids:  # finer grids: the same study, the compiled intervals (one build: same shape)
         sg = ocp.setup(v, replace(st, intervals=n), "compiled")
         rg = ocp.solve_rigid(sg)
@@ -195,6 +203,23 @@ def main() -> int:
         sweep.append((n, sol))
         print(f"grid {n}: solve {sol.solve_s:.2f} s, {sol.stats['iter_count']} iterations, "
               f"{sol.stats['return_status']}, T = {sol.T:.6f}", file=sys.stderr)
+        # the second transcription on the same grid, from the shooting optimum (as `optimize` runs
+        # it), with L-BFGS and, up to --exact-max, with the compiled exact Hessian
+        for hess in ("limited-memory", "exact"):
+            if hess == "exact" and n > args.exact_max:
+                continue
+            sr = replace(sg, study=replace(sg.study, transcription="radau", hessian=hess))
+            tb = time.perf_counter()
+            ocp.collocation_function(sr)
+            builds.setdefault(hess, time.perf_counter() - tb)
+            starts = [("shooting optimum", sol)] + ([("rigid programme", None)] if n == st.intervals and
+                                                     hess == "exact" else [])
+            for label, warm in starts:
+                cs, _ = ocp.solve(sr, rg, warm=warm)
+                colloc.append((n, hess, label, cs, sol))
+                print(f"grid {n}: radau {hess} from the {label}: solve {cs.solve_s:.2f} s, "
+                      f"{cs.stats['iter_count']} iterations, {cs.stats['return_status']}, T = {cs.T:.6f}",
+                      file=sys.stderr)
     # rockit after the project's own solves and the sweep: its exact-Hessian NLP holds gigabytes,
     # which slows whatever runs after it in this process
     for rep in range(args.rockit_repeats):
@@ -261,6 +286,20 @@ def main() -> int:
             jac = sol.timings["nlp_jac_g"]["per_call_ms"]
             lines.append(f"| {n} | {sol.solve_s:.2f} | {it} | {1e3 * sol.solve_s / max(it, 1):.1f} | "
                          f"{jac:.1f} | {sol.stats['return_status']} | {sol.T:.6f} |")
+    if colloc:
+        lines += ["", f"Radau IIA collocation (degree {st.degree}) on the same grids, compiled right-hand side "
+                  "with its Jacobian and, for the exact Hessian, its adjoint's Jacobian (library build "
+                  + ", ".join(f"{h} {b:.1f} s" for h, b in builds.items()) + " in this run, 0 when cached); "
+                  "one solve each, same run:", "",
+                  "| intervals | Hessian | start | solve [s] | iterations | ms per iteration | jac_g [ms/call] | "
+                  "hess_l [ms/call] | status | T* [s] | T* - shooting T* [s] |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for n, hess, label, cs, sh in colloc:
+            it = cs.stats["iter_count"]
+            hl = cs.timings.get("nlp_hess_l", {}).get("per_call_ms")
+            lines.append(f"| {n} | {hess} | {label} | {cs.solve_s:.2f} | {it} | {1e3 * cs.solve_s / max(it, 1):.1f} | "
+                         f"{cs.timings['nlp_jac_g']['per_call_ms']:.1f} | {'' if hl is None else f'{hl:.1f}'} | "
+                         f"{cs.stats['return_status']} | {cs.T:.6f} | {cs.T - sh.T:+.1e} |")
     text = "\n".join(lines) + "\n"
     print(text)
     out = Path(args.out)
@@ -274,7 +313,7 @@ def main() -> int:
     names = list(KINDS) + list(rock)
     solves = [statistics.median(rows[k]["solve"]) if k in rows else statistics.median(rock[k]["solve"]) for k in names]
     builds = [statistics.median(rows[k]["build"]) if k in rows else statistics.median(rock[k]["build"]) for k in names]
-    fig, ax = plt.subplots(1, 2, figsize=(12, 3.8))
+    fig, ax = plt.subplots(1, 3, figsize=(17, 3.8))
     colors = ["tab:green"] + ["tab:orange"] * (len(KINDS) - 1) + ["tab:blue"] * len(rock)
     ax[0].bar(names, solves, color=colors)
     ax[0].set_ylabel("IPOPT solve [s]")
@@ -282,8 +321,19 @@ def main() -> int:
     ax[1].bar(names, builds, color=colors)
     ax[1].set_ylabel("build NLP [s]")
     ax[1].set_yscale("log")
-    for a in ax:
+    for a in ax[:2]:
         a.tick_params(axis="x", rotation=30, labelsize=8)
+    if sweep:
+        ax[2].plot([n for n, _ in sweep], [sol.solve_s for _, sol in sweep], "o-", color="tab:green",
+                   label="shooting, L-BFGS")
+    for hess, style in (("limited-memory", "s-"), ("exact", "^-")):
+        pts = [(n, cs.solve_s) for n, h, label, cs, _ in colloc if h == hess and label == "shooting optimum"]
+        if pts:
+            ax[2].plot(*zip(*pts), style, label=f"Radau, {hess} (from the shooting optimum)")
+    ax[2].set_xlabel("intervals")
+    ax[2].set_ylabel("IPOPT solve [s]")
+    ax[2].set_yscale("log")
+    ax[2].legend(fontsize=8)
     fig.suptitle(f"study {args.study}: sloshgen's forms (green: compiled intervals) and rockit (blue), same problem")
     fig.tight_layout()
     fig.savefig(out / "ocp.png", dpi=110)

@@ -51,6 +51,9 @@ class CBackend:
     # gcc's -O2 passes grow superlinearly with function size (57 s vs 12 s for N = 2)
     opt_primal: str = "-O2"
     opt_derivatives: str = "-O1"
+    # second derivatives (the collocation's Hessian kernel, 1.8 MB of C for the slew): -O0 builds
+    # in 4.6 s against -O1's 9.5 s, and its 50 % slower calls cost an exact-Hessian solve 3 %
+    opt_second: str = "-O0"
 
     def codegen_options(self) -> dict:
         return {"casadi_int": self.casadi_int, "casadi_real": self.casadi_real,

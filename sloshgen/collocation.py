@@ -56,7 +56,7 @@ def functions(ode: ca.Function, ctrl: ca.Function, stabilise: ca.Function, nx: i
     units = [("collocation", [F], "OPT_PRIMAL"), ("collocation_jac", [F.jacobian()], "OPT_DERIVATIVES")]
     if hessian:
         adj = F.reverse(1)
-        units.append(("collocation_hess", [adj, adj.jacobian()], "OPT_DERIVATIVES"))
+        units.append(("collocation_hess", [adj, adj.jacobian()], "OPT_SECOND"))
     return units
 
 

@@ -119,8 +119,8 @@ def functions(ode: ca.Function, ctrl: ca.Function, stabilise: ca.Function, nx: i
 def render(m: Model, units: list[tuple[str, list[ca.Function], str]], library: str, entry: str,
            what: str) -> dict[str, str]:
     """A compiled library's tree: per unit ``(stem, functions, opt)`` the C file ``<stem>.c`` and
-    its header (``opt``: ``OPT_PRIMAL`` or ``OPT_DERIVATIVES``, the kernels' two optimisation
-    levels), and the Makefile that links them into ``library``; ``entry`` is the function the
+    its header (``opt``: ``OPT_PRIMAL``, ``OPT_DERIVATIVES`` or ``OPT_SECOND``, the C backend's
+    optimisation levels), and the Makefile that links them into ``library``; ``entry`` is the function the
     engine loads. The one generator of the optimal-control engine's libraries."""
     files = {}
     with tempfile.TemporaryDirectory(prefix="sloshgen-ocp-") as tmp:
@@ -134,7 +134,7 @@ def render(m: Model, units: list[tuple[str, list[ca.Function], str]], library: s
                 files[rel] = _preamble(m, rel, what) + Path(tmp, rel).read_text(encoding="utf-8")
     be = emit.C_BACKEND
     ctx = {"cflags": be.cflags, "opt_primal": be.opt_primal, "opt_derivatives": be.opt_derivatives,
-           "library": library, "entry": entry,
+           "opt_second": be.opt_second, "library": library, "entry": entry,
            "units": [{"stem": stem, "opt": opt} for stem, _, opt in units],
            "objects": " ".join(f"{stem}.o" for stem, _, _ in units)}
     makefile = environment(TEMPLATES).get_template("ocp_library.mk.j2").render(ctx)
@@ -151,7 +151,8 @@ def build(m: Model, units: list[tuple[str, list[ca.Function], str]], library: st
     for rel, text in files.items():
         h.update(rel.encode() + b"\0" + text.encode() + b"\0")
     be = emit.C_BACKEND
-    h.update(f"{os.environ.get('CC', 'cc')}\0{be.cflags}\0{be.opt_primal}\0{be.opt_derivatives}".encode())
+    h.update(f"{os.environ.get('CC', 'cc')}\0{be.cflags}\0{be.opt_primal}\0{be.opt_derivatives}\0"
+             f"{be.opt_second}".encode())
     d = cache_root() / f"{m.name}-{Path(library).stem.removeprefix('libsloshgen_')}-{h.hexdigest()[:16]}"
     ensure(d, files, [library], say=say, what=f"the {m.name} {what}")
     return ca.external(entry, str(d / library))

@@ -63,6 +63,21 @@ class _Worker:
     engine: Engine
 
 
+def _reachable(address: str) -> None:
+    """Refuse a ``tcp://host:port`` scheduler that nothing listens on at once: Dask's client
+    retries a refused connection for its whole timeout (10 s) before it gives up."""
+    import socket
+    from urllib.parse import urlsplit
+
+    u = urlsplit(address)
+    if u.scheme != "tcp" or not u.hostname or u.port is None:
+        return  # other protocols and malformed addresses: Dask's own error
+    try:
+        socket.create_connection((u.hostname, u.port), timeout=10).close()
+    except OSError as exc:
+        raise InputError(f"--scheduler: cannot connect to {address}: {exc}") from None
+
+
 def _worker(v: Vehicle, base: dict, study: Study, lib: bytes, digest: str) -> _Worker:
     """This process's engine of the study, from the shipped library bytes (built once per process)."""
     key = (v.name, digest, study.digest(), json.dumps(base, sort_keys=True, default=str))
@@ -522,6 +537,7 @@ def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, workers: int
             from distributed import Client
 
             say(f"connecting to the Dask scheduler at {scheduler}")
+            _reachable(scheduler)
             try:
                 client = Client(scheduler, timeout=10)
             except OSError as exc:

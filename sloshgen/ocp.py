@@ -10,18 +10,21 @@ The dynamics are the verified model, in one of four interchangeable forms (``ker
 * ``sx``: the same model as CasADi SX expressions, the whole NLP expanded to SX;
 * ``mx``: the SX ODE function called from an MX graph (CasADi's VM, no expansion).
 
-Transcription: direct multiple shooting. Each of ``intervals`` control intervals integrates the
-model with ``substeps`` classical RK4 steps, the same scheme as ``sloshgen simulate``'s rk4 and
-the C driver, so a solution is replayed exactly by those and, to RK4 accuracy, by DOP853.
-Multiple shooting rather than collocation: the node states stay on the model's trajectory, the
-kernel is evaluated as a black box (what a compiled kernel is for), and the Jacobian of each
-interval is block-sparse, which IPOPT exploits.
+Transcription (the study's ``transcription``): direct multiple shooting by default. Each of
+``intervals`` control intervals integrates the model with ``substeps`` classical RK4 steps, the
+same scheme as ``sloshgen simulate``'s rk4 and the C driver, so a solution is replayed exactly by
+those and, to RK4 accuracy, by DOP853. Multiple shooting is the default: the node states stay on
+the model's trajectory, so the rigid programme is a good start, and the NLP is a quarter of the
+size. ``radau``: Radau IIA collocation of degree ``degree`` on the same grid
+(:mod:`sloshgen.collocation`), the second transcription, which checks that an optimum is not the
+transcription's; it starts from the shooting optimum.
 
 Scaling: every node state is ``x = s * z`` with ``s`` the largest magnitude of that component along
 the warm start (at least its natural scale: 1 for quaternions and rates, 1 m or 1 m/s for
 position and velocity), controls are normalised by their bounds, time by the rigid solution's.
-Hessian: L-BFGS (``limited-memory``) for every kernel, since the generated kernels carry first
-derivatives only; the same setting for all four keeps the comparison fair.
+Hessian (the study's ``hessian``): L-BFGS (``limited-memory``) for every kernel form; the
+compiled shooting intervals carry first derivatives only. Collocation offers ``exact``, from the
+compiled second derivatives of the right-hand side.
 
 Warm start: the rigid-body (frozen propellant) optimum of the same manoeuvre, solved first with
 exact Hessian, replayed on the slosh model node by node.

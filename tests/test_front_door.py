@@ -481,8 +481,8 @@ def test_truncated_batch_is_found_first_and_recomputed(tmp_path):
 def test_infeasible_optimisation_writes_nothing(tmp_path):
     # 60 deg with 1 N m of torque in at most 2 s: no programme reaches the target
     cfg = tmp_path / "v.toml"
-    # (16 intervals: enough freedom that IPOPT proves infeasibility, not a too-small NLP)
-    cfg.write_text(CONFIG + "\n[study.slew]\nbound = 1.0\nhorizon = 2.0\nintervals = 16\n")
+    # (8 intervals: IPOPT proves the infeasibility in 65 iterations; on 16 it takes 1442)
+    cfg.write_text(CONFIG + "\n[study.slew]\nbound = 1.0\nhorizon = 2.0\nintervals = 8\n")
     p = run("optimize", "slew", "--config", str(cfg), "--no-plots", "--quiet", "--out", "opt",
             cwd=tmp_path)
     one_line(p, 1, "the bounds cannot all be met", "Infeasible_Problem_Detected",
