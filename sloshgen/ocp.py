@@ -222,7 +222,7 @@ def collocation_guess(s: Setup, Phi, nodes: np.ndarray, w: np.ndarray, T: float,
     N, Msub = st.intervals, st.substeps
     hk = T / N
     return np.array([[np.array(Phi(st.start + k * hk, tj * hk / Msub, nodes[k], w[k], member.theta)[0]).ravel()
-                      for tj in tau[1:-1]] for k in range(N)]).reshape(N, len(tau) - 2, -1)
+                      for tj in tau[1:-1]] for k in range(N)]).reshape(N, len(tau) - 2, nodes.shape[1])
 
 
 def slosh_terms(s: Setup, x, t, theta=None, shape=None):
@@ -624,7 +624,9 @@ def end_conditions(s: Setup):
 def solve(s: Setup, rigid: Solution | None = None, max_iter: int = 3000,
           warm: Solution | None = None) -> tuple[Solution, Solution]:
     """The slosh-aware optimum (warm-started from the rigid one, which is returned too, or from
-    ``warm``); a robust study solves for its whole :func:`ensemble` at once."""
+    ``warm``); a robust study solves for its whole :func:`ensemble` at once. A collocation study
+    should be given the shooting optimum as ``warm`` (what :func:`sloshgen.optimize.run` does):
+    from the rigid programme its free states start far outside the path bound."""
     st = s.study
     m = s.model
     N, Msub = st.intervals, st.substeps
