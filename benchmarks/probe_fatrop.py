@@ -105,11 +105,10 @@ def stagewise(intervals: int):
             add(Wp[0], 0.0, 0.0)
         add((W[k] - Wp[k]) * st.bound / hk, -st.rate_bound, st.rate_bound)
         Xs = [X[k] * sc] + [c * sc for c in Xc[k]]
-        for j in range(1, d + 1):
-            tj = st.start + (k + tau[j]) * hk
-            slope = sum(float(C[r, j]) * Xs[r] for r in range(d + 1))
-            add((hk * F(tj, Xs[j], W[k], th) - slope) / sc, 0.0, 0.0)
-            for e, lo, hi in path(Xs[j], tj, th):
+        times = [st.start + (k + tau[j]) * hk for j in range(1, d + 1)]
+        for j, defect in enumerate(ocp.collocation_defects(F, C, Xs, times, hk, W[k], th), start=1):
+            add(defect / sc, 0.0, 0.0)
+            for e, lo, hi in path(Xs[j], times[j - 1], th):
                 add(e, lo, hi)
         J = J + st.effort_weight * W[k] ** 2 * hk
     TN = Tn[N] * Tg

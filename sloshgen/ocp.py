@@ -150,6 +150,13 @@ def control_inputs(s: Setup):
     return ca.Function("ctrl", [t, x, w, th], [u, p], ["t", "x", "w", "theta"], ["u", "p"])
 
 
+def model_rhs(s: Setup, ctrl: ca.Function, ode_call, t, x, w, theta):
+    """F(t, x, w, theta) = f(x, stabilise(x, u, p), p) with ``(u, p) = ctrl(t, x, w, theta)``:
+    system (2) with the scenario's inputs and Baumgarte terms, the ODE in form ``ode_call``."""
+    u, p = ctrl(t, x, w, theta)
+    return ode_call(x, s.functions.shape.stabilise(x, u, p, theta), p)
+
+
 def rk4_interval(s: Setup, ode_call) -> ca.Function:
     """Phi(t0, h, x, w, theta): ``substeps`` RK4 steps of size h over one control interval."""
     m = s.model
@@ -161,8 +168,7 @@ def rk4_interval(s: Setup, ode_call) -> ca.Function:
     TH = ca.MX.sym("theta", s.functions.theta.size)
 
     def F(t, x):
-        u, p = ctrl(t, x, W, TH)
-        return ode_call(x, s.functions.shape.stabilise(x, u, p, TH), p)
+        return model_rhs(s, ctrl, ode_call, t, x, W, TH)
 
     x = X
     mids = []
@@ -208,10 +214,17 @@ def collocation_function(s: Setup) -> ca.Function:
         else:
             t, x, w = ca.MX.sym("t"), ca.MX.sym("x", m.layout_x.size), ca.MX.sym("w")
             th = ca.MX.sym("theta", s.functions.theta.size)
-            u, p = ctrl(t, x, w, th)
-            F = ca.Function("F", [t, x, w, th], [s.ode(x, s.functions.shape.stabilise(x, u, p, th), p)])
+            F = ca.Function("F", [t, x, w, th], [model_rhs(s, ctrl, s.ode, t, x, w, th)])
         s._collocation = (s.functions.shape, exact, F)
     return s._collocation[2]
+
+
+def collocation_defects(F, C, X: list, times: list, h, w, theta) -> list:
+    """The collocation equations of one interval (:mod:`sloshgen.collocation`): for each point
+    j = 1..d, ``h F(t_j, X_j, w, theta) - sum_r C[r, j] X_r``, with ``X`` the interval's states
+    X_0 .. X_d and ``times`` t_1 .. t_d."""
+    return [h * F(times[j - 1], X[j], w, theta) - sum(float(C[r, j]) * X[r] for r in range(len(X)))
+            for j in range(1, len(X))]
 
 
 def collocation_guess(s: Setup, Phi, nodes: np.ndarray, w: np.ndarray, T: float, member: Member,
@@ -427,9 +440,8 @@ def _solve_ms(s: Setup, Phi, nx, members: list[Member], N, Msub, T_guess, termin
                 hk = T / N
                 X = [xk] + [z * sc for z in Zc[i][k]] + [Z[i][k + 1] * sc]
                 points = [(X[j], st.start + (k + tau[j]) * hk) for j in range(1, len(X))]
-                for j, (xp, tp) in enumerate(points, start=1):
-                    slope = sum(float(C[r, j]) * X[r] for r in range(len(X)))
-                    add((hk * F(tp, xp, Wc[k], th) - slope) / sc, 0.0, 0.0)
+                for defect in collocation_defects(F, C, X, [tp for _, tp in points], hk, Wc[k], th):
+                    add(defect / sc, 0.0, 0.0)
             if path is not None:
                 for xp, tp in points:
                     for expr, lo, hi in path(xp, tp, th):

@@ -57,16 +57,18 @@ def optimize(mission, study: str | Study, kernel: str = "compiled", say=lambda m
     return res
 
 
-def not_converged(st: Study, stats: dict) -> str:
-    """One line: why there is no solution, naming the bounds to loosen when they are the cause."""
+def not_converged(st: Study, stats: dict, stage: str = "") -> str:
+    """One line: why there is no solution, naming the bounds to loosen when they are the cause;
+    ``stage``: the solve that failed when it is not the study's last (``nominal``, ``shooting``)."""
     status = stats.get("return_status", "unknown status")
+    where = f"optimize {st.name}" + (f" ({stage})" if stage else "")
     if "Infeasible" in status:
         names = ["bound", "rate_bound", "slosh_max_deg", "slosh_deg", "slosh_rate_deg", "horizon"]
         if st.robust:
             names += ["pointing_deg", "pointing_rate_deg", "ensemble_sigma"]
-        return (f"optimize {st.name}: the bounds cannot all be met (IPOPT: {status}); loosen one of "
+        return (f"{where}: the bounds cannot all be met (IPOPT: {status}); loosen one of "
                 f"study.{st.name}.{{{', '.join(names)}}}; no solution written")
-    return f"optimize {st.name}: IPOPT did not converge ({status}); no solution written"
+    return f"{where}: IPOPT did not converge ({status}); no solution written"
 
 
 def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResult:
@@ -89,8 +91,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         nominal, _ = ocp.solve(replace(s, study=replace(st, dispersions=())), rigid,
                                warm=exact if exact.stats.get("success") else None)
         if not nominal.stats.get("success", False):
-            raise RunError(not_converged(st, nominal.stats).replace(f"optimize {st.name}:",
-                                                                   f"optimize {st.name} (nominal):"))
+            raise RunError(not_converged(st, nominal.stats, "nominal"))
         say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
             f"{kernel} kernel (IPOPT)")
         opt, _ = ocp.solve(s, rigid, warm=nominal)
@@ -104,8 +105,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         shoot, _ = ocp.solve(replace(s, study=replace(st, transcription="shooting", hessian="limited-memory")),
                              rigid)
         if not shoot.stats.get("success", False):
-            raise RunError(not_converged(st, shoot.stats).replace(f"optimize {st.name}:",
-                                                                 f"optimize {st.name} (shooting):"))
+            raise RunError(not_converged(st, shoot.stats, "shooting"))
         say(f"Radau collocation optimum, degree {st.degree}, {st.hessian} Hessian (IPOPT)")
         opt, _ = ocp.solve(s, rigid, warm=shoot)
         comps["shooting optimum"] = shoot
