@@ -29,11 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from sloshgen import engine, kernels, mission, simulate
+from sloshgen import dynamics, kernels, mission
 from sloshgen import montecarlo as mc
 from sloshgen.bench import peers, timing
 from sloshgen.mission.scenario import param_sizes
 from sloshgen.mission.scenario import parse as parse_scenario
+from sloshgen.simulation import engine, reference
 
 ROOT = Path(__file__).resolve().parents[1]
 H = 0.002
@@ -61,15 +62,15 @@ def scenarios(m, k, repeats: int, say) -> list[dict]:
     for name in ("burn", "switch", "coast"):
         for integ in ("rk4", "dop853"):
             sc = m.scenario(name, integrator=integ)
-            fns = simulate.scenario_functions(k.model, sc)
-            x0 = simulate.initial_state(k.model, sc, fns)
+            fns = dynamics.scenario_functions(k.model, sc)
+            x0 = dynamics.initial_state(k.model, sc, fns)
             eng = engine.prepare(k, fns.shape)
             kt = floor(eng, fns, sc, x0)
             tr = eng.run(sc, x0, fns.theta)
             t_c = best(lambda: eng.run(sc, x0, fns.theta), repeats)
-            F = simulate.rhs_function(k.external("ode"), fns, x0.size)
+            F = reference.rhs_function(k.external("ode"), fns, x0.size)
             t0 = time.perf_counter()
-            ref = simulate.integrate(sc, F, fns, x0)
+            ref = reference.integrate(sc, F, fns, x0)
             t_py = time.perf_counter() - t0
             n = tr.stats["rhs_evaluations"]
             diff = float(np.max(np.abs(tr.x - ref.x) / np.maximum(1.0, np.max(np.abs(ref.x), axis=0))))
@@ -83,17 +84,17 @@ def scenarios(m, k, repeats: int, say) -> list[dict]:
 
 def burn_accuracy(m, k, say) -> dict:
     sc = m.scenario("burn")
-    fns = simulate.scenario_functions(k.model, sc)
-    x0 = simulate.initial_state(k.model, sc, fns)
+    fns = dynamics.scenario_functions(k.model, sc)
+    x0 = dynamics.initial_state(k.model, sc, fns)
     eng = engine.prepare(k, fns.shape)
     tight = replace(sc, rtol=1e-13, atol=1e-13)
     ref = eng.run(tight, x0, fns.theta)
     t0 = time.perf_counter()
     c = eng.run(sc, x0, fns.theta)
     t_c = time.perf_counter() - t0
-    F = simulate.rhs_function(k.external("ode"), fns, x0.size)
+    F = reference.rhs_function(k.external("ode"), fns, x0.size)
     t0 = time.perf_counter()
-    py = simulate.integrate(sc, F, fns, x0)
+    py = reference.integrate(sc, F, fns, x0)
     t_py = time.perf_counter() - t0
     scale = np.maximum(1.0, np.max(np.abs(ref.x), axis=0))
 
@@ -122,17 +123,17 @@ def monte_carlo(m, runs: int, say) -> dict:
     study = m.dispersions()
     base = m.nominal_table(study)
     lib, digest = mc.engine_library(v, study, base)
-    mc.run_batch(v, base, study, 0, [0], lib, digest)  # this process's engine and shape, once
+    mc.run_batch(mc.Job(v, base, study, 0, digest), [0], lib)  # this process's engine and shape, once
     out = {}
     for threads in (1, 2):
         t0 = time.perf_counter()
         for b in mc.batches(runs, study.batch):
-            rows = mc.run_batch(v, base, study, 0, b, lib, digest, threads)
+            rows = mc.run_batch(mc.Job(v, base, study, 0, digest, threads), b, lib)
             assert all(r["status"] == "ok" for r in rows)
         out[threads] = runs / (time.perf_counter() - t0)
-    w = mc._worker(v, base, study, lib, digest)
+    w = mc.worker(v, base, study, lib, digest)
     sc = parse_scenario(study.scenario, base, v, param_sizes(v), consistency=False)
-    x0 = simulate.initial_state(w.model, sc, w.functions)
+    x0 = dynamics.initial_state(w.model, sc, w.functions)
     k = kernels.prepare(v)
     kt = floor(engine.prepare(k, w.functions.shape), w.functions, sc, x0)
     rhs = 4 * round(sc.duration / sc.step)
@@ -174,7 +175,7 @@ def mujoco_side_by_side(ns: list[int], steps: int, repeats: int, say) -> list[di
 
         # the same trajectory first: 2 s, compared in physical terms
         check = scenario(2.0, 2.0)
-        fns = simulate.scenario_functions(k.model, check)
+        fns = dynamics.scenario_functions(k.model, check)
         eng = engine.prepare(k, fns.shape)
         xs = eng.run(check, x0, fns.theta).x[-1]
         st, _ = rollout.rollout(model, data, init[None, :], nstep=round(2.0 / H))
@@ -191,7 +192,7 @@ def mujoco_side_by_side(ns: list[int], steps: int, repeats: int, say) -> list[di
             dev.append(np.max(np.abs(d_sg - R.reshape(3, 3) @ P.n[j])))
         # then the speed: `steps` RK4 steps each, interleaved, the best of `repeats`
         long = scenario(steps * H, 50 * H)
-        fl = simulate.scenario_functions(k.model, long)
+        fl = dynamics.scenario_functions(k.model, long)
         t_sg, t_mj = [], []
         for _ in range(repeats):
             t0 = time.perf_counter()

@@ -36,14 +36,14 @@ def main() -> int:
     study = m.dispersions()
     base = m.nominal_table(study)
     lib, digest = mc.engine_library(v, study, base)
-    mc.run_batch(v, base, study, 0, [0], lib, digest)  # warm this process's caches
+    mc.run_batch(mc.Job(v, base, study, 0, digest), [0], lib)  # warm this process's caches
     clusters = {}
     startup = {}
     for n in (1, 2):
         t0 = time.perf_counter()
         cl = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
         c = Client(cl)
-        c.run(mc.run_batch, v, base, study, 0, [0], lib, digest)  # every worker loads its engine
+        c.run(mc.run_batch, mc.Job(v, base, study, 0, digest), [0], lib)  # every worker loads its engine
         startup[n] = time.perf_counter() - t0
         clusters[n] = (cl, c)
     times = {"serial": [], 1: [], 2: []}
@@ -52,7 +52,7 @@ def main() -> int:
             with tempfile.TemporaryDirectory() as tmp:
                 client = None if mode == "serial" else clusters[mode][1]
                 t0 = time.perf_counter()
-                o = mc.execute(v, base, study, rep, args.runs, Path(tmp), lib, digest, client=client)
+                o = mc.execute(mc.Job(v, base, study, rep, digest), args.runs, Path(tmp), lib, client=client)
                 times[mode].append(time.perf_counter() - t0)
                 assert len(o.rows) == args.runs
             print(f"[{rep + 1}/{args.repeats}] {mode}: {times[mode][-1]:.2f} s", file=sys.stderr)

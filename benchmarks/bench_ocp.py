@@ -39,9 +39,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from sloshgen import interval, mission, ocp
+from sloshgen import mission, ocp
 from sloshgen.codegen.model import default_values, pack
 from sloshgen.mission.studies import STUDIES
+from sloshgen.ocp import interval
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -53,7 +54,7 @@ def med(xs):
     return statistics.median(xs), (max(xs) - min(xs)) / 2
 
 
-def ode_timings(s: ocp.Setup, batch: int = 2000) -> dict:
+def ode_timings(s: ocp.Problem, batch: int = 2000) -> dict:
     m = s.model
     d = default_values(s.vehicle)
     x = np.array(pack(m.layout_x, d["x"]))
@@ -76,7 +77,7 @@ def ode_timings(s: ocp.Setup, batch: int = 2000) -> dict:
     return out
 
 
-def rockit_solve(s: ocp.Setup, rigid: ocp.Solution, expand: bool = False, exact: bool = False) -> dict:
+def rockit_solve(s: ocp.Problem, rigid: ocp.Solution, expand: bool = False, exact: bool = False) -> dict:
     """The study's slosh-aware problem written in rockit (its own transcription of the same
     problem: see the module's docstring), solved; T*, IPOPT's statistics, build and solve times,
     and the optimum as an :class:`ocp.Solution` for the replay."""
@@ -100,7 +101,7 @@ def rockit_solve(s: ocp.Setup, rigid: ocp.Solution, expand: bool = False, exact:
     o.subject_to(terminal(xT, tT, th) == 0)
     for expr, lo, hi in soft(xT, tT, th)[1]:
         o.subject_to(ca.DM(lo) <= (expr <= ca.DM(hi)))
-    for expr, lo, hi in ocp._slosh_path(s)(x, o.t, th):
+    for expr, lo, hi in ocp.slosh_path(s)(x, o.t, th):
         o.subject_to(expr <= hi, grid="integrator", include_first=False)
     if st.rate_bound is not None:
         r, b, dt = st.rate_bound, st.bound, o.T / N
@@ -111,7 +112,7 @@ def rockit_solve(s: ocp.Setup, rigid: ocp.Solution, expand: bool = False, exact:
     o.add_objective(o.T)
     o.add_objective(st.effort_weight * o.integral(w ** 2, grid="control"))
     o.method(MultipleShooting(N=N, M=st.substeps, intg="rk"))
-    o.solver("ipopt", {**ocp._ipopt_opts(exact, 3000, expand=expand), "print_time": True})  # t_wall_total
+    o.solver("ipopt", {**ocp.ipopt_options(exact, 3000, expand=expand), "print_time": True})  # t_wall_total
     o.set_initial(x, warm_x.T)
     o.set_initial(w, np.asarray(rigid.w))
     o.set_initial(o.T, rigid.T)
@@ -133,7 +134,7 @@ def rockit_version() -> str:
     return version("rockit-meco")
 
 
-def interval_timings(s: ocp.Setup, batch: int = 300) -> dict:
+def interval_timings(s: ocp.Problem, batch: int = 300) -> dict:
     """us per call of the compiled interval and of its Jacobian (through ``map``)."""
     Phi = ocp.interval_function(s)
     st = s.study

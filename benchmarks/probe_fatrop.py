@@ -12,7 +12,7 @@ rate bounds between neighbouring controls, so this probe writes the same problem
   (a gap wp_{k+1} = w_k, so the rate bound is a stage constraint);
 * stage control: w_k and the d collocation states, the last of which is the next node (the gap);
 * stage constraints: the initial state (stage 0), the collocation equations with the compiled
-  right-hand side and its second derivatives (:mod:`sloshgen.collocation`), the path bound at the
+  right-hand side and its second derivatives (:mod:`sloshgen.ocp.collocation`), the path bound at the
   collocation points, the rate bound; at stage N the terminal conditions and the rate back to rest.
 
 Both solvers start from the shooting optimum, with the same tolerance, each in a child process
@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def stagewise(intervals: int):
     """The stage-wise NLP, its bounds, the equality flags and its start; the shooting optimum."""
     from sloshgen import mission, ocp
-    from sloshgen.collocation import radau
+    from sloshgen.ocp.collocation import radau
 
     m0 = mission.load()
     st = replace(m0.study("slew"), intervals=intervals, transcription="radau", hessian="exact")
@@ -56,7 +56,7 @@ def stagewise(intervals: int):
     scale = ocp.state_scale(s.model, nodes)
     sc = ca.DM(scale)
     terminal, soft = ocp.end_conditions(s)
-    path = ocp._slosh_path(s)
+    path = ocp.slosh_path(s)
     X = [ca.MX.sym(f"x{k}", nx) for k in range(N + 1)]
     Tn = [ca.MX.sym(f"T{k}") for k in range(N + 1)]
     Wp = [ca.MX.sym(f"wp{k}") for k in range(N + 1)]
@@ -131,7 +131,7 @@ def child(solver: str, intervals: int) -> None:
         opts = {"structure_detection": "auto", "equality": eq, "expand": False, "print_time": False,
                 "fatrop.print_level": 0, "fatrop.tol": 1e-8, "fatrop.max_iter": 1000}
     else:
-        opts = ocp._ipopt_opts(True, 1000)
+        opts = ocp.ipopt_options(True, 1000)
         opts["ipopt.mumps_pivot_order"] = 5
     tb = time.perf_counter()
     S = ca.nlpsol("S", solver, nlp, opts)

@@ -63,7 +63,8 @@ class CBackend:
 C_BACKEND = CBackend()
 
 
-def _comment(path: str, text: str) -> str:
+def comment(path: str, text: str) -> str:
+    """``text`` as a comment of the kind file ``path`` takes (C block, Markdown, ``#`` lines)."""
     lines = text.splitlines()
     if path.endswith((".c", ".h")):
         return "/*\n" + "".join(f" * {ln}".rstrip() + "\n" for ln in lines) + " */\n"
@@ -83,10 +84,11 @@ def preamble(v: Vehicle, path: str) -> str:
             f"{v.attitude}, gravity {v.gravity}.\n"
             f"Equations: Kibzun & Miroshkin (2009) systems (1)/(2), as corrected and verified by "
             f"`sloshgen verify`.\nDo not edit: regenerate with `sloshgen generate`.")
-    return _comment(path, text)
+    return comment(path, text)
 
 
-def _fmt(values) -> str:
+def fmt_floats(values) -> str:
+    """Numbers as a C initializer list, each to its full precision (``repr``): byte-stable."""
     return ", ".join(repr(float(a)) for a in values)
 
 
@@ -168,8 +170,8 @@ def context(m: Model, backend: CBackend = C_BACKEND) -> dict:
         "casadi_int": backend.casadi_int, "casadi_real": backend.casadi_real,
         "defines": defines, "layouts": groups, "wrappers": wrappers,
         "nx": m.layout_x.size, "nu": m.layout_u.size, "np_": m.layout_p.size,
-        "x0": _fmt(pack(m.layout_x, d["x"])), "u0": _fmt(pack(m.layout_u, d["u"])),
-        "p0": _fmt(pack(m.layout_p, d["p"])),
+        "x0": fmt_floats(pack(m.layout_x, d["x"])), "u0": fmt_floats(pack(m.layout_u, d["u"])),
+        "p0": fmt_floats(pack(m.layout_p, d["p"])),
         "x_names": ", ".join(f'"{c}"' for c in m.layout_x.components()),
         "cflags": backend.cflags, "opt_primal": backend.opt_primal,
         "opt_derivatives": backend.opt_derivatives, "function_names": repr([s.function.name() for s in specs(m)]),

@@ -352,32 +352,9 @@ def build(v: Vehicle) -> Model:
         return Pp[name]
 
     body = v.frame == "body"
-    # attitude: C maps body components to inertial components
-    if v.attitude == "quaternion":
-        q = X["q"]
-        C = quat_to_dcm(q)
-    elif body:
-        C = ca.reshape(X["E"], 3, 3).T
-    else:
-        C = ca.reshape(X["C"], 3, 3)
-    to_model = (lambda vb: vb) if body else (lambda vb: ca.mtimes(C, vb))
-    w = X["omega"]
-    m_e = param("m_e", "body.mass")
-    rho_pe = param("rho_pe", "body.com")
-    Jv = param("J_com", "body.inertia")
-    J_com_b = ca.vertcat(ca.horzcat(Jv[0], Jv[3], Jv[4]), ca.horzcat(Jv[3], Jv[1], Jv[5]),
-                         ca.horzcat(Jv[4], Jv[5], Jv[2]))
-    Sb = skew(rho_pe)
-    J_e_b = J_com_b - m_e * ca.mtimes(Sb, Sb)  # about p, parallel axes
-    if body:
-        r_pe, J_e, J_com = rho_pe, J_e_b, J_com_b
-        r_op_model = X["rho_op"]
-    else:
-        r_pe = to_model(rho_pe)
-        J_e = ca.mtimes([C, J_e_b, C.T])
-        J_com = ca.mtimes([C, J_com_b, C.T])
-        r_op_model = X["r_op"]
-    v_op = X["v_op"]
+    fr = _frame(v, X, param)
+    C, w, m_e, r_pe = fr["C"], fr["w"], fr["m_e"], fr["r_pe"]
+    r_op_model, v_op = fr["r_op"], X["v_op"]
 
     def gravity_at(r_from_p):
         r = r_op_model + r_from_p
@@ -392,9 +369,68 @@ def build(v: Vehicle) -> Model:
     g_e = gravity_at(r_pe)
     F = U["F_e"] + U["R"] + m_e * g_e
     T = U["T_e"] + U["T_R"] + m_e * ca.cross(r_pe, g_e)
-    M = m_e
-    first = m_e * r_pe
-    Jp = J_e
+    frozen = (m_e, m_e * r_pe, fr["J_e"], F, T)
+    M, first, Jp, F, T, pends, tanks = _bobs(v, X, U, Pp, fr["to_model"], gravity_at, frozen)
+    bl = blocks(CasadiOps, Mx(M), Mx(first), Mx(Jp), Mx(F), Mx(T), Mx(w), pends,
+                transport=Mx(v_op) if body else None)
+    Mred = ca.vertcat(ca.horzcat(bl.M11.v, bl.M12.v), ca.horzcat(bl.M21.v, bl.M22.v))
+    # symmetrise exactly: the two off-diagonal blocks are transposes (verified), use one of them
+    Mred = ca.tril(Mred) + ca.tril(Mred, False).T
+    f = ca.vertcat(bl.f1.v, bl.f2.v)
+    A = [ca.horzcat(a1.v, a2.v) for a1, a2 in bl.A]
+    b = [bi.v for bi in bl.b]
+    n3 = 3 * v.n
+    Mfull = ca.vertcat(ca.horzcat(Mred, ca.SX.zeros(6, n3)),
+                       ca.horzcat(-ca.vertcat(*A), ca.SX.eye(n3)))
+    ffull = ca.vertcat(f, *b)
+    qdd = ldl_solve(Mred, f)
+    rdd = [ca.mtimes(Ai, qdd) + bi for Ai, bi in zip(A, b)]
+    acc = ca.vertcat(qdd, *rdd)
+    xdot = _first_order(v, X, C, w, qdd, tanks, rdd)
+    invariants = _invariants(v, fr, X, U, tanks, param)
+    # The builder works in 3x3 blocks and forms the same products more than once (S(r) S(r)
+    # per pendulum in several blocks, the LDL^T factors in every solve); common-subexpression
+    # elimination merges identical nodes: exact (the same operations on the same operands), and
+    # the ODE kernel has 2.4 times fewer operations at N = 10.
+    Mred, Mfull, f, ffull = (ca.cse(e) for e in (Mred, Mfull, f, ffull))
+    xdot, acc = ca.cse(xdot), ca.cse(acc)
+    invariants = {k: ca.cse(e) for k, e in invariants.items()}
+    return Model(v, x, u, p, lx, lu, lp, Mred, Mfull, f, ffull, xdot, acc, invariants)
+
+
+def _frame(v: Vehicle, X: dict, param) -> dict:
+    """The attitude C (body to inertial components), the map of body vectors into the model's
+    frame, omega, and the body's mass, centre of mass and inertia (about the centre of mass and,
+    by parallel axes, about p) in the model's frame; the position of p."""
+    body = v.frame == "body"
+    # attitude: C maps body components to inertial components
+    if v.attitude == "quaternion":
+        C = quat_to_dcm(X["q"])
+    elif body:
+        C = ca.reshape(X["E"], 3, 3).T
+    else:
+        C = ca.reshape(X["C"], 3, 3)
+    to_model = (lambda vb: vb) if body else (lambda vb: ca.mtimes(C, vb))
+    m_e = param("m_e", "body.mass")
+    rho_pe = param("rho_pe", "body.com")
+    Jv = param("J_com", "body.inertia")
+    J_com_b = ca.vertcat(ca.horzcat(Jv[0], Jv[3], Jv[4]), ca.horzcat(Jv[3], Jv[1], Jv[5]),
+                         ca.horzcat(Jv[4], Jv[5], Jv[2]))
+    Sb = skew(rho_pe)
+    J_e_b = J_com_b - m_e * ca.mtimes(Sb, Sb)  # about p, parallel axes
+    if body:
+        return {"C": C, "to_model": to_model, "w": X["omega"], "m_e": m_e, "r_pe": rho_pe, "J_e": J_e_b,
+                "J_com": J_com_b, "r_op": X["rho_op"]}
+    return {"C": C, "to_model": to_model, "w": X["omega"], "m_e": m_e, "r_pe": to_model(rho_pe),
+            "J_e": ca.mtimes([C, J_e_b, C.T]), "J_com": ca.mtimes([C, J_com_b, C.T]), "r_op": X["r_op"]}
+
+
+def _bobs(v: Vehicle, X: dict, U: dict, Pp: dict, to_model, gravity_at, frozen: tuple):
+    """Each pendulum's terms of (20): its mass, first moment and inertia added to the frozen
+    vehicle's ``frozen = (M, first, Jp, F, T)`` (in this order, pendulum by pendulum), its gravity
+    to the applied F and T, and its :class:`Pend` for the blocks; also each tank's (tank, m, r_pa,
+    rd_pa, r_pd, rd_pd, g_a) for the invariants."""
+    M, first, Jp, F, T = frozen
     pends = []
     tanks = []
     for t in v.tanks:
@@ -423,22 +459,14 @@ def build(v: Vehicle) -> Model:
                           rd_da=Mx(rd_pa - rd_pd), rdd_pd=Mx(rdd_pd), l=Mx(U[f"l_{t.name}"]),
                           dl=Mx(U[f"dl_{t.name}"]), ddl=Mx(U[f"ddl_{t.name}"]), g=Mx(g_bob)))
         tanks.append((t, m, r_pa, rd_pa, r_pd, rd_pd, g_a))
-    bl = blocks(CasadiOps, Mx(M), Mx(first), Mx(Jp), Mx(F), Mx(T), Mx(w), pends,
-                transport=Mx(v_op) if body else None)
-    Mred = ca.vertcat(ca.horzcat(bl.M11.v, bl.M12.v), ca.horzcat(bl.M21.v, bl.M22.v))
-    # symmetrise exactly: the two off-diagonal blocks are transposes (verified), use one of them
-    Mred = ca.tril(Mred) + ca.tril(Mred, False).T
-    f = ca.vertcat(bl.f1.v, bl.f2.v)
-    A = [ca.horzcat(a1.v, a2.v) for a1, a2 in bl.A]
-    b = [bi.v for bi in bl.b]
-    n3 = 3 * v.n
-    Mfull = ca.vertcat(ca.horzcat(Mred, ca.SX.zeros(6, n3)),
-                       ca.horzcat(-ca.vertcat(*A), ca.SX.eye(n3)))
-    ffull = ca.vertcat(f, *b)
-    qdd = ldl_solve(Mred, f)
-    rdd = [ca.mtimes(Ai, qdd) + bi for Ai, bi in zip(A, b)]
-    acc = ca.vertcat(qdd, *rdd)
-    # first-order form: state derivatives are derivatives of the components
+    return M, first, Jp, F, T, pends, tanks
+
+
+def _first_order(v: Vehicle, X: dict, C, w, qdd, tanks, rdd):
+    """x-dot: the state derivatives as derivatives of the components (the kinematic rows of
+    (1)/(2): position, attitude, the bobs' positions) with the accelerations ``qdd``, ``rdd``."""
+    body = v.frame == "body"
+    v_op = X["v_op"]
     W = skew(w)
     parts = []
     if body:
@@ -447,6 +475,7 @@ def build(v: Vehicle) -> Model:
         parts.append(v_op)
     parts.append(qdd[0:3])
     if v.attitude == "quaternion":
+        q = X["q"]
         wq = ca.vertcat(0, w)
         parts.append(0.5 * (quat_mul(q, wq) if body else quat_mul(wq, q)))
     elif body:
@@ -460,21 +489,15 @@ def build(v: Vehicle) -> Model:
             parts += [rd_pa, r2]
         else:  # inertial components: d/dt = relative derivative + omega x (.)
             parts += [rd_pa + ca.mtimes(W, r_pa), r2 + ca.mtimes(W, rd_pa)]
-    xdot = ca.vertcat(*parts)
-    invariants = _invariants(v, C, body, w, v_op, r_op_model, m_e, r_pe, J_com, g_e, tanks, U, X,
-                             param)
-    # The builder works in 3x3 blocks and forms the same products more than once (S(r) S(r)
-    # per pendulum in several blocks, the LDL^T factors in every solve); common-subexpression
-    # elimination merges identical nodes: exact (the same operations on the same operands), and
-    # the ODE kernel has 2.4 times fewer operations at N = 10.
-    Mred, Mfull, f, ffull = (ca.cse(e) for e in (Mred, Mfull, f, ffull))
-    xdot, acc = ca.cse(xdot), ca.cse(acc)
-    invariants = {k: ca.cse(e) for k, e in invariants.items()}
-    return Model(v, x, u, p, lx, lu, lp, Mred, Mfull, f, ffull, xdot, acc, invariants)
+    return ca.vertcat(*parts)
 
 
-def _invariants(v, C, body, w, v_op, r_op, m_e, r_pe, J_com, g_e, tanks, U, X, param):
-    """Energy, momenta about o (inertial components), rod residuals, attitude residual."""
+def _invariants(v: Vehicle, fr: dict, X: dict, U: dict, tanks: list, param) -> dict:
+    """Energy, momenta about o (inertial components), rod residuals, attitude residual, from the
+    frame and body quantities ``fr`` of :func:`_frame` and each tank's terms of :func:`_bobs`."""
+    body = v.frame == "body"
+    C, w, m_e, r_pe, J_com, r_op = fr["C"], fr["w"], fr["m_e"], fr["r_pe"], fr["J_com"], fr["r_op"]
+    v_op = X["v_op"]
     to_inertial = (lambda a: ca.mtimes(C, a)) if body else (lambda a: a)
     v_e = v_op + ca.cross(w, r_pe)
     kin = 0.5 * m_e * ca.dot(v_e, v_e) + 0.5 * ca.dot(w, ca.mtimes(J_com, w))

@@ -129,10 +129,9 @@ def cmd_montecarlo(args) -> int:
     out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-montecarlo", "--out")
     bar = _bar(args, args.runs, "runs", "run")
     try:
-        result = montecarlo.monte_carlo(m, out, runs=args.runs, seed=args.seed,
-                                        workers=args.workers, threads=args.threads,
-                                        scheduler=args.scheduler, resume=args.resume, say=_say(args),
-                                        progress=bar.update)
+        where = montecarlo.Resources(args.workers, args.scheduler, args.threads)
+        result = montecarlo.monte_carlo(m, out, runs=args.runs, seed=args.seed, resources=where,
+                                        resume=args.resume, say=_say(args), progress=bar.update)
     finally:
         bar.close()
     names = result.write(plots=not args.no_plots)
@@ -250,8 +249,6 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quiet", action="store_true", help="no progress on stderr")
     b.set_defaults(func=cmd_bench)
     return ap
-
-
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -39,10 +39,10 @@ import numpy as np
 from sloshgen.codegen.model import Model, quat_to_dcm
 
 from . import kernels as kern
+from .dynamics import offsets, program_sx, scenario_functions, thrust_body
 from .mission import Mission
 from .mission.conditions import Condition, ConditionError
 from .mission.scenario import nominal_orbit
-from .simulate import _offsets, _program_sx, scenario_functions, thrust_body
 from .staging import Staging
 
 #: Residual rates of a condition (rad/s^2, 1/s^2 and rad/s) above which it is not an equilibrium.
@@ -176,11 +176,38 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
     v = replace(mission.vehicle, frame="body")
     k = kern.prepare(v, say=say)
     m = k.model
+    u0, p0, a_s = _frozen_inputs(m, sc, cond)
+    nz = 9 + 4 * v.n
+    z = ca.SX.sym("z", nz)
+    inputs = (["gimbal_pitch", "gimbal_yaw"] if sc.burn is not None else []) + [
+        "T_e_x", "T_e_y", "T_e_z", "F_e_x", "F_e_y", "F_e_z"]
+    w = ca.SX.sym("w", len(inputs))
+    x, states = _on_manifold(m, z, u0, p0, a_s)
+    u = _perturbed_inputs(m, sc, cond, u0, w)
+    f = ca.substitute(m.xdot, ca.vertcat(m.x, m.u, m.p), ca.vertcat(x, u, ca.DM(p0)))
+    T = ca.jacobian(x, z)
+    ox = offsets(m.layout_x)
+    keep = [i for i in range(m.layout_x.size) if not ox["rho_op"][0] <= i < ox["rho_op"][0] + 3]
+    Ts = T[keep, :]
+    zdot = ca.solve(ca.mtimes(Ts.T, Ts), ca.mtimes(Ts.T, f[keep]))
+    fn = ca.Function("lin", [z, w], [zdot, ca.jacobian(zdot, z), ca.jacobian(zdot, w), T, x])
+    zd0, A, B, T0, x0 = (np.array(a) for a in fn(np.zeros(nz), np.zeros(len(inputs))))
+    _check_equilibrium(cond, zd0.ravel(), states, a_s)
+    Cm, outputs = _outputs(v, nz)
+    D = np.zeros((Cm.shape[0], len(inputs)))
+    lin = Linearization(cond, A, B, Cm, D, states, inputs, outputs, a_s, [], T0, x0.ravel(), u0, p0, m)
+    lin.modes = modes(lin, [t.name for t in v.tanks])
+    return lin
+
+
+def _frozen_inputs(m: Model, sc, cond: Condition) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The condition's inputs u0 and parameters p0 with the drain stopped (l-dot = l-ddot = 0, the
+    suspension points at rest), and the specific force a_s of the thrust and external force."""
+    v = m.vehicle
     fns = scenario_functions(m, sc)
-    ox, ou, op = _offsets(m.layout_x), _offsets(m.layout_u), _offsets(m.layout_p)
-    nx = m.layout_x.size
+    ox, ou, op = offsets(m.layout_x), offsets(m.layout_u), offsets(m.layout_p)
     # the condition's inputs and parameters (the state enters only through held programs' tm)
-    x_probe = np.zeros(nx)
+    x_probe = np.zeros(m.layout_x.size)
     if "q" in ox:
         x_probe[ox["q"][0]] = 1.0
     else:
@@ -192,19 +219,18 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
             u0[o:o + n] = 0.0
     M = (p0[op["m_e"][0]] if "m_e" in op else v.body_mass) + sum(p0[op[f"m_{t.name}"][0]] for t in v.tanks)
     force = u0[ou["R"][0]:ou["R"][0] + 3] + u0[ou["F_e"][0]:ou["F_e"][0] + 3]
-    a_s = force / M
-    r_op, _ = nominal_orbit(v)
+    return u0, p0, force / M
 
-    # z and w, symbolic
-    nz = 9 + 4 * v.n
-    z = ca.SX.sym("z", nz)
-    inputs = (["gimbal_pitch", "gimbal_yaw"] if sc.burn is not None else []) + [
-        "T_e_x", "T_e_y", "T_e_z", "F_e_x", "F_e_y", "F_e_z"]
-    w = ca.SX.sym("w", len(inputs))
+
+def _on_manifold(m: Model, z, u0: np.ndarray, p0: np.ndarray, a_s: np.ndarray) -> tuple[ca.SX, list[str]]:
+    """x = phi(z) (the module docstring) and the names of z."""
+    v = m.vehicle
+    ox, ou, op = offsets(m.layout_x), offsets(m.layout_u), offsets(m.layout_p)
+    r_op, _ = nominal_orbit(v)
     dth, dom, dv = z[0:3], z[3:6], z[6:9]
     dq = ca.vertcat(1, dth / 2) / ca.sqrt(1 + ca.dot(dth, dth) / 4)
     Cb = quat_to_dcm(dq)  # C = C* R(dtheta), C* = I
-    x = ca.SX.zeros(nx)
+    x = ca.SX.zeros(m.layout_x.size)
     if "q" in ox:
         x[ox["q"][0]:ox["q"][0] + 4] = dq
     else:
@@ -229,13 +255,18 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
         x[ox[f"r_{tk.name}"][0]:ox[f"r_{tk.name}"][0] + 3] = ca.DM(pd) + r_da
         x[ox[f"v_{tk.name}"][0]:ox[f"v_{tk.name}"][0] + 3] = rd_da
         states += [f"{tk.name}_defl_y", f"{tk.name}_defl_z", f"{tk.name}_rate_y", f"{tk.name}_rate_z"]
-    # the inputs: gimbal angles about the condition's, external moment and force (body axes)
+    return x, states
+
+
+def _perturbed_inputs(m: Model, sc, cond: Condition, u0: np.ndarray, w) -> ca.SX:
+    """u(w): gimbal angles about the condition's, external moment and force (body axes)."""
+    ou = offsets(m.layout_u)
     u = ca.SX(ca.DM(u0))
     off = 0
     if sc.burn is not None:
         oR, oT = ou["R"][0], ou["T_R"][0]
         # the gimbal program at the condition, by the simulator's own program evaluation
-        g0 = np.radians(np.array(ca.evalf(_program_sx(sc.burn.gimbal_deg, cond.time, cond.time))).ravel())
+        g0 = np.radians(np.array(ca.evalf(program_sx(sc.burn.gimbal_deg, cond.time, cond.time))).ravel())
         Rw = thrust_body(sc.burn, g0[0] + w[0], g0[1] + w[1])
         u[oR:oR + 3] = Rw
         gp = ca.DM(list(sc.burn.gimbal_point))
@@ -244,21 +275,22 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
     oTe, oFe = ou["T_e"][0], ou["F_e"][0]
     u[oTe:oTe + 3] = ca.DM(u0[oTe:oTe + 3]) + w[off:off + 3]
     u[oFe:oFe + 3] = ca.DM(u0[oFe:oFe + 3]) + w[off + 3:off + 6]
-    f = ca.substitute(m.xdot, ca.vertcat(m.x, m.u, m.p), ca.vertcat(x, u, ca.DM(p0)))
-    T = ca.jacobian(x, z)
-    keep = [i for i in range(nx) if not ox["rho_op"][0] <= i < ox["rho_op"][0] + 3]
-    Ts = T[keep, :]
-    zdot = ca.solve(ca.mtimes(Ts.T, Ts), ca.mtimes(Ts.T, f[keep]))
-    fn = ca.Function("lin", [z, w], [zdot, ca.jacobian(zdot, z), ca.jacobian(zdot, w), T, x])
-    zd0, A, B, T0, x0 = (np.array(a) for a in fn(np.zeros(nz), np.zeros(len(inputs))))
-    zd0 = zd0.ravel()
+    return u
+
+
+def _check_equilibrium(cond: Condition, zd0: np.ndarray, states: list[str], a_s: np.ndarray) -> None:
+    """Refuse a condition whose rates (all but the velocity's, which a thrust changes) are not zero."""
+    nz = zd0.size
     residual = np.delete(zd0, [6, 7, 8])
     if np.max(np.abs(residual)) > EQUILIBRIUM_TOL * max(1.0, float(np.linalg.norm(a_s))):
         worst = states[[i for i in range(nz) if i not in (6, 7, 8)][int(np.argmax(np.abs(residual)))]]
         raise ConditionError(f"condition.{cond.name}: not an equilibrium of flight: d/dt {worst} = "
                              f"{np.max(np.abs(residual)):.3g} at the condition (a thrust line off the "
                              "centre of mass, a deflected gimbal, an applied moment?)")
-    # outputs: attitude and rates in degrees, velocity, deflections in degrees
+
+
+def _outputs(v, nz: int) -> tuple[np.ndarray, list[str]]:
+    """C and the output names: attitude and rates in degrees, velocity, deflections in degrees."""
     outputs = ["theta_x", "theta_y", "theta_z", "omega_x", "omega_y", "omega_z", "v_x", "v_y", "v_z"]
     Cm = np.zeros((9 + 2 * v.n, nz))
     Cm[0:6, 0:6] = np.degrees(np.eye(6))
@@ -267,10 +299,7 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
         Cm[9 + 2 * i, 9 + 4 * i] = math.degrees(1.0)
         Cm[10 + 2 * i, 10 + 4 * i] = math.degrees(1.0)
         outputs += [f"{tk.name}_defl_y", f"{tk.name}_defl_z"]
-    D = np.zeros((Cm.shape[0], len(inputs)))
-    lin = Linearization(cond, A, B, Cm, D, states, inputs, outputs, a_s, [], T0, x0.ravel(), u0, p0, m)
-    lin.modes = modes(lin, [t.name for t in v.tanks])
-    return lin
+    return Cm, outputs
 
 
 def modes(lin: Linearization, tanks: list[str]) -> list[dict]:

@@ -1,4 +1,6 @@
-"""`sloshgen optimize <study>`: solve, verify by replay, compare with the rigid-body programme, write.
+"""`sloshgen optimize <study>`: solve (:mod:`sloshgen.ocp`), verify by replay, compare with the
+rigid-body programme, check a robust optimum on dispersed vehicles (:mod:`sloshgen.montecarlo`),
+write.
 
 Files (one directory, all or nothing): ``solution.json`` (the optimum, IPOPT's status, iterations,
 timings per function and derivative evaluation, constraint violation, the replay checks and the
@@ -16,8 +18,10 @@ import numpy as np
 
 from . import ocp
 from .errors import RunError
+from .mission.dispersions import MonteCarloStudy
 from .mission.studies import Study
-from .results import write_json
+from .montecarlo import Job, engine_library, integrate_batch
+from .simulation.results import write_json
 from .staging import Staging
 
 
@@ -25,7 +29,7 @@ from .staging import Staging
 class StudyResult:
     """A solved study: the optimum, the rigid-body comparisons, their replays, the summary."""
 
-    setup: ocp.Setup
+    setup: ocp.Problem
     optimum: ocp.Solution
     comparisons: dict  # label -> Solution (rigid-body programmes)
     replays: dict  # label -> Replay (DOP853), plus "optimum (rk4)"
@@ -118,11 +122,43 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         replays[label] = ocp.replay(s, sol, "dop853")
     if robust is not None and opt.stats.get("success", False):
         say(f"both programmes on {st.mc_runs} dispersed vehicles (Monte Carlo engine)")
-        robust["check"] = {label: ocp.dispersed_check(s, sol, st.mc_runs, say=say)
+        robust["check"] = {label: dispersed_check(s, sol, st.mc_runs, say=say)
                            for label, sol in (("robust", opt), ("nominal", comps["nominal optimum"]))}
     summ = summary(s, opt, comps, replays, kernel, time.perf_counter() - t0, robust)
     values = {k: c["values"] for k, c in (robust or {}).get("check", {}).items()}
     return StudyResult(s, opt, comps, replays, summ, values)
+
+
+def dispersed_check(s: ocp.Problem, sol: ocp.Solution, runs: int, seed: int = 0, threads: int = 2,
+                    say=lambda msg: None) -> dict:
+    """Fly ``sol``'s programme on ``runs`` vehicles drawn from the study's dispersions (the Monte
+    Carlo engine, DOP853 at rtol 1e-11) and measure each at the end of the manoeuvre against the
+    study's terminal bounds: the fraction within all of them, and percentiles of each measure."""
+    st = s.study
+    name, raw = ocp.replay_table(s, sol, "dop853")
+    dstudy = MonteCarloStudy(name, {}, st.dispersions, (), runs)
+    lib, digest = engine_library(s.vehicle, dstudy, raw, say=say)
+    b = integrate_batch(Job(s.vehicle, raw, dstudy, seed, digest, threads), list(range(runs)), lib)
+    if b.xs is None or len(b.live) < runs or np.any(b.status):
+        failed = runs - (0 if b.status is None else int(np.sum(np.asarray(b.status) == 0)))
+        raise RunError(f"study.{st.name}: {failed} of {runs} dispersed replays failed")
+    sc = b.worker.base
+    t = np.linspace(0.0, sc.duration, b.xs.shape[1])
+    end = st.start + sol.T
+    i_end = int(np.argmin(np.abs(t - end)))
+    f = ocp.terminal_measures(s, b.worker.functions.shape)
+    vals = np.array([np.array(f(b.xs[i, i_end], t[i_end], b.thetas[i])).ravel() for i in range(runs)])
+    bounds = [st.pointing_deg, st.pointing_rate_deg] + [st.slosh_deg, st.slosh_rate_deg] * len(s.vehicle.tanks)
+    names = ["attitude_error_deg", "rate_deg_s"] + [f"{a}_{tk.name}" for tk in s.vehicle.tanks
+                                                    for a in ("deflection_deg", "deflection_rate_deg_s")]
+    ok = np.all(vals <= np.array(bounds) * (1 + 1e-9), axis=1)
+    return {"runs": runs, "seed": seed, "within_all_bounds": float(np.mean(ok)),
+            "end_time_s": float(t[i_end]),
+            "measures": {n: {"bound": bd, "p50": float(np.percentile(vals[:, j], 50)),
+                             "p95": float(np.percentile(vals[:, j], 95)), "max": float(np.max(vals[:, j])),
+                             "within": float(np.mean(vals[:, j] <= bd * (1 + 1e-9)))}
+                         for j, (n, bd) in enumerate(zip(names, bounds))},
+            "values": vals}
 
 
 def summary(s, opt, comps, replays, kernel, wall, robust=None) -> dict:
@@ -224,17 +260,30 @@ def write_npz(path, res: StudyResult) -> None:
 
 
 def plot_study(out, res: StudyResult) -> list[str]:
-    """``controls.png``, ``attitude.png``, ``slosh.png`` into ``out``; the file names."""
+    """``controls.png``, ``attitude.png``, ``slosh.png`` (and ``dispersed.png`` for a robust
+    study) into ``out``; the file names."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    st = res.setup.study
     made = []
+    for name, draw in (("controls", _plot_controls), ("attitude", _plot_attitude), ("slosh", _plot_slosh)):
+        fig = draw(plt, res)
+        fig.tight_layout()
+        fig.savefig(out / f"{name}.png", dpi=110)
+        plt.close(fig)
+        made.append(f"{name}.png")
+    check = res.summary.get("robust", {}).get("check")
+    if check:
+        made.append(plot_dispersed(out, res, plt))
+    return made
+
+
+def _plot_controls(plt, res: StudyResult):
+    st = res.setup.study
     unit = "T_e,y [N m]" if st.control == "torque" else "gimbal pitch [deg]"
     series = [("optimum (slosh-aware)", res.optimum)] + list(res.comparisons.items())
-
     fig, axc = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
     ax = axc[0]
     for label, sol in series:
@@ -252,14 +301,13 @@ def plot_study(out, res: StudyResult) -> list[str]:
     axc[1].set_xlabel("t [s]")
     ax.set_title(f"study {st.name}: control programmes and their rates (dotted: bounds)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "controls.png", dpi=110)
-    plt.close(fig)
-    made.append("controls.png")
+    return fig
 
-    labels = ["optimum"] + list(res.comparisons)
+
+def _plot_attitude(plt, res: StudyResult):
+    st = res.setup.study
     fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for label in labels:
+    for label in ["optimum"] + list(res.comparisons):
         d = res.replays[label].derived
         t = d.get("t")
         name = "optimum (slosh-aware)" if label == "optimum" else label
@@ -271,15 +319,15 @@ def plot_study(out, res: StudyResult) -> list[str]:
     ax[1].set_xlabel("t [s]")
     ax[0].legend(fontsize=8)
     ax[0].set_title(f"study {st.name}: programmes replayed on the slosh model (DOP853)")
-    fig.tight_layout()
-    fig.savefig(out / "attitude.png", dpi=110)
-    plt.close(fig)
-    made.append("attitude.png")
+    return fig
 
+
+def _plot_slosh(plt, res: StudyResult):
+    st = res.setup.study
     tanks = [tk.name for tk in res.setup.vehicle.tanks]
     fig, axs = plt.subplots(len(tanks), 1, figsize=(8, 3 * len(tanks)), sharex=True, squeeze=False)
     for i, tk in enumerate(tanks):
-        for label in labels:
+        for label in ["optimum"] + list(res.comparisons):
             d = res.replays[label].derived
             name = "optimum (slosh-aware)" if label == "optimum" else label
             axs[i, 0].semilogy(d.get("t"), np.maximum(d.get(f"deflection_{tk}"), 1e-6), label=name)
@@ -292,14 +340,7 @@ def plot_study(out, res: StudyResult) -> list[str]:
     axs[0, 0].legend(fontsize=8)
     axs[0, 0].set_title(f"study {st.name}: slosh during and after the manoeuvre "
                         "(dashed: path bound, dotted: terminal)")
-    fig.tight_layout()
-    fig.savefig(out / "slosh.png", dpi=110)
-    plt.close(fig)
-    made.append("slosh.png")
-    check = res.summary.get("robust", {}).get("check")
-    if check:
-        made.append(plot_dispersed(out, res, plt))
-    return made
+    return fig
 
 
 def plot_dispersed(out, res: StudyResult, plt) -> str:

@@ -8,8 +8,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from sloshgen import collocation, interval, mission, ocp
+from sloshgen import mission, ocp
 from sloshgen.mission.studies import study_from_config
+from sloshgen.ocp import collocation, interval
 
 # Radau IIA's stability functions, the (d-1, d) Pade approximants of exp(z) (Hairer and Wanner,
 # Solving ODEs II, IV.5): what the collocation equations must reproduce on y' = z y

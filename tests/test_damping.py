@@ -9,10 +9,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from sloshgen import kernels, mission, results, simulate
+from sloshgen import kernels, mission
 from sloshgen.codegen import config, model
 from sloshgen.derivation import crosscheck as X
 from sloshgen.mission import fill, scenario
+from sloshgen.simulation import results
+from sloshgen.simulation import run as sim
 
 
 def damped(v=None, zeta=(0.02, 0.05), **kw):
@@ -115,7 +117,7 @@ def test_energy_decreases_by_exactly_the_dissipated_power():
            "parameters": {"mu": 0.0, "c_oxidizer": 0.4, "c_fuel": 0.7}}
     sc = make(v, raw)
     k = kernels.prepare(v)
-    r = simulate.run(v, sc, kernels=k)
+    r = sim.run(v, sc, kernels=k)
     d = results.evaluate(r, k.external("invariants"))
     E, P, L = d.invariants["energy"][:, 0], d.invariants["momentum"], d.invariants["angular_momentum"]
     x = r.trajectory.x
@@ -156,7 +158,7 @@ def test_sp106_damping_of_a_burn_decays_the_slosh_at_its_rate():
                                   initial={"deflection_deg": {"fuel": [1.0, 90.0]}}),
                         v, scenario.param_sizes(v), consistency=False)
     k = kernels.prepare(v)
-    r = simulate.run(v, sc, kernels=k)
+    r = sim.run(v, sc, kernels=k)
     d = results.evaluate(r, k.external("invariants"))
     th, t = d.get("deflection_fuel"), r.trajectory.t
     peaks = [i for i in range(1, len(th) - 1) if th[i] > th[i - 1] and th[i] >= th[i + 1]]
@@ -194,7 +196,7 @@ def test_monte_carlo_disperses_the_damping(tmp_path):
     base = m.nominal_table(study)
     v = m.vehicle
     lib, digest = mc.engine_library(v, study, base)
-    rows = mc.run_batch(v, base, study, 3, list(range(6)), lib, digest)
+    rows = mc.run_batch(mc.Job(v, base, study, 3, digest), list(range(6)), lib)
     assert all(r["status"] == "ok" for r in rows)
     nu = np.array([r["d:burn.tank.fuel.viscosity"] for r in rows])
     final = np.array([r["final_deflection_fuel_deg"] for r in rows])

@@ -1,4 +1,4 @@
-"""The C engine (sloshgen/engine.py) against the Python reference loops on the same functions:
+"""The C engine (sloshgen/simulation/engine.py) against the Python reference loops on the same functions:
 RK4 to the bit, DOP853 to round-off of scipy's own algorithm; one build per scenario shape; batches
 independent of threads and of their neighbours; failures as one line."""
 
@@ -7,11 +7,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sloshgen import engine, kernels, mission, results, simulate
+from sloshgen import dynamics, kernels, mission
 from sloshgen.codegen import config
 from sloshgen.codegen.model import layouts
 from sloshgen.mission import scenario
-from sloshgen.simulate import SimulationError
+from sloshgen.simulation import engine, results
+from sloshgen.simulation import run as sim
+from sloshgen.simulation.trajectory import SimulationError
 
 
 def make(v, raw, name="t"):
@@ -56,8 +58,8 @@ def test_c_engine_reproduces_the_python_loops(case):
     k = kernels.prepare(v)
     for integ in ("rk4", "dop853"):
         sc = make(v, dict(raw, integrator=integ))
-        c = simulate.run(v, sc, kernels=k)
-        py = simulate.run(v, sc, kernels=k, engine="python")
+        c = sim.run(v, sc, kernels=k)
+        py = sim.run(v, sc, kernels=k, engine="python")
         assert c.trajectory.integrator == f"{integ} (C engine)" and py.trajectory.integrator == integ
         assert np.array_equal(c.trajectory.t, py.trajectory.t)
         diff = results.compare(py.trajectory, c.trajectory, sc)["max_relative_difference"]
@@ -85,14 +87,14 @@ def test_one_build_serves_every_scenario_of_a_shape():
     changed = dict(raw["burn"], exhaust_velocity=3100.0,
                    gimbal_deg=dict(raw["burn"]["gimbal_deg"], t=[1.0, 1.2, 2.0, 2.4, 3.0, 3.2]))
     b = make(v, dict(raw, duration=4.0, integrator="rk4", burn=changed))
-    fa, fb = simulate.scenario_functions(k.model, a), simulate.scenario_functions(k.model, b)
+    fa, fb = dynamics.scenario_functions(k.model, a), dynamics.scenario_functions(k.model, b)
     assert fa.shape is fb.shape and not np.array_equal(fa.theta, fb.theta)
     ea, eb = engine.prepare(k, fa.shape), engine.prepare(k, fb.shape)
     assert ea.library == eb.library
-    ra, rb = simulate.run(v, a, kernels=k), simulate.run(v, b, kernels=k)
+    ra, rb = sim.run(v, a, kernels=k), sim.run(v, b, kernels=k)
     assert np.max(np.abs(ra.trajectory.x - rb.trajectory.x)) > 1e-3  # theta reached the C code
     for sc, r in ((a, ra), (b, rb)):
-        py = simulate.run(v, sc, kernels=k, engine="python")
+        py = sim.run(v, sc, kernels=k, engine="python")
         assert np.array_equal(py.trajectory.x, r.trajectory.x)
 
 
@@ -100,9 +102,9 @@ def test_batch_is_independent_of_threads_and_of_neighbours():
     v, raw = builtin("switch")
     k = kernels.prepare(v)
     sc = make(v, dict(raw, duration=3.0, integrator="rk4", output_step=0.05, step=0.005))
-    fns = simulate.scenario_functions(k.model, sc)
+    fns = dynamics.scenario_functions(k.model, sc)
     eng = engine.prepare(k, fns.shape)
-    x0 = simulate.initial_state(k.model, sc, fns)
+    x0 = dynamics.initial_state(k.model, sc, fns)
     rng = np.random.default_rng(1)
     X0 = x0 + rng.normal(scale=1e-3, size=(5, x0.size)) * (np.abs(x0) > 1e-9)
     TH = fns.theta * (1 + rng.normal(scale=1e-3, size=(5, fns.theta.size)))
@@ -122,7 +124,7 @@ def test_standalone_driver_is_the_engine(tmp_path):
     v, raw = builtin("burn")
     k = kernels.prepare(v)
     sc = make(v, dict(raw, duration=2.0))
-    r = simulate.run(v, sc, kernels=k)
+    r = sim.run(v, sc, kernels=k)
     files = engine.render(r.model, r.functions.shape, k.directory)
     files[engine.DRIVER] = engine.render_driver(r.model, sc, r.functions, r.x0)
     for rel, text in files.items():
@@ -139,7 +141,7 @@ def test_a_diverging_run_stops_with_one_line():
     v = config.load()
     sc = make(v, dict(FREE, integrator="rk4", parameters={"mu": 0.0, "m_e": 1e-300}))
     with pytest.raises(SimulationError) as err:
-        simulate.run(v, sc)
+        sim.run(v, sc)
     msg = str(err.value)
     assert "rk4 (C engine): the state became non-finite at t = " in msg and "\n" not in msg
 
@@ -149,15 +151,15 @@ def test_dop853_stops_at_its_step_limit(monkeypatch):
     sc = make(v, dict(FREE, integrator="dop853", output_step=1.0))
     monkeypatch.setattr(engine, "MAX_SEGMENT_STEPS", 3)
     with pytest.raises(SimulationError, match=r"more than 3 steps between two output times at t = "):
-        simulate.run(v, sc)
+        sim.run(v, sc)
 
 
 def test_engine_settings_are_checked_in_c():
     v, raw = builtin("coast")
     k = kernels.prepare(v)
     sc = make(v, dict(raw, duration=1.0, integrator="rk4"))
-    fns = simulate.scenario_functions(k.model, sc)
+    fns = dynamics.scenario_functions(k.model, sc)
     eng = engine.prepare(k, fns.shape)
-    x0 = simulate.initial_state(k.model, sc, fns)
+    x0 = dynamics.initial_state(k.model, sc, fns)
     with pytest.raises(SimulationError, match="invalid integration settings"):
         eng.run(replace(sc, step=-0.1), x0, fns.theta)

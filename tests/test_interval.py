@@ -1,4 +1,4 @@
-"""The compiled shooting interval (sloshgen/interval.py): its value and its hand-differentiated
+"""The compiled shooting interval (sloshgen/ocp/interval.py): its value and its hand-differentiated
 Jacobian against CasADi's AD of the plain RK4 interval (ocp.rk4_interval on the SX model)."""
 
 from dataclasses import replace

@@ -13,9 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sloshgen import kernels, linearize, mission, results, simulate
+from sloshgen import kernels, linearize, mission
 from sloshgen.mission import fill
 from sloshgen.mission.conditions import ConditionError
+from sloshgen.simulation import results
+from sloshgen.simulation import run as sim
 
 ROOT = Path(__file__).resolve().parents[1]
 XI = fill.XI
@@ -139,7 +141,7 @@ def test_small_amplitude_simulation_has_the_linear_frequency_and_decay():
     v = m.vehicle
     sc = m.scenarios["steady"]
     k = kernels.prepare(v)
-    r = simulate.run(v, sc, kernels=k)
+    r = sim.run(v, sc, kernels=k)
     d = results.evaluate(r, k.external("invariants"))
     th, t = d.get("deflection_oxidizer"), r.trajectory.t
     peaks = [i for i in range(1, len(th) - 1) if th[i] > th[i - 1] and th[i] >= th[i + 1]]

@@ -43,7 +43,7 @@ def strip(rows):
 @pytest.fixture(scope="module")
 def serial(lib, tmp_path_factory):
     v, study, base = load()
-    return mc.execute(v, base, study, 7, 24, tmp_path_factory.mktemp("serial"), *lib)
+    return mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path_factory.mktemp("serial"), lib[0])
 
 
 def test_samples_depend_only_on_seed_and_index():
@@ -69,7 +69,7 @@ def test_local_cluster_gives_exactly_the_serial_results(lib, serial, tmp_path):
     v, study, base = load()
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
             Client(cl) as client:
-        o = mc.execute(v, base, study, 7, 24, tmp_path, *lib, client=client)
+        o = mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0], client=client)
     assert len(o.rows) == 24 and [r["run"] for r in o.rows] == list(range(24))
     assert strip(o.rows) == strip(serial.rows)
     assert all(r["status"] == "ok" for r in o.rows)
@@ -99,7 +99,7 @@ def test_a_worker_killed_mid_study_loses_no_run(lib, serial, tmp_path):
 
         th = threading.Thread(target=killer)
         th.start()
-        o = mc.execute(v, base, study, 7, 24, tmp_path, *lib, client=client)
+        o = mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0], client=client)
         th.join()
     assert killed, "no worker was killed"
     assert strip(o.rows) == strip(serial.rows)
@@ -109,15 +109,15 @@ def test_resume_skips_finished_batches(lib, serial, tmp_path):
     v, study, base = load()
     import shutil
 
-    first = mc.execute(v, base, study, 7, 24, tmp_path, *lib)
+    first = mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0])
     (tmp_path / "batches" / "batch-00002.parquet").unlink()
-    again = mc.execute(v, base, study, 7, 24, tmp_path, *lib, resume=True)
+    again = mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0], resume=True)
     assert again.computed_batches == [2] and len(again.skipped_batches) == 5
     assert strip(again.rows) == strip(first.rows) == strip(serial.rows)
     with pytest.raises(mc.MonteCarloError, match="different seed"):
-        mc.execute(v, base, study, 8, 24, tmp_path, *lib, resume=True)
+        mc.execute(mc.Job(v, base, study, 8, lib[1]), 24, tmp_path, lib[0], resume=True)
     with pytest.raises(mc.MonteCarloError, match="--resume"):
-        mc.execute(v, base, study, 7, 24, tmp_path, *lib)
+        mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0])
     shutil.rmtree(tmp_path / "batches")
 
 
@@ -126,7 +126,7 @@ def test_failed_runs_are_recorded_not_fatal(lib, tmp_path):
              'low = 0.0\nhigh = 3000.0\n')
     v, study, base = load(extra, replace=(('target = "burn.tank.fuel.fill"\ndistribution = "normal"\nsigma = 0.03',
                                            'target = "burn.tank.fuel.fill"\ndistribution = "normal"\nsigma = 2.0'),))
-    o = mc.execute(v, base, study, 1, 16, tmp_path, *lib)
+    o = mc.execute(mc.Job(v, base, study, 1, lib[1]), 16, tmp_path, lib[0])
     status = [r["status"] for r in o.rows]
     errors = " ".join(r["error"] for r in o.rows)
     assert len(o.rows) == 16 and "ok" in status and "failed" in status

@@ -7,10 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sloshgen import kernels, mission, results, simulate
+from sloshgen import dynamics, kernels, mission
 from sloshgen.codegen import config
 from sloshgen.codegen.model import layouts
 from sloshgen.mission import scenario
+from sloshgen.simulation import results
+from sloshgen.simulation import run as sim
 
 
 def make(v, raw, name="t"):
@@ -20,7 +22,7 @@ def make(v, raw, name="t"):
 
 def go(v, raw, **kw):
     sc = make(v, raw)
-    r = simulate.run(v, sc, **kw)
+    r = sim.run(v, sc, **kw)
     k = kernels.prepare(v)
     d = results.evaluate(r, k.external("invariants"))
     return r, d
@@ -210,16 +212,16 @@ def test_rocket_equation_for_a_burn_with_draining_tanks():
 def test_cvodes_agrees_with_dop853():
     v, raw = builtin("switch")
     sc = make(v, dict(raw, duration=11.0, output_step=0.1))
-    a = simulate.run(v, sc)
-    b = simulate.run(v, replace(sc, integrator="cvodes"))
+    a = sim.run(v, sc)
+    b = sim.run(v, replace(sc, integrator="cvodes"))
     assert results.compare(a.trajectory, b.trajectory, sc)["max_relative_difference"] < 1e-6
 
 
 def test_compiled_kernel_and_sx_give_the_same_trajectory():
     v, raw = builtin("switch")
     sc = make(v, dict(raw, duration=11.0, output_step=0.1))
-    a = simulate.run(v, sc)
-    b = simulate.run(v, sc, backend="sx")
+    a = sim.run(v, sc)
+    b = sim.run(v, sc, backend="sx")
     assert results.compare(a.trajectory, b.trajectory, sc)["max_relative_difference"] < 1e-10
 
 
@@ -249,8 +251,8 @@ def test_schedule_derivatives_match_finite_differences():
     from sloshgen.codegen.model import build
 
     m = build(v)
-    fns = simulate.scenario_functions(m, sc)
-    x0 = simulate.initial_state(m, sc, fns)
+    fns = dynamics.scenario_functions(m, sc)
+    x0 = dynamics.initial_state(m, sc, fns)
     ou = {e.name: o for e, o in m.layout_u.offsets()}
     op = {e.name: o for e, o in m.layout_p.offsets()}
 
@@ -315,5 +317,5 @@ def test_the_one_rk4_step_is_fourth_order_taylor_on_a_linear_ode():
     got = rk4_step(lambda t, y: A @ y, 0.0, x, h)
     np.testing.assert_allclose(got, P @ x, rtol=1e-13, atol=1e-13)
     # and it is the C engine's loop: the template writes the same stages in the same order
-    tpl = (Path(__file__).resolve().parents[1] / "sloshgen" / "templates" / "engine.c.j2").read_text()
+    tpl = (Path(__file__).resolve().parents[1] / "sloshgen" / "simulation" / "templates" / "engine.c.j2").read_text()
     assert "x[i] = x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);" in tpl

@@ -79,8 +79,8 @@ def sloshgen_c(k, sg, x, reps: int, blocks: int, tmp: Path) -> Path:
                         'printf("jacobian %.3f\\n", (now_ns() - t0) / reps);'])
     nf = 6 + 3 * m.vehicle.n
     src = _env().get_template("sloshgen_harness.c.j2").render(
-        name=name, nx=x.size, nu=sg.u.size, np_=sg.p.size, x0=emit._fmt(x), u0=emit._fmt(sg.u),
-        p0=emit._fmt(sg.p), reps=reps, blocks=blocks, nfull=nf, nfull2=nf * nf, jac_nnz=max(1, sum(nnz)),
+        name=name, nx=x.size, nu=sg.u.size, np_=sg.p.size, x0=emit.fmt_floats(x), u0=emit.fmt_floats(sg.u),
+        p0=emit.fmt_floats(sg.p), reps=reps, blocks=blocks, nfull=nf, nfull2=nf * nf, jac_nnz=max(1, sum(nnz)),
         jac_sz_arg=max(4, jf.sz_arg()), jac_sz_res=max(3, jf.sz_res()), jac_sz_iw=max(1, jf.sz_iw()),
         jac_sz_w=max(1, jf.sz_w()), jac_lines=jac_lines)
     c = tmp / "sloshgen_harness.c"
@@ -114,7 +114,7 @@ def mujoco_c(mj: peers.MuJoCo, q, v, reps: int, blocks: int, tmp: Path) -> tuple
     if not inc.is_dir() or not libs:
         return None
     src = _env().get_template("mujoco_harness.c.j2").render(
-        nq=q.size, nv=v.size, qpos=emit._fmt(q), qvel=emit._fmt(v), reps=reps, blocks=blocks)
+        nq=q.size, nv=v.size, qpos=emit.fmt_floats(q), qvel=emit.fmt_floats(v), reps=reps, blocks=blocks)
     c = tmp / "mujoco_harness.c"
     c.write_text(src)
     xml = tmp / "model.xml"
@@ -191,86 +191,100 @@ def run(ns: list[int], repeats: int, out: Path | None, quick: bool = False, say=
     for p, ok in have.items():
         if not ok:
             say(f"{p}: not installed, skipped (pip install -e '.[bench]')")
-    budget = 0.02 if quick else 0.2
-    reps_c = 2000 if quick else 50000
     results = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.platform()}",
                "python": platform.python_version(), "casadi": emit.CASADI_VERSION, "peers": have, "rows": []}
     rng = np.random.default_rng(1)
     for n in ns:
-        v = vehicle(n)
-        t0 = time.perf_counter()
-        k = kernels.prepare(v, derivatives=True)
-        build_s = time.perf_counter() - t0
-        m = k.model
-        P = peers.params_of(v)
-        ode_ext = k.external("ode")
-        sg = peers.Sloshgen(m, ode_ext, P)
-        impls: dict[str, Any] = {}
-        notes: dict[str, Any] = {}
-        if have["pinocchio"]:
-            impls["pinocchio"] = peers.Pinocchio(P)
-        if have["mujoco"]:
-            impls["mujoco"] = peers.MuJoCo(P)
-        if have["pydy"]:
-            if n <= PYDY_MAX_N:
-                t1 = time.perf_counter()
-                impls["pydy"] = peers.PyDy(P)
-                notes["pydy_derive_s"] = time.perf_counter() - t1
-            else:
-                notes["pydy"] = f"not run above N = {PYDY_MAX_N} (sympy derivation time)"
-        # 1. agreement first
-        agree = {name: 0.0 for name in impls}
-        states = [peers.random_state(P, rng) for _ in range(5 if quick else 20)]
-        for s in states:
-            ref = sg.accelerations(s)
-            for name, im in impls.items():
-                agree[name] = max(agree[name], peers.agreement(ref, im.accelerations(s)))
-        for name, a in agree.items():
-            say(f"N = {n}: {name} agrees with sloshgen to {a:.1e}" + ("" if a < 1e-6 else "  <-- DISAGREES"))
-        # 2. timings, interleaved
-        s = states[0]
-        x = sg.state(s)
-        sx = ca.Function("sx", [m.x, m.u, m.p], [m.xdot])
-        batch = 200 if quick else 2000
-        sx_map = sx.map(batch)
-        Xb = np.tile(x[:, None], batch)
-        calls = {"sloshgen Python (casadi.external)": lambda: ode_ext(x, sg.u, sg.p)}
-        if "pinocchio" in impls:
-            qp, vp = impls["pinocchio"].coordinates(s)
-            calls["pinocchio Python"] = lambda: impls["pinocchio"].call(qp, vp)
-        if "mujoco" in impls:
-            qm, vm = impls["mujoco"].coordinates(s)
-            calls["mujoco Python"] = lambda: impls["mujoco"].call(qm, vm)
-        if "pydy" in impls:
-            xd = impls["pydy"].coordinates(s)
-            calls["pydy Python"] = lambda: impls["pydy"].call(xd)
-        calls["sloshgen Python (ctypes)"] = ctypes_caller(k, x, sg.u, sg.p)
-        samples: dict[str, list[float]] = {}
-        with tempfile.TemporaryDirectory() as tmpdir:
-            tmp = Path(tmpdir)
-            exe = sloshgen_c(k, sg, x, reps_c, 1, tmp)
-            mj_exe = mujoco_c(impls["mujoco"], qm, vm, reps_c, 1, tmp) if "mujoco" in impls else None
-            if "mujoco" in impls and mj_exe is None:
-                notes["mujoco C"] = "could not build against the wheel's library"
-            for r in range(repeats):
-                for key, vals in run_exe(exe).items():
-                    samples.setdefault(f"sloshgen C {key}", []).extend(vals)
-                t1 = time.perf_counter()
-                sx_map(Xb, sg.u, sg.p)
-                samples.setdefault("CasADi SX VM ode", []).append((time.perf_counter() - t1) / batch * 1e9)
-                if mj_exe is not None:
-                    samples.setdefault("mujoco C mj_forward", []).extend(run_exe(*mj_exe)["mj_forward"])
-                for name, fn in calls.items():
-                    samples.setdefault(name, []).append(time_python(fn, budget))
-        row = {"N": n, "nx": m.layout_x.size, "build_s": build_s, "agreement": agree, "notes": notes,
-               "ode_ops": int(sx.n_instructions()),
-               "times": {key: {"median": statistics.median(v_), "spread": (max(v_) - min(v_)) / 2}
-                         for key, v_ in samples.items()}}
+        row = _row(n, have, rng, repeats, quick, say)
         results["rows"].append(row)
         say(f"N = {n}: " + ", ".join(f"{key} {val['median']:.0f} ns" for key, val in row["times"].items()))
     if out is not None:
         write(results, out)
     return results
+
+
+def _peers(have: dict[str, bool], P, n: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The installed peers' models of the N-pendulum vehicle, and notes on those not run."""
+    impls: dict[str, Any] = {}
+    notes: dict[str, Any] = {}
+    if have["pinocchio"]:
+        impls["pinocchio"] = peers.Pinocchio(P)
+    if have["mujoco"]:
+        impls["mujoco"] = peers.MuJoCo(P)
+    if have["pydy"]:
+        if n <= PYDY_MAX_N:
+            t1 = time.perf_counter()
+            impls["pydy"] = peers.PyDy(P)
+            notes["pydy_derive_s"] = time.perf_counter() - t1
+        else:
+            notes["pydy"] = f"not run above N = {PYDY_MAX_N} (sympy derivation time)"
+    return impls, notes
+
+
+def _row(n: int, have: dict[str, bool], rng, repeats: int, quick: bool, say) -> dict:
+    """One N: the peers' agreement with sloshgen first, then every timing, interleaved."""
+    v = vehicle(n)
+    t0 = time.perf_counter()
+    k = kernels.prepare(v, derivatives=True)
+    build_s = time.perf_counter() - t0
+    m = k.model
+    P = peers.params_of(v)
+    sg = peers.Sloshgen(m, k.external("ode"), P)
+    impls, notes = _peers(have, P, n)
+    agree = {name: 0.0 for name in impls}
+    states = [peers.random_state(P, rng) for _ in range(5 if quick else 20)]
+    for s in states:
+        ref = sg.accelerations(s)
+        for name, im in impls.items():
+            agree[name] = max(agree[name], peers.agreement(ref, im.accelerations(s)))
+    for name, a in agree.items():
+        say(f"N = {n}: {name} agrees with sloshgen to {a:.1e}" + ("" if a < 1e-6 else "  <-- DISAGREES"))
+    sx = ca.Function("sx", [m.x, m.u, m.p], [m.xdot])
+    samples = _timings(k, sg, sx, impls, states[0], repeats, quick, notes)
+    return {"N": n, "nx": m.layout_x.size, "build_s": build_s, "agreement": agree, "notes": notes,
+            "ode_ops": int(sx.n_instructions()),
+            "times": {key: {"median": statistics.median(v_), "spread": (max(v_) - min(v_)) / 2}
+                      for key, v_ in samples.items()}}
+
+
+def _timings(k, sg, sx, impls: dict, s, repeats: int, quick: bool, notes: dict) -> dict[str, list[float]]:
+    """ns per call of every implementation at state ``s``, ``repeats`` rounds interleaved."""
+    budget = 0.02 if quick else 0.2
+    reps_c = 2000 if quick else 50000
+    x = sg.state(s)
+    ode_ext = k.external("ode")
+    batch = 200 if quick else 2000
+    sx_map = sx.map(batch)
+    Xb = np.tile(x[:, None], batch)
+    calls = {"sloshgen Python (casadi.external)": lambda: ode_ext(x, sg.u, sg.p)}
+    if "pinocchio" in impls:
+        qp, vp = impls["pinocchio"].coordinates(s)
+        calls["pinocchio Python"] = lambda: impls["pinocchio"].call(qp, vp)
+    if "mujoco" in impls:
+        qm, vm = impls["mujoco"].coordinates(s)
+        calls["mujoco Python"] = lambda: impls["mujoco"].call(qm, vm)
+    if "pydy" in impls:
+        xd = impls["pydy"].coordinates(s)
+        calls["pydy Python"] = lambda: impls["pydy"].call(xd)
+    calls["sloshgen Python (ctypes)"] = ctypes_caller(k, x, sg.u, sg.p)
+    samples: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory() as tmpdir:
+        tmp = Path(tmpdir)
+        exe = sloshgen_c(k, sg, x, reps_c, 1, tmp)
+        mj_exe = mujoco_c(impls["mujoco"], qm, vm, reps_c, 1, tmp) if "mujoco" in impls else None
+        if "mujoco" in impls and mj_exe is None:
+            notes["mujoco C"] = "could not build against the wheel's library"
+        for r in range(repeats):
+            for key, vals in run_exe(exe).items():
+                samples.setdefault(f"sloshgen C {key}", []).extend(vals)
+            t1 = time.perf_counter()
+            sx_map(Xb, sg.u, sg.p)
+            samples.setdefault("CasADi SX VM ode", []).append((time.perf_counter() - t1) / batch * 1e9)
+            if mj_exe is not None:
+                samples.setdefault("mujoco C mj_forward", []).extend(run_exe(*mj_exe)["mj_forward"])
+            for name, fn in calls.items():
+                samples.setdefault(name, []).append(time_python(fn, budget))
+    return samples
 
 
 # the flop count of the best O(N) algorithm we can argue for (see README): per pendulum the unit

@@ -24,7 +24,7 @@ from sloshgen.codegen.model import default_values
 from sloshgen.validate import keys
 
 from . import conditions, dispersions, studies
-from .dispersions import Study as DispersionStudy
+from .dispersions import MonteCarloStudy
 from .scenario import Scenario, ScenarioError, param_sizes, parse
 
 BUILTIN_MISSION = Path(__file__).parent / "upper_stage.toml"
@@ -93,11 +93,11 @@ class Mission:
                                             f"has {', '.join(table)})")
         return conditions.parse(name, table[name], self.scenarios)
 
-    def dispersions(self) -> DispersionStudy:
+    def dispersions(self) -> MonteCarloStudy:
         """The ``[montecarlo]`` study (refused in one line when the file has none)."""
         return dispersions.parse(self.tables, self.tables.get("scenario", {}))
 
-    def nominal_table(self, study: DispersionStudy) -> dict:
+    def nominal_table(self, study: MonteCarloStudy) -> dict:
         """The raw scenario table a Monte Carlo study disperses: its scenario, its overrides."""
         return dict(self.scenario_table(study.scenario), **study.overrides)
 

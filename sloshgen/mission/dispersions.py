@@ -50,7 +50,7 @@ class Group:
 
 
 @dataclass(frozen=True)
-class Study:
+class MonteCarloStudy:
     """A validated ``[montecarlo]`` table: the scenario, its per-run overrides, what is dispersed."""
 
     scenario: str
@@ -108,7 +108,7 @@ def add_offset(table, path: str, offset: float) -> None:
     cur[parts[-1]] = float(cur[parts[-1]]) + float(offset)
 
 
-def parse(data: dict, scenarios: dict) -> Study:
+def parse(data: dict, scenarios: dict) -> MonteCarloStudy:
     """Validate the ``[montecarlo]`` table against the scenario it disperses."""
     w = "montecarlo"
     mc = data.get(w)
@@ -165,8 +165,7 @@ def parse(data: dict, scenarios: dict) -> Study:
         raise
     except ConfigError as exc:
         raise MonteCarloError(str(exc)) from None
-    return Study(name, overrides, tuple(disp), tuple(groups), batch)
-
+    return MonteCarloStudy(name, overrides, tuple(disp), tuple(groups), batch)
 
 
 def parse_dispersions(items, where: str, base: dict) -> tuple[Dispersion, ...]:
@@ -225,7 +224,7 @@ def _target(path, where: str, base: dict) -> str:
     return path
 
 
-def sample(study: Study, seed: int, index: int) -> dict[str, float]:
+def sample(study: MonteCarloStudy, seed: int, index: int) -> dict[str, float]:
     """Offsets of run ``index``: a function of (seed, index) only."""
     from scipy.stats import truncnorm
 

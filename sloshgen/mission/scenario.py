@@ -185,79 +185,13 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     w = f"scenario.{name}"
     keys(data, w, {"description", "duration", "output_step", "integrator", "rtol", "atol", "step",
                     "initial", "inputs", "parameters", "drift", "burn", "rod_length"}, {"duration"})
-    duration = number(data["duration"], f"{w}.duration", positive=True)
-    output_step = number(data.get("output_step", min(0.01, duration / 100)), f"{w}.output_step",
-                       positive=True)
-    if output_step > duration:
-        raise ScenarioError(f"{w}.output_step: {output_step} exceeds the duration {duration}")
-    if abs(duration / output_step - round(duration / output_step)) > 1e-9 * duration / output_step:
-        raise ScenarioError(f"{w}.output_step: must divide the duration {duration}")
-    integrator = data.get("integrator", "dop853")
-    if integrator not in INTEGRATORS:
-        raise ScenarioError(f"{w}.integrator: expected one of {', '.join(INTEGRATORS)}, got {integrator!r}")
-    rtol = number(data.get("rtol", 1e-10), f"{w}.rtol", positive=True)
-    atol = number(data.get("atol", 1e-10), f"{w}.atol", positive=True)
-    step = number(data.get("step", min(1e-3, output_step)), f"{w}.step", positive=True)
-    if step > output_step:
-        raise ScenarioError(f"{w}.step: the RK4 step {step} exceeds output_step {output_step}")
-    ratio = output_step / step
-    if abs(ratio - round(ratio)) > 1e-9 * ratio:
-        raise ScenarioError(f"{w}.step: must divide output_step {output_step}")
-    samples = round(duration / output_step) + 1
-    if samples > MAX_OUTPUT_SAMPLES:
-        raise ScenarioError(f"{w}.duration: {duration:g} s at output_step {output_step:g} s gives "
-                            f"{samples:.3g} output samples, at most {MAX_OUTPUT_SAMPLES:.3g} "
-                            "(shorten the run or raise output_step)")
-    if integrator == "rk4" and duration / step > MAX_STEPS:
-        raise ScenarioError(f"{w}.duration: {duration:g} s at the RK4 step {step:g} s is "
-                            f"{duration / step:.3g} steps, at most {MAX_STEPS:.3g}")
-    tanks = [t.name for t in v.tanks]
-
-    ini = data.get("initial", {})
-    keys(ini, f"{w}.initial", {"position", "velocity", "attitude_deg", "omega", "deflection_deg",
-                                "deflection_rate_deg"})
-    initial: dict[str, Any] = {}
-    for k in ("position", "velocity", "attitude_deg", "omega"):
-        if k in ini:
-            initial[k] = vector(ini[k], f"{w}.initial.{k}")
-    initial["deflection_deg"] = _tank_table(ini.get("deflection_deg", {}),
-                                            f"{w}.initial.deflection_deg", tanks, 2)
-    for tank, (theta, _) in initial["deflection_deg"].items():
-        if not 0.0 <= theta < 90.0:
-            raise ScenarioError(f"{w}.initial.deflection_deg.{tank}: deflection {theta} deg "
-                                "outside [0, 90)")
-    initial["deflection_rate_deg"] = _tank_table(ini.get("deflection_rate_deg", {}),
-                                                 f"{w}.initial.deflection_rate_deg", tanks, 1)
-
+    duration, output_step, integrator, rtol, atol, step = _grid(data, w)
+    initial = _initial(data.get("initial", {}), f"{w}.initial", [t.name for t in v.tanks])
     inp = data.get("inputs", {})
     keys(inp, f"{w}.inputs", set(FORCE_INPUTS))
     inputs = {k: _program(x, f"{w}.inputs.{k}", 3) for k, x in inp.items()}
-
-    par = data.get("parameters", {})
-    if not isinstance(par, dict):
-        raise ScenarioError(f"{w}.parameters: expected a table")
-    parameters = {}
-    for k, x in par.items():
-        if k not in param_sizes:
-            raise ScenarioError(f"{w}.parameters.{k}: not a parameter of this model "
-                                f"(one of {', '.join(param_sizes)})")
-        n = param_sizes[k]
-        vals = [x] if n == 1 and not isinstance(x, list) else x
-        parameters[k] = _row(vals, f"{w}.parameters.{k}", n)
-    _check_masses(parameters, f"{w}.parameters")
-
-    dr = data.get("drift", {})
-    keys(dr, f"{w}.drift", {"baumgarte", "project"})
-    baum = None
-    if "baumgarte" in dr:
-        a, b = _row(dr["baumgarte"], f"{w}.drift.baumgarte", 2)
-        if a < 0 or b < 0:
-            raise ScenarioError(f"{w}.drift.baumgarte: gains (alpha, beta) must not be negative")
-        baum = (a, b)
-    project = dr.get("project", False)
-    if not isinstance(project, bool):
-        raise ScenarioError(f"{w}.drift.project: expected true or false, got {project!r}")
-
+    parameters = _parameters(data.get("parameters", {}), f"{w}.parameters", param_sizes)
+    drift = _drift(data.get("drift", {}), f"{w}.drift")
     burn = _burn(data["burn"], f"{w}.burn", v, duration, consistency) if "burn" in data else None
     if burn and "R" in inputs:
         raise ScenarioError(f"{w}.inputs.R: a burn computes the reactive force; do not give it too")
@@ -286,8 +220,85 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
                                         f"at {tk} s is not on the RK4 step grid (step {step})")
     return Scenario(name=name, description=desc, duration=duration, output_step=output_step,
                     integrator=integrator, rtol=rtol, atol=atol, step=step, initial=initial,
-                    inputs=inputs, parameters=parameters, drift=Drift(baum, project), burn=burn,
+                    inputs=inputs, parameters=parameters, drift=drift, burn=burn,
                     rod_length=rod_length)
+
+
+def _grid(data: dict, w: str) -> tuple[float, float, str, float, float, float]:
+    """Duration, output step, integrator, its tolerances and the RK4 step, checked together."""
+    duration = number(data["duration"], f"{w}.duration", positive=True)
+    output_step = number(data.get("output_step", min(0.01, duration / 100)), f"{w}.output_step",
+                       positive=True)
+    if output_step > duration:
+        raise ScenarioError(f"{w}.output_step: {output_step} exceeds the duration {duration}")
+    if abs(duration / output_step - round(duration / output_step)) > 1e-9 * duration / output_step:
+        raise ScenarioError(f"{w}.output_step: must divide the duration {duration}")
+    integrator = data.get("integrator", "dop853")
+    if integrator not in INTEGRATORS:
+        raise ScenarioError(f"{w}.integrator: expected one of {', '.join(INTEGRATORS)}, got {integrator!r}")
+    rtol = number(data.get("rtol", 1e-10), f"{w}.rtol", positive=True)
+    atol = number(data.get("atol", 1e-10), f"{w}.atol", positive=True)
+    step = number(data.get("step", min(1e-3, output_step)), f"{w}.step", positive=True)
+    if step > output_step:
+        raise ScenarioError(f"{w}.step: the RK4 step {step} exceeds output_step {output_step}")
+    ratio = output_step / step
+    if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ScenarioError(f"{w}.step: must divide output_step {output_step}")
+    samples = round(duration / output_step) + 1
+    if samples > MAX_OUTPUT_SAMPLES:
+        raise ScenarioError(f"{w}.duration: {duration:g} s at output_step {output_step:g} s gives "
+                            f"{samples:.3g} output samples, at most {MAX_OUTPUT_SAMPLES:.3g} "
+                            "(shorten the run or raise output_step)")
+    if integrator == "rk4" and duration / step > MAX_STEPS:
+        raise ScenarioError(f"{w}.duration: {duration:g} s at the RK4 step {step:g} s is "
+                            f"{duration / step:.3g} steps, at most {MAX_STEPS:.3g}")
+    return duration, output_step, integrator, rtol, atol, step
+
+
+def _initial(ini, w: str, tanks: list[str]) -> dict[str, Any]:
+    """The ``initial`` table: position, velocity, 3-2-1 attitude, rates, each tank's deflection."""
+    keys(ini, w, {"position", "velocity", "attitude_deg", "omega", "deflection_deg", "deflection_rate_deg"})
+    initial: dict[str, Any] = {}
+    for k in ("position", "velocity", "attitude_deg", "omega"):
+        if k in ini:
+            initial[k] = vector(ini[k], f"{w}.{k}")
+    initial["deflection_deg"] = _tank_table(ini.get("deflection_deg", {}), f"{w}.deflection_deg", tanks, 2)
+    for tank, (theta, _) in initial["deflection_deg"].items():
+        if not 0.0 <= theta < 90.0:
+            raise ScenarioError(f"{w}.deflection_deg.{tank}: deflection {theta} deg outside [0, 90)")
+    initial["deflection_rate_deg"] = _tank_table(ini.get("deflection_rate_deg", {}),
+                                                 f"{w}.deflection_rate_deg", tanks, 1)
+    return initial
+
+
+def _parameters(par, w: str, param_sizes: dict[str, int]) -> dict[str, tuple]:
+    """Kernel parameter overrides, each of its layout's size."""
+    if not isinstance(par, dict):
+        raise ScenarioError(f"{w}: expected a table")
+    parameters = {}
+    for k, x in par.items():
+        if k not in param_sizes:
+            raise ScenarioError(f"{w}.{k}: not a parameter of this model (one of {', '.join(param_sizes)})")
+        n = param_sizes[k]
+        vals = [x] if n == 1 and not isinstance(x, list) else x
+        parameters[k] = _row(vals, f"{w}.{k}", n)
+    _check_masses(parameters, w)
+    return parameters
+
+
+def _drift(dr, w: str) -> Drift:
+    """Drift control: Baumgarte gains (alpha, beta) and the projection after each step."""
+    keys(dr, w, {"baumgarte", "project"})
+    baum = None
+    if "baumgarte" in dr:
+        a, b = _row(dr["baumgarte"], f"{w}.baumgarte", 2)
+        if a < 0 or b < 0:
+            raise ScenarioError(f"{w}.baumgarte: gains (alpha, beta) must not be negative")
+        baum = (a, b)
+    project = dr.get("project", False)
+    if not isinstance(project, bool):
+        raise ScenarioError(f"{w}.project: expected true or false, got {project!r}")
+    return Drift(baum, project)
 
 
 def _check_masses(parameters: dict, where: str) -> None:

@@ -50,7 +50,7 @@ class Study:
     pointing_rate_deg: float = 0.05  # terminal rate bound of a robust study [deg/s]
     mc_runs: int = 200  # Monte Carlo check of a robust study: runs over the full dispersions
     # "shooting": multiple shooting on RK4 intervals; "radau": Radau IIA collocation of degree
-    # ``degree`` on the same grid (sloshgen/collocation.py), warm-started from the shooting optimum
+    # ``degree`` on the same grid (sloshgen/ocp/collocation.py), warm-started from the shooting optimum
     transcription: str = "shooting"
     degree: int = 3
     hessian: str = "limited-memory"  # or "exact" (radau: the compiled second derivatives)

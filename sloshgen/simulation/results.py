@@ -23,9 +23,12 @@ import casadi as ca
 import numpy as np
 
 from sloshgen.codegen.model import Model
+from sloshgen.dynamics import ScenarioFunctions, offsets
+from sloshgen.dynamics.attitude import euler_321_from_dcm
+from sloshgen.mission.scenario import Scenario
 
-from .mission.scenario import Scenario
-from .simulate import Run, ScenarioFunctions, Trajectory, _offsets
+from .run import Run
+from .trajectory import Trajectory
 
 
 @dataclass
@@ -46,7 +49,7 @@ class Derived:
 def along(fns: ScenarioFunctions, invariants_fn: ca.Function, tr: Trajectory,
           theta: np.ndarray | None = None) -> dict[str, Any]:
     """The inputs u, p, direction cosines C and invariants at the samples of ``tr``, evaluated by
-    CasADi (what :meth:`sloshgen.engine.Engine.along` computes in C); ``theta`` (one row per
+    CasADi (what :meth:`sloshgen.simulation.engine.Engine.along` computes in C); ``theta`` (one row per
     sample) evaluates several runs of one shape, concatenated, at once."""
     n = tr.t.size
     th = fns.theta if theta is None else theta.T
@@ -56,13 +59,6 @@ def along(fns: ScenarioFunctions, invariants_fn: ca.Function, tr: Trajectory,
     invariants = {invariants_fn.name_out(k): np.array(val.full()).T for k, val in enumerate(inv)}
     flat = np.array(fns.shape.attitude.map(n)(tr.x.T)).T  # rows: C column-major
     return {"u": U, "p": P, "C": flat.reshape(-1, 3, 3).transpose(0, 2, 1), "invariants": invariants}
-
-
-def euler_321(C: np.ndarray) -> np.ndarray:
-    """(yaw, pitch, roll) in rad of each of the direction cosine matrices ``C`` (n, 3, 3), the
-    vectorised :func:`sloshgen.simulate.dcm_to_euler_321`."""
-    return np.stack([np.arctan2(C[:, 1, 0], C[:, 0, 0]), -np.arcsin(np.clip(C[:, 2, 0], -1.0, 1.0)),
-                     np.arctan2(C[:, 2, 1], C[:, 2, 2])], axis=1)
 
 
 def evaluate(r: Run, invariants_fn: ca.Function) -> Derived:
@@ -78,7 +74,7 @@ def derive(m: Model, tr: Trajectory, at: dict[str, Any]) -> Derived:
     from the inputs, attitude and invariants ``at`` its samples (:func:`along` or the engine's)."""
     v = m.vehicle
     U, P, C, invariants = at["u"], at["p"], at["C"], at["invariants"]
-    ox, ou, op = _offsets(m.layout_x), _offsets(m.layout_u), _offsets(m.layout_p)
+    ox, ou, op = offsets(m.layout_x), offsets(m.layout_u), offsets(m.layout_p)
     body = v.frame == "body"
 
     def to_body(name):  # model-frame vectors of the state, in body components
@@ -96,7 +92,7 @@ def derive(m: Model, tr: Trajectory, at: dict[str, Any]) -> Derived:
         for k in range(e.size):
             label = e.name if e.size == 1 else f"{e.name}[{k}]"
             cols.append((label, e.unit, tr.x[:, off + k]))
-    eul = np.degrees(euler_321(C))
+    eul = np.degrees(euler_321_from_dcm(C))
     for k, a in enumerate(("yaw", "pitch", "roll")):
         cols.append((a, "deg", eul[:, k]))
     wb = to_body("omega")
@@ -310,15 +306,24 @@ def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
     t = d.get("t")
     v = m.vehicle
     title = f"{v.name}: scenario {sc.name}"
+    figures = [("attitude", "attitude", _plot_attitude), ("slosh", "slosh (pendulum analogs)", _plot_slosh),
+               ("translation", "translation", _plot_translation), ("invariants", "invariant drift", _plot_invariants)]
+    if sc.burn is not None:
+        figures.append(("mass", "variable mass (fill model)", _plot_mass))
     made = []
-
-    def save(fig, name):
+    for name, what, draw in figures:
+        fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+        draw(ax, t, v, d, s)
+        ax[1].set_xlabel("t [s]")
+        ax[0].set_title(f"{title}: {what}")
         fig.tight_layout()
         fig.savefig(out / f"{name}.png", dpi=110)
         plt.close(fig)
         made.append(f"{name}.png")
+    return made
 
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+
+def _plot_attitude(ax, t, v, d: Derived, s: dict) -> None:
     for a in ("yaw", "pitch", "roll"):
         ax[0].plot(t, d.get(a), label=a)
     ax[0].set_ylabel("Euler angles 3-2-1 [deg]")
@@ -326,23 +331,19 @@ def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
     for k, lab in enumerate("xyz"):
         ax[1].plot(t, d.get(f"omega_body[{k}]"), label=f"omega_{lab}")
     ax[1].set_ylabel("angular rate, body [deg/s]")
-    ax[1].set_xlabel("t [s]")
     ax[1].legend()
-    ax[0].set_title(title + ": attitude")
-    save(fig, "attitude")
 
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+
+def _plot_slosh(ax, t, v, d: Derived, s: dict) -> None:
     for tk in v.tanks:
         ax[0].plot(t, d.get(f"deflection_{tk.name}"), label=tk.name)
         ax[1].plot(t, d.get(f"rod_rate_{tk.name}"), label=tk.name)
     ax[0].set_ylabel("deflection from rest [deg]")
     ax[1].set_ylabel("rod angular rate rel. body [deg/s]")
-    ax[1].set_xlabel("t [s]")
     ax[0].legend()
-    ax[0].set_title(title + ": slosh (pendulum analogs)")
-    save(fig, "slosh")
 
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+
+def _plot_translation(ax, t, v, d: Derived, s: dict) -> None:
     for k, lab in enumerate("xyz"):
         r = d.get(f"r_op_inertial[{k}]")
         vv = d.get(f"v_op_inertial[{k}]")
@@ -350,13 +351,11 @@ def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
         ax[1].plot(t, vv - vv[0], label=f"v_{lab} - v_{lab}(0)")
     ax[0].set_ylabel("position of p, inertial [m]")
     ax[1].set_ylabel("velocity of p, inertial [m/s]")
-    ax[1].set_xlabel("t [s]")
     ax[0].legend()
     ax[1].legend()
-    ax[0].set_title(title + ": translation")
-    save(fig, "translation")
 
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+
+def _plot_invariants(ax, t, v, d: Derived, s: dict) -> None:
     inv = d.invariants
     tiny = 1e-300
     e = inv["energy"][:, 0]
@@ -378,25 +377,18 @@ def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
                        label=f"r_da.r'_da - l l', {tk.name}")
     ax[1].semilogy(t, np.maximum(np.abs(inv["attitude"][:, 0]), 1e-18), ":", label="attitude")
     ax[1].set_ylabel("constraint residual")
-    ax[1].set_xlabel("t [s]")
     ax[1].legend(fontsize=7)
-    ax[0].set_title(title + ": invariant drift")
-    save(fig, "invariants")
 
-    if sc.burn is not None:
-        fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        ax[0].plot(t, d.get("m_e"), label="body (dry + non-sloshing liquid)")
-        for tk in v.tanks:
-            ax[0].plot(t, d.get(f"m_{tk.name}"), label=f"bob {tk.name}")
-            ax[1].plot(t, d.get(f"l_{tk.name}"), label=f"rod {tk.name}")
-        ax[0].set_ylabel("mass [kg]")
-        ax[1].set_ylabel("pendulum length [m]")
-        ax[1].set_xlabel("t [s]")
-        ax[0].legend()
-        ax[1].legend()
-        ax[0].set_title(title + ": variable mass (fill model)")
-        save(fig, "mass")
-    return made
+
+def _plot_mass(ax, t, v, d: Derived, s: dict) -> None:
+    ax[0].plot(t, d.get("m_e"), label="body (dry + non-sloshing liquid)")
+    for tk in v.tanks:
+        ax[0].plot(t, d.get(f"m_{tk.name}"), label=f"bob {tk.name}")
+        ax[1].plot(t, d.get(f"l_{tk.name}"), label=f"rod {tk.name}")
+    ax[0].set_ylabel("mass [kg]")
+    ax[1].set_ylabel("pendulum length [m]")
+    ax[0].legend()
+    ax[1].legend()
 
 
 def compare(ref: Trajectory, other: Trajectory, sc: Scenario) -> dict:

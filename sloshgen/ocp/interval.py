@@ -5,7 +5,7 @@ The multiple-shooting NLP of :mod:`sloshgen.ocp` calls, per interval k and ensem
     Phi(t0, h, x, w, theta) -> (x_f, inner)
 
 ``substeps`` classical RK4 steps of size h from state x at time t0 under the normalised control w
-and scenario numbers theta (:func:`sloshgen.ocp.rk4_interval` is the same map as an MX graph).
+and scenario numbers theta (:func:`sloshgen.ocp.shooting.rk4_interval` is the same map as an MX graph).
 IPOPT needs its Jacobian at every iteration, and building that Jacobian by CasADi's AD on the MX
 graph costs about 0.9 ms per interval in CasADi's virtual machine (26 ms per Jacobian of the slew's
 NLP), more than the C of the kernels it calls. Here the Jacobian is generated C instead:
@@ -37,11 +37,11 @@ import casadi as ca
 
 from sloshgen.codegen import emit
 from sloshgen.codegen.model import Model
+from sloshgen.kernels import cache_root, ensure, preamble
+from sloshgen.rk4 import rk4_step
+from sloshgen.templating import environment
 
-from .engine import TEMPLATES, _preamble  # the engine's preamble: same generator, per scenario shape
-from .kernels import cache_root, ensure
-from .rk4 import rk4_step
-from .templating import environment
+TEMPLATES = Path(__file__).parent / "templates"
 
 LIBRARY = "libsloshgen_interval.so"
 INPUTS = ("t0", "h", "x", "w", "theta")
@@ -131,14 +131,14 @@ def render(m: Model, units: list[tuple[str, list[ca.Function], str]], library: s
             cg.generate(tmp + os.sep)
             for ext in (".c", ".h"):
                 rel = stem + ext
-                files[rel] = _preamble(m, rel, what) + Path(tmp, rel).read_text(encoding="utf-8")
+                files[rel] = preamble(m, rel, what) + Path(tmp, rel).read_text(encoding="utf-8")
     be = emit.C_BACKEND
     ctx = {"cflags": be.cflags, "opt_primal": be.opt_primal, "opt_derivatives": be.opt_derivatives,
            "opt_second": be.opt_second, "library": library, "entry": entry,
            "units": [{"stem": stem, "opt": opt} for stem, _, opt in units],
            "objects": " ".join(f"{stem}.o" for stem, _, _ in units)}
     makefile = environment(TEMPLATES).get_template("ocp_library.mk.j2").render(ctx)
-    files["Makefile"] = _preamble(m, "Makefile", what) + makefile
+    files["Makefile"] = preamble(m, "Makefile", what) + makefile
     return dict(sorted(files.items()))
 
 

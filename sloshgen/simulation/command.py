@@ -6,8 +6,8 @@ writes its outputs (all or nothing) and describes itself.
     print(sim.text())
     sim.write("runs/switch")
 
-The integration is :func:`sloshgen.simulate.run` on the compiled kernels (rk4 and dop853 in the
-C engine, :mod:`sloshgen.engine`); the outputs are those of :mod:`sloshgen.results`; ``c_driver``
+The integration is :func:`sloshgen.simulation.run.run` on the compiled kernels (rk4 and dop853 in the
+C engine, :mod:`sloshgen.simulation.engine`); the outputs are those of :mod:`sloshgen.simulation.results`; ``c_driver``
 also writes the engine's tree with the scenario as a standalone C program (``driver.c``), builds
 and runs it in a temporary directory and compares it with the run in this process.
 """
@@ -20,14 +20,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from sloshgen import kernels as kern
+from sloshgen.errors import InputError
+from sloshgen.mission import Mission
+from sloshgen.mission.scenario import Scenario
+from sloshgen.staging import Staging
+
 from . import engine as c_engine
-from . import kernels as kern
 from . import results
-from . import simulate as sim
-from .errors import InputError
-from .mission import Mission
-from .mission.scenario import Scenario
-from .staging import Staging
+from . import run as sim
 
 
 @dataclass

@@ -1,0 +1,189 @@
+"""Monte Carlo dispersion studies of a scenario, executed on Dask (the engine; the dispersions
+themselves, their validation and sampling are :mod:`sloshgen.mission.dispersions`).
+
+Execution: batches of ``batch`` runs are Dask tasks on a ``LocalCluster`` (default) or the
+scheduler at ``--scheduler``. Each task samples and validates its runs in Python, then integrates
+all of them in one call of the C engine (:mod:`sloshgen.simulation.engine`; the scenario's numbers are the
+engine's runtime input theta, so nothing is rebuilt per run; ``threads`` threads per call) and
+evaluates their outputs in one more. The engine is compiled once on the client and its shared
+library shipped to the workers as bytes (scattered once): workers need no compiler and every run
+uses the same binary, so results do not depend on which worker ran them. Workers must share the client's
+platform (the library is x86-64/glibc code where it was built). Each finished batch is written to
+``batches/batch-NNNNN.parquet`` at once (a lost worker loses no completed result); ``--resume``
+with the same seed and study skips the batches already on disk.
+
+The package: :mod:`~sloshgen.montecarlo.batch` (one batch of runs, on a worker),
+:mod:`~sloshgen.montecarlo.study` (the study's batches on disk and their execution, on the
+client), :mod:`~sloshgen.montecarlo.report` (statistics and plots), and here the command as one
+library call.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from sloshgen import kernels as kern
+from sloshgen.codegen.config import Vehicle
+from sloshgen.dynamics import scenario_functions
+from sloshgen.errors import InputError
+from sloshgen.limits import MAX_RUNS, MAX_THREADS
+from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy, sample
+from sloshgen.mission.scenario import param_sizes
+from sloshgen.mission.scenario import parse as parse_scenario
+from sloshgen.simulation import engine as c_engine
+from sloshgen.staging import write_atomic
+
+from .batch import Batch, Job, Worker, integrate_batch, run_batch, worker
+from .report import plot_study, statistics, statistics_text, terminal_errors
+from .study import Outcome, Plan, batches, execute, plan, write_table
+
+__all__ = [
+    "Batch", "Job", "MonteCarlo", "MonteCarloError", "Outcome", "Plan", "Resources", "Worker", "batches",
+    "engine_library", "execute", "integrate_batch", "monte_carlo", "plan", "plot_study", "run_batch", "sample",
+    "statistics", "statistics_text", "terminal_errors", "worker", "write_table",
+]
+
+# pyarrow, distributed and matplotlib are imported where used: a serial study needs no Dask,
+# a --no-plots one no matplotlib, and worker processes start faster without them
+
+
+@dataclass
+class MonteCarlo:
+    """A finished study in ``out`` (its batches already there): statistics and what to write."""
+
+    out: Path
+    outcome: Outcome
+    statistics: dict
+    vehicle: Vehicle
+    study: MonteCarloStudy
+
+    def write(self, plots: bool = True) -> list[str]:
+        """Write the results table, the summary and (when some run succeeded) the plots."""
+        write_table(self.out / "results.parquet", self.outcome.rows)
+        write_atomic(self.out / "summary.json",
+                     json.dumps(self.statistics, indent=1, default=float) + "\n")
+        names = ["results.parquet", "summary.json", "study.json", "batches/"]
+        if plots and self.statistics["ok"]:
+            names += plot_study(self.out, self.outcome, self.vehicle, self.study)
+        return names
+
+    def text(self) -> str:
+        return statistics_text(self.statistics)
+
+
+def engine_library(v: Vehicle, study: MonteCarloStudy, base: dict, say=lambda msg: None) -> tuple[bytes, str]:
+    """The C engine of the study's scenario shape (compiled once, cached) as the bytes shipped
+    to the workers, and its SHA-256: one binary for every run of the study."""
+    k = kern.prepare(v, say=say)
+    nominal = parse_scenario(study.scenario, base, v, param_sizes(v), consistency=False)
+    eng = c_engine.prepare(k, scenario_functions(k.model, nominal).shape, say=say)
+    lib = eng.library.read_bytes()
+    return lib, hashlib.sha256(lib).hexdigest()
+
+
+def _reachable(address: str) -> None:
+    """Refuse a ``tcp://host:port`` scheduler that nothing listens on at once: Dask's client
+    retries a refused connection for its whole timeout (10 s) before it gives up."""
+    import socket
+    from urllib.parse import urlsplit
+
+    u = urlsplit(address)
+    if u.scheme != "tcp" or not u.hostname or u.port is None:
+        return  # other protocols and malformed addresses: Dask's own error
+    try:
+        socket.create_connection((u.hostname, u.port), timeout=10).close()
+    except OSError as exc:
+        raise InputError(f"--scheduler: cannot connect to {address}: {exc}") from None
+
+
+def _quiet_dask() -> None:
+    """Ctrl-C tears the cluster down mid-task; its warnings about that are noise to the user."""
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+@dataclass(frozen=True)
+class Resources:
+    """Where a study runs: a local Dask cluster of ``workers`` processes (0: serially in this
+    process) or the scheduler at ``scheduler``; ``threads`` threads per engine call."""
+
+    workers: int = 2
+    scheduler: str | None = None
+    threads: int = 1
+
+    def check(self) -> None:
+        """Refuse impossible numbers in one line each, naming the option."""
+        if self.workers < 0:
+            raise InputError(f"--workers: expected 0 (serial, no Dask) or more, got {self.workers}")
+        if not 1 <= self.threads <= MAX_THREADS:
+            raise InputError(f"--threads: expected 1..{MAX_THREADS} threads per batch, got {self.threads}")
+
+
+@contextmanager
+def _client(res: Resources, say):
+    """A Dask client on ``res`` (None for a serial study), closed with its local cluster after."""
+    client = cluster = None
+    try:
+        if res.scheduler:
+            from distributed import Client
+
+            say(f"connecting to the Dask scheduler at {res.scheduler}")
+            _reachable(res.scheduler)
+            try:
+                client = Client(res.scheduler, timeout=10)
+            except OSError as exc:
+                raise InputError(f"--scheduler: cannot connect to {res.scheduler}: {exc}") from None
+        elif res.workers > 0:
+            from distributed import Client, LocalCluster
+
+            say(f"starting a local Dask cluster of {res.workers} worker(s)")
+            # the workers share the terminal: on Ctrl-C their warnings about cancelled tasks
+            # would bury the one line that matters; their errors still show
+            cluster = LocalCluster(n_workers=res.workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR)
+            client = Client(cluster)
+        yield client
+    except KeyboardInterrupt:
+        _quiet_dask()
+        raise
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, resources: Resources = Resources(),
+                resume: bool = False, say=lambda msg: None, progress=None) -> MonteCarlo:
+    """Run the mission's ``[montecarlo]`` study into ``out``: ``runs`` runs from ``seed`` on
+    ``resources`` (a local Dask cluster by default), each batch one call of the C engine.
+
+    ``out`` and, with ``resume``, the batches on disk are checked before anything is compiled or
+    started; each finished batch is written at once, so an interrupted study can be resumed.
+    """
+    if not 1 <= runs <= MAX_RUNS:
+        raise InputError(f"--runs: expected 1..{MAX_RUNS} runs, got {runs}")
+    if seed < 0:
+        raise InputError(f"--seed: expected a non-negative integer, got {seed}")
+    resources.check()
+    v = mission.vehicle
+    study = mission.dispersions()
+    base = mission.nominal_table(study)
+    pl = plan(v, study, seed, runs, out, resume=resume)
+    if pl.damaged:
+        say(f"{len(pl.damaged)} batch file(s) in {out}/batches cannot be read whole; "
+            "recomputing them")
+    lib, digest = engine_library(v, study, base, say)
+    job = Job(v, base, study, seed, digest, resources.threads)
+    with _client(resources, say) as client:
+        o = execute(job, runs, out, lib, client=client, resume=resume, progress=progress, checked=pl)
+    stats = statistics(o, v)
+    stats.update({"scenario": study.scenario, "seed": seed, "batch": study.batch,
+                  "workers": "scheduler " + resources.scheduler if resources.scheduler else resources.workers,
+                  "threads": resources.threads, "engine_sha256": digest, "nominal": o.nominal})
+    return MonteCarlo(out, o, stats, v, study)

@@ -1,0 +1,108 @@
+"""What a Monte Carlo study tells: terminal errors against the nominal run, their statistics as
+the terminal and ``summary.json`` show them, histograms and scatter plots."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from sloshgen.codegen.config import Vehicle
+from sloshgen.mission.dispersions import MonteCarloStudy
+
+from .study import Outcome
+
+
+def terminal_errors(o: Outcome, v: Vehicle) -> dict[str, np.ndarray]:
+    """Each run's terminal error against the nominal (undispersed) run."""
+    rows = [r for r in o.rows if r["status"] == "ok"]
+    n = o.nominal
+
+    def col(key):
+        return np.array([r[key] for r in rows])
+
+    att = np.sqrt(sum((col(f"{a}_deg") - n[f"{a}_deg"]) ** 2 for a in ("yaw", "pitch", "roll")))
+    rate = np.sqrt(sum((col(f"omega_body_{j}_deg_s") - n[f"omega_body_{j}_deg_s"]) ** 2 for j in range(3)))
+    vel = np.sqrt(sum((col(f"v_op_{j}_m_s") - n[f"v_op_{j}_m_s"]) ** 2 for j in range(3)))
+    pos = np.sqrt(sum((col(f"r_op_{j}_m") - n[f"r_op_{j}_m"]) ** 2 for j in range(3)))
+    out = {"attitude_error_deg": att, "rate_error_deg_s": rate, "velocity_error_m_s": vel,
+           "position_error_m": pos, "pitch_error_deg": col("pitch_deg") - n["pitch_deg"]}
+    for tk in v.tanks:
+        out[f"peak_deflection_{tk.name}_deg"] = col(f"peak_deflection_{tk.name}_deg")
+    return out
+
+
+def statistics(o: Outcome, v: Vehicle) -> dict:
+    """Counts, failures and percentiles of the terminal errors against the nominal run."""
+    errs = terminal_errors(o, v)
+    failed = [r for r in o.rows if r["status"] != "ok"]
+    stats = {}
+    for k, a in errs.items():
+        if a.size == 0:
+            continue
+        stats[k] = {"mean": float(np.mean(a)), "std": float(np.std(a, ddof=1)) if a.size > 1 else 0.0,
+                    "p5": float(np.percentile(a, 5)), "p50": float(np.percentile(a, 50)),
+                    "p95": float(np.percentile(a, 95)), "p99": float(np.percentile(a, 99)),
+                    "max": float(np.max(a))}
+    return {"runs": len(o.rows), "ok": len(o.rows) - len(failed), "failed": len(failed),
+            "failures": [{"run": r["run"], "error": r["error"]} for r in failed[:20]],
+            "terminal": stats, "computed_batches": len(o.computed_batches),
+            "skipped_batches": len(o.skipped_batches),
+            "damaged_batches_recomputed": len(o.damaged_batches), "wall_s": round(o.wall_s, 2)}
+
+
+def statistics_text(s: dict) -> str:
+    """The statistics as the terminal shows them."""
+    lines = [f"{s['runs']} runs: {s['ok']} ok, {s['failed']} failed; {s['computed_batches']} batches "
+             f"computed, {s['skipped_batches']} resumed from disk, {s['wall_s']:.1f} s"]
+    if s.get("damaged_batches_recomputed"):
+        lines.append(f"  {s['damaged_batches_recomputed']} damaged batch file(s) on disk recomputed")
+    lines.append(f"  {'terminal error vs nominal':<32} {'mean':>10} {'std':>10} {'p5':>10} {'p50':>10} "
+                 f"{'p95':>10} {'p99':>10}")
+    for k, st in s["terminal"].items():
+        lines.append(f"  {k:<32} " + " ".join(f"{st[q]:>10.4g}" for q in ("mean", "std", "p5", "p50", "p95", "p99")))
+    for f in s["failures"][:5]:
+        lines.append(f"  run {f['run']} failed: {f['error']}")
+    return "\n".join(lines)
+
+
+def plot_study(out: Path, o: Outcome, v: Vehicle, study: MonteCarloStudy) -> list[str]:
+    """Histograms of the terminal errors and scatter plots of each offset; the file names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    errs = terminal_errors(o, v)
+    keys = list(errs)
+    n = len(keys)
+    cols = 3
+    rows_ = math.ceil(n / cols)
+    fig, ax = plt.subplots(rows_, cols, figsize=(11, 3 * rows_), squeeze=False)
+    for i, k in enumerate(keys):
+        a = ax[i // cols, i % cols]
+        a.hist(errs[k], bins=40)
+        a.set_xlabel(k)
+    for i in range(n, rows_ * cols):
+        ax[i // cols, i % cols].axis("off")
+    fig.suptitle(f"Monte Carlo, scenario {study.scenario}: {len(errs[keys[0]])} runs")
+    fig.tight_layout()
+    fig.savefig(out / "histograms.png", dpi=100)
+    plt.close(fig)
+    ok = [r for r in o.rows if r["status"] == "ok"]
+    targets = study.targets
+    fig, ax = plt.subplots(len(targets), 2, figsize=(10, 2.6 * len(targets)), squeeze=False)
+    tank0 = v.tanks[0].name
+    for i, t in enumerate(targets):
+        xs = np.array([r[f"d:{t}"] for r in ok])
+        ax[i, 0].scatter(xs, errs["pitch_error_deg"], s=4)
+        ax[i, 0].set_ylabel("pitch error [deg]")
+        ax[i, 1].scatter(xs, errs[f"peak_deflection_{tank0}_deg"], s=4, color="tab:orange")
+        ax[i, 1].set_ylabel(f"peak {tank0} slosh [deg]")
+        for a in ax[i]:
+            a.set_xlabel(f"offset of {t}")
+    fig.tight_layout()
+    fig.savefig(out / "scatter.png", dpi=100)
+    plt.close(fig)
+    return ["histograms.png", "scatter.png"]

@@ -1,0 +1,72 @@
+"""Optimal control on the generated kernels: direct multiple shooting with RK4, IPOPT.
+
+The dynamics are the verified model, in one of four interchangeable forms (``kernel=``):
+
+* ``compiled`` (the default): each shooting interval and its Jacobian as generated C
+  (:mod:`sloshgen.ocp.interval`: the RK4 substeps with their forward sensitivities), one
+  ``casadi.external`` call per interval;
+* ``external``: the compiled C kernel, ``casadi.external`` with its generated ``jac_``/``fwd1_``/
+  ``adj1_`` derivatives, called from an MX graph (the interval's Jacobian by CasADi's MX AD);
+* ``sx``: the same model as CasADi SX expressions, the whole NLP expanded to SX;
+* ``mx``: the SX ODE function called from an MX graph (CasADi's VM, no expansion).
+
+Transcription (the study's ``transcription``): direct multiple shooting by default. Each of
+``intervals`` control intervals integrates the model with ``substeps`` classical RK4 steps, the
+same scheme as ``sloshgen simulate``'s rk4 and the C driver, so a solution is replayed exactly by
+those and, to RK4 accuracy, by DOP853. Multiple shooting is the default: the node states stay on
+the model's trajectory, so the rigid programme is a good start, and the NLP is a quarter of the
+size. ``radau``: Radau IIA collocation of degree ``degree`` on the same grid
+(:mod:`sloshgen.ocp.collocation`), the second transcription, which checks that an optimum is not the
+transcription's; it starts from the shooting optimum.
+
+Scaling: every node state is ``x = s * z`` with ``s`` the largest magnitude of that component along
+the warm start (at least its natural scale: 1 for quaternions and rates, 1 m or 1 m/s for
+position and velocity), controls are normalised by their bounds, time by the rigid solution's.
+Hessian (the study's ``hessian``): L-BFGS (``limited-memory``) for every kernel form; the
+compiled shooting intervals carry first derivatives only. Collocation offers ``exact``, from the
+compiled second derivatives of the right-hand side.
+
+Warm start: the rigid-body (frozen propellant) optimum of the same manoeuvre, solved first with
+exact Hessian, replayed on the slosh model node by node.
+
+The package, one idea a module, each looking only at those above it in this list:
+
+* :mod:`~sloshgen.ocp.problem`: the problem (:class:`Problem`, :func:`setup`), its members, the
+  control's place in the inputs, the slosh quantities;
+* :mod:`~sloshgen.ocp.constraints`: path bound, end conditions, terminal measures;
+* :mod:`~sloshgen.ocp.nlp`: the NLP on any transcription, solved by IPOPT (:class:`Solution`);
+* :mod:`~sloshgen.ocp.interval`: the compiled libraries (generated C) of both transcriptions;
+* :mod:`~sloshgen.ocp.shooting`, :mod:`~sloshgen.ocp.collocation`: the two transcriptions;
+* :mod:`~sloshgen.ocp.rigid`: the rigid-body optimum; :mod:`~sloshgen.ocp.solve`: the slosh-aware one;
+* :mod:`~sloshgen.ocp.replay`: an optimum flown by the simulator.
+"""
+
+from .collocation import collocation_defects, collocation_function, collocation_guess, radau
+from .constraints import end_conditions, slosh_path, terminal_measures
+from .nlp import Solution, ipopt_options
+from .problem import (
+    KERNELS,
+    Member,
+    Problem,
+    control_inputs,
+    ensemble,
+    model_rhs,
+    nominal_member,
+    quat_conj_mul,
+    setup,
+    slosh_terms,
+    study_vehicle,
+    target_quaternion,
+)
+from .replay import Replay, replay, replay_scenario, replay_table
+from .rigid import rigid_properties, rigid_torque, solve_rigid
+from .shooting import initial_guess_from, interval_function, rk4_interval, state_scale
+from .solve import solve
+
+__all__ = [
+    "KERNELS", "Member", "Problem", "Replay", "Solution", "collocation_defects", "collocation_function",
+    "collocation_guess", "control_inputs", "end_conditions", "ensemble", "initial_guess_from", "interval_function",
+    "ipopt_options", "model_rhs", "nominal_member", "quat_conj_mul", "radau", "replay", "replay_scenario",
+    "replay_table", "rigid_properties", "rigid_torque", "rk4_interval", "setup", "slosh_path", "slosh_terms",
+    "solve", "solve_rigid", "state_scale", "study_vehicle", "target_quaternion", "terminal_measures",
+]

@@ -1,0 +1,235 @@
+"""The NLP of a study on any transcription, and its solution by IPOPT.
+
+The decision variables are, in this order: per member the node states z_k (x = scale * z, k =
+0..N), per member and interval the transcription's free states (none for shooting, the
+collocation states for Radau), the controls w_k in [-1, 1] shared by every member, and, for a
+free-time study, T / T_guess. A transcription (:mod:`~sloshgen.ocp.shooting`,
+:mod:`~sloshgen.ocp.collocation`) gives each interval's defects and the points where the path
+bound holds; everything else (start and end conditions, the control's rate bound, the cost, the
+variable bounds and the solution's unpacking) is the same for both and lives here.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import casadi as ca
+import numpy as np
+
+from sloshgen.mission.studies import Study
+
+from .problem import Member
+
+
+@dataclass
+class Solution:
+    T: float
+    t_nodes: np.ndarray
+    x: np.ndarray  # (intervals+1, nx) or rigid (intervals+1, 7)
+    w: np.ndarray  # normalised controls (intervals,)
+    stats: dict
+    objective: float
+    constraint_violation: float
+    solve_s: float
+    timings: dict = field(default_factory=dict)
+    members: np.ndarray | None = None  # (members, intervals+1, nx): every member's nodes
+    member_labels: tuple[str, ...] = ()
+
+    @property
+    def controls(self) -> np.ndarray:
+        return self.w
+
+
+def ipopt_options(exact_hessian: bool, max_iter: int, expand: bool = False) -> dict[str, Any]:
+    """IPOPT's options for every study NLP (a transcription may override some)."""
+    o = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
+         "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": max_iter, "expand": expand,
+         "show_eval_warnings": False,  # a NaN at a trial point is IPOPT's to handle (it backtracks)
+         # MUMPS with AMD ordering: IPOPT's own linear algebra 15 % faster on the slew and half
+         # the time per iteration on the robust ensemble than its automatic choice
+         "ipopt.mumps_pivot_order": 0}
+    if not exact_hessian:
+        o["ipopt.hessian_approximation"] = "limited-memory"
+    return o
+
+
+class Transcription(Protocol):
+    """How the dynamics hold on one control interval."""
+
+    @property
+    def free(self) -> int:
+        """Free states per interval (besides the nodes)."""
+        ...
+
+    @property
+    def solver_options(self) -> dict[str, Any]:
+        """IPOPT options that replace :func:`ipopt_options`' for this transcription."""
+        ...
+
+    def grid(self, st: Study, T, N: int):
+        """``interval(k, xk, free, x_next, w, theta) -> (defects, points)`` for horizon ``T`` over
+        ``N`` intervals: the equalities of interval k (each to be divided by the state scale) and
+        the (state, time) points after its start where the path bound holds."""
+        ...
+
+
+@dataclass(frozen=True)
+class Conditions:
+    """``terminal(xN, tN, theta)``: equalities at the end; ``soft(xN, tN, theta)``: (cost,
+    [(expr, lo, hi)]) at the end, or None; ``path(x, t, theta)``: [(expr, lo, hi)] at every
+    point a transcription names, or None."""
+
+    terminal: Any
+    soft: Any = None
+    path: Any = None
+
+
+@dataclass(frozen=True)
+class Start:
+    """A warm start: nodes ``x`` ((members, N + 1, nx) or (N + 1, nx) for one member), controls
+    ``w``, horizon ``T``, and the transcription's free states ((members, N, free, nx)) if any."""
+
+    x: np.ndarray
+    w: np.ndarray
+    T: float
+    free: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Options:
+    exact_hessian: bool = False
+    expand: bool = False  # the whole NLP expanded to SX (the ``sx`` kernel form)
+    max_iter: int = 3000
+
+
+def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions, T_guess: float,
+          scale: np.ndarray, warm: Start | None = None, opts: Options = Options()) -> Solution:
+    """The study's NLP on transcription ``tr`` for ``members`` (controls shared), solved by IPOPT.
+    The control's rate bound holds between neighbouring intervals and from and to rest (zero) at
+    the ends of the manoeuvre."""
+    N = st.intervals
+    nx, nm, nc = scale.size, len(members), tr.free
+    var = _Variables(
+        [[ca.MX.sym(f"z{i}_{k}", nx) for k in range(N + 1)] for i in range(nm)],
+        [[[ca.MX.sym(f"c{i}_{k}_{j}", nx) for j in range(nc)] for k in range(N)] for i in range(nm)],
+        [ca.MX.sym(f"w{k}") for k in range(N)],
+        ca.MX.sym("Tn") if st.free_time else None)  # T / T_guess
+    T = var.Tn * T_guess if var.Tn is not None else ca.DM(st.horizon)
+    J, g, lbg, ubg = _assemble(st, tr, members, cond, var, T, ca.DM(scale))
+    v = ca.vertcat(*[z for zi in var.Z for z in zi], *[c for ci in var.Zc for ck in ci for c in ck], *var.W,
+                   *([var.Tn] if var.Tn is not None else []))
+    t_build = time.perf_counter()
+    options = dict(ipopt_options(opts.exact_hessian, opts.max_iter, expand=opts.expand), **tr.solver_options)
+    solver = ca.nlpsol("solver", "ipopt", {"x": v, "f": J, "g": ca.vertcat(*g)}, options)
+    t_build = time.perf_counter() - t_build
+    o = nm * (N + 1) * nx + nm * N * nc * nx  # nodes, free states, then the controls
+    lbx, ubx = _bounds(v.shape[0], o, N, st, T_guess, var.Tn is not None)
+    z0 = _start(members, scale, N, nc, warm, T_guess, var.Tn is not None)
+    t_start = time.perf_counter()
+    res = solver(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    wall = time.perf_counter() - t_start
+    zopt = np.array(res["x"]).ravel()
+    xs = zopt[:nm * (N + 1) * nx].reshape(nm, N + 1, nx) * scale
+    Topt = float(zopt[-1] * T_guess) if var.Tn is not None else st.horizon
+    gval = np.array(res["g"]).ravel()
+    lb, ub = np.array(lbg), np.array(ubg)
+    viol = float(np.max(np.maximum(0, np.maximum(lb - gval, gval - ub)))) if gval.size else 0.0
+    stats = solver.stats()
+    keep = {k: stats[k] for k in ("return_status", "success", "iter_count") if k in stats}
+    return Solution(Topt, st.start + np.linspace(0, Topt, N + 1), xs[0], zopt[o:o + N], keep,
+                    float(res["f"]), viol, wall, _timings(stats, t_build), members=xs,
+                    member_labels=tuple(mb.label for mb in members))
+
+
+@dataclass(frozen=True)
+class _Variables:
+    """The NLP's symbols: per member the nodes ``Z`` and free states ``Zc``, the controls ``W``,
+    the normalised horizon ``Tn`` (None: fixed)."""
+
+    Z: list
+    Zc: list
+    W: list
+    Tn: Any
+
+
+def _assemble(st: Study, tr: Transcription, members: list[Member], cond: Conditions, var: _Variables, T, sc):
+    """The cost and the constraints (expressions, lower and upper bounds) of the NLP, in order:
+    the rate bound, then per member its start, every interval's defects and path points, its end."""
+    N = st.intervals
+    interval = tr.grid(st, T, N)
+    g: list = []
+    lbg: list = []
+    ubg: list = []
+
+    def add(expr, lo, hi):
+        g.append(expr)
+        n = expr.shape[0]
+        lbg.extend(lo if isinstance(lo, list) else [lo] * n)
+        ubg.extend(hi if isinstance(hi, list) else [hi] * n)
+
+    J: Any = 0
+    if st.rate_bound is not None:  # rate from rest, between intervals, back to rest
+        ext = [0.0] + var.W + [0.0]
+        for k in range(N + 1):
+            add((ext[k + 1] - ext[k]) * st.bound / (T / N), -st.rate_bound, st.rate_bound)
+    for i, mb in enumerate(members):
+        th = ca.DM(mb.theta)
+        Z = var.Z[i]
+        add(Z[0] * sc - ca.DM(mb.x0), 0.0, 0.0)
+        for k in range(N):
+            defects, points = interval(k, Z[k] * sc, [z * sc for z in var.Zc[i][k]], Z[k + 1] * sc, var.W[k], th)
+            for defect in defects:
+                add(defect / sc, 0.0, 0.0)
+            if cond.path is not None:
+                for xp, tp in points:
+                    for expr, lo, hi in cond.path(xp, tp, th):
+                        add(expr, lo, hi)
+        xN = Z[N] * sc
+        add(cond.terminal(xN, st.start + T, th), 0.0, 0.0)
+        if cond.soft is not None:
+            cost, cons = cond.soft(xN, st.start + T, th)
+            J = J + cost
+            for expr, lo, hi in cons:
+                add(expr, lo, hi)
+    effort = sum(var.W[k] ** 2 * (T / N) for k in range(N))
+    J = J + st.effort_weight * effort
+    if st.free_time:
+        J = J + T
+    return J, g, lbg, ubg
+
+
+def _bounds(nv: int, o: int, N: int, st: Study, T_guess: float, free_time: bool):
+    """Variable bounds: the controls within [-1, 1], a free horizon within (0.05 T_guess, horizon]."""
+    lbx = -np.inf * np.ones(nv)
+    ubx = np.inf * np.ones(nv)
+    lbx[o:o + N] = -1.0
+    ubx[o:o + N] = 1.0
+    if free_time:
+        lbx[-1] = 0.05
+        ubx[-1] = st.horizon / T_guess
+    return lbx, ubx
+
+
+def _start(members: list[Member], scale: np.ndarray, N: int, nc: int, warm: Start | None, T_guess: float,
+           free_time: bool) -> np.ndarray:
+    """The scaled initial point: ``warm``, or every state at its member's x0 and no control."""
+    tail = [np.ones(1)] if free_time else []
+    if warm is None:
+        return np.concatenate([np.asarray(mb.x0) / scale for mb in members for _ in range(N + 1 + N * nc)]
+                              + [np.zeros(N)] + tail)
+    nm, nx = len(members), scale.size
+    wx = np.asarray(warm.x).reshape(nm, N + 1, nx)
+    wc = np.asarray(warm.free).reshape(nm, N, nc, nx) if nc else np.zeros((0, nx))
+    return np.concatenate([(wx / scale).ravel(), (wc / scale).ravel(), warm.w]
+                          + ([np.array([warm.T / T_guess])] if free_time else []))
+
+
+def _timings(stats: dict, t_build: float) -> dict[str, Any]:
+    timings: dict[str, Any] = {"build_s": t_build}
+    for fn in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l"):
+        if f"n_call_{fn}" in stats and stats[f"n_call_{fn}"]:
+            timings[fn] = {"calls": int(stats[f"n_call_{fn}"]), "total_s": float(stats[f"t_wall_{fn}"]),
+                           "per_call_ms": 1e3 * float(stats[f"t_wall_{fn}"]) / stats[f"n_call_{fn}"]}
+    return timings

@@ -1,0 +1,220 @@
+"""The optimal-control problem of a study, before any transcription: the vehicle under the study's
+base scenario with its dynamics in one of four kernel forms (system (2), body axes, quaternion),
+the control's place in the inputs, the members of a robust ensemble, and the slosh quantities the
+constraints are written in.
+
+:class:`Problem` is the description (:func:`setup` builds it from a vehicle and a study). The
+functions derived from it that cost a build (the compiled shooting interval, the collocation
+right-hand side) are kept in its :class:`Built` cache, keyed by every field they read, so a copy
+of the problem with another study (``dataclasses.replace``) shares the cache safely.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from sloshgen.codegen.config import Vehicle
+from sloshgen.codegen.model import Model
+from sloshgen.dynamics import ScenarioFunctions, initial_state, offsets, scenario_functions, thrust_body
+from sloshgen.kernels import Kernels
+from sloshgen.kernels import prepare as kernels_prepare
+from sloshgen.mission.dispersions import add_offset, copy_table
+from sloshgen.mission.scenario import Scenario, param_sizes
+from sloshgen.mission.scenario import parse as parse_scenario
+from sloshgen.mission.studies import Study
+from sloshgen.simulation.run import run
+from sloshgen.validate import ConfigError
+
+KERNELS = ("compiled", "external", "sx", "mx")
+
+
+def study_vehicle(v: Vehicle) -> Vehicle:
+    """Body axes and a quaternion: 4 attitude states instead of 9, no redundant constraints."""
+    return replace(v, frame="body", attitude="quaternion")
+
+
+def quat_conj_mul(a, b):
+    """a^* (x) b for quaternions (w, x, y, z): the rotation from a to b."""
+    aw, av = a[0], -a[1:4]
+    bw, bv = b[0], b[1:4]
+    return ca.vertcat(aw * bw - ca.dot(av, bv), aw * bv + bw * av + ca.cross(av, bv))
+
+
+def target_quaternion(angle_deg: float) -> np.ndarray:
+    """The attitude reached by a pitch rotation of ``angle_deg`` about body y."""
+    h = math.radians(angle_deg) / 2
+    return np.array([math.cos(h), 0.0, math.sin(h), 0.0])
+
+
+class Built:
+    """Functions derived from a problem that cost a build, each made once per key (the fields of
+    the problem and its study that it reads)."""
+
+    def __init__(self) -> None:
+        self._made: dict[tuple, Any] = {}
+
+    def get(self, key: tuple, make):
+        """The function of ``key``, made by ``make()`` the first time it is asked for."""
+        if key not in self._made:
+            self._made[key] = make()
+        return self._made[key]
+
+
+@dataclass
+class Problem:
+    """A study's problem: ``study``, its ``vehicle`` (body axes, quaternion), the kernel ``model``,
+    the base ``scenario`` with its ``functions``, the state ``x0`` at the manoeuvre's start, the
+    ODE in form ``kernel`` (``ode``), the compiled ``kernels`` (replays run on them whatever form
+    the NLP uses), ``say`` for progress messages and the ``built`` cache."""
+
+    study: Study
+    vehicle: Vehicle
+    model: Model
+    scenario: Scenario
+    functions: ScenarioFunctions
+    x0: np.ndarray
+    ode: ca.Function
+    kernel: str
+    kernels: Kernels
+    say: Any = None
+    built: Built = field(default_factory=Built, repr=False, compare=False)
+
+
+def setup(v: Vehicle, st: Study, kernel: str = "compiled", say=None) -> Problem:
+    """The study's vehicle, scenario, compiled kernels and initial state, with the ODE in form ``kernel``."""
+
+    if kernel not in KERNELS:
+        raise ConfigError(f"--kernel: expected one of {', '.join(KERNELS)}, got {kernel!r}")
+    vs = study_vehicle(v)
+    sc = parse_scenario(st.name, dict(st.base), vs, param_sizes(vs))
+    k = kernels_prepare(vs, derivatives=kernel == "external")
+    m = k.model
+    if kernel == "external":
+        ode = k.external("ode", derivatives=True)
+    else:
+        ode = ca.Function(f"{m.name}_ode", [m.x, m.u, m.p], [m.xdot], ["x", "u", "p"], ["xdot"])
+    fns = scenario_functions(m, sc)
+    x0 = initial_state(m, sc, fns)
+    s = Problem(st, vs, m, sc, fns, x0, ode, kernel, k, say)
+    s.x0 = initial_state_at_start(s)
+    return s
+
+
+def initial_state_at_start(s: Problem) -> np.ndarray:
+    """The state at ``study.start`` of the base scenario flown without control (propellant at rest)."""
+    if s.study.start == 0.0:
+        return s.x0
+    raw = dict(s.study.base, duration=s.study.start, output_step=s.study.start, rtol=1e-12, atol=1e-12)
+    sc = parse_scenario(f"{s.study.name}_approach", raw, s.vehicle, param_sizes(s.vehicle))
+    return run(s.vehicle, sc, kernels=s.kernels).trajectory.x[-1]
+
+
+def control_key(s: Problem) -> tuple:
+    """What :func:`control_inputs` reads: part of the cache key of every function built on it."""
+    return (s.kernel, id(s.functions.shape), s.study.control, s.study.bound)
+
+
+def control_inputs(s: Problem):
+    """u(t, x, w, theta), p: the scenario's inputs (numbers ``theta``, :func:`~sloshgen.dynamics.theta_of`)
+    with the decision variable w (normalised) placed."""
+    m = s.model
+    st = s.study
+    t = ca.MX.sym("t")
+    x = ca.MX.sym("x", m.layout_x.size)
+    w = ca.MX.sym("w")
+    th = ca.MX.sym("theta", s.functions.theta.size)
+    u, p = s.functions.shape.inputs(t, x, t, th)  # the base scenario holds no programme: tm unused
+    ou = offsets(m.layout_u)
+    if st.control == "torque":
+        o, _ = ou["T_e"]
+        e = np.zeros(m.layout_u.size)
+        e[o + 1] = st.bound
+        u = u + ca.DM(e) * w
+    else:
+        b = s.scenario.burn
+        assert b is not None  # a gimbal study runs on a burn (checked by study_from_config)
+        Rb = thrust_body(b, w * math.radians(st.bound))
+        TR = ca.cross(ca.DM(list(b.gimbal_point)), Rb)
+        oR, _ = ou["R"]
+        oT, _ = ou["T_R"]
+        sel = np.ones(m.layout_u.size)
+        sel[oR:oR + 3] = 0
+        sel[oT:oT + 3] = 0
+        put = ca.MX.zeros(m.layout_u.size)
+        put[oR:oR + 3] = Rb
+        put[oT:oT + 3] = TR
+        u = u * ca.DM(sel) + put
+    return ca.Function("ctrl", [t, x, w, th], [u, p], ["t", "x", "w", "theta"], ["u", "p"])
+
+
+def model_rhs(s: Problem, ctrl: ca.Function, ode_call, t, x, w, theta):
+    """F(t, x, w, theta) = f(x, stabilise(x, u, p), p) with ``(u, p) = ctrl(t, x, w, theta)``:
+    system (2) with the scenario's inputs and Baumgarte terms, the ODE in form ``ode_call``."""
+    u, p = ctrl(t, x, w, theta)
+    return ode_call(x, s.functions.shape.stabilise(x, u, p, theta), p)
+
+
+@dataclass(frozen=True)
+class Member:
+    """One vehicle of the transcription: its label, scenario numbers theta and initial state."""
+
+    label: str
+    theta: np.ndarray
+    x0: np.ndarray
+
+
+def nominal_member(s: Problem) -> Member:
+    """The study's own vehicle: its scenario numbers and initial state."""
+    return Member("nominal", s.functions.theta, s.x0)
+
+
+def ensemble(s: Problem) -> list[Member]:
+    """The members of a robust study: the nominal, then per dispersion the vehicle with that entry
+    at -k and +k standard deviations (k = ``ensemble_sigma``; a uniform one at its low and high
+    end, a truncated normal clipped to its bounds); each member's numbers as theta, its initial
+    state (the pendulums at rest at their own rod length) from the scenario it makes."""
+    st = s.study
+    out = [nominal_member(s)]
+    for d in st.dispersions:
+        if d.distribution == "uniform":
+            offsets = (d.low, d.high)
+        else:
+            k = st.ensemble_sigma * d.sigma
+            offsets = (-k, k) if d.distribution == "normal" else (max(-k, d.low), min(k, d.high))
+        for off in offsets:
+            raw = copy_table(st.base)
+            add_offset(raw, d.target, off)
+            sc = parse_scenario(f"{st.name}_member", raw, s.vehicle, param_sizes(s.vehicle))
+            fns = scenario_functions(s.model, sc)
+            if fns.shape is not s.functions.shape:
+                raise ConfigError(f"study.{st.name}.dispersion: {d.target} changes the scenario's shape")
+            out.append(Member(f"{d.target} {off:+g}", fns.theta, initial_state(s.model, sc, fns)))
+    return out
+
+
+def slosh_terms(s: Problem, x, t, theta=None, shape=None):
+    """Per tank: lateral offset of r_da from the rest direction (m) and r-dot_da (m/s), body axes,
+    rod length and bob mass, for the scenario numbers ``theta`` (default: the study's) of the
+    scenario shape ``shape`` (default: the study's)."""
+    m = s.model
+    ox, ou, op = offsets(m.layout_x), offsets(m.layout_u), offsets(m.layout_p)
+    th = s.functions.theta if theta is None else theta
+    u, p = (shape or s.functions.shape).inputs(t, x, t, th)
+    out = []
+    for tk in s.vehicle.tanks:
+        o = ox[f"r_{tk.name}"][0]
+        pd = p[op[f"rho_pd_{tk.name}"][0]: op[f"rho_pd_{tk.name}"][0] + 3]
+        vd = u[ou[f"vd_{tk.name}"][0]: ou[f"vd_{tk.name}"][0] + 3]
+        r_da = x[o:o + 3] - pd
+        rd_da = x[ox[f"v_{tk.name}"][0]: ox[f"v_{tk.name}"][0] + 3] - vd
+        n = ca.DM(list(tk.rest_direction))
+        lateral = r_da - ca.dot(r_da, n) * n
+        l = u[ou[f"l_{tk.name}"][0]]
+        m_b = p[op[f"m_{tk.name}"][0]]
+        out.append((tk, lateral, rd_da, l, m_b))
+    return out

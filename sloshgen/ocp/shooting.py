@@ -1,0 +1,102 @@
+"""Direct multiple shooting: each of ``intervals`` control intervals integrates the model with
+``substeps`` classical RK4 steps, the scheme of ``sloshgen simulate``'s rk4 and the C driver, so a
+solution is replayed exactly by those and, to RK4 accuracy, by DOP853. The node states stay on
+the model's trajectory, so the rigid programme is a good start.
+
+The interval Phi(t0, h, x, w, theta) -> (x_f, inner) comes in the problem's kernel form: for
+``compiled`` generated C with its Jacobian (:mod:`sloshgen.ocp.interval`), else an MX function
+of RK4 steps on the ODE in that form (:func:`rk4_interval`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from sloshgen.mission.studies import Study
+from sloshgen.rk4 import rk4_step
+
+from . import interval
+from .problem import Member, Problem, control_inputs, control_key, model_rhs, nominal_member
+
+
+def rk4_interval(s: Problem, ode_call) -> ca.Function:
+    """Phi(t0, h, x, w, theta): ``substeps`` RK4 steps of size h over one control interval."""
+    m = s.model
+    nx = m.layout_x.size
+    ctrl = control_inputs(s)
+    t0, h = ca.MX.sym("t0"), ca.MX.sym("h")
+    X = ca.MX.sym("x", nx)
+    W = ca.MX.sym("w")
+    TH = ca.MX.sym("theta", s.functions.theta.size)
+
+    def F(t, x):
+        return model_rhs(s, ctrl, ode_call, t, x, W, TH)
+
+    x = X
+    mids = []
+    for j in range(s.study.substeps):
+        x = rk4_step(F, t0 + j * h, x, h)
+        mids.append(x)
+    # the states at the inner substeps too: the path bound holds at every RK4 step, not only at
+    # the nodes, which halves the gaps a swing could peak in (2 substeps)
+    inner = ca.horzcat(*mids[:-1]) if len(mids) > 1 else ca.MX.zeros(nx, 0)
+    return ca.Function("Phi", [t0, h, X, W, TH], [x, inner], ["t0", "h", "x", "w", "theta"], ["xf", "inner"])
+
+
+def interval_function(s: Problem) -> ca.Function:
+    """Phi of the NLP in the problem's kernel form: the compiled interval with its generated
+    Jacobian (``compiled``, built and cached on first use), else :func:`rk4_interval`."""
+    def make():
+        if s.kernel != "compiled":
+            return rk4_interval(s, s.ode)
+        m = s.model
+        Phi, jac = interval.functions(s.ode, control_inputs(s), s.functions.shape.stabilise,
+                                      m.layout_x.size, s.functions.theta.size, s.study.substeps)
+        return interval.prepare(m, Phi, jac, say=s.say)
+    return s.built.get(("interval", s.study.substeps, *control_key(s)), make)
+
+
+@dataclass(frozen=True)
+class Shooting:
+    """The shooting transcription (:class:`sloshgen.ocp.nlp.Transcription`) with interval ``Phi`` of
+    ``substeps`` RK4 steps: the defect is Phi's end state minus the next node; the path bound
+    holds at each inner RK4 step and at the next node."""
+
+    Phi: Any
+    substeps: int
+    free: int = 0
+    solver_options: dict = field(default_factory=dict)
+
+    def grid(self, st: Study, T, N: int):
+        Msub = self.substeps
+        h = T / (N * Msub)
+
+        def interval(k, xk, free, x_next, w, theta):
+            xn, inner = self.Phi(st.start + k * Msub * h, h, xk, w, theta)
+            points = [(inner[:, j], st.start + (k * Msub + j + 1) * h) for j in range(inner.shape[1])]
+            points.append((x_next, st.start + (k + 1) * Msub * h))
+            return [xn - x_next], points
+        return interval
+
+
+def initial_guess_from(s: Problem, Phi, w: np.ndarray, T: float, member: Member | None = None) -> np.ndarray:
+    """Nodes of the multiple-shooting NLP from integrating controls ``w`` over horizon ``T``."""
+    st = s.study
+    N, Msub = st.intervals, st.substeps
+    mb = member or nominal_member(s)
+    h = T / (N * Msub)
+    xs = [mb.x0]
+    for k in range(N):
+        xs.append(np.array(Phi(st.start + k * Msub * h, h, xs[-1], w[k], mb.theta)[0]).ravel())
+    return np.array(xs)
+
+
+def state_scale(m, xs: np.ndarray) -> np.ndarray:
+    """Per-state scaling of the NLP: the largest magnitude along ``xs`` (any leading axes), at least 1."""
+    nat = np.ones(m.layout_x.size)
+    xs = np.asarray(xs).reshape(-1, m.layout_x.size)
+    return np.maximum(nat, np.max(np.abs(xs), axis=0))

@@ -1,0 +1,149 @@
+"""The Python reference integrators, which the C engine (:mod:`sloshgen.simulation.engine`) is
+tested against, and CVODES: x' = F(t, x) with F the ``<model>_ode`` kernel of eqs. (1)/(2) fed
+by the scenario functions (:mod:`sloshgen.dynamics.functions`).
+
+* ``rk4``: CasADi's RK4 (:func:`sloshgen.rk4.rk4_step`, the C engine's operation order), the
+  steps of one output interval in one call;
+* ``dop853``: scipy's DOP853, restarting at every kink of the programs;
+* ``cvodes``: CasADi's SUNDIALS (BDF with the generated Jacobian), restarting likewise.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from sloshgen.dynamics import ScenarioFunctions
+from sloshgen.mission.scenario import Scenario
+from sloshgen.rk4 import rk4_step
+
+from .trajectory import SimulationError, Trajectory
+
+
+def rhs_function(ode: ca.Function, fns: ScenarioFunctions, nx: int) -> ca.Function:
+    """F(t, x, tm) = xdot; ``tm`` is the middle of the current segment (for held programs)."""
+    T = ca.MX.sym("t")
+    Tm = ca.MX.sym("tm")
+    X = ca.MX.sym("x", nx)
+    u, p = fns.inputs(T, X, Tm)
+    return ca.Function("F", [T, X, Tm], [ode(X, fns.stabilise(X, u, p), p)], ["t", "x", "tm"],
+                       ["xdot"])
+
+
+def rk4_step_function(F: ca.Function, fns: ScenarioFunctions, nx: int, h: float,
+                      project: bool) -> ca.Function:
+    """One classical RK4 step (then the projection, if asked): the C driver's scheme exactly."""
+    T = ca.MX.sym("t")
+    X = ca.MX.sym("x", nx)
+    Tm = T + h / 2  # held programs are sampled at the middle of the step, as in the C driver
+    xn = rk4_step(lambda t, x: F(t, x, Tm), T, X, h)
+    if project:
+        u, p = fns.inputs(T + h, xn, Tm)
+        xn = fns.project(xn, u, p)
+    return ca.Function("rk4_step", [T, X], [xn])
+
+
+def _check_finite(t: float, x: np.ndarray) -> None:
+    if not np.all(np.isfinite(x)):
+        raise SimulationError(f"the state became non-finite at t = {t:.6g} s")
+
+
+def _segmented(sc: Scenario, fns: ScenarioFunctions, t_out, xs, advance, tick) -> None:
+    """Adaptive integration output step by output step, restarting at every kink of the programs
+    (``advance(x, s0, s1)`` integrates one smooth segment), projecting at output times if asked."""
+    bps = sc.breakpoints()
+    x = xs[0].copy()
+    for k in range(t_out.size - 1):
+        a, b = t_out[k], t_out[k + 1]
+        cuts = [a] + [c for c in bps if a < c < b] + [b]
+        for s0, s1 in zip(cuts[:-1], cuts[1:]):
+            x = advance(x, s0, s1)
+        if sc.drift.project:
+            u, p = fns.inputs(b, x, b)
+            x = np.array(fns.project(x, u, p).full()).ravel()
+        _check_finite(b, x)
+        xs[k + 1] = x
+        tick(k + 1)
+
+
+def integrate(sc: Scenario, F: ca.Function, fns: ScenarioFunctions, x0: np.ndarray,
+              ode_with_derivatives: ca.Function | None = None, progress=None) -> Trajectory:
+    """Integrate x' = F(t, x) over the scenario's grid with its integrator (restarting at kinks)."""
+    nx = x0.size
+    K = sc.n_output
+    t_out = np.linspace(0.0, sc.duration, K + 1)
+    xs = np.empty((K + 1, nx))
+    xs[0] = x0
+    tick = progress or (lambda k: None)
+    if sc.integrator == "rk4":
+        stats = _rk4(sc, F, fns, t_out, xs, tick)
+    elif sc.integrator == "dop853":
+        stats = _dop853(sc, F, fns, t_out, xs, tick)
+    elif sc.integrator == "cvodes":
+        if ode_with_derivatives is None:
+            raise SimulationError("cvodes needs the kernels compiled with derivatives")
+        stats = _cvodes(sc, rhs_function(ode_with_derivatives, fns, nx), fns, t_out, xs, tick)
+    else:
+        stats = {}
+    return Trajectory(t_out, xs, sc.integrator, stats)
+
+
+def _rk4(sc: Scenario, F: ca.Function, fns: ScenarioFunctions, t_out, xs, tick) -> dict:
+    nx = xs.shape[1]
+    K = t_out.size - 1
+    step = rk4_step_function(F, fns, nx, sc.step, sc.drift.project)
+    per = int(round(sc.output_step / sc.step))
+    # the steps of one output interval in a single call: CasADi loops in its VM, not Python
+    X, Tt = ca.MX.sym("x", nx), ca.MX.sym("t")
+    stepx = ca.Function("rk4_stepx", [X, Tt], [step(Tt, X)])
+    block = stepx.mapaccum("rk4_block", per)
+    x = xs[0].copy()
+    for k in range(K):
+        t0 = k * (per * sc.step)  # from the step index, as the C driver does
+        times = [t0 + j * sc.step for j in range(per)]
+        x = np.array(block(x, ca.DM(times).T).full())[:, -1]
+        _check_finite(t_out[k + 1], x)
+        xs[k + 1] = x
+        tick(k + 1)
+    return {"steps": K * per, "rhs_evaluations": 4 * K * per}
+
+
+def _dop853(sc: Scenario, F: ca.Function, fns: ScenarioFunctions, t_out, xs, tick) -> dict:
+    from scipy.integrate import solve_ivp
+
+    nfev = [0]
+
+    def fun(t, x, tm):
+        nfev[0] += 1
+        return np.array(F(t, x, tm).full()).ravel()
+
+    def advance(x, s0, s1):
+        sol = solve_ivp(fun, (s0, s1), x, method="DOP853", rtol=sc.rtol, atol=sc.atol,
+                        args=(0.5 * (s0 + s1),))
+        if sol.status != 0:
+            raise SimulationError(f"DOP853 failed at t = {sol.t[-1]:.6g} s: {sol.message}")
+        return sol.y[:, -1]
+
+    _segmented(sc, fns, t_out, xs, advance, tick)
+    return {"rhs_evaluations": nfev[0]}
+
+
+def _cvodes(sc: Scenario, Fd: ca.Function, fns: ScenarioFunctions, t_out, xs, tick) -> dict:
+    X = ca.MX.sym("x", xs.shape[1])
+    tau = ca.MX.sym("tau")
+    par = ca.MX.sym("par", 2)  # (start time, interval length)
+    dae = {"x": X, "p": par, "t": tau,
+           "ode": par[1] * Fd(par[0] + par[1] * tau, X, par[0] + par[1] / 2)}
+    I = ca.integrator("I", "cvodes", dae, 0.0, [1.0],
+                      {"abstol": sc.atol, "reltol": sc.rtol, "max_num_steps": 100000})
+
+    def advance(x, s0, s1):
+        try:
+            return np.array(I(x0=x, p=[s0, s1 - s0])["xf"].full()).ravel()
+        except RuntimeError as exc:
+            raise SimulationError(f"CVODES failed at t = {s0:.6g} s: "
+                                  f"{str(exc).splitlines()[-1]}") from None
+
+    _segmented(sc, fns, t_out, xs, advance, tick)
+    stats = dict(I.stats())
+    return {k: v for k, v in stats.items() if isinstance(v, (int, float, bool))}

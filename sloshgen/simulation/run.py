@@ -1,0 +1,66 @@
+"""One scenario, end to end: the integration behind ``sloshgen simulate`` (:func:`run`)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from sloshgen.codegen.config import Vehicle
+from sloshgen.codegen.model import Model, build
+from sloshgen.dynamics import ScenarioFunctions, initial_state, scenario_functions
+from sloshgen.kernels import prepare
+from sloshgen.mission.scenario import Scenario
+
+from . import engine as c_engine
+from .reference import integrate, rhs_function
+from .trajectory import Trajectory
+
+
+@dataclass
+class Run:
+    model: Model
+    scenario: Scenario
+    functions: ScenarioFunctions
+    x0: np.ndarray
+    trajectory: Trajectory
+    wall_s: float
+    engine: c_engine.Engine | None = None  # the C engine that integrated it, if one did
+
+
+def run(v: Vehicle, sc: Scenario, kernels=None, backend: str = "compiled", progress=None,
+        engine: str = "c", say=None) -> Run:
+    """Integrate scenario ``sc``: ``backend`` "compiled" (the C kernel) or "sx" (CasADi's VM).
+
+    ``engine`` "c" integrates rk4 and dop853 in the C engine (:mod:`sloshgen.simulation.engine`);
+    "python" runs the reference loops of :func:`~sloshgen.simulation.reference.integrate` (scipy's
+    DOP853, CasADi's RK4) on the same functions, which the tests compare it with. CVODES is
+    CasADi's in either case.
+    """
+    if engine not in ("c", "python"):
+        raise ValueError(f"engine: expected c or python, got {engine!r}")
+    if backend == "compiled":
+        kernels = kernels or prepare(v, derivatives=sc.integrator == "cvodes", say=say)
+        m = kernels.model
+        ode = kernels.external("ode")
+        ode_d = kernels.external("ode", derivatives=True) if sc.integrator == "cvodes" else None
+    elif backend == "sx":
+        m = build(v)
+        ode = ca.Function(f"{m.name}_ode", [m.x, m.u, m.p], [m.xdot])
+        ode_d = ode
+        engine = "python"
+    else:
+        raise ValueError(f"backend: expected compiled or sx, got {backend!r}")
+    fns = scenario_functions(m, sc)
+    x0 = initial_state(m, sc, fns)
+    if engine == "c" and sc.integrator != "cvodes":
+        eng = c_engine.prepare(kernels, fns.shape, say=say)
+        t0 = time.perf_counter()
+        tr = eng.run(sc, x0, fns.theta, progress=progress)
+        return Run(m, sc, fns, x0, tr, time.perf_counter() - t0, eng)
+    F = rhs_function(ode, fns, x0.size)
+    t0 = time.perf_counter()
+    tr = integrate(sc, F, fns, x0, ode_with_derivatives=ode_d, progress=progress)
+    return Run(m, sc, fns, x0, tr, time.perf_counter() - t0)

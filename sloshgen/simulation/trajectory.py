@@ -1,0 +1,21 @@
+"""A trajectory and the error of an integration that failed: what every integrator returns or raises."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sloshgen.errors import RunError
+
+
+@dataclass
+class Trajectory:
+    t: np.ndarray  # (K,)
+    x: np.ndarray  # (K, nx)
+    integrator: str
+    stats: dict = field(default_factory=dict)
+
+
+class SimulationError(RunError):
+    """The integration (or the C driver) failed on a valid scenario."""
