@@ -10,7 +10,16 @@ import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from sloshgen.limits import MAX_NAME, MAX_PENDULUMS
+from sloshgen.limits import (
+    MAX_CONFIG_BYTES,
+    MAX_DISTANCE,
+    MAX_LENGTH,
+    MAX_MASS,
+    MAX_NAME,
+    MAX_PENDULUMS,
+    MIN_LENGTH,
+    MIN_MASS,
+)
 from sloshgen.validate import (
     ConfigError,
     choice,
@@ -19,6 +28,7 @@ from sloshgen.validate import (
     keys,
     number,
     vector,
+    within,
 )
 
 __all__ = ["ConfigError", "Tank", "Vehicle", "parse", "load", "with_overrides", "DEFAULT_CONFIG"]
@@ -88,11 +98,12 @@ def parse(data: dict, source: str) -> Vehicle:
     grav = data.get("gravity", {})
     keys(grav, "gravity", {"mu", "g"})
     mu = number(grav.get("mu", 3.986004418e14), "gravity.mu", positive=True)
+    within(mu, "gravity.mu", 0.0, 1e22, "m^3/s^2")  # Jupiter's is 1.3e17
     g = vector(grav.get("g", [0.0, 0.0, -9.80665]), "gravity.g")
     body = data["body"]
     keys(body, "body", {"mass", "com", "inertia"}, {"mass", "com", "inertia"})
-    mass = number(body["mass"], "body.mass", positive=True)
-    com = vector(body["com"], "body.com")
+    mass = within(number(body["mass"], "body.mass", positive=True), "body.mass", MIN_MASS, MAX_MASS, "kg")
+    com = distance(vector(body["com"], "body.com"), "body.com")
     J = inertia(body["inertia"], "body.inertia")
     tanks_raw = data["tank"]
     if not isinstance(tanks_raw, list) or not tanks_raw:
@@ -123,9 +134,11 @@ def parse(data: dict, source: str) -> Vehicle:
                               "then carry a damping parameter per tank)")
         tanks.append(Tank(
             name=tname,
-            bob_mass=number(t["bob_mass"], f"{where}.bob_mass", positive=True),
-            suspension=vector(t["suspension"], f"{where}.suspension"),
-            length=number(t["length"], f"{where}.length", positive=True),
+            bob_mass=within(number(t["bob_mass"], f"{where}.bob_mass", positive=True), f"{where}.bob_mass",
+                            MIN_MASS, MAX_MASS, "kg"),
+            suspension=distance(vector(t["suspension"], f"{where}.suspension"), f"{where}.suspension"),
+            length=within(number(t["length"], f"{where}.length", positive=True), f"{where}.length",
+                          MIN_LENGTH, MAX_LENGTH, "m"),
             rest_direction=(rest[0] / norm, rest[1] / norm, rest[2] / norm),
             damping_ratio=zeta,
         ))
@@ -143,10 +156,21 @@ def parse(data: dict, source: str) -> Vehicle:
                    bake=tuple(sorted(set(bake))), source=source, damping=damping)
 
 
+def distance(v: tuple[float, float, float], where: str) -> tuple[float, float, float]:
+    """A position within limits.MAX_DISTANCE of the reference point in every component."""
+    for k, a in enumerate(v):
+        within(a, f"{where}[{k}]", -MAX_DISTANCE, MAX_DISTANCE, "m")
+    return v
+
+
 def read_toml(path: str | Path) -> dict:
-    """The tables of a TOML file; an unreadable or malformed file is one ``--config`` line."""
+    """The tables of a TOML file; an unreadable, oversized or malformed file is one ``--config`` line."""
     p = Path(path)
     try:
+        size = p.stat().st_size
+        if size > MAX_CONFIG_BYTES:
+            raise ConfigError(f"--config: {p.name} is {size / 2 ** 20:.1f} MiB, at most "
+                              f"{MAX_CONFIG_BYTES / 2 ** 20:g} MiB (a mission file is text of a few kB)")
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(f"--config: file {p} not found") from None
@@ -156,6 +180,8 @@ def read_toml(path: str | Path) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"--config: malformed TOML in {p.name}: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"--config: {p.name} nests arrays or tables too deeply to read") from None
 
 
 def load(path: str | Path | None = None) -> Vehicle:

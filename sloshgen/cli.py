@@ -4,16 +4,20 @@ error classes to exit statuses (bad input 2, environment or failed run 1, Ctrl-C
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 import textwrap
 from pathlib import Path
 
 from . import __version__, mission
-from .errors import InputError, SloshgenError
+from .errors import TERMINATION, InputError, RunError, SloshgenError, Terminated, check_terminated
 from .limits import MAX_PENDULUMS
 from .staging import (
     ENVIRONMENT_ERRNOS,
+    Owner,
     Staging,
+    claim,
     preflight_dir,
     preflight_file,
     write_atomic,
@@ -91,21 +95,34 @@ def _bar(args, total: int, desc: str, unit: str):
                 file=sys.stderr, leave=False)
 
 
+def _tick(bar, n: int) -> None:
+    """Progress, and the point where a swallowed SIGTERM is noticed mid-run."""
+    check_terminated()
+    bar.update(n)
+
+
 def cmd_simulate(args) -> int:
     from . import simulation
 
     m = mission.load(args.config).with_frame(args.frame)
     sc = m.scenario(args.scenario, duration=args.duration, integrator=args.integrator)
     out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-{sc.name}", "--out")
+    claim(out, "simulate", simulation.command.subject(sc))
     bar = _bar(args, sc.n_output, f"{sc.name} ({sc.integrator})", "out")
     try:
         result = simulation.simulate(m, sc, c_driver=args.c_driver, engine=args.engine, say=_say(args),
-                                     progress=lambda i: bar.update(i - bar.n))
+                                     progress=lambda i: _tick(bar, i - bar.n))
     finally:
         bar.close()
+    why = result.failure
+    if why and not args.keep_violated:
+        raise RunError(f"scenario.{sc.name}: {why} (nothing written; --keep-violated writes the "
+                       "outputs for diagnosis)")
     names = result.write(out, plots=not args.no_plots)
     print(result.text())
     print(f"wrote {out}/: " + ", ".join(names))
+    if why:
+        raise RunError(f"scenario.{sc.name}: {why} (outputs kept for diagnosis)")
     return 0
 
 
@@ -115,6 +132,7 @@ def cmd_optimize(args) -> int:
     m = mission.load(args.config)
     st = m.study(args.study)
     out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-optimize-{st.name}", "--out")
+    claim(out, "optimize", f"study {st.name}")
     result = optimize.optimize(m, st, kernel=args.kernel, say=_say(args))
     names = result.write(out, plots=not args.no_plots)
     print(result.text())
@@ -131,7 +149,8 @@ def cmd_montecarlo(args) -> int:
     try:
         where = montecarlo.Resources(args.workers, args.scheduler, args.threads)
         result = montecarlo.monte_carlo(m, out, runs=args.runs, seed=args.seed, resources=where,
-                                        resume=args.resume, say=_say(args), progress=bar.update)
+                                        resume=args.resume, say=_say(args),
+                                        progress=lambda n: _tick(bar, n))
     finally:
         bar.close()
     names = result.write(plots=not args.no_plots)
@@ -146,6 +165,7 @@ def cmd_linearize(args) -> int:
     m = mission.load(args.config)
     cond = m.condition(args.condition)
     out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-linearize-{cond.name}", "--out")
+    claim(out, "linearize", f"condition {cond.name}")
     result = linearize.linearize(m, cond, say=_say(args))
     names = result.write(out, plots=not args.no_plots)
     print(result.text())
@@ -163,13 +183,39 @@ def cmd_bench(args) -> int:
     if args.repeats < 1:
         raise InputError(f"--repeats: expected a positive integer, got {args.repeats}")
     out = preflight_dir(args.out or Path("runs") / "bench", "--out")
+    claim(out, "bench", "kernel timings")
     from .bench import timing
 
-    staged = Staging(out)
+    staged = Staging(out, Owner("bench", "kernel timings", settings={"pendulums": ns, "repeats": args.repeats}))
     with staged as stage:
         timing.run(ns, args.repeats, stage, quick=args.quick, say=_say(args))
     print((out / "peers.md").read_text())
     print(f"wrote {out}/: " + ", ".join(staged.names))
+    return 0
+
+
+def cmd_cache(args) -> int:
+    from . import kernels
+
+    if args.max_size is not None and not args.max_size >= 0:
+        raise InputError(f"--max-size: expected a size in MiB, at least 0, got {args.max_size:g}")
+    root = kernels.cache_root()
+    if args.clean:
+        removed = kernels.prune(0.0, root)
+        print(f"removed {len(removed)} entr{'y' if len(removed) == 1 else 'ies'} from {root}")
+    elif args.max_size is not None:
+        removed = kernels.prune(args.max_size * 2 ** 20, root)
+        print(f"removed {len(removed)} least recently used entr{'y' if len(removed) == 1 else 'ies'} "
+              f"from {root}")
+    es = kernels.entries(root)
+    print(f"{root}: {len(es)} entr{'y' if len(es) == 1 else 'ies'}, {sum(e.bytes for e in es) / 2 ** 20:.1f} MiB "
+          f"(cap {kernels.max_bytes() / 2 ** 20:g} MiB, $SLOSHGEN_CACHE_MAX_MB)")
+    if args.list:
+        import time as _time
+
+        for e in es:
+            used = _time.strftime("%Y-%m-%d %H:%M", _time.localtime(e.last_used))
+            print(f"  {e.path.name:<48} {e.kind:<12} {e.bytes / 2 ** 20:8.2f} MiB  last used {used}")
     return 0
 
 
@@ -205,6 +251,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write, build and run the scenario as a standalone C program and compare")
     s.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-<scenario>)")
     s.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    s.add_argument("--keep-violated", action="store_true",
+                   help="write the outputs of a run whose rod or attitude constraints drifted past the "
+                        "limit (it still exits 1), for diagnosis")
     s.add_argument("--quiet", action="store_true", help="no progress on stderr")
     s.set_defaults(func=cmd_simulate)
     o = sub.add_parser("optimize", help="optimal-control study (IPOPT) on the compiled kernels")
@@ -248,15 +297,40 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="tiny timing budgets: a smoke run")
     b.add_argument("--quiet", action="store_true", help="no progress on stderr")
     b.set_defaults(func=cmd_bench)
+    ca = sub.add_parser("cache", help="list or clean the cache of compiled kernels and engines",
+                        description="The cache of compiled kernels and engines ($SLOSHGEN_CACHE, default "
+                                    "~/.cache/sloshgen), keyed by content; kept under $SLOSHGEN_CACHE_MAX_MB "
+                                    "(default 2048) by removing the least recently used entries.")
+    ca.add_argument("--list", action="store_true", help="list every entry with its size and last use")
+    ca.add_argument("--clean", action="store_true", help="remove every entry")
+    ca.add_argument("--max-size", type=float, metavar="MB",
+                    help="remove the least recently used entries until the cache holds at most MB MiB")
+    ca.set_defaults(func=cmd_cache)
     return ap
 
 
+def _terminate(signum, frame):
+    TERMINATION["requested"] = True
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line ``argv``; the exit status (0, 1 environment/run, 2 input, 130 Ctrl-C)."""
+    """Run the command line ``argv``; the exit status (0, 1 environment/run, 2 input, 130 Ctrl-C,
+    143 SIGTERM, 141 output into a closed pipe)."""
     ap = build_parser()
     args = ap.parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        return args.func(args)
+        status = args.func(args)
+        check_terminated()  # a SIGTERM whose exception something swallowed
+        return status
+    except Terminated:
+        print("sloshgen: terminated", file=sys.stderr)
+        return 143
+    except BrokenPipeError:  # `sloshgen ... | head -1`: the reader has what it wanted
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     except SloshgenError as exc:
         print(f"sloshgen: error: {exc}", file=sys.stderr)
         return exc.exit_status
@@ -269,7 +343,23 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("sloshgen: interrupted", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def console() -> None:
+    """The console script: :func:`main`, and a closed pipe at exit stays quiet too."""
+    try:
+        status = main()
+    except SystemExit as exc:  # argparse: --help, --version, a usage error
+        status = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        status = 141
+    sys.exit(status)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

@@ -39,3 +39,19 @@ def os_problem(path, exc: OSError, doing: str = "cannot write") -> RunError:
     """A one-line :class:`RunError` for an operating-system refusal (permissions, full disk)."""
     reason = exc.strerror or type(exc).__name__
     return RunError(f"{path}: {doing}: {reason}")
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``timeout``, a batch scheduler, a container stop): handled as Ctrl-C is, every
+    staging removed and nothing half-written, then exit 143."""
+
+
+#: Set when SIGTERM arrived: the exception it raises can be swallowed (a signal handler that runs
+#: inside a ``__del__`` or a C callback), so publication checks this too (:func:`check_terminated`).
+TERMINATION = {"requested": False}
+
+
+def check_terminated() -> None:
+    """Raise :class:`Terminated` if SIGTERM arrived, even if its exception was lost on the way."""
+    if TERMINATION["requested"]:
+        raise Terminated()

@@ -20,7 +20,6 @@ import json
 import os
 import shutil
 import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,10 +30,9 @@ from sloshgen.codegen import emit
 from sloshgen.codegen.config import Vehicle
 from sloshgen.codegen.model import Model, build
 from sloshgen.errors import BuildError, RunError, os_problem
-from sloshgen.staging import write_atomic
+from sloshgen.staging import remove_stale, write_atomic
 
 MANIFEST = "manifest.json"
-STALE_AFTER_S = 24 * 3600  # staging of a process that cannot be identified
 
 
 def preamble(m: Model, path: str, what: str) -> str:
@@ -46,7 +44,8 @@ def preamble(m: Model, path: str, what: str) -> str:
 
 
 def cache_root() -> Path:
-    """The cache directory, created if need be; an unusable one is a one-line :class:`RunError`."""
+    """The cache directory, created if need be; an unusable one is a one-line :class:`RunError`.
+    A read-only cache is usable for whatever it already holds: writing is needed only to build."""
     env = os.environ.get("SLOSHGEN_CACHE")
     root = Path(env) if env else Path.home() / ".cache" / "sloshgen"
     what = "SLOSHGEN_CACHE" if env else "kernel cache"
@@ -54,10 +53,80 @@ def cache_root() -> Path:
         raise RunError(f"{what}: {root} is not a directory")
     try:
         root.mkdir(parents=True, exist_ok=True)
-        os.rmdir(tempfile.mkdtemp(prefix=".probe-", dir=root))
     except OSError as exc:
-        raise RunError(f"{what}: {root}: not writable: {exc.strerror or type(exc).__name__}") from None
+        raise RunError(f"{what}: {root}: not writable, cannot create it: "
+                       f"{exc.strerror or type(exc).__name__}") from None
     return root
+
+
+def without_preamble(rel: str, text: str) -> str:
+    """``text`` without its leading comment block (a generated file's preamble, which names the
+    configuration file): what a cache key hashes, so the same content under two file names is
+    one entry. Comments do not change a binary."""
+    if rel.endswith((".c", ".h")) and text.startswith("/*"):
+        end = text.find("*/\n")
+        return text[end + 3:] if end >= 0 else text
+    lines = text.splitlines(keepends=True)
+    k = 0
+    while k < len(lines) and lines[k].startswith("#") and not lines[k].startswith("#include"):
+        k += 1
+    return "".join(lines[k:])
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One directory of the cache: its kind (kernels, engine, interval, collocation), size and the
+    time it was last used (its manifest's modification time)."""
+
+    path: Path
+    kind: str
+    bytes: int
+    last_used: float
+
+
+def entries(root: Path | None = None) -> list[Entry]:
+    """The cache's entries, least recently used first."""
+    root = root or cache_root()
+    out = []
+    for d in root.iterdir():
+        if not d.is_dir() or d.name.startswith("."):
+            continue
+        kind = next((k for k in ("engine", "interval", "collocation") if f"-{k}-" in d.name), "kernels")
+        size = sum(f.stat().st_size for f in d.rglob("*") if f.is_file())
+        m = d / MANIFEST
+        used = m.stat().st_mtime if m.exists() else d.stat().st_mtime
+        out.append(Entry(d, kind, size, used))
+    return sorted(out, key=lambda e: (e.last_used, e.path.name))
+
+
+def prune(max_bytes: float, root: Path | None = None, keep: tuple[Path, ...] = ()) -> list[Path]:
+    """Remove the least recently used entries until the cache holds at most ``max_bytes`` (never
+    one of ``keep``, the entries of this run); the removed paths."""
+    es = entries(root)
+    total = sum(e.bytes for e in es)
+    removed = []
+    for e in es:
+        if total <= max_bytes:
+            break
+        if e.path in keep:
+            continue
+        shutil.rmtree(e.path, ignore_errors=True)
+        if not e.path.exists():
+            total -= e.bytes
+            removed.append(e.path)
+    return removed
+
+
+def max_bytes() -> float:
+    """The cache's size cap: ``$SLOSHGEN_CACHE_MAX_MB`` (default 2048 MiB)."""
+    raw = os.environ.get("SLOSHGEN_CACHE_MAX_MB", "2048")
+    try:
+        mb = float(raw)
+    except ValueError:
+        raise RunError(f"SLOSHGEN_CACHE_MAX_MB: expected a number of MiB, got {raw!r}") from None
+    if not mb > 0:
+        raise RunError(f"SLOSHGEN_CACHE_MAX_MB: must be positive, got {raw}")
+    return mb * 2 ** 20
 
 
 @dataclass
@@ -110,31 +179,9 @@ def _verified(d: Path, lib: str) -> bool:
     return bool(want) and path.is_file() and _sha256(path) == want
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def clean_stale(root: Path) -> list[Path]:
     """Remove build staging left by processes that died (their pid is in the name)."""
-    removed = []
-    for p in root.glob(".build-*"):
-        parts = p.name.split("-")
-        pid = int(parts[1]) if len(parts) > 2 and parts[1].isdigit() else None
-        try:
-            stale = (not _alive(pid)) if pid is not None else (
-                time.time() - p.stat().st_mtime > STALE_AFTER_S)
-        except OSError:
-            continue
-        if stale and pid != os.getpid():
-            shutil.rmtree(p, ignore_errors=True)
-            removed.append(p)
-    return removed
+    return remove_stale(root, ".build-")
 
 
 def prepare(v: Vehicle, derivatives: bool = False, say=None) -> Kernels:
@@ -162,6 +209,11 @@ def ensure(d: Path, files: dict[str, str], need: list[str], also: tuple[str, ...
     clean_stale(root)
     ok = {lib: _verified(d, lib) for lib in [*need, *also]}  # each library hashed once
     missing = [lib for lib in need if not ok[lib]]
+    if not missing:
+        try:  # used now: the last to be pruned
+            os.utime(d / MANIFEST)
+        except OSError:
+            pass  # a read-only cache
     if missing:
         if say:
             damaged = [lib for lib in missing if (d / lib).exists()]
@@ -173,6 +225,7 @@ def ensure(d: Path, files: dict[str, str], need: list[str], also: tuple[str, ...
         if bad:
             raise BuildError(f"kernel cache: {d / bad[0]} does not match the library just built "
                              "(another process writing the same cache?)")
+        prune(max_bytes(), root, keep=(d, *(o.parent for o in objects)))
     return ok
 
 

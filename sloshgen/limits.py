@@ -26,3 +26,29 @@ MAX_RUNS = 1_000_000
 
 #: Characters of a model or tank name (it becomes C identifiers, file and directory names).
 MAX_NAME = 48
+
+#: Constraint residuals of a run, relative to their scale (|r_da|^2 - l^2 to l^2, r_da . r-dot_da
+#: - l l-dot to l^2 times 1 rad/s, the attitude's |q|^2 - 1 or |C^T C - I| as they are): above
+#: CONSTRAINT_TOL a constraint is reported violated, above CONSTRAINT_FAIL the run fails (exit 1:
+#: the trajectory is no longer that of rigid rods).
+CONSTRAINT_TOL = 1e-6
+CONSTRAINT_FAIL = 1e-3
+
+#: Relative drift of an invariant the scenario conserves (energy, momenta) above which it is
+#: reported violated: this floor, or 10^4 times an adaptive integrator's rtol if that is larger.
+INVARIANT_TOL = 1e-6
+
+#: Physical magnitudes a vehicle or scenario may give, in SI units: beyond them a number is a
+#: typing slip (a mass of 9.2e18 kg) or overflows the model's products (an inertia of 1e308).
+MIN_MASS, MAX_MASS = 1e-6, 1e9  # kg: a bob, a body
+MAX_INERTIA = 1e18  # kg m^2: room for the heavy-body limits the tests take (1e15)
+MIN_LENGTH, MAX_LENGTH = 1e-3, 1e3  # m: a pendulum's rod
+MAX_DISTANCE = 1e9  # m: suspension points, centres of mass, positions
+MAX_DAMPING = 1e3  # 1/s: a slosh damping rate c = 2 zeta omega
+
+#: Knots of one program (a force, moment or gimbal table): each is an expression in the generated
+#: scenario functions.
+MAX_KNOTS = 10_000
+
+#: Bytes of one configuration file: a mission of a few hundred tanks and programs fits in far less.
+MAX_CONFIG_BYTES = 8 * 2 ** 20

@@ -28,7 +28,6 @@ Bode plots from the gimbal pitch angle to the pitch rate and to each tank's defl
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -40,10 +39,11 @@ from sloshgen.codegen.model import Model, quat_to_dcm
 
 from . import kernels as kern
 from .dynamics import offsets, program_sx, scenario_functions, thrust_body
+from .errors import RunError
 from .mission import Mission
 from .mission.conditions import Condition, ConditionError
 from .mission.scenario import nominal_orbit
-from .staging import Staging
+from .staging import Owner, Staging, inputs_digest, json_text
 
 #: Residual rates of a condition (rad/s^2, 1/s^2 and rad/s) above which it is not an equilibrium.
 EQUILIBRIUM_TOL = 1e-8
@@ -105,7 +105,9 @@ class Linearization:
         arrays = {"A": self.A, "B": self.B, "C": self.C, "D": self.D,
                   "states": np.array(self.states), "inputs": np.array(self.inputs),
                   "outputs": np.array(self.outputs)}
-        staged = Staging(out)
+        owner = Owner("linearize", f"condition {self.condition.name}",
+                      inputs_digest(replace(self.model.vehicle, source=""), self.condition))
+        staged = Staging(out, owner)
         with staged as stage:
             np.savez(str(stage / "linear.npz"), A=self.A, B=self.B, C=self.C, D=self.D,
                      states=arrays["states"], inputs=arrays["inputs"], outputs=arrays["outputs"])
@@ -114,7 +116,7 @@ class Linearization:
             doc = {"condition": self.condition.__dict__, "acceleration_m_s2": self.acceleration.tolist(),
                    "states": self.states, "inputs": self.inputs, "outputs": self.outputs,
                    "modes": self.modes}
-            (stage / "modes.json").write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+            (stage / "modes.json").write_text(json_text(doc), encoding="utf-8")
             if plots:
                 self._plots(stage)
         return staged.names
@@ -196,7 +198,13 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
     Cm, outputs = _outputs(v, nz)
     D = np.zeros((Cm.shape[0], len(inputs)))
     lin = Linearization(cond, A, B, Cm, D, states, inputs, outputs, a_s, [], T0, x0.ravel(), u0, p0, m)
-    lin.modes = modes(lin, [t.name for t in v.tanks])
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise RunError(f"condition.{cond.name}: the linear model is not finite at the condition (overflow: "
+                       "check the magnitudes of the vehicle and the scenario)")
+    try:
+        lin.modes = modes(lin, [t.name for t in v.tanks])
+    except np.linalg.LinAlgError as exc:
+        raise RunError(f"condition.{cond.name}: the modes cannot be computed ({exc})") from None
     return lin
 
 

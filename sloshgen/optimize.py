@@ -22,7 +22,7 @@ from .mission.dispersions import MonteCarloStudy
 from .mission.studies import Study
 from .montecarlo import Job, engine_library, integrate_batch
 from .simulation.results import write_json
-from .staging import Staging
+from .staging import Owner, Staging, inputs_digest
 
 
 @dataclass
@@ -38,7 +38,10 @@ class StudyResult:
 
     def write(self, out, plots: bool = True) -> list[str]:
         """``solution.json``, ``solution.npz`` and the plots into ``out``, all or nothing."""
-        staged = Staging(out)
+        st, v = self.setup.study, self.setup.vehicle
+        owner = Owner("optimize", f"study {st.name}", inputs_digest(replace(v, source=""), st),
+                      {"kernel": self.summary.get("kernel"), "transcription": st.transcription})
+        staged = Staging(out, owner)
         with staged as stage:
             write_json(stage / "solution.json", self.summary)
             write_npz(stage / "solution.npz", self)

@@ -10,19 +10,45 @@ modes the user's umask asks for (``mkstemp``/``mkdtemp`` alone would make them p
 from __future__ import annotations
 
 import errno
+import json
+import math
 import os
 import shutil
 import tempfile
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TypeGuard
+from typing import Any, TypeGuard
 
-from .errors import InputError, os_problem
+from .errors import InputError, check_terminated, os_problem
 
 #: Operating-system refusals that are the environment's, not a bug's: reported in one line.
 ENVIRONMENT_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.EROFS,
                                 errno.EFBIG, errno.EIO, errno.ENOTDIR, errno.EEXIST})
 
 _UMASK: int | None = None
+
+
+def finite(obj):
+    """``obj`` with every non-finite number (NaN, infinity) replaced by None, numpy scalars and
+    arrays made Python numbers and lists: what JSON can hold."""
+    if isinstance(obj, dict):
+        return {str(k): finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite(v) for v in obj]
+    if hasattr(obj, "tolist"):  # numpy arrays and scalars
+        return finite(obj.tolist())
+    if isinstance(obj, bool) or obj is None or isinstance(obj, (int, str)):
+        return obj
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    return finite(float(obj))
+
+
+def json_text(obj) -> str:
+    """``obj`` as indented JSON with a final newline. A non-finite number is written as null (JSON
+    has no NaN; the record beside it says why); the result always parses as strict JSON."""
+    return json.dumps(finite(obj), indent=1, allow_nan=False) + "\n"
 
 
 def umask() -> int:
@@ -136,26 +162,132 @@ def write_all(files: dict[Path, str | bytes]) -> None:
                 tmp.unlink()
 
 
+#: The file that marks an output directory as one command's (:class:`Owner`).
+MARKER = "sloshgen-output.json"
+
+
+@dataclass(frozen=True)
+class Owner:
+    """Who publishes into an output directory: the ``command``, its ``subject`` (the scenario,
+    study or condition, with a Monte Carlo study's seed), a SHA-256 of the validated inputs and
+    the settings that shaped the outputs. Written as :data:`MARKER` with the published names."""
+
+    command: str
+    subject: str
+    inputs: str = ""
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def record(self, files: list[str]) -> dict[str, Any]:
+        return {"command": self.command, "subject": self.subject, "inputs_sha256": self.inputs,
+                "settings": self.settings, "files": files}
+
+
+def inputs_digest(*parts) -> str:
+    """SHA-256 of validated inputs (dataclasses, tables) by their text: the same vehicle and
+    scenario give the same digest whatever file they were read from."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for part in parts:
+        h.update(repr(part).encode("utf-8") + b"\0")
+    return h.hexdigest()
+
+
+def claim(out: Path, command: str, subject: str, where: str = "--out") -> dict | None:
+    """Refuse (one line, exit 2) to publish into ``out`` unless it is absent, empty, or marked as
+    ``command``'s outputs of ``subject``: a directory of another command, of another scenario or
+    study, or of files sloshgen did not write stays untouched. The earlier marker, if any."""
+    if not out.is_dir():
+        return None
+    entries = sorted(p.name for p in out.iterdir() if not _is_staging(p.name))
+    if not entries:
+        return None
+    marker = out / MARKER
+    if not marker.is_file():
+        shown = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
+        raise InputError(f"{where}: {out} is not a directory of `sloshgen {command}` (it holds {shown}); "
+                         "choose another directory")
+    try:
+        old = json.loads(marker.read_text(encoding="utf-8"))
+        theirs, what = str(old["command"]), str(old["subject"])
+    except (OSError, ValueError, KeyError, TypeError):
+        raise InputError(f"{where}: {marker} cannot be read; choose another directory") from None
+    if theirs != command:
+        raise InputError(f"{where}: {out} holds the outputs of `sloshgen {theirs}` ({what}); "
+                         "choose another directory")
+    if what != subject:
+        raise InputError(f"{where}: {out} holds the {command} outputs of {what}, not of {subject}; "
+                         "choose another directory")
+    return old
+
+
+#: Age after which staging whose process cannot be identified (no pid in its name) is stale.
+STALE_AFTER_S = 24 * 3600
+
+
+def process_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (one of another user's counts as alive)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale(parent: Path, prefix: str) -> list[Path]:
+    """Remove ``parent/<prefix><pid>-*`` staging of processes that died (killed, SIGKILL, a power
+    cut): what a run could not clean up itself is cleaned up by the next one."""
+    removed = []
+    for p in parent.glob(f"{prefix}*"):
+        head = p.name[len(prefix):].split("-")[0]
+        pid = int(head) if head.isdigit() else None
+        try:
+            stale = (not process_alive(pid)) if pid is not None else (
+                time.time() - p.stat().st_mtime > STALE_AFTER_S)
+        except OSError:
+            continue
+        if stale and pid != os.getpid():
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
+def _is_staging(name: str) -> bool:
+    return name == ".sloshgen.lock" or (".sloshgen-" in name and name.startswith("."))
+
+
 class Staging:
     """``with Staging(out) as stage:`` write into ``stage``; on success its entries replace those
     of ``out`` (created with its parents if need be); on any failure nothing reaches ``out``.
+
+    With an ``owner``, ``out`` is claimed first (:func:`claim`), the marker is published with the
+    outputs, and whatever the owner published there before and did not publish now is removed,
+    so no stale file of an earlier run stays beside the new ones.
 
     ``names`` lists what was published. Environment failures while writing (full disk, no
     permission) become a one-line :class:`RunError` naming ``out``.
     """
 
-    def __init__(self, out: str | Path):
+    def __init__(self, out: str | Path, owner: Owner | None = None):
         self.out = Path(out)
+        self.owner = owner
         self.names: list[str] = []
         self.stage: Path | None = None
+        self._earlier: dict | None = None
 
     def __enter__(self) -> Path:
         if self.out.exists() and not self.out.is_dir():
             raise InputError(f"--out: {self.out} exists and is not a directory")
+        if self.owner is not None:
+            self._earlier = claim(self.out, self.owner.command, self.owner.subject)
         parent = _parent(self.out)
+        prefix = f".{self.out.name}.sloshgen-"
         try:
             parent.mkdir(parents=True, exist_ok=True)
-            self.stage = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.sloshgen-", dir=parent))
+            remove_stale(parent, prefix)
+            self.stage = Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}-", dir=parent))
         except OSError as exc:
             raise os_problem(self.out, exc) from None
         os.chmod(self.stage, dir_mode())
@@ -173,16 +305,88 @@ class Staging:
 
     def _publish(self) -> None:
         assert self.stage is not None
+        check_terminated()  # nothing is published once SIGTERM arrived
         names = sorted(p.name for p in self.stage.iterdir())
+        if self.owner is not None:
+            (self.stage / MARKER).write_text(json_text(self.owner.record(names)), encoding="utf-8")
+        stale = [n for n in (self._earlier or {}).get("files", []) if isinstance(n, str) and n not in names
+                 and "/" not in n and n not in (".", "..", MARKER)]
         try:
             if not self.out.exists():
                 os.replace(self.stage, self.out)
             else:
-                for name in names:
+                for name in sorted(p.name for p in self.stage.iterdir()):
                     target = self.out / name
                     if target.is_dir() and not target.is_symlink():
                         shutil.rmtree(target)
                     os.replace(self.stage / name, target)
+                for name in stale:  # the owner's earlier outputs that this run did not make
+                    target = self.out / name
+                    if target.is_dir() and not target.is_symlink():
+                        shutil.rmtree(target)
+                    elif target.exists() or target.is_symlink():
+                        target.unlink()
         except OSError as exc:
             raise os_problem(self.out, exc) from None
         self.names = names
+
+
+#: The lock file a long-running command holds in its output directory.
+LOCK = ".sloshgen.lock"
+
+
+class DirectoryLock:
+    """An exclusive lock on an output directory for the whole of a run (``flock``: released by
+    the kernel when the process dies, so a killed run never leaves the directory locked). A
+    second run into the same directory is refused in one line."""
+
+    def __init__(self, out: Path, where: str = "--out"):
+        self.out = Path(out)
+        self.where = where
+        self.fd: int | None = None
+        self.created = False
+
+    def acquire(self) -> DirectoryLock:
+        import fcntl
+
+        try:
+            self.created = not self.out.exists()
+            self.out.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.out / LOCK, os.O_RDWR | os.O_CREAT, file_mode())
+        except OSError as exc:
+            raise os_problem(self.out, exc) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise InputError(f"{self.where}: {self.out} is in use by another sloshgen run (pid {holder}); "
+                             "wait for it to finish or choose another directory") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self.fd = fd
+        return self
+
+    def release(self) -> None:
+        """Unlock; a directory this lock created and nothing else filled is removed again."""
+        if self.fd is None:
+            return
+        try:
+            os.unlink(self.out / LOCK)
+        except OSError:
+            pass
+        os.close(self.fd)
+        self.fd = None
+        if self.created:
+            try:
+                self.out.rmdir()  # only if empty: a refused or failed start leaves nothing
+            except OSError:
+                pass
+
+    def __del__(self):
+        self.release()
+
+
+def mark(out: Path, owner: Owner, files: list[str]) -> None:
+    """Write ``owner``'s :data:`MARKER` into ``out`` for a directory filled in place (Monte Carlo)."""
+    write_atomic(out / MARKER, json_text(owner.record(sorted(set(files)))))

@@ -11,7 +11,7 @@ import math
 import re
 
 from .errors import InputError
-from .limits import MAX_NAME
+from .limits import MAX_INERTIA, MAX_NAME
 
 C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 C_KEYWORDS = {
@@ -32,13 +32,32 @@ def number(x, where: str, positive=False, nonneg=False) -> float:
     """A finite number (optionally positive or non-negative); booleans are not numbers."""
     if isinstance(x, bool) or not isinstance(x, (int, float)):
         raise ConfigError(f"{where}: expected a number, got {x!r}")
-    x = float(x)
+    try:
+        x = float(x)
+    except OverflowError:  # an integer literal beyond the float range
+        raise ConfigError(f"{where}: must be finite, got an integer of {len(str(abs(x)))} digits") from None
     if not math.isfinite(x):
         raise ConfigError(f"{where}: must be finite, got {x}")
     if positive and x <= 0:
         raise ConfigError(f"{where}: must be positive, got {x}")
     if nonneg and x < 0:
         raise ConfigError(f"{where}: must not be negative, got {x}")
+    return x
+
+
+def within(x: float, where: str, lo: float, hi: float, unit: str) -> float:
+    """``x`` in [lo, hi] (the stated limits of a physical magnitude, :mod:`sloshgen.limits`)."""
+    if not lo <= x <= hi:
+        side = f"at least {lo:g} {unit}" if x < lo else f"at most {hi:g} {unit}"
+        raise ConfigError(f"{where}: {x:g} {unit} is outside the stated limits ({side})")
+    return x
+
+
+def tolerance(x, where: str) -> float:
+    """An integrator tolerance: a number in (0, 1)."""
+    x = number(x, where)
+    if not 0.0 < x < 1.0:
+        raise ConfigError(f"{where}: a tolerance must be in (0, 1), got {x:g}")
     return x
 
 
@@ -89,6 +108,18 @@ def inertia(x, where: str) -> tuple[tuple[float, ...], ...]:
     if not isinstance(x, list) or len(x) != 3 or any(not isinstance(r, list) or len(r) != 3 for r in x):
         raise ConfigError(f"{where}: expected a 3x3 list of lists")
     J = tuple(tuple(number(v, f"{where}[{i}][{j}]") for j, v in enumerate(r)) for i, r in enumerate(x))
+    check_inertia(J, where)
+    return J
+
+
+def check_inertia(J, where: str) -> None:
+    """An inertia matrix (about a centre of mass) a rigid body can have: symmetric, entries within
+    limits.MAX_INERTIA, positive definite, and its principal moments obeying the triangle
+    inequality (each at most the sum of the other two: a body's mass is where it is)."""
+    big = max(abs(v) for r in J for v in r)
+    if big > MAX_INERTIA:
+        raise ConfigError(f"{where}: an entry of {big:g} kg m^2 is outside the stated limits (at most "
+                          f"{MAX_INERTIA:g} kg m^2)")
     for i in range(3):
         for j in range(i):
             if abs(J[i][j] - J[j][i]) > 1e-9 * max(1.0, abs(J[i][j])):
@@ -100,4 +131,9 @@ def inertia(x, where: str) -> tuple[tuple[float, ...], ...]:
           + J[0][2] * (J[0][1] * J[1][2] - J[1][1] * J[0][2]))
     if m1 <= 0 or m2 <= 0 or m3 <= 0:
         raise ConfigError(f"{where}: not positive definite")
-    return J
+    import numpy as np
+
+    a, b, c = sorted(np.linalg.eigvalsh(np.array(J, dtype=float)))
+    if c > (a + b) * (1 + 1e-9):
+        raise ConfigError(f"{where}: principal moments {a:.6g}, {b:.6g}, {c:.6g} kg m^2 violate the triangle "
+                          f"inequality ({c:.6g} > {a:.6g} + {b:.6g}): no rigid body has them")

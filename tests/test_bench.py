@@ -64,7 +64,7 @@ def test_bench_smoke_run_writes_table_and_plot(tmp_path):
                         "--quick", "--out", str(out)], capture_output=True, text=True, cwd=ROOT,
                        env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert p.returncode == 0, p.stderr
-    assert {f.name for f in out.iterdir()} == {"peers.md", "peers.png"}
+    assert {f.name for f in out.iterdir()} == {"peers.md", "peers.png", "sloshgen-output.json"}
     text = (out / "peers.md").read_text()
     assert "sloshgen C ode" in text and "CasADi SX VM ode" in text
     for mod in ("pinocchio", "mujoco", "pydy"):

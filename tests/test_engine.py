@@ -139,7 +139,9 @@ def test_standalone_driver_is_the_engine(tmp_path):
 
 def test_a_diverging_run_stops_with_one_line():
     v = config.load()
-    sc = make(v, dict(FREE, integrator="rk4", parameters={"mu": 0.0, "m_e": 1e-300}))
+    # a thrust of 10^9 N swings the bobs at ~900 rad/s: RK4 at 0.05 s (h omega = 45) explodes
+    sc = make(v, dict(FREE, integrator="rk4", output_step=0.05, step=0.05, drift={},
+                      inputs={"R": [1e9, 0.0, 0.0]}))
     with pytest.raises(SimulationError) as err:
         sim.run(v, sc)
     msg = str(err.value)

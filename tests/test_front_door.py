@@ -542,7 +542,10 @@ def test_ci_runs_the_readme_commands_verbatim():
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler and make")
-def test_ctrl_c_on_monte_carlo_prints_one_line(tmp_path):
+@pytest.mark.parametrize("sig,status,line", [(signal.SIGINT, 130, "sloshgen: interrupted"),
+                                             (signal.SIGTERM, 143, "sloshgen: terminated")],
+                         ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_on_monte_carlo_prints_one_line(tmp_path, sig, status, line):
     cfg = _mc_config(tmp_path)
     proc = subprocess.Popen([sys.executable, "-m", "sloshgen.cli", "montecarlo", "--config", str(cfg),
                              "--runs", "2000", "--workers", "1", "--out", "mc"],
@@ -553,12 +556,15 @@ def test_ctrl_c_on_monte_carlo_prints_one_line(tmp_path):
     while time.time() < deadline and not (bdir.exists() and any(bdir.iterdir())):
         time.sleep(0.3)
     assert bdir.exists() and any(bdir.iterdir()), "no batch finished"
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130
+    assert proc.returncode == status
     lines = [ln for ln in err.replace("\r", "\n").splitlines() if ln.strip()]
-    assert lines[-1] == "sloshgen: interrupted", err[-3000:]
+    assert lines[-1] == line, err[-3000:]
     assert not any("distributed" in ln or "Traceback" in ln for ln in lines), err[-3000:]
+    # the finished batches stay (a resume takes them), the lock is gone, no staging beside
+    assert not (tmp_path / "mc" / ".sloshgen.lock").exists()
+    assert [n for n in os.listdir(tmp_path) if n.startswith(".")] == []
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler and make")

@@ -212,3 +212,47 @@ def test_unreachable_scheduler_is_refused_in_one_line(tmp_path):
                         "tcp://127.0.0.1:9", "--quiet", "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert p.returncode == 2 and "--scheduler" in p.stderr and p.stderr.strip().count("\n") == 0
+
+
+def test_the_only_worker_killed_costs_its_batch_not_the_run(lib, serial, tmp_path):
+    """The engine library travels with each task: a replacement worker has it (a library scattered
+    to the only worker died with it and cancelled every task)."""
+    from distributed import Client, LocalCluster
+
+    v, study, base = load()
+    killed = []
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+            Client(cl) as client:
+        def killer():
+            bdir = tmp_path / "batches"
+            deadline = time.time() + 60
+            while time.time() < deadline:
+                if bdir.exists() and len(list(bdir.glob("*.parquet"))) >= 1:
+                    try:
+                        client.run(os._exit, 1)
+                    except Exception:
+                        pass
+                    killed.append(True)
+                    return
+                time.sleep(0.05)
+
+        th = threading.Thread(target=killer)
+        th.start()
+        o = mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0], client=client)
+        th.join()
+    assert killed, "the worker was not killed"
+    assert strip(o.rows) == strip(serial.rows)
+
+
+def test_a_scheduler_without_workers_is_refused_in_one_line(tmp_path):
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=0, processes=True, dashboard_address=None) as cl:
+        p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "montecarlo", "--runs", "2", "--scheduler",
+                            cl.scheduler_address, "--quiet", "--out", str(tmp_path / "o")],
+                           capture_output=True, text=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                           timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert "no worker is attached" in p.stderr and "Traceback" not in p.stderr
+    assert p.stderr.strip().count("\n") == 0, p.stderr
+    assert not (tmp_path / "o").exists()

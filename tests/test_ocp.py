@@ -221,7 +221,7 @@ def test_optimize_cli_writes_solution_and_plots(tmp_path):
                        env={**os.environ, "PYTHONPATH": str(root)}, cwd=root)
     assert p.returncode == 0, p.stderr
     assert {f.name for f in out.iterdir()} == {"solution.json", "solution.npz", "controls.png",
-                                               "attitude.png", "slosh.png"}
+                                               "attitude.png", "slosh.png", "sloshgen-output.json"}
     s = json.loads((out / "solution.json").read_text())
     assert s["optimum"]["ipopt"]["success"] and s["kernel"] == "compiled"
     assert s["optimum"]["evaluations"]["nlp_jac_g"]["calls"] > 0

@@ -177,7 +177,7 @@ def test_drift_grows_without_stabilisation_and_stays_bounded_with_it():
     """RK4 at a coarse step over 200 s: the unstabilised residual grows steadily; with Baumgarte it
     settles at a level set by the step and the gains (larger gains, higher level with RK4: the
     stages see the correction term stiffen); projection keeps it at round-off."""
-    t, free = _rod_residual(LONG)
+    t, free = _rod_residual(dict(LONG, drift={}))  # none: an empty drift table (the default has Baumgarte)
     _, baum = _rod_residual(dict(LONG, drift={"baumgarte": [1.0, 1.0]}))
     _, proj = _rod_residual(dict(LONG, drift={"project": True}))
     tenth, half = len(t) // 10, len(t) // 2

@@ -18,8 +18,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sloshgen.codegen.config import Vehicle
-from sloshgen.limits import MAX_OUTPUT_SAMPLES, MAX_STEPS
-from sloshgen.validate import ConfigError, inertia, keys, number, vector
+from sloshgen.limits import (
+    MAX_DAMPING,
+    MAX_DISTANCE,
+    MAX_KNOTS,
+    MAX_LENGTH,
+    MAX_MASS,
+    MAX_OUTPUT_SAMPLES,
+    MAX_STEPS,
+    MIN_LENGTH,
+    MIN_MASS,
+)
+from sloshgen.validate import ConfigError, check_inertia, inertia, keys, number, tolerance, vector, within
 
 INTEGRATORS = ("dop853", "cvodes", "rk4")
 
@@ -146,6 +156,9 @@ def _program(x, where: str, width: int) -> Program:
     ts, vs = x["t"], x["value"]
     if not isinstance(ts, list) or not ts:
         raise ScenarioError(f"{where}.t: expected a non-empty list of times")
+    if len(ts) > MAX_KNOTS:
+        raise ScenarioError(f"{where}.t: {len(ts)} knots, at most {MAX_KNOTS} per program (each is an "
+                            "expression in the generated scenario functions)")
     if not isinstance(vs, list) or len(vs) != len(ts):
         raise ScenarioError(f"{where}.value: expected {len(ts)} rows (one per time), got "
                             f"{len(vs) if isinstance(vs, list) else vs!r}")
@@ -191,7 +204,7 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     keys(inp, f"{w}.inputs", set(FORCE_INPUTS))
     inputs = {k: _program(x, f"{w}.inputs.{k}", 3) for k, x in inp.items()}
     parameters = _parameters(data.get("parameters", {}), f"{w}.parameters", param_sizes)
-    drift = _drift(data.get("drift", {}), f"{w}.drift")
+    drift = _drift(data["drift"], f"{w}.drift") if "drift" in data else DEFAULT_DRIFT
     burn = _burn(data["burn"], f"{w}.burn", v, duration, consistency) if "burn" in data else None
     if burn and "R" in inputs:
         raise ScenarioError(f"{w}.inputs.R: a burn computes the reactive force; do not give it too")
@@ -207,7 +220,8 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     keys(rods, f"{w}.rod_length", {tk.name for tk in v.tanks})
     if rods and burn:
         raise ScenarioError(f"{w}.rod_length: set by the burn's fill model")
-    rod_length = {k: number(val, f"{w}.rod_length.{k}", positive=True) for k, val in rods.items()}
+    rod_length = {k: within(number(val, f"{w}.rod_length.{k}", positive=True), f"{w}.rod_length.{k}",
+                            MIN_LENGTH, MAX_LENGTH, "m") for k, val in rods.items()}
     desc = data.get("description", "")
     if not isinstance(desc, str):
         raise ScenarioError(f"{w}.description: expected a string")
@@ -236,8 +250,8 @@ def _grid(data: dict, w: str) -> tuple[float, float, str, float, float, float]:
     integrator = data.get("integrator", "dop853")
     if integrator not in INTEGRATORS:
         raise ScenarioError(f"{w}.integrator: expected one of {', '.join(INTEGRATORS)}, got {integrator!r}")
-    rtol = number(data.get("rtol", 1e-10), f"{w}.rtol", positive=True)
-    atol = number(data.get("atol", 1e-10), f"{w}.atol", positive=True)
+    rtol = tolerance(data.get("rtol", 1e-10), f"{w}.rtol")
+    atol = tolerance(data.get("atol", 1e-10), f"{w}.atol")
     step = number(data.get("step", min(1e-3, output_step)), f"{w}.step", positive=True)
     if step > output_step:
         raise ScenarioError(f"{w}.step: the RK4 step {step} exceeds output_step {output_step}")
@@ -286,6 +300,14 @@ def _parameters(par, w: str, param_sizes: dict[str, int]) -> dict[str, tuple]:
     return parameters
 
 
+#: Drift control of a scenario that gives no ``drift`` table: projection onto the constraints after
+#: every RK4 step (at every output time for an adaptive integrator), no Baumgarte terms. Measured on
+#: a 400 s tumbling coast: the rod residual stays at 1e-15 of l^2 for RK4 steps of 0.05-0.25 s, where
+#: no control lets it reach 4e-6-2e-3 and Baumgarte (5, 5) alone 2e-6-2e-3 (stiff on coarse steps).
+#: An empty ``drift = {}`` asks for none.
+DEFAULT_DRIFT = Drift(None, True)
+
+
 def _drift(dr, w: str) -> Drift:
     """Drift control: Baumgarte gains (alpha, beta) and the projection after each step."""
     keys(dr, w, {"baumgarte", "project"})
@@ -302,9 +324,26 @@ def _drift(dr, w: str) -> Drift:
 
 
 def _check_masses(parameters: dict, where: str) -> None:
+    """Kernel parameters where they have a meaning: masses positive and within limits, damping
+    rates and mu not negative, inertias those of a rigid body, positions within limits."""
     for k, vals in parameters.items():
-        if (k == "m_e" or k.startswith("m_")) and vals[0] <= 0:
-            raise ScenarioError(f"{where}.{k}: a mass must be positive, got {vals[0]}")
+        if k == "m_e" or k.startswith("m_"):
+            if vals[0] <= 0:
+                raise ScenarioError(f"{where}.{k}: a mass must be positive, got {vals[0]}")
+            within(vals[0], f"{where}.{k}", MIN_MASS, MAX_MASS, "kg")
+        elif k.startswith("c_"):
+            if vals[0] < 0:
+                raise ScenarioError(f"{where}.{k}: a damping rate must not be negative, got {vals[0]}")
+            within(vals[0], f"{where}.{k}", 0.0, MAX_DAMPING, "1/s")
+        elif k == "mu":
+            if vals[0] < 0:
+                raise ScenarioError(f"{where}.mu: the gravitational parameter must not be negative, got {vals[0]}")
+        elif k == "J_com":
+            j = vals  # (xx, yy, zz, xy, xz, yz), the kernel's layout
+            check_inertia(((j[0], j[3], j[4]), (j[3], j[1], j[5]), (j[4], j[5], j[2])), f"{where}.J_com")
+        elif k == "rho_pe" or k.startswith("rho_pd_"):
+            for i, a in enumerate(vals):
+                within(a, f"{where}.{k}[{i}]", -MAX_DISTANCE, MAX_DISTANCE, "m")
 
 
 def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> Burn:

@@ -21,7 +21,6 @@ library call.
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -36,11 +35,11 @@ from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy, sampl
 from sloshgen.mission.scenario import param_sizes
 from sloshgen.mission.scenario import parse as parse_scenario
 from sloshgen.simulation import engine as c_engine
-from sloshgen.staging import write_atomic
+from sloshgen.staging import DirectoryLock, Owner, json_text, mark, write_atomic
 
 from .batch import Batch, Job, Worker, integrate_batch, run_batch, worker
-from .report import plot_study, statistics, statistics_text, terminal_errors
-from .study import Outcome, Plan, batches, execute, plan, write_table
+from .report import PLOTS, plot_study, statistics, statistics_text, terminal_errors
+from .study import Outcome, Plan, batches, execute, owner, plan, write_table
 
 __all__ = [
     "Batch", "Job", "MonteCarlo", "MonteCarloError", "Outcome", "Plan", "Resources", "Worker", "batches",
@@ -54,23 +53,36 @@ __all__ = [
 
 @dataclass
 class MonteCarlo:
-    """A finished study in ``out`` (its batches already there): statistics and what to write."""
+    """A finished study in ``out`` (its batches already there): statistics and what to write.
+    It holds the directory's lock until :meth:`write` has published the results."""
 
     out: Path
     outcome: Outcome
     statistics: dict
     vehicle: Vehicle
     study: MonteCarloStudy
+    owner: Owner | None = None
+    lock: DirectoryLock | None = None
 
     def write(self, plots: bool = True) -> list[str]:
-        """Write the results table, the summary and (when some run succeeded) the plots."""
-        write_table(self.out / "results.parquet", self.outcome.rows)
-        write_atomic(self.out / "summary.json",
-                     json.dumps(self.statistics, indent=1, default=float) + "\n")
-        names = ["results.parquet", "summary.json", "study.json", "batches/"]
-        if plots and self.statistics["ok"]:
-            names += plot_study(self.out, self.outcome, self.vehicle, self.study)
-        return names
+        """Write the results table, the summary and (when some run succeeded) the plots; plots of
+        an earlier run of this study that this one does not make are removed."""
+        try:
+            write_table(self.out / "results.parquet", self.outcome.rows)
+            write_atomic(self.out / "summary.json", json_text(self.statistics))
+            names = ["results.parquet", "summary.json", "study.json", "batches/"]
+            made = []
+            if plots and self.statistics["ok"]:
+                made = plot_study(self.out, self.outcome, self.vehicle, self.study)
+            for stale in PLOTS:
+                if stale not in made and (self.out / stale).exists():
+                    (self.out / stale).unlink()
+            if self.owner is not None:
+                mark(self.out, self.owner, ["results.parquet", "summary.json", "study.json", "batches", *made])
+            return names + made
+        finally:
+            if self.lock is not None:
+                self.lock.release()
 
     def text(self) -> str:
         return statistics_text(self.statistics)
@@ -138,6 +150,11 @@ def _client(res: Resources, say):
                 client = Client(res.scheduler, timeout=10)
             except OSError as exc:
                 raise InputError(f"--scheduler: cannot connect to {res.scheduler}: {exc}") from None
+            try:
+                client.wait_for_workers(1, timeout=10)
+            except (TimeoutError, OSError):
+                raise InputError(f"--scheduler: no worker is attached to {res.scheduler} (start one with "
+                                 f"`dask worker {res.scheduler}`)") from None
         elif res.workers > 0:
             from distributed import Client, LocalCluster
 
@@ -174,16 +191,24 @@ def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, resources: R
     v = mission.vehicle
     study = mission.dispersions()
     base = mission.nominal_table(study)
-    pl = plan(v, study, seed, runs, out, resume=resume)
-    if pl.damaged:
-        say(f"{len(pl.damaged)} batch file(s) in {out}/batches cannot be read whole; "
-            "recomputing them")
-    lib, digest = engine_library(v, study, base, say)
-    job = Job(v, base, study, seed, digest, resources.threads)
-    with _client(resources, say) as client:
-        o = execute(job, runs, out, lib, client=client, resume=resume, progress=progress, checked=pl)
+    plan(v, study, seed, runs, out, resume=resume)  # refuse before taking the directory
+    lock = DirectoryLock(out).acquire()
+    try:
+        pl = plan(v, study, seed, runs, out, resume=resume)  # again, now that no one else writes
+        if pl.damaged:
+            say(f"{len(pl.damaged)} batch file(s) in {out}/batches cannot be read whole; recomputing them")
+        if pl.foreign:
+            say(f"{len(pl.foreign)} batch file(s) in {out}/batches are not this study's (another seed or "
+                "study, or no provenance); recomputing them")
+        lib, digest = engine_library(v, study, base, say)
+        job = Job(v, base, study, seed, digest, resources.threads)
+        with _client(resources, say) as client:
+            o = execute(job, runs, out, lib, client=client, resume=resume, progress=progress, checked=pl)
+    except BaseException:
+        lock.release()
+        raise
     stats = statistics(o, v)
     stats.update({"scenario": study.scenario, "seed": seed, "batch": study.batch,
                   "workers": "scheduler " + resources.scheduler if resources.scheduler else resources.workers,
                   "threads": resources.threads, "engine_sha256": digest, "nominal": o.nominal})
-    return MonteCarlo(out, o, stats, v, study)
+    return MonteCarlo(out, o, stats, v, study, owner(job), lock)

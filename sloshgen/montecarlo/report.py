@@ -13,6 +13,9 @@ from sloshgen.mission.dispersions import MonteCarloStudy
 
 from .study import Outcome
 
+#: The plots a study writes.
+PLOTS = ("histograms.png", "scatter.png")
+
 
 def terminal_errors(o: Outcome, v: Vehicle) -> dict[str, np.ndarray]:
     """Each run's terminal error against the nominal (undispersed) run."""
@@ -49,7 +52,8 @@ def statistics(o: Outcome, v: Vehicle) -> dict:
             "failures": [{"run": r["run"], "error": r["error"]} for r in failed[:20]],
             "terminal": stats, "computed_batches": len(o.computed_batches),
             "skipped_batches": len(o.skipped_batches),
-            "damaged_batches_recomputed": len(o.damaged_batches), "wall_s": round(o.wall_s, 2)}
+            "damaged_batches_recomputed": len(o.damaged_batches),
+            "foreign_batches_recomputed": len(o.foreign_batches), "wall_s": round(o.wall_s, 2)}
 
 
 def statistics_text(s: dict) -> str:
@@ -58,6 +62,8 @@ def statistics_text(s: dict) -> str:
              f"computed, {s['skipped_batches']} resumed from disk, {s['wall_s']:.1f} s"]
     if s.get("damaged_batches_recomputed"):
         lines.append(f"  {s['damaged_batches_recomputed']} damaged batch file(s) on disk recomputed")
+    if s.get("foreign_batches_recomputed"):
+        lines.append(f"  {s['foreign_batches_recomputed']} batch file(s) of another study or seed recomputed")
     lines.append(f"  {'terminal error vs nominal':<32} {'mean':>10} {'std':>10} {'p5':>10} {'p50':>10} "
                  f"{'p95':>10} {'p99':>10}")
     for k, st in s["terminal"].items():

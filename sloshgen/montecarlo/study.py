@@ -11,7 +11,7 @@ from pathlib import Path
 from sloshgen.codegen.config import Vehicle
 from sloshgen.errors import os_problem
 from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy
-from sloshgen.staging import write_atomic
+from sloshgen.staging import LOCK, Owner, inputs_digest, json_text, mark, write_atomic
 
 from .batch import Job, run_batch
 
@@ -21,30 +21,45 @@ def batches(runs: int, size: int) -> list[list[int]]:
     return [list(range(a, min(runs, a + size))) for a in range(0, runs, size)]
 
 
-def write_table(path: Path, rows: list[dict]) -> None:
-    """Rows as a Parquet table at ``path``, written atomically (a batch, or the results)."""
+#: The key of a batch file's provenance in its Parquet metadata.
+PROVENANCE = b"sloshgen.batch"
+
+
+def write_table(path: Path, rows: list[dict], provenance: dict | None = None) -> None:
+    """Rows as a Parquet table at ``path``, written atomically (a batch, or the results), with
+    ``provenance`` in the file's metadata."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    table = pa.Table.from_pylist(rows)
+    if provenance is not None:
+        table = table.replace_schema_metadata({PROVENANCE: json.dumps(provenance, sort_keys=True).encode()})
     sink = pa.BufferOutputStream()
-    pq.write_table(pa.Table.from_pylist(rows), sink)
+    pq.write_table(table, sink)
     write_atomic(path, sink.getvalue().to_pybytes())
 
 
-def _read_rows(path: Path) -> list[dict]:
-    import pyarrow.parquet as pq
+def provenance(meta: dict, b: int, idx: list[int]) -> dict:
+    """What batch ``b`` of a study is: the study's inputs and seed, and its runs."""
+    return {"inputs": meta["inputs"], "seed": meta["seed"], "batch": b, "first_run": idx[0], "last_run": idx[-1],
+            "rows": len(idx)}
 
-    return pq.read_table(path).to_pylist()
 
-
-def _batch_rows(path: Path) -> int | None:
-    """Rows of a batch file, or None when it cannot be read whole (truncated, not Parquet)."""
+def read_batch(path: Path) -> tuple[list[dict] | None, dict | None]:
+    """A batch file's rows and provenance; (None, None) when it cannot be read whole (truncated,
+    not Parquet), provenance None when it carries none (a file of an older or foreign writer)."""
     import pyarrow.parquet as pq
 
     try:
-        return pq.read_table(path).num_rows
+        table = pq.read_table(path)
     except (OSError, ValueError, EOFError):
-        return None
+        return None, None
+    raw = (table.schema.metadata or {}).get(PROVENANCE)
+    try:
+        prov = json.loads(raw) if raw else None
+    except ValueError:
+        prov = None
+    return table.to_pylist(), prov
 
 
 @dataclass
@@ -55,6 +70,7 @@ class Outcome:
     skipped_batches: list[int]
     wall_s: float
     damaged_batches: list[int] = field(default_factory=list)  # unreadable on disk: recomputed
+    foreign_batches: list[int] = field(default_factory=list)  # of another study or seed: recomputed
 
 
 @dataclass
@@ -67,6 +83,7 @@ class Plan:
     todo: list[int]
     skipped: list[int]
     damaged: list[int]
+    foreign: list[int] = field(default_factory=list)
 
 
 def plan(v: Vehicle, study: MonteCarloStudy, seed: int, runs: int, out: Path, resume: bool = False) -> Plan:
@@ -76,14 +93,15 @@ def plan(v: Vehicle, study: MonteCarloStudy, seed: int, runs: int, out: Path, re
     dispersions, vehicle): a directory of another command (a ``simulate`` run) or of another
     study is refused. With ``resume`` the batches on disk are read now; one that cannot be read
     whole (a truncated file) is recomputed, which gives the same rows as the lost ones, since run
-    i depends on (seed, i) only.
+    i depends on (seed, i) only; so is one whose provenance (inputs, seed, runs: its metadata) is
+    not this study's (a file copied in, a run with another seed), which is never published.
     """
     meta = {"seed": seed, "runs": runs, "batch": study.batch, "study": study.digest(),
-            "vehicle": v.name}
+            "vehicle": v.name, "inputs": inputs_digest(replace(v, source=""), study)}
     bdir = out / "batches"
     meta_path = out / "study.json"
-    if out.is_dir() and any(out.iterdir()) and not meta_path.exists():
-        names = sorted(p.name for p in out.iterdir())
+    names = sorted(p.name for p in out.iterdir() if p.name != LOCK) if out.is_dir() else []
+    if names and not meta_path.exists():
         raise MonteCarloError(f"--out: {out} is not a Monte Carlo directory (it holds "
                               f"{', '.join(names[:3])}{', ...' if len(names) > 3 else ''}); "
                               "choose another directory")
@@ -100,16 +118,20 @@ def plan(v: Vehicle, study: MonteCarloStudy, seed: int, runs: int, out: Path, re
             raise MonteCarloError(f"--resume: {out} was written with a different "
                                   f"{', '.join(diff) or 'study'}; cannot resume")
     groups = batches(runs, study.batch)
-    todo, skipped, damaged = [], [], []
+    todo, skipped, damaged, foreign = [], [], [], []
     for b, idx in enumerate(groups):
         path = bdir / f"batch-{b:05d}.parquet"
         if resume and path.exists():
-            if _batch_rows(path) == len(idx):
+            rows, prov = read_batch(path)
+            if rows is None or len(rows) != len(idx):
+                damaged.append(b)
+            elif prov != provenance(meta, b, idx):
+                foreign.append(b)
+            else:
                 skipped.append(b)
                 continue
-            damaged.append(b)
         todo.append(b)
-    return Plan(out, meta, groups, todo, skipped, damaged)
+    return Plan(out, meta, groups, todo, skipped, damaged, foreign)
 
 
 def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: bool = False, progress=None,
@@ -121,7 +143,8 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
         bdir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise os_problem(out, exc) from None
-    write_atomic(out / "study.json", json.dumps(pl.meta, indent=1) + "\n")
+    write_atomic(out / "study.json", json_text(pl.meta))
+    mark(out, owner(job), ["study.json", "batches"])
     t0 = time.perf_counter()
     tick = progress or (lambda n: None)
     for b in pl.skipped:
@@ -130,22 +153,35 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
     if client is None:
         for b in pl.todo:
             rows = run_batch(job, pl.batches[b], lib)
-            write_table(bdir / f"batch-{b:05d}.parquet", rows)
+            write_table(bdir / f"batch-{b:05d}.parquet", rows, provenance(pl.meta, b, pl.batches[b]))
             tick(len(rows))
     else:
         from distributed import as_completed
 
-        [lib_f] = client.scatter([lib], broadcast=True, hash=False)
-        futures = {client.submit(run_batch, job, pl.batches[b], lib_f,
+        # the library (~130 kB) travels with every task, not scattered once: a worker that dies
+        # and is replaced, or one that joins late, gets it with its next batch (a scattered copy
+        # dies with the only worker that held it and cancels every task)
+        futures = {client.submit(run_batch, job, pl.batches[b], lib,
                                  key=f"sloshgen-mc-{job.digest[:8]}-{job.seed}-{b}", pure=False, retries=3): b
                    for b in pl.todo}
         for fut in as_completed(futures):
             b = futures[fut]
             rows = fut.result()
-            write_table(bdir / f"batch-{b:05d}.parquet", rows)
+            write_table(bdir / f"batch-{b:05d}.parquet", rows, provenance(pl.meta, b, pl.batches[b]))
             tick(len(rows))
     rows = []
-    for b in range(len(pl.batches)):
-        rows += _read_rows(bdir / f"batch-{b:05d}.parquet")
+    for b, idx in enumerate(pl.batches):
+        path = bdir / f"batch-{b:05d}.parquet"
+        got, prov = read_batch(path)
+        if got is None or prov != provenance(pl.meta, b, idx):  # changed under the lock's nose
+            raise MonteCarloError(f"--out: {path} is not this study's batch {b} any more; rerun with --resume")
+        rows += got
     rows.sort(key=lambda r: r["run"])
-    return Outcome(rows, nominal, pl.todo, pl.skipped, time.perf_counter() - t0, pl.damaged)
+    return Outcome(rows, nominal, pl.todo, pl.skipped, time.perf_counter() - t0, pl.damaged, pl.foreign)
+
+
+def owner(job: Job) -> Owner:
+    """Who a Monte Carlo directory belongs to: this study of its scenario, this seed."""
+    return Owner("montecarlo", f"dispersion study of scenario {job.study.scenario}",
+                 inputs_digest(replace(job.vehicle, source=""), job.study),
+                 {"seed": job.seed, "batch": job.study.batch, "threads": job.threads})

@@ -37,7 +37,7 @@ import casadi as ca
 
 from sloshgen.codegen import emit
 from sloshgen.codegen.model import Model
-from sloshgen.kernels import cache_root, ensure, preamble
+from sloshgen.kernels import cache_root, ensure, preamble, without_preamble
 from sloshgen.rk4 import rk4_step
 from sloshgen.templating import environment
 
@@ -148,8 +148,8 @@ def build(m: Model, units: list[tuple[str, list[ca.Function], str]], library: st
     as a ``casadi.external`` (which finds the derivatives by their names: ``jac_<entry>``, ...)."""
     files = render(m, units, library, entry, what)
     h = hashlib.sha256()
-    for rel, text in files.items():
-        h.update(rel.encode() + b"\0" + text.encode() + b"\0")
+    for rel, text in files.items():  # content only: the preamble names the configuration file
+        h.update(rel.encode() + b"\0" + without_preamble(rel, text).encode() + b"\0")
     be = emit.C_BACKEND
     h.update(f"{os.environ.get('CC', 'cc')}\0{be.cflags}\0{be.opt_primal}\0{be.opt_derivatives}\0"
              f"{be.opt_second}".encode())

@@ -91,6 +91,9 @@ def setup(v: Vehicle, st: Study, kernel: str = "compiled", say=None) -> Problem:
     if kernel not in KERNELS:
         raise ConfigError(f"--kernel: expected one of {', '.join(KERNELS)}, got {kernel!r}")
     vs = study_vehicle(v)
+    # the transcription's steps are coarse: Baumgarte terms would be stiff on them, so a study's
+    # base (and with it every replay and member) flies without drift control unless it asks
+    st = replace(st, base={"drift": {}, **st.base})
     sc = parse_scenario(st.name, dict(st.base), vs, param_sizes(vs))
     k = kernels_prepare(vs, derivatives=kernel == "external")
     m = k.model

@@ -17,14 +17,14 @@ from __future__ import annotations
 import shutil
 import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from sloshgen import kernels as kern
 from sloshgen.errors import InputError
 from sloshgen.mission import Mission
 from sloshgen.mission.scenario import Scenario
-from sloshgen.staging import Staging
+from sloshgen.staging import Owner, Staging, inputs_digest
 
 from . import engine as c_engine
 from . import results
@@ -46,10 +46,23 @@ class Simulation:
     def scenario(self) -> Scenario:
         return self.run.scenario
 
+    @property
+    def owner(self) -> Owner:
+        """Who the output directory belongs to: ``simulate`` of this scenario."""
+        v, sc = self.run.model.vehicle, self.scenario
+        return Owner("simulate", subject(sc), inputs_digest(replace(v, source=""), sc),
+                     {"frame": v.frame, "integrator": sc.integrator, "duration_s": sc.duration,
+                      "c_driver": self.c_driver_files is not None})
+
+    @property
+    def failure(self) -> str | None:
+        """Why this run's result cannot be trusted (:func:`results.failure`), or None."""
+        return results.failure(self.summary)
+
     def write(self, out: str | Path, plots: bool = True) -> list[str]:
         """Write every output into ``out`` through one staging directory; the names written."""
         r, d, summ = self.run, self.derived, self.summary
-        staged = Staging(out)
+        staged = Staging(out, self.owner)
         with staged as stage:
             if self.c_driver_files is not None and self.c_trajectory_csv is not None:
                 cdir = stage / "c_driver"
@@ -72,6 +85,11 @@ class Simulation:
             lines.append(f"  C driver ({self.scenario.integrator}): max difference from this run "
                          f"{c['max_relative_difference']:.2e} ({c['compared_with']})")
         return "\n".join(lines)
+
+
+def subject(sc: Scenario) -> str:
+    """What a simulation's output directory holds: ``scenario <name>``."""
+    return f"scenario {sc.name}"
 
 
 def simulate(mission: Mission, scenario: str | Scenario | None = None, *, duration: float | None = None,

@@ -37,7 +37,7 @@ from sloshgen import __version__
 from sloshgen.codegen import emit
 from sloshgen.codegen.model import Model
 from sloshgen.dynamics import ScenarioFunctions, ScenarioShape
-from sloshgen.kernels import Kernels, cache_root, ensure, preamble
+from sloshgen.kernels import Kernels, cache_root, ensure, preamble, without_preamble
 from sloshgen.limits import MAX_SEGMENT_STEPS, MAX_THREADS
 from sloshgen.mission.scenario import Scenario
 from sloshgen.templating import environment
@@ -328,8 +328,8 @@ def key(k: Kernels, files: dict[str, str]) -> str:
     h = hashlib.sha256(k.directory.name.encode() + b"\0")
     kernel = {f"{k.model.name}.c", f"{k.model.name}.h", f"{k.model.name}_api.h"}
     for rel, text in files.items():
-        if rel not in kernel:
-            h.update(rel.encode() + b"\0" + text.encode() + b"\0")
+        if rel not in kernel:  # the preamble names the configuration file: content only
+            h.update(rel.encode() + b"\0" + without_preamble(rel, text).encode() + b"\0")
     cc = os.environ.get("CC", "cc")
     h.update(f"{cc}\0{emit.C_BACKEND.cflags}\0{emit.C_BACKEND.opt_primal}".encode())
     return h.hexdigest()

@@ -15,8 +15,9 @@ Files written by ``sloshgen simulate`` (all into one directory, all or nothing):
 
 from __future__ import annotations
 
-import json
+import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -25,7 +26,9 @@ import numpy as np
 from sloshgen.codegen.model import Model
 from sloshgen.dynamics import ScenarioFunctions, offsets
 from sloshgen.dynamics.attitude import euler_321_from_dcm
+from sloshgen.limits import CONSTRAINT_FAIL, CONSTRAINT_TOL, INVARIANT_TOL
 from sloshgen.mission.scenario import Scenario
+from sloshgen.staging import json_text
 
 from .run import Run
 from .trajectory import Trajectory
@@ -117,7 +120,7 @@ def derive(m: Model, tr: Trajectory, at: dict[str, Any]) -> Derived:
         theta = np.degrees(np.arctan2(np.linalg.norm(np.cross(uhat, rest), axis=1), uhat @ rest))
         trans = rd_da - np.sum(rd_da * uhat, axis=1)[:, None] * uhat
         cols.append((f"deflection_{tk.name}", "deg", theta))
-        cols.append((f"rod_rate_{tk.name}", "deg/s", np.degrees(np.linalg.norm(trans, axis=1) / nrm)))
+        cols.append((f"deflection_rate_{tk.name}", "deg/s", np.degrees(np.linalg.norm(trans, axis=1) / nrm)))
         cols.append((f"l_{tk.name}", "m", U[:, ou[f"l_{tk.name}"][0]]))
         cols.append((f"m_{tk.name}", "kg", P[:, op[f"m_{tk.name}"][0]]))
     if "m_e" in op:
@@ -132,6 +135,10 @@ def derive(m: Model, tr: Trajectory, at: dict[str, Any]) -> Derived:
                       else [f"{name}_{tk.name}" for tk in v.tanks])
             for k, lab in enumerate(labels):
                 cols.append((lab, units[name], val[:, k]))
+    names = [n for n, _, _ in cols]
+    clash = sorted({n for n in names if names.count(n) > 1} | (set(names) & NPZ_MATRICES))
+    if clash:  # every output table is keyed by these names: a repeated one would lose a column
+        raise RuntimeError(f"output columns named twice: {', '.join(clash)}")
     return Derived(cols, U, P, C, invariants)
 
 
@@ -178,27 +185,81 @@ def damped(m: Model, sc: Scenario) -> bool:
     return any(sc.parameters.get(f"c_{tk.name}", p[f"c_{tk.name}"])[0] > 0 for tk in v.tanks)
 
 
+def invariant_tolerance(sc: Scenario) -> float:
+    """The relative drift allowed to an invariant the scenario conserves (limits.INVARIANT_TOL)."""
+    return max(INVARIANT_TOL, 1e4 * sc.rtol) if sc.integrator != "rk4" else INVARIANT_TOL
+
+
+def _verdict(value: float, tol: float, expected: bool = True) -> str:
+    """``held``, ``violated``, ``non-finite`` or (a drift the scenario does not forbid) ``not expected``."""
+    if not math.isfinite(value):
+        return "non-finite"
+    if not expected:
+        return "not expected"
+    return "held" if value <= tol else "violated"
+
+
 def drift_summary(m: Model, sc: Scenario, d: Derived) -> dict:
-    """Each invariant's largest drift, and whether the scenario conserves it."""
+    """Each invariant's largest drift, judged against its scale: an invariant the scenario
+    conserves (energy and momenta, :func:`conservation`) is ``held`` within
+    :func:`invariant_tolerance` of its magnitude or ``violated``; a constraint residual (rod
+    length and rate, eqs. (22)-(23), attitude) relative to its scale is ``held`` up to
+    limits.CONSTRAINT_TOL, ``violated`` above; ``failed`` marks one above limits.CONSTRAINT_FAIL.
+    A non-finite value is ``non-finite``, never conserved."""
     why = conservation(m, sc)
+    tol = invariant_tolerance(sc)
     out = {}
     inv = d.invariants
-    e = inv["energy"][:, 0]
-    scale = max(abs(e[0]), 1e-300)
-    out["energy"] = {"conserved": why["energy"] == "", "why_not": why["energy"],
-                     "initial": float(e[0]), "final": float(e[-1]),
-                     "max_relative_drift": float(np.max(np.abs(e - e[0])) / scale)}
-    for name in ("momentum", "angular_momentum"):
-        a = inv[name]
-        dev = np.linalg.norm(a - a[0], axis=1)
-        out[name] = {"conserved": why[name] == "", "why_not": why[name],
-                     "initial": a[0].tolist(), "final": a[-1].tolist(),
-                     "max_relative_drift": float(np.max(dev) / max(np.linalg.norm(a[0]), 1e-300))}
-    for name in ("rod_length", "rod_rate", "attitude"):
+    with np.errstate(all="ignore"):  # an overflowed run is judged, not warned about
+        e = inv["energy"][:, 0]
+        scale = max(abs(e[0]), 1e-300)
+        drifts = {"energy": (float(e[0]), float(e[-1]), float(np.max(np.abs(e - e[0])) / scale))}
+        for name in ("momentum", "angular_momentum"):
+            a = inv[name]
+            dev = np.linalg.norm(a - a[0], axis=1)
+            drifts[name] = (a[0].tolist(), a[-1].tolist(), float(np.max(dev) / max(np.linalg.norm(a[0]), 1e-300)))
+    for name, (first, last, rel) in drifts.items():
+        status = _verdict(rel, tol, why[name] == "")
+        if not np.all(np.isfinite(inv[name])):
+            status = "non-finite"
+        out[name] = {"conserved": status == "held", "status": status, "why_not": why[name], "tolerance": tol,
+                     "initial": first, "final": last, "max_relative_drift": rel}
+    for name, rel_scale in _constraint_scales(m, d).items():
         a = np.abs(inv[name])
-        out[name] = {"conserved": True, "why_not": "", "max_abs_residual": float(np.max(a)),
-                     "final_abs_residual": float(np.max(a[-1]))}
+        with np.errstate(all="ignore"):
+            rel = float(np.max(a / rel_scale)) if a.size else 0.0
+        status = _verdict(rel if np.all(np.isfinite(a)) else math.nan, CONSTRAINT_TOL)
+        out[name] = {"conserved": status == "held", "status": status, "why_not": "", "tolerance": CONSTRAINT_TOL,
+                     "max_abs_residual": float(np.max(a)) if a.size else 0.0,
+                     "final_abs_residual": float(np.max(a[-1])) if a.size else 0.0,
+                     "max_relative_residual": rel, "failed": not rel <= CONSTRAINT_FAIL}
     return out
+
+
+def _constraint_scales(m: Model, d: Derived) -> dict[str, np.ndarray]:
+    """What each constraint residual is measured against, per sample and tank: l^2 for
+    |r_da|^2 - l^2, l^2 x 1 rad/s for r_da . r-dot_da - l l-dot, 1 for the attitude's."""
+    tanks = m.vehicle.tanks
+    l2 = np.column_stack([d.get(f"l_{tk.name}") ** 2 for tk in tanks]) if tanks else np.ones((d.u.shape[0], 0))
+    return {"rod_length": l2, "rod_rate": l2, "attitude": np.ones_like(d.invariants["attitude"])}
+
+
+def failure(s: dict) -> str | None:
+    """The one-line reason a run's result cannot be trusted (its constraints failed, an invariant
+    is not finite), or None."""
+    inv = s["invariants"]
+    for name in ("rod_length", "rod_rate", "attitude"):
+        r = inv[name]
+        if r["status"] == "non-finite":
+            return f"the {name.replace('_', ' ')} residual became non-finite"
+        if r["failed"]:
+            return (f"the {name.replace('_', ' ')} constraint drifted to {r['max_relative_residual']:.3g} of its "
+                    f"scale (limit {CONSTRAINT_FAIL:g}): the rods are no longer rigid; add drift control "
+                    "([scenario.*.drift] baumgarte, project) or tighten the integrator")
+    for name in ("energy", "momentum", "angular_momentum"):
+        if inv[name]["status"] == "non-finite":
+            return f"the {name.replace('_', ' ')} is not finite along the run (overflow: check the magnitudes)"
+    return None
 
 
 def summary(m: Model, sc: Scenario, tr: Trajectory, d: Derived, wall: float, kernel: str) -> dict:
@@ -208,7 +269,7 @@ def summary(m: Model, sc: Scenario, tr: Trajectory, d: Derived, wall: float, ker
     for tk in v.tanks:
         th = d.get(f"deflection_{tk.name}")
         tanks[tk.name] = {"max_deflection_deg": float(np.max(th)), "final_deflection_deg": float(th[-1]),
-                          "max_rod_rate_deg_s": float(np.max(d.get(f"rod_rate_{tk.name}"))),
+                          "max_deflection_rate_deg_s": float(np.max(d.get(f"deflection_rate_{tk.name}"))),
                           "l_initial": float(d.get(f"l_{tk.name}")[0]),
                           "l_final": float(d.get(f"l_{tk.name}")[-1]),
                           "bob_mass_initial": float(d.get(f"m_{tk.name}")[0]),
@@ -237,6 +298,10 @@ def summary(m: Model, sc: Scenario, tr: Trajectory, d: Derived, wall: float, ker
     return out
 
 
+def _num(x) -> str:
+    return "non-finite" if x is None or not math.isfinite(x) else f"{x:.2e}"
+
+
 def summary_text(s: dict) -> str:
     """The simulation summary as the terminal shows it."""
     lines = [f"scenario {s['scenario']}: {s['description']}",
@@ -256,10 +321,13 @@ def summary_text(s: dict) -> str:
     lines.append("  invariants:")
     for name, r in s["invariants"].items():
         if "max_relative_drift" in r:
-            tag = "conserved" if r["conserved"] else f"not conserved here ({r['why_not']})"
-            lines.append(f"    {name:<17} max relative change {r['max_relative_drift']:.2e}  [{tag}]")
+            tag = {"held": "conserved", "not expected": f"not conserved here ({r['why_not']})"}.get(
+                r["status"], f"{r['status'].upper()}: the scenario conserves it, tolerance {r['tolerance']:.0e}")
+            lines.append(f"    {name:<17} max relative change {_num(r['max_relative_drift'])}  [{tag}]")
         else:
-            lines.append(f"    {name:<17} max |residual| {r['max_abs_residual']:.2e}")
+            tag = "held" if r["status"] == "held" else f"{r['status'].upper()}, tolerance {r['tolerance']:.0e}"
+            lines.append(f"    {name:<17} max |residual| {_num(r['max_abs_residual'])}, "
+                         f"{_num(r['max_relative_residual'])} of its scale  [{tag}]")
     return "\n".join(lines)
 
 
@@ -282,6 +350,10 @@ def read_csv(path) -> tuple[list[str], np.ndarray]:
     return header, np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
 
 
+#: the arrays ``trajectory.npz`` holds besides the columns
+NPZ_MATRICES = frozenset({"x", "u", "p", "columns", "units"})
+
+
 def write_npz(path, tr: Trajectory, d: Derived) -> None:
     """``trajectory.npz``: the CSV's columns as arrays plus the x, u, p matrices."""
     arrays: dict[str, Any] = {n: val for n, _, val in d.columns}
@@ -290,10 +362,8 @@ def write_npz(path, tr: Trajectory, d: Derived) -> None:
 
 
 def write_json(path, obj) -> None:
-    """``obj`` as indented JSON (numpy scalars as floats)."""
-    with open(path, "w", encoding="utf-8") as fh:
-        json.dump(obj, fh, indent=1, default=float)
-        fh.write("\n")
+    """``obj`` as indented JSON (:func:`sloshgen.staging.json_text`: a non-finite number is null)."""
+    Path(path).write_text(json_text(obj), encoding="utf-8")
 
 
 def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
@@ -337,7 +407,7 @@ def _plot_attitude(ax, t, v, d: Derived, s: dict) -> None:
 def _plot_slosh(ax, t, v, d: Derived, s: dict) -> None:
     for tk in v.tanks:
         ax[0].plot(t, d.get(f"deflection_{tk.name}"), label=tk.name)
-        ax[1].plot(t, d.get(f"rod_rate_{tk.name}"), label=tk.name)
+        ax[1].plot(t, d.get(f"deflection_rate_{tk.name}"), label=tk.name)
     ax[0].set_ylabel("deflection from rest [deg]")
     ax[1].set_ylabel("rod angular rate rel. body [deg/s]")
     ax[0].legend()
