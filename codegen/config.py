@@ -22,6 +22,8 @@ from sloshgen.limits import (
 )
 from sloshgen.validate import (
     ConfigError,
+    Key,
+    Table,
     choice,
     identifier,
     inertia,
@@ -80,6 +82,54 @@ class Vehicle:
         return len(self.tanks)
 
 
+# The vehicle's tables, as the reference documents them (sloshgen.validate.Table).
+MODEL = Table("[model]", "the kernel's name and form", (
+    Key("name", "string", "the model's name: C identifiers, file and directory names", required=True,
+        limits="a C identifier, at most 48 characters, not a C keyword, not starting with casadi"),
+    Key("frame", "string", "the axes of the equations: system (2) in body axes or system (1) in inertial axes",
+        default="body", limits="body | inertial"),
+    Key("attitude", "string", "the attitude states: direction cosines (9) or a quaternion (4)", default="dcm",
+        limits="dcm | quaternion"),
+    Key("gravity", "string", "the gravity model: none, uniform g, or central -mu r / |r|^3", default="uniform",
+        limits="none | uniform | central"),
+    Key("damping", "boolean", "slosh damping on the bobs (one c_<tank> kernel parameter per tank; beyond "
+        "the paper)", default="false"),
+))
+GRAVITY = Table("[gravity]", "the gravity model's constants", (
+    Key("mu", "number", "the central body's gravitational parameter (gravity = central)", "m^3/s^2",
+        "3.986004418e14 (Earth)", "> 0, at most 1e22"),
+    Key("g", "3 numbers", "the uniform gravity vector in inertial axes (gravity = uniform)", "m/s^2",
+        "[0, 0, -9.80665]"),
+))
+BODY = Table("[body]", "the rigid body without its sloshing liquid (the bobs), about its point p", (
+    Key("mass", "number", "the body's mass", "kg", required=True, limits="1e-6 .. 1e9"),
+    Key("com", "3 numbers", "the body's centre of mass from p, body axes", "m", required=True,
+        limits="each within 1e9"),
+    Key("inertia", "3x3 numbers", "the body's inertia about its own centre of mass, body axes", "kg m^2",
+        required=True, limits="symmetric, positive definite, principal moments obeying the triangle "
+        "inequality, entries up to 1e18"),
+))
+TANK = Table("[[tank]]", "one pendulum analog of a tank's sloshing liquid (one table per pendulum)", (
+    Key("name", "string", "the tank's name: C identifiers and output columns", required=True,
+        limits="a C identifier, unique, at most 48 characters"),
+    Key("bob_mass", "number", "the sloshing mass (the bob)", "kg", required=True, limits="1e-6 .. 1e9"),
+    Key("suspension", "3 numbers", "the suspension point d from p, body axes", "m", required=True,
+        limits="each within 1e9"),
+    Key("length", "number", "the rod length l", "m", required=True, limits="1e-3 .. 1e3"),
+    Key("rest_direction", "3 numbers", "the direction the bob hangs in at rest, body axes (normalised)", "",
+        "[-1, 0, 0] (thrust along +x)", "not zero"),
+    Key("damping_ratio", "number", "the slosh damping ratio zeta (model.damping = true)", "", "0", "0 .. < 1"),
+))
+CODEGEN = Table("[codegen]", "options of the generated C", (
+    Key("bake", "list of strings", "parameters folded into the C as constants instead of kernel inputs", "",
+        "[]", "body.mass, body.com, body.inertia, gravity.mu, gravity.g"),
+), example="""[codegen]
+bake = ["gravity.mu"]
+""")
+#: The vehicle's tables in the order the reference lists them.
+TABLES = (MODEL, GRAVITY, BODY, TANK, CODEGEN)
+
+
 PARAM_NAMES = {"body.mass", "body.com", "body.inertia", "gravity.mu", "gravity.g"}
 
 
@@ -87,7 +137,7 @@ def parse(data: dict, source: str) -> Vehicle:
     """Validate the vehicle tables ``data`` (``source`` names them in generated preambles)."""
     keys(data, "config", set(VEHICLE_TABLES), {"model", "body", "tank"})
     model = data["model"]
-    keys(model, "model", {"name", "frame", "attitude", "gravity", "damping"}, {"name"})
+    MODEL.check(model, "model")
     name = identifier(model["name"], "model.name")
     frame = choice(model.get("frame", "body"), "model.frame", FRAMES)
     attitude = choice(model.get("attitude", "dcm"), "model.attitude", ATTITUDES)
@@ -96,12 +146,12 @@ def parse(data: dict, source: str) -> Vehicle:
     if not isinstance(damping, bool):
         raise ConfigError(f"model.damping: expected true or false, got {damping!r}")
     grav = data.get("gravity", {})
-    keys(grav, "gravity", {"mu", "g"})
+    GRAVITY.check(grav, "gravity")
     mu = number(grav.get("mu", 3.986004418e14), "gravity.mu", positive=True)
     within(mu, "gravity.mu", 0.0, 1e22, "m^3/s^2")  # Jupiter's is 1.3e17
     g = vector(grav.get("g", [0.0, 0.0, -9.80665]), "gravity.g")
     body = data["body"]
-    keys(body, "body", {"mass", "com", "inertia"}, {"mass", "com", "inertia"})
+    BODY.check(body, "body")
     mass = within(number(body["mass"], "body.mass", positive=True), "body.mass", MIN_MASS, MAX_MASS, "kg")
     com = distance(vector(body["com"], "body.com"), "body.com")
     J = inertia(body["inertia"], "body.inertia")
@@ -115,8 +165,7 @@ def parse(data: dict, source: str) -> Vehicle:
     names = set()
     for k, t in enumerate(tanks_raw):
         where = f"tank[{k}]"
-        keys(t, where, {"name", "bob_mass", "suspension", "length", "rest_direction", "damping_ratio"},
-              {"name", "bob_mass", "suspension", "length"})
+        TANK.check(t, where)
         tname = identifier(t["name"], f"{where}.name")
         if tname in names:
             raise ConfigError(f"{where}.name: duplicate tank name {tname!r}")
@@ -143,7 +192,7 @@ def parse(data: dict, source: str) -> Vehicle:
             damping_ratio=zeta,
         ))
     cg = data.get("codegen", {})
-    keys(cg, "codegen", {"bake"})
+    CODEGEN.check(cg, "codegen")
     bake = cg.get("bake", [])
     if not isinstance(bake, list):
         raise ConfigError("codegen.bake: expected a list of parameter names")

@@ -25,6 +25,7 @@ from .staging import (
 
 __all__ = ["main", "build_parser", "write_atomic"]
 
+QUIET = "no progress on stderr and no summary on stdout: only the line naming what was written"
 DESCRIPTION = ("Derive, verify and generate C for the equations of motion of a spacecraft with "
                "propellant slosh (Kibzun & Miroshkin 2009), and simulate, optimise, disperse and "
                "linearise them with the compiled kernels.")
@@ -84,7 +85,7 @@ def cmd_generate(args) -> int:
                                     frame=args.frame)
     out = preflight_dir(args.out or Path("generated") / vehicle.name, "--out")
     g = emit.generate(vehicle, out, compile=args.compile, say=_say(args))
-    print(g.text())
+    print(f"wrote {out}/" if args.quiet else g.text())
     return 0
 
 
@@ -119,7 +120,8 @@ def cmd_simulate(args) -> int:
         raise RunError(f"scenario.{sc.name}: {why} (nothing written; --keep-violated writes the "
                        "outputs for diagnosis)")
     names = result.write(out, plots=not args.no_plots)
-    print(result.text())
+    if not args.quiet:
+        print(result.text())
     print(f"wrote {out}/: " + ", ".join(names))
     if why:
         raise RunError(f"scenario.{sc.name}: {why} (outputs kept for diagnosis)")
@@ -135,7 +137,8 @@ def cmd_optimize(args) -> int:
     claim(out, "optimize", f"study {st.name}")
     result = optimize.optimize(m, st, kernel=args.kernel, say=_say(args))
     names = result.write(out, plots=not args.no_plots)
-    print(result.text())
+    if not args.quiet:
+        print(result.text())
     print(f"wrote {out}/: " + ", ".join(names))
     return 0
 
@@ -154,7 +157,8 @@ def cmd_montecarlo(args) -> int:
     finally:
         bar.close()
     names = result.write(plots=not args.no_plots)
-    print(result.text())
+    if not args.quiet:
+        print(result.text())
     print(f"wrote {out}/: " + ", ".join(names))
     return 0
 
@@ -168,7 +172,8 @@ def cmd_linearize(args) -> int:
     claim(out, "linearize", f"condition {cond.name}")
     result = linearize.linearize(m, cond, say=_say(args))
     names = result.write(out, plots=not args.no_plots)
-    print(result.text())
+    if not args.quiet:
+        print(result.text())
     print(f"wrote {out}/: " + ", ".join(names))
     return 0
 
@@ -189,8 +194,24 @@ def cmd_bench(args) -> int:
     staged = Staging(out, Owner("bench", "kernel timings", settings={"pendulums": ns, "repeats": args.repeats}))
     with staged as stage:
         timing.run(ns, args.repeats, stage, quick=args.quick, say=_say(args))
-    print((out / "peers.md").read_text())
+    if not args.quiet:
+        print((out / "peers.md").read_text())
     print(f"wrote {out}/: " + ", ".join(staged.names))
+    return 0
+
+
+def cmd_init(args) -> int:
+    from .mission import reference
+
+    text = reference.template()
+    if args.out is None:
+        sys.stdout.write(text)
+        return 0
+    path = preflight_file(args.out, "--out")
+    if path.exists():
+        raise InputError(f"--out: {path} exists; choose another name (init never overwrites a mission file)")
+    write_atomic(path, text)
+    print(f"wrote {path}: the built-in mission with every key documented; edit it, then --config {path}")
     return 0
 
 
@@ -224,21 +245,34 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="sloshgen", description=DESCRIPTION)
     ap.add_argument("--version", action="version", version=f"sloshgen {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
-    v = sub.add_parser("verify", help="re-derive the paper's appendix and verify every printed formula")
+
+    def command(name: str, help: str, description: str | None = None) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=help, description=description or help[0].upper() + help[1:] + ".")
+
+    i = command("init", "write a commented mission file to start your own vehicle from",
+                       description="Write the built-in mission (vehicle, scenarios, studies, dispersions, "
+                                   "conditions) with every table's keys documented above it (type, unit, "
+                                   "default, limits, meaning), to stdout or --out FILE; docs/mission.md is "
+                                   "the same reference.")
+    i.add_argument("--out", metavar="FILE.toml", help="write it to this new file (default: stdout)")
+    i.set_defaults(func=cmd_init)
+    v = command("verify", "re-derive the paper's appendix and verify every printed formula")
     v.add_argument("--json", metavar="FILE", help="write the verdicts as JSON")
     v.add_argument("--report", metavar="FILE", help="write the Markdown report (e.g. docs/derivation.md)")
-    v.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    v.add_argument("--quiet", action="store_true", help="no progress on stderr (the verdicts are the output)")
     v.set_defaults(func=cmd_verify)
-    g = sub.add_parser("generate", help="generate C kernels, headers and build files for a vehicle")
+    g = command("generate", "generate C kernels, headers and build files for a vehicle")
     g.add_argument("--config", metavar="FILE.toml", help="vehicle configuration (default: built-in)")
-    g.add_argument("--pendulums", type=int, metavar="N", help="number of pendulums (tanks repeat)")
+    g.add_argument("--pendulums", type=int, metavar="N",
+                   help="number of pendulums: the vehicle's tanks, then copies of them in order "
+                        "(named <tank>_1, <tank>_2, ...) up to N")
     g.add_argument("--frame", choices=["inertial", "body"], help="system (1) or system (2)")
     g.add_argument("--out", metavar="DIR", help="output directory (default: generated/<name>)")
     g.add_argument("--compile", action="store_true",
                    help="build the libraries and check them against the CasADi functions")
-    g.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    g.add_argument("--quiet", action="store_true", help=QUIET)
     g.set_defaults(func=cmd_generate)
-    s = sub.add_parser("simulate", help="simulate a scenario of the configuration with the compiled kernels")
+    s = command("simulate", "simulate a scenario of the configuration with the compiled kernels")
     s.add_argument("--config", metavar="FILE.toml", help="vehicle and scenarios (default: built-in)")
     s.add_argument("--scenario", metavar="NAME", help="which [scenario.NAME] (default: the first)")
     s.add_argument("--duration", type=float, metavar="T", help="override the scenario's duration [s]")
@@ -254,9 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--keep-violated", action="store_true",
                    help="write the outputs of a run whose rod or attitude constraints drifted past the "
                         "limit (it still exits 1), for diagnosis")
-    s.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    s.add_argument("--quiet", action="store_true", help=QUIET)
     s.set_defaults(func=cmd_simulate)
-    o = sub.add_parser("optimize", help="optimal-control study (IPOPT) on the compiled kernels")
+    o = command("optimize", "optimal-control study (IPOPT) on the compiled kernels")
     o.add_argument("study", choices=["slew", "slew_robust", "switch"], help="slew: slosh-free slew; "
                    "slew_robust: the slew for an ensemble of dispersed vehicles, checked by Monte Carlo; "
                    "switch: thrust program switch during a burn")
@@ -267,9 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "compiled ODE kernel (casadi.external) in an MX graph, SX expressions, or MX calling SX")
     o.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-optimize-<study>)")
     o.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    o.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    o.add_argument("--quiet", action="store_true", help=QUIET)
     o.set_defaults(func=cmd_optimize)
-    c = sub.add_parser("montecarlo", help="Monte Carlo dispersion study of a scenario on Dask")
+    c = command("montecarlo", "Monte Carlo dispersion study of a scenario on Dask")
     c.add_argument("--config", metavar="FILE.toml", help="vehicle, scenarios and [montecarlo] (default: built-in)")
     c.add_argument("--runs", type=int, default=100, metavar="K", help="number of runs (default 100)")
     c.add_argument("--seed", type=int, default=0, metavar="S", help="seed; run i depends on (S, i) only")
@@ -281,23 +315,23 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--resume", action="store_true", help="skip the batches already in --out")
     c.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-montecarlo)")
     c.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    c.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    c.add_argument("--quiet", action="store_true", help=QUIET)
     c.set_defaults(func=cmd_montecarlo)
-    li = sub.add_parser("linearize", help="linear model on the constraint manifold at a condition of flight")
+    li = command("linearize", "linear model on the constraint manifold at a condition of flight")
     li.add_argument("--config", metavar="FILE.toml", help="vehicle, scenarios and [condition.*] (default: built-in)")
     li.add_argument("--condition", metavar="NAME", help="which [condition.NAME] (default: the first)")
     li.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-linearize-<condition>)")
     li.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    li.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    li.add_argument("--quiet", action="store_true", help=QUIET)
     li.set_defaults(func=cmd_linearize)
-    b = sub.add_parser("bench", help="benchmark the kernels against Pinocchio, MuJoCo and PyDy")
+    b = command("bench", "benchmark the kernels against Pinocchio, MuJoCo and PyDy")
     b.add_argument("--pendulums", default="1,2,3,5,10,20", metavar="N,N,...", help="values of N")
     b.add_argument("--repeats", type=int, default=5, help="interleaved repeats (default 5)")
     b.add_argument("--out", metavar="DIR", help="output directory (default: runs/bench)")
     b.add_argument("--quick", action="store_true", help="tiny timing budgets: a smoke run")
-    b.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    b.add_argument("--quiet", action="store_true", help=QUIET)
     b.set_defaults(func=cmd_bench)
-    ca = sub.add_parser("cache", help="list or clean the cache of compiled kernels and engines",
+    ca = command("cache", "list or clean the cache of compiled kernels and engines",
                         description="The cache of compiled kernels and engines ($SLOSHGEN_CACHE, default "
                                     "~/.cache/sloshgen), keyed by content; kept under $SLOSHGEN_CACHE_MAX_MB "
                                     "(default 2048) by removing the least recently used entries.")

@@ -138,25 +138,27 @@ class Linearization:
         fig.tight_layout()
         fig.savefig(out / "poles.png", dpi=100)
         plt.close(fig)
-        if "gimbal_pitch" not in self.inputs:
-            return
-        j = self.inputs.index("gimbal_pitch")
+        # from the gimbal pitch angle of a burn; else (a thrust given as inputs.R, a coast) from the
+        # external pitch moment: every condition gets its Bode plot
+        src = "gimbal_pitch" if "gimbal_pitch" in self.inputs else "T_e_y"
+        what = "gimbal pitch" if src == "gimbal_pitch" else "pitch moment T_e,y"
+        j = self.inputs.index(src)
         w = np.logspace(-2, 2, 800)
         G = self.frequency_response(w)
         rows = [self.outputs.index("omega_y")] + [i for i, o in enumerate(self.outputs) if o.endswith("defl_z")]
         fig, ax = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
         for i in rows:
-            ax[0].loglog(w / (2 * math.pi), np.abs(G[:, i, j]), label=f"{self.outputs[i]} / gimbal pitch")
+            ax[0].loglog(w / (2 * math.pi), np.abs(G[:, i, j]), label=f"{self.outputs[i]} / {what}")
             ax[1].semilogx(w / (2 * math.pi), np.degrees(np.unwrap(np.angle(G[:, i, j]))))
         for md in self.modes:
             if md["frequency_hz"] > 0:
                 for a in ax:
                     a.axvline(md["frequency_hz"], color="0.7", lw=0.6, ls="--")
-        ax[0].set_ylabel("|G| [deg/s per rad, deg per rad]")
+        ax[0].set_ylabel("|G| [deg/s, deg per rad]" if src == "gimbal_pitch" else "|G| [deg/s, deg per N m]")
         ax[0].legend(fontsize=8)
         ax[1].set_ylabel("phase [deg]")
         ax[1].set_xlabel("frequency [Hz]")
-        ax[0].set_title(f"Bode from the gimbal pitch angle, condition {self.condition.name}")
+        ax[0].set_title(f"Bode from the {what}, condition {self.condition.name}")
         fig.tight_layout()
         fig.savefig(out / "bode.png", dpi=100)
         plt.close(fig)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import dataclass
 
 from .errors import InputError
 from .limits import MAX_INERTIA, MAX_NAME
@@ -137,3 +138,45 @@ def check_inertia(J, where: str) -> None:
     if c > (a + b) * (1 + 1e-9):
         raise ConfigError(f"{where}: principal moments {a:.6g}, {b:.6g}, {c:.6g} kg m^2 violate the triangle "
                           f"inequality ({c:.6g} > {a:.6g} + {b:.6g}): no rigid body has them")
+
+
+# ----------------------------------------------------------------------------------------------
+# The tables a configuration holds, as data: the validators take their key sets from these, and
+# the reference page (docs/mission.md) and `sloshgen init`'s template are rendered from them, so
+# what is accepted and what is documented cannot drift apart.
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of a configuration table: its TOML ``kind``, ``unit``, ``default`` (empty when it
+    is ``required``), ``limits`` and ``meaning``, as the reference states them."""
+
+    name: str
+    kind: str
+    meaning: str
+    unit: str = ""
+    default: str = ""
+    limits: str = ""
+    required: bool = False
+
+
+@dataclass(frozen=True)
+class Table:
+    """A configuration table: its TOML header (``[model]``, ``[[tank]]``, ``[scenario.NAME]``), what
+    it is, and its keys."""
+
+    header: str
+    meaning: str
+    keys: tuple[Key, ...]
+    example: str = ""  # TOML, where the built-in mission has no instance of the table
+
+    def names(self) -> set[str]:
+        return {k.name for k in self.keys}
+
+    def required(self) -> set[str]:
+        return {k.name for k in self.keys if k.required}
+
+    def check(self, table, where: str, extra: frozenset[str] = frozenset()) -> None:
+        """:func:`keys` with this table's key sets (``extra``: keys another table documents)."""
+        keys(table, where, self.names() | set(extra), self.required())

@@ -1,5 +1,6 @@
 """The command line: verify's outputs and refusal of bad input."""
 
+import argparse
 import json
 import os
 import subprocess
@@ -55,3 +56,19 @@ def test_write_atomic_leaves_nothing_on_failure(tmp_path):
     with pytest.raises(TypeError):
         cli.write_atomic(target, 123)  # not text: the write fails
     assert not target.exists() and not list(tmp_path.iterdir())
+
+
+def test_quiet_means_one_line_and_every_subcommand_says_what_it_does(tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "simulate", "--scenario", "coast", "--duration", "0.5",
+                        "--no-plots", "--quiet", "--out", str(tmp_path / "o")], capture_output=True, text=True,
+                       env=env)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip().splitlines() == [f"wrote {tmp_path / 'o'}/: summary.json, trajectory.csv, trajectory.npz"]
+    assert p.stderr == ""
+    ap = cli.build_parser()
+    sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
+    for name, parser in sub.choices.items():
+        assert parser.description and len(parser.description) > 20, name
+        assert " ".join(parser.description.split()) in " ".join(parser.format_help().split()), name

@@ -21,8 +21,8 @@ def _run(*args, cwd=ROOT):
 
 def test_simulate_writes_trajectory_summary_plots_and_runs_the_c_driver(tmp_path):
     out = tmp_path / "run"
-    p = _run("simulate", "--scenario", "switch", "--duration", "12", "--c-driver", "--quiet",
-             "--out", str(out))
+    p = _run("simulate", "--scenario", "switch", "--duration", "12", "--c-driver",
+             "--out", str(out))  # not --quiet: the summary is checked
     assert p.returncode == 0, p.stderr
     names = {f.name for f in out.iterdir()}
     assert {"trajectory.csv", "trajectory.npz", "summary.json", "attitude.png", "slosh.png",

@@ -134,7 +134,7 @@ def test_generate_compile_above_the_jacobian_limit(tmp_path):
     """N = 4 (42 states): no jac_ is emitted; the check uses fwd1_/adj1_ instead."""
     from sloshgen.codegen.functions import JACOBIAN_MAX_STATES
 
-    p = run("generate", "--pendulums", "4", "--compile", "--quiet", "--out", "g4", cwd=tmp_path)
+    p = run("generate", "--pendulums", "4", "--compile", "--out", "g4", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert 18 + 6 * 4 > JACOBIAN_MAX_STATES
     assert "agrees with the CasADi functions" in p.stdout

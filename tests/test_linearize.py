@@ -210,3 +210,11 @@ def test_a_condition_off_equilibrium_is_refused_in_one_line(tmp_path):
     assert p.returncode == 2 and p.stderr.strip().count("\n") == 0
     assert "condition.late.time: 99.0 s is after the end of scenario burn" in p.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_a_condition_without_a_burn_has_its_bode_plot_too(tmp_path):
+    """A coast (or a thrust given as inputs.R) has no gimbal: the Bode plot is from the pitch moment."""
+    m = mission.load()
+    lin = linearize.linearize(m, "coast")
+    assert "gimbal_pitch" not in lin.inputs and "T_e_y" in lin.inputs
+    assert "bode.png" in lin.write(tmp_path / "lin")

@@ -174,7 +174,7 @@ def test_montecarlo_cli_on_a_local_cluster(tmp_path):
                                                               "duration = 12.0\nintegrator = \"rk4\""))
     out = tmp_path / "mc"
     p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "montecarlo", "--config", str(cfg),
-                        "--runs", "30", "--seed", "5", "--quiet", "--out", str(out)],
+                        "--runs", "30", "--seed", "5", "--out", str(out)],
                        capture_output=True, text=True, cwd=ROOT,
                        env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert p.returncode == 0, p.stderr

@@ -196,7 +196,7 @@ def test_bad_study_table_is_refused_in_one_line(tmp_path, table, fragment):
     out = tmp_path / "o"
     name = "slew_robust" if "slew_robust" in table else "slew"
     p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", name, "--config", str(cfg),
-                        "--quiet", "--out", str(out)], capture_output=True, text=True,
+                        "--out", str(out)], capture_output=True, text=True,
                        env={**os.environ, "PYTHONPATH": str(root)}, cwd=root)
     assert p.returncode == 2 and fragment in p.stderr, p.stderr
     assert p.stderr.strip().count("\n") == 0 and not out.exists()
@@ -217,7 +217,7 @@ def test_optimize_cli_writes_solution_and_plots(tmp_path):
                    "transcription = \"radau\"\n")
     out = tmp_path / "o"
     p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", "slew", "--config", str(cfg),
-                        "--quiet", "--out", str(out)], capture_output=True, text=True,
+                        "--out", str(out)], capture_output=True, text=True,
                        env={**os.environ, "PYTHONPATH": str(root)}, cwd=root)
     assert p.returncode == 0, p.stderr
     assert {f.name for f in out.iterdir()} == {"solution.json", "solution.npz", "controls.png",

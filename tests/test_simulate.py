@@ -319,3 +319,17 @@ def test_the_one_rk4_step_is_fourth_order_taylor_on_a_linear_ode():
     # and it is the C engine's loop: the template writes the same stages in the same order
     tpl = (Path(__file__).resolve().parents[1] / "sloshgen" / "simulation" / "templates" / "engine.c.j2").read_text()
     assert "x[i] = x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);" in tpl
+
+
+def test_a_pitch_past_90_deg_reads_as_one_rotation():
+    """3-2-1 angles of a 120 deg pitch are (180, 60, 180): the summary states the rotation itself."""
+    from sloshgen.dynamics.attitude import dcm_from_euler_321
+
+    C0 = dcm_from_euler_321(0.3, 0.1, -0.2)
+    turn = dcm_from_euler_321(0.0, math.radians(120.0), 0.0)  # 120 deg about body y
+    r = results.rotation_from_start(np.stack([C0, C0 @ turn]))
+    assert abs(r["rotation_from_start_deg"] - 120.0) < 1e-9
+    np.testing.assert_allclose(r["rotation_axis_initial_body"], [0.0, 1.0, 0.0], atol=1e-12)
+    half = results.rotation_from_start(np.stack([C0, C0 @ dcm_from_euler_321(math.pi, 0.0, 0.0)]))
+    assert abs(half["rotation_from_start_deg"] - 180.0) < 1e-9
+    np.testing.assert_allclose(np.abs(half["rotation_axis_initial_body"]), [0.0, 0.0, 1.0], atol=1e-7)

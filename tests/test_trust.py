@@ -217,7 +217,7 @@ def test_a_run_whose_rods_drifted_fails_in_one_line_and_writes_nothing(tmp_path)
     one_line(p, 1, "scenario.drifting", "constraint drifted", "nothing written")
     assert not (tmp_path / "d").exists()
     p = run("simulate", "--config", str(cfg), "--scenario", "drifting", "--keep-violated", "--no-plots",
-            "--quiet", "--out", "d", cwd=tmp_path)
+            "--out", "d", cwd=tmp_path)
     assert p.returncode == 1 and "outputs kept for diagnosis" in p.stderr
     assert "VIOLATED" in p.stdout
     s = strict_json(tmp_path / "d" / "summary.json")

@@ -14,7 +14,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sloshgen.validate import ConfigError, keys, number
+from sloshgen.validate import ConfigError, Key, Table, number
+
+#: A condition's table, as the reference documents it (sloshgen.validate.Table).
+CONDITION = Table("[condition.NAME]", "a condition of flight for `sloshgen linearize --condition NAME` (the "
+                  "first is the default): a scenario frozen at one time, the drain itself set to zero", (
+    Key("scenario", "string", "the scenario frozen", required=True, limits="a [scenario.NAME]"),
+    Key("time", "number", "the time it is frozen at", "s", "0", "0 .. the scenario's duration"),
+    Key("description", "string", "a line shown with the results", default='""'),
+))
 
 
 class ConditionError(ConfigError):
@@ -35,7 +43,7 @@ def parse(name: str, data, scenarios: dict) -> Condition:
     if not isinstance(data, dict):
         raise ConditionError(f"{w}: expected a table")
     try:
-        keys(data, w, {"scenario", "time", "description"}, {"scenario"})
+        CONDITION.check(data, w)
         sc = data["scenario"]
         if sc not in scenarios:
             raise ConditionError(f"{w}.scenario: no scenario {sc!r} (the configuration has "

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sloshgen.validate import ConfigError, keys, number
+from sloshgen.validate import ConfigError, Key, Table, number
 
 DISTRIBUTIONS = ("normal", "uniform", "truncnormal")
 _PATH = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*|\[\d+\])*$")
@@ -47,6 +47,38 @@ class Group:
     targets: tuple[str, ...]
     sigma: tuple[float, ...]
     cholesky: tuple[tuple[float, ...], ...]
+
+
+# The Monte Carlo tables, as the reference documents them (sloshgen.validate.Table).
+MONTECARLO = Table("[montecarlo]", "a dispersion study of one scenario (`sloshgen montecarlo`): per-run "
+                   "integrator settings override the scenario's", (
+    Key("scenario", "string", "the scenario dispersed", required=True, limits="a [scenario.NAME]"),
+    Key("batch", "integer", "runs per task (one engine call)", "", "20", "1 .. 100000"),
+    Key("duration", "number", "overrides the scenario's", "s"),
+    Key("integrator", "string", "overrides the scenario's", "", "", "dop853 | rk4 | cvodes"),
+    Key("step", "number", "overrides the scenario's", "s"),
+    Key("output_step", "number", "overrides the scenario's", "s"),
+    Key("rtol", "number", "overrides the scenario's", "", "", "(0, 1)"),
+    Key("atol", "number", "overrides the scenario's", "", "", "(0, 1)"),
+    Key("dispersion", "list of tables", "independent dispersions: [[montecarlo.dispersion]]", "", "[]"),
+    Key("group", "list of tables", "correlated dispersions: [[montecarlo.group]]", "", "[]"),
+))
+DISPERSION = Table("[[montecarlo.dispersion]]", "one dispersed entry: an offset added to a number of the "
+                   "scenario table", (
+    Key("target", "string", "the entry, as a dotted path with indices (burn.tank.oxidizer.fill, "
+        "initial.omega[1], burn.gimbal_deg.t[2])", required=True, limits="a number the scenario sets"),
+    Key("distribution", "string", "the offset's distribution", required=True,
+        limits="normal | uniform | truncnormal"),
+    Key("sigma", "number", "standard deviation (normal, truncnormal)", "target's", "", ">= 0"),
+    Key("low", "number", "lower end of the offset (uniform, truncnormal)", "target's", "", "< high"),
+    Key("high", "number", "upper end of the offset (uniform, truncnormal)", "target's", "", "> low"),
+))
+GROUP = Table("[[montecarlo.group]]", "correlated normal offsets of several entries", (
+    Key("targets", "list of strings", "the entries (as dispersion.target)", required=True),
+    Key("sigma", "list of numbers", "their standard deviations", "targets'", required=True, limits=">= 0"),
+    Key("correlation", "matrix", "their correlation matrix", required=True,
+        limits="symmetric, unit diagonal, positive semi-definite"),
+))
 
 
 @dataclass(frozen=True)
@@ -115,8 +147,7 @@ def parse(data: dict, scenarios: dict) -> MonteCarloStudy:
     if mc is None:
         raise MonteCarloError("montecarlo: the configuration has no [montecarlo] table")
     try:
-        keys(mc, w, {"scenario", "batch", "duration", "integrator", "step", "output_step", "rtol",
-                      "atol", "dispersion", "group"}, {"scenario"})
+        MONTECARLO.check(mc, w)
         name = mc["scenario"]
         if name not in scenarios:
             raise MonteCarloError(f"{w}.scenario: no scenario {name!r} (the configuration has "
@@ -131,7 +162,7 @@ def parse(data: dict, scenarios: dict) -> MonteCarloStudy:
         groups = []
         for k, g in enumerate(mc.get("group", [])):
             where = f"{w}.group[{k}]"
-            keys(g, where, {"targets", "sigma", "correlation"}, {"targets", "sigma", "correlation"})
+            GROUP.check(g, where)
             ts = g["targets"]
             if not isinstance(ts, list) or len(ts) < 2:
                 raise MonteCarloError(f"{where}.targets: expected a list of at least 2 targets")
@@ -178,7 +209,7 @@ def parse_dispersions(items, where: str, base: dict) -> tuple[Dispersion, ...]:
         at = f"{where}[{k}]"
         if not isinstance(d, dict):
             raise MonteCarloError(f"{at}: expected a table")
-        keys(d, at, {"target", "distribution", "sigma", "low", "high"}, {"target", "distribution"})
+        DISPERSION.check(d, at)
         target = _target(d["target"], f"{at}.target", base)
         dist = d["distribution"]
         if dist not in DISTRIBUTIONS:

@@ -29,7 +29,18 @@ from sloshgen.limits import (
     MIN_LENGTH,
     MIN_MASS,
 )
-from sloshgen.validate import ConfigError, check_inertia, inertia, keys, number, tolerance, vector, within
+from sloshgen.validate import (
+    ConfigError,
+    Key,
+    Table,
+    check_inertia,
+    inertia,
+    keys,
+    number,
+    tolerance,
+    vector,
+    within,
+)
 
 INTEGRATORS = ("dop853", "cvodes", "rk4")
 
@@ -42,6 +53,125 @@ def nominal_orbit(v: Vehicle) -> tuple[list[float], list[float]]:
     """Inertial position and velocity of p on the nominal circular orbit of the vehicle's mu."""
     return [0.0, 0.0, NOMINAL_ORBIT_RADIUS], [math.sqrt(v.mu / NOMINAL_ORBIT_RADIUS), 0.0, 0.0]
 FORCE_INPUTS = ("F_e", "T_e", "R", "T_R")
+
+
+PROGRAM = ("a list of numbers (constant), or a table {t = [...], value = [[...], ...], interpolation = "
+           "\"linear\" | \"hold\"} with strictly increasing times (at most 10^4 knots); linear programs "
+           "hold their end values outside the table, held ones switch at each t")
+
+PROGRAM_TABLE = Table("{t = [...], value = [...]}", "a program given as a table (an input of "
+                      "[scenario.NAME.inputs], burn.gimbal_deg): values at knots in time", (
+    Key("t", "list of numbers", "the knots' times, strictly increasing", "s", required=True,
+        limits="at most 10^4 knots; held switches on the rk4 step grid"),
+    Key("value", "list of lists", "the value at each knot (3 numbers for a force or moment, 2 gimbal angles)",
+        "the input's", required=True, limits="one row per knot"),
+    Key("interpolation", "string", "linear between knots (held constant outside the table), or hold: each "
+        "value from its knot to the next", "", "linear", "linear | hold"),
+), example="""[scenario.switch.burn]
+gimbal_deg = { t = [10.0, 10.2, 12.0], value = [[0.0, 0.0], [1.5, 0.0], [0.0, 0.0]], interpolation = "linear" }
+""")
+
+# A scenario's tables, as the reference documents them (sloshgen.validate.Table).
+SCENARIO = Table("[scenario.NAME]", "what happens to the vehicle: one simulation (`sloshgen simulate "
+                 "--scenario NAME`; the first is the default)", (
+    Key("description", "string", "a line shown with the results", default='""'),
+    Key("duration", "number", "the simulated time", "s", required=True, limits="> 0; at most 10^6 output samples"),
+    Key("output_step", "number", "the output interval (divides the duration)", "s", "min(0.01, duration/100)"),
+    Key("integrator", "string", "dop853 (adaptive, the C engine), rk4 (fixed step, the C engine) or cvodes "
+        "(CasADi's BDF with the generated Jacobian)", default="dop853", limits="dop853 | rk4 | cvodes"),
+    Key("rtol", "number", "relative tolerance of dop853 and cvodes", "", "1e-10", "(0, 1)"),
+    Key("atol", "number", "absolute tolerance of dop853 and cvodes", "", "1e-10", "(0, 1)"),
+    Key("step", "number", "the rk4 step (divides output_step; held switches must lie on its grid)", "s",
+        "min(1e-3, output_step)", "> 0; at most 10^8 steps"),
+    Key("initial", "table", "the initial state: [scenario.NAME.initial]"),
+    Key("inputs", "table", "applied forces and moments: [scenario.NAME.inputs]"),
+    Key("parameters", "table", "kernel parameters overriding the vehicle's: [scenario.NAME.parameters]"),
+    Key("drift", "table", "drift control of the rod constraints: [scenario.NAME.drift]",
+        default="projection (no table given)"),
+    Key("burn", "table", "a burn: thrust from drain rates, the fill model: [scenario.NAME.burn]"),
+    Key("rod_length", "table", "constant rod lengths overriding the tanks' (not with a burn): "
+        "[scenario.NAME.rod_length]"),
+))
+INITIAL = Table("[scenario.NAME.initial]", "the initial state, placed on the rod constraints", (
+    Key("position", "3 numbers", "the position of p, inertial axes", "m", "a circular orbit of 6778.137 km"),
+    Key("velocity", "3 numbers", "the velocity of p, inertial axes", "m/s", "that orbit's"),
+    Key("attitude_deg", "3 numbers", "3-2-1 angles (yaw, pitch, roll) of the body axes", "deg", "[0, 0, 0]"),
+    Key("omega", "3 numbers", "the body rates, body axes", "rad/s", "[0, 0, 0]"),
+    Key("deflection_deg", "table of tank = [angle, azimuth]", "each bob's deflection from its rest "
+        "direction and the azimuth of the deflection about it", "deg", "{} (at rest)", "angle in [0, 90)"),
+    Key("deflection_rate_deg", "table of tank = [rate]", "each bob's initial angular rate across its rod",
+        "deg/s", "{}"),
+))
+INPUTS = Table("[scenario.NAME.inputs]", "applied forces and moments, each a program of 3 components in "
+               "body axes (" + PROGRAM + ")", (
+    Key("F_e", "program of 3", "external force (besides gravity)", "N", "[0, 0, 0]"),
+    Key("T_e", "program of 3", "external moment about p", "N m", "[0, 0, 0]"),
+    Key("R", "program of 3", "reactive force of Meshchersky's equation (8): a thrust (not with a burn)", "N",
+        "[0, 0, 0]"),
+    Key("T_R", "program of 3", "reactive moment about p (11)", "N m", "[0, 0, 0]"),
+), example="""[scenario.slew.inputs]
+R = [2000.0, 0.0, 0.0]
+T_e = { t = [0.0, 1.0, 4.0, 5.0], value = [[0, 0, 0], [0, 1500, 0], [0, -1500, 0], [0, 0, 0]], interpolation = "hold" }
+""")
+PARAMETERS = Table("[scenario.NAME.parameters]", "kernel parameters for this scenario, by the kernel's names "
+                   "(each a number or a list of its size; a burn sets the mass properties itself)", (
+    Key("m_e", "number", "the body's mass", "kg", "body.mass", "1e-6 .. 1e9"),
+    Key("rho_pe", "3 numbers", "the body's centre of mass from p", "m", "body.com", "each within 1e9"),
+    Key("J_com", "6 numbers", "the body's inertia about its centre of mass: xx, yy, zz, xy, xz, yz", "kg m^2",
+        "body.inertia", "a rigid body's (see body.inertia)"),
+    Key("m_TANK", "number", "a bob's mass", "kg", "tank.bob_mass", "1e-6 .. 1e9"),
+    Key("rho_pd_TANK", "3 numbers", "a suspension point", "m", "tank.suspension", "each within 1e9"),
+    Key("c_TANK", "number", "a bob's damping rate c = 2 zeta omega (model.damping = true)", "1/s", "0",
+        "0 .. 1e3"),
+    Key("mu", "number", "the gravitational parameter (gravity = central)", "m^3/s^2", "gravity.mu", ">= 0"),
+    Key("g", "3 numbers", "uniform gravity (gravity = uniform)", "m/s^2", "gravity.g"),
+))
+DRIFT = Table("[scenario.NAME.drift]", "drift control of the twice-differentiated rod constraints; a scenario "
+              "without this table is projected, an empty one has none", (
+    Key("baumgarte", "2 numbers", "gains (alpha, beta): l-ddot rewritten so that each residual c obeys "
+        "c'' + 2 alpha c' + beta^2 c = 0", "1/s", "none", ">= 0"),
+    Key("project", "boolean", "project onto |r_da| = l, r_da . r-dot_da = l l-dot and the attitude manifold "
+        "after every rk4 step, at every output time for dop853 and cvodes", default="false"),
+))
+BURN = Table("[scenario.NAME.burn]", "a burn: the thrust from the drain rates, and the body's and each bob's "
+             "mass properties from the fill level (NASA SP-106's pendulum analog of a cylindrical tank)", (
+    Key("exhaust_velocity", "number", "effective exhaust velocity: thrust = v_e x total drain rate", "m/s",
+        required=True, limits="> 0"),
+    Key("gimbal_point", "3 numbers", "the engine's gimbal point from p, body axes", "m", "[0, 0, 0]"),
+    Key("gimbal_deg", "program of 2", "gimbal angles (pitch towards +z, yaw towards +y); " + PROGRAM, "deg",
+        "[0, 0]", "within 30"),
+    Key("dry_mass", "number", "the dry mass (without any liquid)", "kg", required=True, limits="> 0"),
+    Key("dry_com", "3 numbers", "the dry centre of mass from p", "m", required=True),
+    Key("dry_inertia", "3x3 numbers", "the dry inertia about its centre of mass", "kg m^2", required=True,
+        limits="a rigid body's (see body.inertia)"),
+    Key("tank", "table of tank = {...}", "every tank's fill: [scenario.NAME.burn.tank.TANK]", required=True),
+))
+BURN_TANK = Table("[scenario.NAME.burn.tank.TANK]", "one draining tank (rest_direction [-1, 0, 0]); at t = 0 "
+                  "it must reproduce the vehicle's tank entries and body mass to 1 %", (
+    Key("radius", "number", "the cylinder's radius R", "m", required=True, limits="> 0"),
+    Key("density", "number", "the liquid's density", "kg/m^3", required=True, limits="> 0"),
+    Key("bottom", "number", "the tank bottom's x from p, body axes", "m", required=True),
+    Key("fill", "number", "the fill height at t = 0", "m", required=True, limits="> 0"),
+    Key("flow", "number", "the drain rate", "kg/s", required=True, limits=">= 0; the fill stays >= 0.1 R"),
+    Key("damping_ratio", "number", "a constant slosh damping ratio (model.damping = true)", "",
+        "the tank's damping_ratio", "0 .. < 1; not with viscosity"),
+    Key("viscosity", "number", "the liquid's kinematic viscosity: SP-106's smooth-wall damping at each fill "
+        "level (model.damping = true)", "m^2/s", "", "> 0; not with damping_ratio"),
+), example="""[scenario.burn.burn.tank.oxidizer]
+radius = 1.0
+density = 1141.0
+bottom = 2.7886114
+fill = 1.0
+flow = 4.3
+viscosity = 1.7e-7
+""")
+ROD_LENGTH = Table("[scenario.NAME.rod_length]", "constant rod lengths for this scenario (not with a burn)", (
+    Key("TANK", "number", "the tank's rod length", "m", "tank.length", "1e-3 .. 1e3"),
+), example="""[scenario.slew.rod_length]
+oxidizer = 0.55
+""")
+#: A scenario's tables in the order the reference lists them.
+TABLES = (SCENARIO, INITIAL, INPUTS, PROGRAM_TABLE, PARAMETERS, DRIFT, BURN, BURN_TANK, ROD_LENGTH)
 
 
 class ScenarioError(ConfigError):
@@ -149,7 +279,7 @@ def _program(x, where: str, width: int) -> Program:
     if not isinstance(x, dict):
         raise ScenarioError(f"{where}: expected a list of {width} numbers or a table {{t = [...], "
                             "value = [[...], ...]}")
-    keys(x, where, {"t", "value", "interpolation"}, {"t", "value"})
+    PROGRAM_TABLE.check(x, where)
     interp = x.get("interpolation", "linear")
     if interp not in ("linear", "hold"):
         raise ScenarioError(f"{where}.interpolation: expected linear or hold, got {interp!r}")
@@ -196,12 +326,11 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     defines the vehicle at t = 0; the kernel takes all of those as inputs, so nothing else changes).
     """
     w = f"scenario.{name}"
-    keys(data, w, {"description", "duration", "output_step", "integrator", "rtol", "atol", "step",
-                    "initial", "inputs", "parameters", "drift", "burn", "rod_length"}, {"duration"})
+    SCENARIO.check(data, w)
     duration, output_step, integrator, rtol, atol, step = _grid(data, w)
     initial = _initial(data.get("initial", {}), f"{w}.initial", [t.name for t in v.tanks])
     inp = data.get("inputs", {})
-    keys(inp, f"{w}.inputs", set(FORCE_INPUTS))
+    INPUTS.check(inp, f"{w}.inputs")
     inputs = {k: _program(x, f"{w}.inputs.{k}", 3) for k, x in inp.items()}
     parameters = _parameters(data.get("parameters", {}), f"{w}.parameters", param_sizes)
     drift = _drift(data["drift"], f"{w}.drift") if "drift" in data else DEFAULT_DRIFT
@@ -271,7 +400,7 @@ def _grid(data: dict, w: str) -> tuple[float, float, str, float, float, float]:
 
 def _initial(ini, w: str, tanks: list[str]) -> dict[str, Any]:
     """The ``initial`` table: position, velocity, 3-2-1 attitude, rates, each tank's deflection."""
-    keys(ini, w, {"position", "velocity", "attitude_deg", "omega", "deflection_deg", "deflection_rate_deg"})
+    INITIAL.check(ini, w)
     initial: dict[str, Any] = {}
     for k in ("position", "velocity", "attitude_deg", "omega"):
         if k in ini:
@@ -310,7 +439,7 @@ DEFAULT_DRIFT = Drift(None, True)
 
 def _drift(dr, w: str) -> Drift:
     """Drift control: Baumgarte gains (alpha, beta) and the projection after each step."""
-    keys(dr, w, {"baumgarte", "project"})
+    DRIFT.check(dr, w)
     baum = None
     if "baumgarte" in dr:
         a, b = _row(dr["baumgarte"], f"{w}.baumgarte", 2)
@@ -347,9 +476,7 @@ def _check_masses(parameters: dict, where: str) -> None:
 
 
 def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> Burn:
-    keys(b, w, {"exhaust_velocity", "gimbal_point", "gimbal_deg", "dry_mass", "dry_com",
-                 "dry_inertia", "tank"}, {"exhaust_velocity", "dry_mass", "dry_com", "dry_inertia",
-                                          "tank"})
+    BURN.check(b, w)
     ve = number(b["exhaust_velocity"], f"{w}.exhaust_velocity", positive=True)
     gp = vector(b.get("gimbal_point", [0.0, 0.0, 0.0]), f"{w}.gimbal_point")
     gimbal = _program(b.get("gimbal_deg", [0.0, 0.0]), f"{w}.gimbal_deg", 2)
@@ -373,8 +500,7 @@ def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> B
     for t in v.tanks:
         tw = f"{w}.tank.{t.name}"
         x = tt[t.name]
-        keys(x, tw, {"radius", "density", "bottom", "fill", "flow", "damping_ratio", "viscosity"},
-              {"radius", "density", "bottom", "fill", "flow"})
+        BURN_TANK.check(x, tw)
         damp = {k: number(x[k], f"{tw}.{k}", positive=k == "viscosity", nonneg=k == "damping_ratio")
                 for k in ("damping_ratio", "viscosity") if k in x}
         if damp and not v.damping:

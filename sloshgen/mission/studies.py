@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
 
-from sloshgen.validate import ConfigError, keys, number
+from sloshgen.validate import ConfigError, Key, Table, keys, number
 
 from .dispersions import Dispersion, copy_table, parse_dispersions
 
@@ -100,6 +100,44 @@ SLEW_ROBUST = replace(
 # and centre-of-mass dispersions spread J_yy by about 1 %, 0.6 deg of the 60 deg. The rate can be
 # held tight (zero net impulse stops every member), and the slosh is what the programme shapes.
 
+# A study's table, as the reference documents it (sloshgen.validate.Table): the keys that override
+# the built-in study of that name; the last five only for a robust study (slew_robust).
+STUDY_TABLE = Table("[study.NAME]", "overrides of a built-in optimal-control study (`sloshgen optimize NAME`: "
+                    "slew, slew_robust, switch)", (
+    Key("bound", "number", "the control's bound: torque about body y (slew) or gimbal pitch (switch)",
+        "N m | deg", "1500 | 2", "> 0"),
+    Key("rate_bound", "number", "the control's rate bound, between intervals and from and to rest",
+        "N m/s | deg/s", "1500 | 4", "> 0"),
+    Key("angle_deg", "number", "the pitch rotation to reach", "deg", "60 | 10", "0 < |angle| < 180"),
+    Key("intervals", "integer", "control intervals of the transcription", "", "30 | 32", "1 .. 400"),
+    Key("substeps", "integer", "RK4 steps per shooting interval", "", "2", "1 .. 400"),
+    Key("horizon", "number", "the horizon (fixed time) or its upper bound (free time)", "s", "30 | 8", "> 0"),
+    Key("effort_weight", "number", "weight of the control effort in the cost", "", "0.1 | 0.001", ">= 0"),
+    Key("slosh_deg", "number", "terminal bound (or weight scale) of each deflection", "deg", "0.1", "> 0"),
+    Key("slosh_rate_deg", "number", "terminal bound (or weight scale) of each deflection rate", "deg/s", "0.1",
+        "> 0"),
+    Key("coast_after", "number", "the replay's coast after the manoeuvre", "s", "20 | 15", ">= 0"),
+    Key("slosh_max_deg", "number", "the path bound on every deflection, at every RK4 step", "deg", "5",
+        "0 .. < 90"),
+    Key("transcription", "string", "multiple shooting, or Radau IIA collocation (a nominal study)", "",
+        "shooting", "shooting | radau"),
+    Key("degree", "integer", "the collocation degree", "", "3", "1 .. 9"),
+    Key("hessian", "string", "L-BFGS, or the exact Hessian from compiled second derivatives (radau)", "",
+        "limited-memory", "limited-memory | exact"),
+    Key("dispersion", "list of tables", "the ensemble's dispersions, as [[montecarlo.dispersion]] (robust)", "",
+        "thrust, rod lengths, the fuel bob's mass, the centre of mass"),
+    Key("ensemble_sigma", "number", "members at -k and +k standard deviations (robust)", "", "3", "> 0"),
+    Key("pointing_deg", "number", "every member's terminal attitude error bound (robust)", "deg", "1", "> 0"),
+    Key("pointing_rate_deg", "number", "every member's terminal rate bound (robust)", "deg/s", "0.05", "> 0"),
+    Key("mc_runs", "integer", "dispersed replays of the Monte Carlo check (robust)", "", "200", "1 .. 100000"),
+), example="""[study.slew]
+angle_deg = 45.0
+intervals = 40
+transcription = "radau"
+""")
+ROBUST_ONLY = {"dispersion", "ensemble_sigma", "pointing_deg", "pointing_rate_deg", "mc_runs"}
+
+
 STUDIES = {"slew": SLEW, "slew_robust": SLEW_ROBUST, "switch": SWITCH}
 TRANSCRIPTIONS = ("shooting", "radau")
 HESSIANS = ("limited-memory", "exact")
@@ -126,12 +164,7 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
     keys(studies, "study", set(STUDIES))
     table = studies.get(name, {})
     where = f"study.{name}"
-    allowed = {"bound", "rate_bound", "angle_deg", "intervals", "substeps", "horizon",
-               "effort_weight", "slosh_deg", "slosh_rate_deg", "coast_after", "slosh_max_deg",
-               "transcription", "degree", "hessian"}
-    if st.robust:
-        allowed |= {"dispersion", "ensemble_sigma", "pointing_deg", "pointing_rate_deg", "mc_runs"}
-    keys(table, where, allowed)
+    keys(table, where, STUDY_TABLE.names() - (set() if st.robust else ROBUST_ONLY))
     kw: dict = {}
     for k, val in table.items():
         if k in ("transcription", "hessian"):

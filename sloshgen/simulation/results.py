@@ -287,6 +287,7 @@ def summary(m: Model, sc: Scenario, tr: Trajectory, d: Derived, wall: float, ker
         "integrator_stats": tr.stats, "wall_time_s": round(wall, 3),
         "tanks": tanks,
         "final": {"yaw_pitch_roll_deg": [float(d.get(a)[-1]) for a in ("yaw", "pitch", "roll")],
+                  **rotation_from_start(d.C),
                   "omega_body_deg_s": [float(d.get(f"omega_body[{k}]")[-1]) for k in range(3)],
                   "delta_v_inertial_m_s": [float(d.get(f"v_op_inertial[{k}]")[-1]
                                                  - d.get(f"v_op_inertial[{k}]")[0]) for k in range(3)]},
@@ -296,6 +297,23 @@ def summary(m: Model, sc: Scenario, tr: Trajectory, d: Derived, wall: float, ker
         me = d.get("m_e")
         out["body_mass_kg"] = {"initial": float(me[0]), "final": float(me[-1])}
     return out
+
+
+def rotation_from_start(C: np.ndarray) -> dict:
+    """The final attitude as one rotation from the initial one: its angle (0..180 deg) and unit
+    axis in the initial body axes. Unlike 3-2-1 angles it has no singularity at 90 deg of pitch,
+    so a pitch manoeuvre past 90 deg reads as what it is."""
+    R = C[0].T @ C[-1]  # final body axes in initial body axes
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # 2 sin(angle) axis
+    angle = math.degrees(math.atan2(float(np.linalg.norm(v)) / 2, (float(np.trace(R)) - 1) / 2))
+    if np.linalg.norm(v) > 1e-9:
+        axis = v / np.linalg.norm(v)
+    elif angle > 90:  # a half turn: the axis from the symmetric part
+        k = int(np.argmax(np.diag(R)))
+        axis = (R[:, k] + np.eye(3)[k]) / np.linalg.norm(R[:, k] + np.eye(3)[k])
+    else:
+        axis = np.array([1.0, 0.0, 0.0])
+    return {"rotation_from_start_deg": angle, "rotation_axis_initial_body": axis.tolist()}
 
 
 def _num(x) -> str:
@@ -316,8 +334,10 @@ def summary_text(s: dict) -> str:
                      f"{t['final_deflection_deg']:.3f}), rod {t['l_initial']:.4f} -> {t['l_final']:.4f} m, "
                      f"bob {t['bob_mass_initial']:.1f} -> {t['bob_mass_final']:.1f} kg")
     f = s["final"]
-    lines.append("  final yaw/pitch/roll " + ", ".join(f"{a:.4f}" for a in f["yaw_pitch_roll_deg"])
-                 + " deg; delta-v " + ", ".join(f"{a:.3f}" for a in f["delta_v_inertial_m_s"]) + " m/s")
+    lines.append(f"  final attitude: rotated {f['rotation_from_start_deg']:.4f} deg about ["
+                 + ", ".join(f"{a:.4f}" for a in f["rotation_axis_initial_body"]) + "] (initial body axes); "
+                 "3-2-1 " + ", ".join(f"{a:.4f}" for a in f["yaw_pitch_roll_deg"]) + " deg")
+    lines.append("  delta-v " + ", ".join(f"{a:.3f}" for a in f["delta_v_inertial_m_s"]) + " m/s")
     lines.append("  invariants:")
     for name, r in s["invariants"].items():
         if "max_relative_drift" in r:
