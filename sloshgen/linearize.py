@@ -45,8 +45,13 @@ from .mission.conditions import Condition, ConditionError
 from .mission.scenario import nominal_orbit
 from .staging import Owner, Staging, inputs_digest, json_text
 
-#: Residual rates of a condition (rad/s^2, 1/s^2 and rad/s) above which it is not an equilibrium.
-EQUILIBRIUM_TOL = 1e-8
+#: Residual rates of a condition (rad/s^2, 1/s^2 and rad/s), over its specific force (at least 1
+#: m/s^2), above which it is not an equilibrium. The bobs are trimmed along the local specific
+#: force, gravity gradient included (:func:`hang_directions`); what stays is the gravity-gradient
+#: torque of masses off the axis in orbit (4e-8 for a 30 kg tank 0.6 m off the axis in low orbit),
+#: reported as the trim's residual. A deflected gimbal or a thrust line off the centre of mass
+#: leaves 1e-4 to 1e-2.
+EQUILIBRIUM_TOL = 1e-6
 
 
 @dataclass
@@ -68,6 +73,7 @@ class Linearization:
     u0: np.ndarray
     p0: np.ndarray
     model: Model
+    trim_residual: float = 0.0  # the condition's residual rates over the specific force (the trim's)
 
     def state_space(self):
         """The model as a python-control ``StateSpace`` with named signals."""
@@ -89,7 +95,7 @@ class Linearization:
                  + (f" ({c.description})" if c.description else ""),
                  f"  {len(self.states)} states on the constraint manifold (3 attitude, 3 rate, 3 velocity, "
                  f"4 per pendulum), {len(self.inputs)} inputs, {len(self.outputs)} outputs; "
-                 f"steady specific force {a:.4g} m/s^2",
+                 f"steady specific force {a:.4g} m/s^2; trim residual {self.trim_residual:.1e} of it",
                  f"  {'mode':<6} {'freq [Hz]':>10} {'damping':>10}  participation"]
         for k, md in enumerate(self.modes):
             part = ", ".join(f"{n} {v:.2f}" for n, v in md["participation"].items() if v >= 0.01)
@@ -114,6 +120,7 @@ class Linearization:
             savemat(stage / "linear.mat", {k: (np.array(v, dtype=object) if v.dtype.kind == "U" else v)
                                            for k, v in arrays.items()})
             doc = {"condition": self.condition.__dict__, "acceleration_m_s2": self.acceleration.tolist(),
+                   "trim_residual": self.trim_residual,
                    "states": self.states, "inputs": self.inputs, "outputs": self.outputs,
                    "modes": self.modes}
             (stage / "modes.json").write_text(json_text(doc), encoding="utf-8")
@@ -196,10 +203,10 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
     zdot = ca.solve(ca.mtimes(Ts.T, Ts), ca.mtimes(Ts.T, f[keep]))
     fn = ca.Function("lin", [z, w], [zdot, ca.jacobian(zdot, z), ca.jacobian(zdot, w), T, x])
     zd0, A, B, T0, x0 = (np.array(a) for a in fn(np.zeros(nz), np.zeros(len(inputs))))
-    _check_equilibrium(cond, zd0.ravel(), states, a_s)
+    trim = _check_equilibrium(cond, zd0.ravel(), states, a_s)
     Cm, outputs = _outputs(v, nz)
     D = np.zeros((Cm.shape[0], len(inputs)))
-    lin = Linearization(cond, A, B, Cm, D, states, inputs, outputs, a_s, [], T0, x0.ravel(), u0, p0, m)
+    lin = Linearization(cond, A, B, Cm, D, states, inputs, outputs, a_s, [], T0, x0.ravel(), u0, p0, m, trim)
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         raise RunError(f"condition.{cond.name}: the linear model is not finite at the condition (overflow: "
                        "check the magnitudes of the vehicle and the scenario)")
@@ -232,11 +239,48 @@ def _frozen_inputs(m: Model, sc, cond: Condition) -> tuple[np.ndarray, np.ndarra
     return u0, p0, force / M
 
 
+def hang_directions(m: Model, u0: np.ndarray, p0: np.ndarray, a_s: np.ndarray) -> dict[str, np.ndarray]:
+    """Where each bob hangs at the condition (the trim): along the specific force it feels in the
+    body's frame, g(r_bob) - a_p, with a_p the body's acceleration (the applied force and every
+    mass's gravity over the total mass). With central gravity the bobs off the axis feel the
+    gravity gradient (10^-6 of a 0.5 m/s^2 thrust in low orbit): the fixed point, two iterations
+    from the thrust's direction. Without a specific force, the tanks' rest directions."""
+    v = m.vehicle
+    ou, op = offsets(m.layout_u), offsets(m.layout_p)
+    if np.linalg.norm(a_s) <= 1e-12:
+        return {tk.name: np.array(tk.rest_direction) for tk in v.tanks}
+    r_op, _ = nominal_orbit(v)  # the condition's attitude is the identity: body = inertial axes
+    mu = p0[op["mu"][0]] if "mu" in op else v.mu
+    g_uniform = p0[op["g"][0]:op["g"][0] + 3] if "g" in op else np.array(v.g)
+
+    def g(r_from_p: np.ndarray) -> np.ndarray:
+        if v.gravity == "none":
+            return np.zeros(3)
+        if v.gravity == "uniform":
+            return np.asarray(g_uniform, dtype=float)
+        r = np.asarray(r_op) + r_from_p
+        return -mu * r / np.linalg.norm(r) ** 3
+
+    m_e = p0[op["m_e"][0]] if "m_e" in op else v.body_mass
+    r_pe = p0[op["rho_pe"][0]:op["rho_pe"][0] + 3] if "rho_pe" in op else np.array(v.body_com)
+    bobs = [(tk.name, p0[op[f"m_{tk.name}"][0]], p0[op[f"rho_pd_{tk.name}"][0]:op[f"rho_pd_{tk.name}"][0] + 3],
+             u0[ou[f"l_{tk.name}"][0]]) for tk in v.tanks]
+    M = m_e + sum(mb for _, mb, _, _ in bobs)
+    n = {name: -a_s / np.linalg.norm(a_s) for name, _, _, _ in bobs}
+    for _ in range(2):
+        a_p = a_s + (m_e * g(r_pe) + sum(mb * g(pd + l * n[name]) for name, mb, pd, l in bobs)) / M
+        for name, mb, pd, l in bobs:
+            e = g(pd + l * n[name]) - a_p
+            n[name] = e / np.linalg.norm(e)
+    return n
+
+
 def _on_manifold(m: Model, z, u0: np.ndarray, p0: np.ndarray, a_s: np.ndarray) -> tuple[ca.SX, list[str]]:
     """x = phi(z) (the module docstring) and the names of z."""
     v = m.vehicle
     ox, ou, op = offsets(m.layout_x), offsets(m.layout_u), offsets(m.layout_p)
     r_op, _ = nominal_orbit(v)
+    hang = hang_directions(m, u0, p0, a_s)
     dth, dom, dv = z[0:3], z[3:6], z[6:9]
     dq = ca.vertcat(1, dth / 2) / ca.sqrt(1 + ca.dot(dth, dth) / 4)
     Cb = quat_to_dcm(dq)  # C = C* R(dtheta), C* = I
@@ -252,8 +296,7 @@ def _on_manifold(m: Model, z, u0: np.ndarray, p0: np.ndarray, a_s: np.ndarray) -
     for i, tk in enumerate(v.tanks):
         o = 9 + 4 * i
         al, be, dal, dbe = z[o], z[o + 1], z[o + 2], z[o + 3]
-        hang_dir: np.ndarray = (-a_s / np.linalg.norm(a_s) if np.linalg.norm(a_s) > 1e-12
-                                else np.array(tk.rest_direction))
+        hang_dir = hang[tk.name]
         e1, e2 = _basis(hang_dir)
         n_dm = ca.DM(hang_dir)
         ang = ca.vertcat(al, be)
@@ -288,15 +331,24 @@ def _perturbed_inputs(m: Model, sc, cond: Condition, u0: np.ndarray, w) -> ca.SX
     return u
 
 
-def _check_equilibrium(cond: Condition, zd0: np.ndarray, states: list[str], a_s: np.ndarray) -> None:
-    """Refuse a condition whose rates (all but the velocity's, which a thrust changes) are not zero."""
+def _check_equilibrium(cond: Condition, zd0: np.ndarray, states: list[str], a_s: np.ndarray) -> float:
+    """The trim's residual: the largest rate of the states that must rest (all but the velocity's,
+    which a thrust changes) over the specific force (at least 1 m/s^2); a condition above
+    EQUILIBRIUM_TOL is refused, naming the state and what moves it."""
     nz = zd0.size
-    residual = np.delete(zd0, [6, 7, 8])
-    if np.max(np.abs(residual)) > EQUILIBRIUM_TOL * max(1.0, float(np.linalg.norm(a_s))):
-        worst = states[[i for i in range(nz) if i not in (6, 7, 8)][int(np.argmax(np.abs(residual)))]]
+    keep = [i for i in range(nz) if i not in (6, 7, 8)]
+    residual = zd0[keep]
+    rel = float(np.max(np.abs(residual))) / max(1.0, float(np.linalg.norm(a_s))) if residual.size else 0.0
+    if rel > EQUILIBRIUM_TOL:
+        worst = states[keep[int(np.argmax(np.abs(residual)))]]
+        cause = ("a moment about the centre of mass: the thrust line off it, a deflected gimbal, an applied "
+                 "moment" if worst.startswith(("omega", "theta")) else
+                 "the bob is not at rest where it hangs: the tank accelerates relative to the body (a moment "
+                 "on the vehicle) or its suspension moves")
         raise ConditionError(f"condition.{cond.name}: not an equilibrium of flight: d/dt {worst} = "
-                             f"{np.max(np.abs(residual)):.3g} at the condition (a thrust line off the "
-                             "centre of mass, a deflected gimbal, an applied moment?)")
+                             f"{np.max(np.abs(residual)):.3g}, {rel:.2g} of the specific force (tolerance "
+                             f"{EQUILIBRIUM_TOL:g}); {cause}")
+    return rel
 
 
 def _outputs(v, nz: int) -> tuple[np.ndarray, list[str]]:

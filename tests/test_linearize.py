@@ -218,3 +218,38 @@ def test_a_condition_without_a_burn_has_its_bode_plot_too(tmp_path):
     lin = linearize.linearize(m, "coast")
     assert "gimbal_pitch" not in lin.inputs and "T_e_y" in lin.inputs
     assert "bode.png" in lin.write(tmp_path / "lin")
+
+
+def test_a_tank_off_the_axis_in_orbit_is_trimmed_in_the_gravity_gradient(tmp_path, monkeypatch):
+    """A small tank off the pitch plane in orbit (central gravity) under a settling thrust: its bob
+    feels the gravity gradient (10^-6 of the thrust); hung along the thrust alone the condition was
+    refused (d/dt rate = 5.6e-6); trimmed along the local specific force it is linearised, with
+    three slosh modes and the residual (the gravity-gradient torque) reported."""
+    from sloshgen.codegen import config
+
+    # the body's centre of mass offsets the small tank's, so the thrust line passes through the
+    # vehicle's: no moment, only the gradient
+    body = config.DEFAULT_CONFIG.read_text()
+    assert "com = [2.0, 0.0, 0.0]" in body
+    body = body.replace("com = [2.0, 0.0, 0.0]", f"com = [2.0, {-30.0 * 0.5 / 4083.0!r}, {-30.0 * 0.3 / 4083.0!r}]")
+    text = body + (
+        '\n[[tank]]\nname = "aux"\nbob_mass = 30.0\nsuspension = [1.0, 0.5, 0.3]\nlength = 0.15\n'
+        '\n[scenario.settle]\nduration = 1.0\n[scenario.settle.inputs]\nR = [2000.0, 0.0, 0.0]\n'
+        '\n[condition.orbit]\nscenario = "settle"\n')
+    cfg = tmp_path / "three.toml"
+    cfg.write_text(text)
+    m = mission.load(cfg)
+    assert m.vehicle.gravity == "central"
+    lin = linearize.linearize(m, "orbit")
+    # what no trim of the bobs removes: the gravity-gradient torque of the off-axis mass
+    assert 0 < lin.trim_residual < 1e-7
+    slosh = [md for md in lin.modes if md["frequency_hz"] > 0]
+    assert len(slosh) >= 3
+    hang = linearize.hang_directions(lin.model, lin.u0, lin.p0, lin.acceleration)
+    tilt = np.degrees(np.arccos(np.clip(-hang["aux"][0], -1, 1)))
+    assert 0 < tilt < 1e-3  # the gradient tilts it, slightly
+    # hung along the thrust alone, as before the trim: the gradient's 5e-6 is refused
+    monkeypatch.setattr(linearize, "hang_directions",
+                        lambda mm, u0, p0, a: {tk.name: -a / np.linalg.norm(a) for tk in mm.vehicle.tanks})
+    with pytest.raises(ConditionError, match=r"d/dt aux_rate_z = 5\.\d+e-06"):
+        linearize.linearize(m, "orbit")

@@ -1,12 +1,14 @@
 """Optimal control on the kernels: convergence, replay through the simulator, kernel variants."""
 
 from dataclasses import replace
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 
 from sloshgen import mission, ocp, optimize
+from sloshgen.mission import studies as ocp_studies
 from sloshgen.mission.studies import study_from_config
 
 
@@ -229,3 +231,70 @@ def test_optimize_cli_writes_solution_and_plots(tmp_path):
     assert s["comparisons"]["shooting optimum"]["ipopt"]["success"]
     assert "Solve_Succeeded" in p.stdout and "against multiple shooting" in p.stdout
 
+
+
+def test_a_robust_study_on_another_vehicle_disperses_its_own_tanks(tmp_path):
+    """The built-in ensemble names the built-in tanks; a three-tank vehicle (one off the axis) gets
+    the same kinds of uncertainty from its own numbers instead of a refusal."""
+    from sloshgen.codegen import config
+
+    text = config.DEFAULT_CONFIG.read_text() + (
+        '\n[[tank]]\nname = "aux"\nbob_mass = 30.0\nsuspension = [1.0, 0.5, 0.3]\nlength = 0.15\n'
+        '\n[scenario.coast]\nduration = 1.0\n[scenario.coast.parameters]\nmu = 0.0\n')
+    cfg = tmp_path / "three.toml"
+    cfg.write_text(text)
+    st = mission.load(cfg).study("slew_robust")
+    targets = [d.target for d in st.dispersions]
+    assert targets == ["inputs.R[0]", "rod_length.oxidizer", "rod_length.fuel", "rod_length.aux",
+                       "parameters.m_oxidizer[0]", "parameters.m_fuel[0]", "parameters.m_aux[0]",
+                       "parameters.rho_pe[0]"]
+    sig = {d.target: d.sigma for d in st.dispersions}
+    assert sig["rod_length.aux"] == 0.026 * 0.15 and sig["parameters.m_aux[0]"] == 0.026 * 30.0
+    assert sig["inputs.R[0]"] == 50.0
+    # the built-in vehicle keeps the built-in ensemble
+    assert mission.load().study("slew_robust").dispersions == ocp_studies.SLEW_ROBUST.dispersions
+
+
+def _three_tank(tmp_path, extra_tanks):
+    from sloshgen.codegen import config
+
+    text = config.DEFAULT_CONFIG.read_text() + extra_tanks + (
+        '\n[scenario.coast]\nduration = 1.0\n[scenario.coast.parameters]\nmu = 0.0\n')
+    cfg = tmp_path / "v.toml"
+    cfg.write_text(text)
+    return cfg
+
+
+def test_a_study_out_of_its_controls_reach_is_refused_in_seconds(tmp_path):
+    """A 30 kg tank off the pitch plane: the one-axis slew took 38 s to answer Restoration_Failed
+    (3 min 50 s with 60 intervals); its roll and yaw coupling has no actuator. Now a line, at once."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    cfg = _three_tank(tmp_path, '\n[[tank]]\nname = "aux"\nbob_mass = 30.0\nsuspension = [1.0, 0.5, 0.3]\n'
+                                'length = 0.15\n')
+    t0 = time.perf_counter()
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", "slew", "--config", str(cfg), "--quiet",
+                        "--out", str(tmp_path / "o")], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(root)}, cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    err = p.stderr.strip()
+    assert err.count("\n") == 0 and "Traceback" not in err
+    assert "study.slew" in err and "tank aux" in err and "roll and yaw" in err
+    assert time.perf_counter() - t0 < 30  # no kernel built, no solve started
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_vehicle_symmetric_about_its_pitch_plane_is_in_reach(tmp_path):
+    """A bus with its extra tanks mirrored across the pitch plane (+y and -y) passes the check;
+    breaking the mirror (one mass) is refused, naming the tank."""
+    tanks = ''.join(f'\n[[tank]]\nname = "{n}"\nbob_mass = 40.0\nsuspension = [1.2, {y}, 0.0]\nlength = 0.2\n'
+                    for n, y in (("left", 0.6), ("right", -0.6)))
+    m = mission.load(_three_tank(tmp_path, tanks))
+    ocp.check_reachable(m.vehicle, m.study("slew"))
+    bad = mission.load(_three_tank(tmp_path, tanks.replace("bob_mass = 40.0", "bob_mass = 41.0", 1)))
+    with pytest.raises(Exception, match="tank left .* no mirror image"):
+        ocp.check_reachable(bad.vehicle, bad.study("slew"))

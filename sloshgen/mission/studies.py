@@ -125,7 +125,9 @@ STUDY_TABLE = Table("[study.NAME]", "overrides of a built-in optimal-control stu
     Key("hessian", "string", "L-BFGS, or the exact Hessian from compiled second derivatives (radau)", "",
         "limited-memory", "limited-memory | exact"),
     Key("dispersion", "list of tables", "the ensemble's dispersions, as [[montecarlo.dispersion]] (robust)", "",
-        "thrust, rod lengths, the fuel bob's mass, the centre of mass"),
+        "the built-in vehicle's: thrust, rod lengths, the fuel bob's mass, the centre of mass; another "
+        "vehicle's from its own numbers: thrust 2.5 %, each rod length and bob mass 2.6 %, the centre of "
+        "mass 0.02 m"),
     Key("ensemble_sigma", "number", "members at -k and +k standard deviations (robust)", "", "3", "> 0"),
     Key("pointing_deg", "number", "every member's terminal attitude error bound (robust)", "deg", "1", "> 0"),
     Key("pointing_rate_deg", "number", "every member's terminal rate bound (robust)", "deg/s", "0.05", "> 0"),
@@ -201,7 +203,8 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
         if st.control != "torque":
             raise ConfigError(f"{where}: a robust study needs torque control")
         if items is None:
-            items = [asdict(d) for d in st.dispersions]
+            items = [asdict(d) for d in (default_dispersions(st, defaults) if defaults is not None
+                                         else st.dispersions)]
         if not isinstance(items, list) or not items:
             raise ConfigError(f"{where}.dispersion: expected a non-empty list of tables")
         if defaults is None:
@@ -210,6 +213,30 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
         base = filled_base(st.base, [t for t in targets if isinstance(t, str)], defaults)
         st = replace(st, base=base, dispersions=parse_dispersions(items, f"{where}.dispersion", base))
     return st
+
+
+def default_dispersions(st: Study, defaults: dict) -> tuple[Dispersion, ...]:
+    """The ensemble of a robust study that gives no ``dispersion`` list, for the vehicle of
+    ``defaults`` (:func:`sloshgen.codegen.model.default_values`): the built-in study's list where
+    the vehicle has the built-in tanks; for any other vehicle the same kinds of uncertainty from its
+    own numbers: the settling thrust (2.5 %), each tank's rod length and bob mass (2.6 %) and the
+    centre of mass along the axis (0.02 m)."""
+    tanks = [k[2:] for k in defaults["u"] if k.startswith("l_")]
+    named = {d.target.split(".")[1].split("[")[0].removeprefix("m_") for d in st.dispersions
+             if d.target.startswith(("rod_length.", "parameters.m_"))}
+    if named == set(tanks):
+        return st.dispersions
+    thrust = float(st.base.get("inputs", {}).get("R", [0.0])[0]) if isinstance(st.base.get("inputs", {}).get("R"),
+                                                                             list) else 0.0
+    out = [Dispersion("inputs.R[0]", "normal", sigma=0.025 * abs(thrust))] if thrust else []
+    for t in tanks:
+        out.append(Dispersion(f"rod_length.{t}", "normal", sigma=0.026 * float(defaults["u"][f"l_{t}"][0])))
+    for t in tanks:
+        if f"m_{t}" in defaults["p"]:
+            out.append(Dispersion(f"parameters.m_{t}[0]", "normal", sigma=0.026 * float(defaults["p"][f"m_{t}"][0])))
+    if "rho_pe" in defaults["p"]:
+        out.append(Dispersion("parameters.rho_pe[0]", "normal", sigma=0.02))
+    return tuple(out)
 
 
 def filled_base(base: dict, targets, defaults: dict) -> dict:

@@ -48,6 +48,7 @@ from .problem import (
     KERNELS,
     Member,
     Problem,
+    check_reachable,
     control_inputs,
     ensemble,
     model_rhs,
@@ -64,9 +65,10 @@ from .shooting import initial_guess_from, interval_function, rk4_interval, state
 from .solve import solve
 
 __all__ = [
-    "KERNELS", "Member", "Problem", "Replay", "Solution", "collocation_defects", "collocation_function",
-    "collocation_guess", "control_inputs", "end_conditions", "ensemble", "initial_guess_from", "interval_function",
-    "ipopt_options", "model_rhs", "nominal_member", "quat_conj_mul", "radau", "replay", "replay_scenario",
-    "replay_table", "rigid_properties", "rigid_torque", "rk4_interval", "setup", "slosh_path", "slosh_terms",
-    "solve", "solve_rigid", "state_scale", "study_vehicle", "target_quaternion", "terminal_measures",
+    "KERNELS", "Member", "Problem", "Replay", "Solution", "check_reachable", "collocation_defects",
+    "collocation_function", "collocation_guess", "control_inputs", "end_conditions", "ensemble",
+    "initial_guess_from", "interval_function", "ipopt_options", "model_rhs", "nominal_member", "quat_conj_mul",
+    "radau", "replay", "replay_scenario", "replay_table", "rigid_properties", "rigid_torque", "rk4_interval",
+    "setup", "slosh_path", "slosh_terms", "solve", "solve_rigid", "state_scale", "study_vehicle",
+    "target_quaternion", "terminal_measures",
 ]

@@ -85,11 +85,59 @@ class Problem:
     built: Built = field(default_factory=Built, repr=False, compare=False)
 
 
+def check_reachable(v: Vehicle, st: Study) -> None:
+    """Refuse in one line, before anything is built, a study whose end conditions fix states its
+    control cannot reach. The control (a torque about body y, or the gimbal's pitch) acts in the
+    pitch plane (x-z) only, and end conditions "hard" and "bounds" bring every attitude and rate to
+    rest: roll and yaw then stay at rest only if the manoeuvre does not move them, which holds for
+    a vehicle symmetric about its pitch plane (y -> -y: the body's centre of mass and inertia, and
+    every tank with its mirror image). An asymmetric vehicle couples the pitch slosh into roll and
+    yaw (IPOPT then fails after minutes: Restoration_Failed or Infeasible_Problem_Detected)."""
+    if st.terminal not in ("hard", "bounds"):
+        return
+    par = st.base.get("parameters", {})
+    com = [float(a) for a in par.get("rho_pe", v.body_com)]
+    if "J_com" in par:
+        jv = [float(a) for a in par["J_com"]]
+        jxy, jyz, big = jv[3], jv[5], max(abs(a) for a in jv)
+    else:
+        J = v.body_inertia
+        jxy, jyz, big = J[0][1], J[1][2], max(abs(a) for r in J for a in r)
+    what = "a torque about body y" if st.control == "torque" else "the gimbal's pitch"
+    problems = []
+    if abs(com[1]) > 1e-9 * max(1.0, max(abs(a) for a in com)):
+        problems.append(f"the body's centre of mass is {com[1]:g} m off the pitch plane")
+    if max(abs(jxy), abs(jyz)) > 1e-9 * big:
+        problems.append("the body's inertia has xy or yz products")
+
+    def image(t, mirror: bool) -> tuple:
+        m_b = float(par.get(f"m_{t.name}", [t.bob_mass])[0]) if isinstance(par.get(f"m_{t.name}"), list) \
+            else float(par.get(f"m_{t.name}", t.bob_mass))
+        sy = -1.0 if mirror else 1.0
+        return tuple(round(a, 9) for a in (m_b, t.length, t.suspension[0], sy * t.suspension[1], t.suspension[2],
+                                           t.rest_direction[0], sy * t.rest_direction[1], t.rest_direction[2]))
+
+    unmatched = [image(t, False) for t in v.tanks]
+    for t in v.tanks:
+        mirror = image(t, True)
+        if mirror in unmatched:
+            unmatched.remove(mirror)
+        else:
+            problems.append(f"tank {t.name} (suspension y = {t.suspension[1]:g} m) has no mirror image across "
+                            "the pitch plane")
+    if problems:
+        raise ConfigError(f"study.{st.name}: the control ({what}) acts in the pitch plane only and {problems[0]}: "
+                          "the manoeuvre would move roll and yaw, which no control reaches and the end "
+                          "conditions bring to rest; make the vehicle symmetric about its x-z plane")
+
+
 def setup(v: Vehicle, st: Study, kernel: str = "compiled", say=None) -> Problem:
-    """The study's vehicle, scenario, compiled kernels and initial state, with the ODE in form ``kernel``."""
+    """The study's vehicle, scenario, compiled kernels and initial state, with the ODE in form ``kernel``;
+    a study whose end conditions are out of its control's reach is refused first (:func:`check_reachable`)."""
 
     if kernel not in KERNELS:
         raise ConfigError(f"--kernel: expected one of {', '.join(KERNELS)}, got {kernel!r}")
+    check_reachable(v, st)
     vs = study_vehicle(v)
     # the transcription's steps are coarse: Baumgarte terms would be stiff on them, so a study's
     # base (and with it every replay and member) flies without drift control unless it asks
