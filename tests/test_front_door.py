@@ -48,13 +48,14 @@ def listing(path: Path) -> list[str]:
     return sorted(str(p.relative_to(path)) for p in path.rglob("*")) if path.exists() else []
 
 
-def config_with(tmp_path, *pairs, name="v.toml"):
+def config_with(tmp_path, *pairs, name="v.toml", extra=""):
+    """The built-in mission with each (old, new) replaced once and ``extra`` appended, as a file."""
     text = CONFIG
     for old, new in pairs:
         assert old in text, old
         text = text.replace(old, new, 1)
     path = tmp_path / name
-    path.write_text(text, encoding="utf-8")
+    path.write_text(text + extra, encoding="utf-8")
     return path
 
 

@@ -76,12 +76,14 @@ def test_local_cluster_gives_exactly_the_serial_results(lib, serial, tmp_path):
     assert len({r["pitch_deg"] for r in o.rows}) == 24  # the dispersions do disperse
 
 
-def test_a_worker_killed_mid_study_loses_no_run(lib, serial, tmp_path):
+def _killed_mid_study(lib, tmp_path, n_workers: int):
+    """Run the study on a local cluster of ``n_workers``, killing one worker (the first by name)
+    once a batch is on disk; the outcome and whether a worker was killed."""
     from distributed import Client, LocalCluster
 
     v, study, base = load()
     killed = []
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+    with LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
             Client(cl) as client:
         def killer():
             bdir = tmp_path / "batches"
@@ -101,6 +103,11 @@ def test_a_worker_killed_mid_study_loses_no_run(lib, serial, tmp_path):
         th.start()
         o = mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0], client=client)
         th.join()
+    return o, bool(killed)
+
+
+def test_a_worker_killed_mid_study_loses_no_run(lib, serial, tmp_path):
+    o, killed = _killed_mid_study(lib, tmp_path, 2)
     assert killed, "no worker was killed"
     assert strip(o.rows) == strip(serial.rows)
 
@@ -217,29 +224,7 @@ def test_unreachable_scheduler_is_refused_in_one_line(tmp_path):
 def test_the_only_worker_killed_costs_its_batch_not_the_run(lib, serial, tmp_path):
     """The engine library travels with each task: a replacement worker has it (a library scattered
     to the only worker died with it and cancelled every task)."""
-    from distributed import Client, LocalCluster
-
-    v, study, base = load()
-    killed = []
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
-            Client(cl) as client:
-        def killer():
-            bdir = tmp_path / "batches"
-            deadline = time.time() + 60
-            while time.time() < deadline:
-                if bdir.exists() and len(list(bdir.glob("*.parquet"))) >= 1:
-                    try:
-                        client.run(os._exit, 1)
-                    except Exception:
-                        pass
-                    killed.append(True)
-                    return
-                time.sleep(0.05)
-
-        th = threading.Thread(target=killer)
-        th.start()
-        o = mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0], client=client)
-        th.join()
+    o, killed = _killed_mid_study(lib, tmp_path, 1)
     assert killed, "the worker was not killed"
     assert strip(o.rows) == strip(serial.rows)
 

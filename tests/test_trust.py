@@ -16,43 +16,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_front_door import CONFIG, config_with, listing, one_line, run
 
-from sloshgen.mission import builtin_text
 from sloshgen.staging import MARKER, DirectoryLock, json_text
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG = builtin_text()
-
-
-def run(*args, cwd, env=None, timeout=600, **kw):
-    e = {**os.environ, "PYTHONPATH": str(ROOT), **(env or {})}
-    return subprocess.run([sys.executable, "-m", "sloshgen.cli", *args], capture_output=True,
-                          text=True, env=e, cwd=cwd, timeout=timeout, **kw)
-
-
-def one_line(p, status, *fragments):
-    assert p.returncode == status, (p.returncode, p.stderr[-2000:])
-    err = p.stderr.strip()
-    assert "Traceback" not in err, err
-    assert err.count("\n") == 0, err
-    assert err.startswith("sloshgen: error: "), err
-    for f in fragments:
-        assert f in err, (f, err)
-    return err
-
-
-def config_with(tmp_path, *pairs, name="v.toml", extra=""):
-    text = CONFIG
-    for old, new in pairs:
-        assert old in text, old
-        text = text.replace(old, new, 1)
-    path = tmp_path / name
-    path.write_text(text + extra, encoding="utf-8")
-    return path
-
-
-def listing(path: Path) -> list[str]:
-    return sorted(str(p.relative_to(path)) for p in path.rglob("*")) if path.exists() else []
 
 
 def strict_json(path: Path):
