@@ -99,7 +99,8 @@ class Linearization:
                  f"  {'mode':<6} {'freq [Hz]':>10} {'damping':>10}  participation"]
         for k, md in enumerate(self.modes):
             part = ", ".join(f"{n} {v:.2f}" for n, v in md["participation"].items() if v >= 0.01)
-            lines.append(f"  {k + 1:<6} {md['frequency_hz']:>10.5g} {md['damping_ratio']:>10.4g}  {part}")
+            zeta = md["damping_ratio"] if abs(md["damping_ratio"]) > 1e-12 else 0.0  # not -0, not -6e-17
+            lines.append(f"  {k + 1:<6} {md['frequency_hz']:>10.5g} {zeta:>10.4g}  {part}")
         zero = sum(1 for ev in np.linalg.eigvals(self.A) if abs(ev) < 1e-7)
         lines.append(f"  {zero} zero eigenvalue(s): rigid-body motions without restoring force")
         return "\n".join(lines)
@@ -203,7 +204,7 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
     zdot = ca.solve(ca.mtimes(Ts.T, Ts), ca.mtimes(Ts.T, f[keep]))
     fn = ca.Function("lin", [z, w], [zdot, ca.jacobian(zdot, z), ca.jacobian(zdot, w), T, x])
     zd0, A, B, T0, x0 = (np.array(a) for a in fn(np.zeros(nz), np.zeros(len(inputs))))
-    trim = _check_equilibrium(cond, zd0.ravel(), states, a_s)
+    trim = _check_equilibrium(cond, zd0.ravel(), states, a_s, _moment_about_com(m, u0, p0))
     Cm, outputs = _outputs(v, nz)
     D = np.zeros((Cm.shape[0], len(inputs)))
     lin = Linearization(cond, A, B, Cm, D, states, inputs, outputs, a_s, [], T0, x0.ravel(), u0, p0, m, trim)
@@ -331,7 +332,29 @@ def _perturbed_inputs(m: Model, sc, cond: Condition, u0: np.ndarray, w) -> ca.SX
     return u
 
 
-def _check_equilibrium(cond: Condition, zd0: np.ndarray, states: list[str], a_s: np.ndarray) -> float:
+def _moment_about_com(m: Model, u0: np.ndarray, p0: np.ndarray) -> tuple[float, float]:
+    """The applied moment about the vehicle's centre of mass (the bobs at rest along the thrust)
+    and the distance the force's line passes from it: what turns a vehicle whose tank is off the
+    axis while the thrust acts at p."""
+    v = m.vehicle
+    ou, op = offsets(m.layout_u), offsets(m.layout_p)
+    F = u0[ou["R"][0]:ou["R"][0] + 3] + u0[ou["F_e"][0]:ou["F_e"][0] + 3]
+    T = u0[ou["T_R"][0]:ou["T_R"][0] + 3] + u0[ou["T_e"][0]:ou["T_e"][0] + 3]
+    m_e = p0[op["m_e"][0]] if "m_e" in op else v.body_mass
+    r_pe = p0[op["rho_pe"][0]:op["rho_pe"][0] + 3] if "rho_pe" in op else np.array(v.body_com)
+    first, M = m_e * r_pe, m_e
+    n = -F / np.linalg.norm(F) if np.linalg.norm(F) > 0 else np.zeros(3)
+    for tk in v.tanks:
+        mb = p0[op[f"m_{tk.name}"][0]]
+        pd = p0[op[f"rho_pd_{tk.name}"][0]:op[f"rho_pd_{tk.name}"][0] + 3]
+        first = first + mb * (pd + u0[ou[f"l_{tk.name}"][0]] * (n if n.any() else np.array(tk.rest_direction)))
+        M += mb
+    tau = T - np.cross(first / M, F)
+    return float(np.linalg.norm(tau)), float(np.linalg.norm(tau) / np.linalg.norm(F)) if np.linalg.norm(F) else 0.0
+
+
+def _check_equilibrium(cond: Condition, zd0: np.ndarray, states: list[str], a_s: np.ndarray,
+                       moment: tuple[float, float] = (0.0, 0.0)) -> float:
     """The trim's residual: the largest rate of the states that must rest (all but the velocity's,
     which a thrust changes) over the specific force (at least 1 m/s^2); a condition above
     EQUILIBRIUM_TOL is refused, naming the state and what moves it."""
@@ -341,10 +364,16 @@ def _check_equilibrium(cond: Condition, zd0: np.ndarray, states: list[str], a_s:
     rel = float(np.max(np.abs(residual))) / max(1.0, float(np.linalg.norm(a_s))) if residual.size else 0.0
     if rel > EQUILIBRIUM_TOL:
         worst = states[keep[int(np.argmax(np.abs(residual)))]]
-        cause = ("a moment about the centre of mass: the thrust line off it, a deflected gimbal, an applied "
-                 "moment" if worst.startswith(("omega", "theta")) else
-                 "the bob is not at rest where it hangs: the tank accelerates relative to the body (a moment "
-                 "on the vehicle) or its suspension moves")
+        tau, miss = moment
+        if tau > 1e-9:
+            cause = (f"the applied force and moments leave {tau:.3g} N m about the centre of mass (the force's "
+                     f"line passes {1e3 * miss:.3g} mm from it: a tank off the axis, a deflected gimbal, an "
+                     "applied moment); balance it, e.g. the body's centre of mass against the tank's")
+        else:
+            cause = ("a moment about the centre of mass: the thrust line off it, a deflected gimbal, an applied "
+                     "moment" if worst.startswith(("omega", "theta")) else
+                     "the bob is not at rest where it hangs: the tank accelerates relative to the body or its "
+                     "suspension moves")
         raise ConditionError(f"condition.{cond.name}: not an equilibrium of flight: d/dt {worst} = "
                              f"{np.max(np.abs(residual)):.3g}, {rel:.2g} of the specific force (tolerance "
                              f"{EQUILIBRIUM_TOL:g}); {cause}")

@@ -529,11 +529,15 @@ def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> B
         from .fill import slosh_parameters
 
         sp = slosh_parameters(tf, tf.fill)
-        for what, have, want in (("bob_mass", t.bob_mass, sp["m1"]), ("length", t.length, sp["l"]),
-                                 ("suspension x", t.suspension[0], sp["hinge"])):
+        # the entries that set each: the fill (with radius and density) the bob and the rod, the
+        # bottom (with the fill) the hinge
+        for entry, what, have, want in (("fill", "bob_mass", t.bob_mass, sp["m1"]),
+                                        ("fill", "length", t.length, sp["l"]),
+                                        ("bottom", "suspension x", t.suspension[0], sp["hinge"])):
             if consistency and abs(have - want) > 0.01 * max(abs(want), t.length):
-                raise ScenarioError(f"{tw}.fill: gives {what} {want:.4g} at t = 0, but the vehicle's "
-                                    f"tank {t.name} has {have:.4g} (inconsistent by more than 1%)")
+                raise ScenarioError(f"{tw}.{entry}: gives {what} {want:.4g} at t = 0, but the vehicle's "
+                                    f"tank {t.name} has {have:.4g} (inconsistent by more than 1%; a vehicle of "
+                                    "your own: adapt or remove the burn scenarios, docs/mission.md)")
     burn = Burn(ve, gp, gimbal, dry, com, J, tanks)
     from .fill import body_properties
 
