@@ -98,7 +98,10 @@ def keys(table: dict, where: str, allowed: set[str], required: frozenset[str] | 
         raise ConfigError(f"{where}: expected a table")
     unknown = sorted(set(table) - allowed)
     if unknown:
-        raise ConfigError(f"{where}.{unknown[0]}: unknown key")
+        import difflib
+
+        near = difflib.get_close_matches(str(unknown[0]), sorted(allowed), n=1, cutoff=0.75)
+        raise ConfigError(f"{where}.{unknown[0]}: unknown key" + (f" (did you mean {near[0]}?)" if near else ""))
     missing = sorted(set(required) - set(table))
     if missing:
         raise ConfigError(f"{where}.{missing[0]}: missing")

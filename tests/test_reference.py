@@ -98,3 +98,14 @@ def test_init_writes_a_valid_commented_mission_and_never_overwrites(tmp_path):
                        text=True, cwd=tmp_path, env=env)
     assert p.returncode == 2 and "exists" in p.stderr and p.stderr.count("\n") == 1
     assert tomllib.loads((tmp_path / "mine.toml").read_text()) == tomllib.loads(builtin_text())
+
+
+def test_a_misspelt_key_is_refused_with_the_key_it_resembles():
+    from sloshgen.codegen import config
+
+    try:
+        config.TANK.check({"name": "a", "bob_mass": 1, "suspension": 0, "length": 1, "dampng_ratio": 0.1}, "tank[2]")
+    except ConfigError as exc:
+        assert str(exc) == "tank[2].dampng_ratio: unknown key (did you mean damping_ratio?)"
+    else:
+        raise AssertionError("accepted a misspelt key")
