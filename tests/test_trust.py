@@ -1,7 +1,8 @@
 """No silent wrong result: each case is the failure a user met, and the test asserts that it is now
 either right or refused in one line (exit status, no traceback, nothing half-written).
 
-The table of cases is docs/errors.md's "No silent wrong result" section; each test names its row.
+The sections below are numbered as the cases were reported; docs/errors.md ("Output directories
+are owned", "Invariants are judged", "The cache") states the behaviour each test holds the code to.
 """
 
 import contextlib
