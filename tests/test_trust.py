@@ -431,3 +431,16 @@ def test_the_cache_keeps_to_its_size_cap(tmp_path):
     after = sorted(d.name for d in cache.iterdir() if not d.name.startswith("."))
     assert len(after) < len(before)
     one_line(run("cache", "--max-size", "-3", cwd=tmp_path, env={"SLOSHGEN_CACHE": str(cache)}), 2, "--max-size")
+
+
+def test_a_burn_whose_body_is_not_the_vehicles_is_refused(tmp_path):
+    """A newcomer's third tank, off the axis, with a burn entry whose masses agree: the burn's body
+    at t = 0 had its centre of mass 33 mm from body.com, silently (only masses were compared)."""
+    cfg = config_with(tmp_path, ("dry_com = [-0.365, 0.0, 0.0]", "dry_com = [-0.20, 0.0, 0.0]"))
+    p = run("simulate", "--config", str(cfg), "--scenario", "coast", "--quiet", "--out", "o", cwd=tmp_path)
+    one_line(p, 2, "scenario.burn.burn.dry_com", "centre of mass", "body.com")
+    cfg = config_with(tmp_path, ("dry_inertia = [[1600.0, 0.0, 0.0], [0.0, 3000.0, 0.0], [0.0, 0.0, 3000.0]]",
+                                 "dry_inertia = [[1600.0, 0.0, 0.0], [0.0, 3400.0, 0.0], [0.0, 0.0, 3000.0]]"))
+    p = run("simulate", "--config", str(cfg), "--scenario", "coast", "--quiet", "--out", "o", cwd=tmp_path)
+    one_line(p, 2, "scenario.burn.burn.dry_inertia", "J_yy")
+    assert listing(tmp_path) == ["v.toml"]

@@ -541,10 +541,28 @@ def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> B
     burn = Burn(ve, gp, gimbal, dry, com, J, tanks)
     from .fill import body_properties
 
-    m_body = body_properties(burn, 0.0)["m_e"]
+    bp = body_properties(burn, 0.0, {tk.name: tk.suspension[1:] for tk in v.tanks})
+    m_body = float(bp["m_e"])
     if m_body <= 0:
         raise ScenarioError(f"{w}.dry_mass: the body mass at t = 0 is {m_body:.5g} kg")
     if consistency and abs(m_body - v.body_mass) > 0.01 * v.body_mass:
         raise ScenarioError(f"{w}.dry_mass: dry mass plus the non-sloshing liquid is {m_body:.5g} kg "
                             f"at t = 0, but body.mass is {v.body_mass:.5g} (inconsistent masses)")
+    if consistency:  # the burn's body at t = 0 is [body]: the same centre of mass and inertia to 1 %
+        c0 = [float(a) for a in bp["rho_pe"]]
+        scale = max(1.0, max(abs(a) for a in v.body_com))
+        if max(abs(a - b) for a, b in zip(c0, v.body_com)) > 0.01 * scale:
+            raise ScenarioError(f"{w}.dry_com: the dry stage plus the non-sloshing liquid has its centre of mass at "
+                                f"[{', '.join(f'{a:.4g}' for a in c0)}] m at t = 0, but body.com is "
+                                f"{list(v.body_com)} (inconsistent by more than 1 % of {scale:g} m)")
+        jv = [float(a) for a in bp["J_com"]]  # xx, yy, zz, xy, xz, yz
+        J = v.body_inertia
+        have = [J[0][0], J[1][1], J[2][2], J[0][1], J[0][2], J[1][2]]
+        big = max(abs(a) for a in have)
+        k = max(range(6), key=lambda i: abs(jv[i] - have[i]))
+        if abs(jv[k] - have[k]) > 0.01 * big:
+            entry = ("xx", "yy", "zz", "xy", "xz", "yz")[k]
+            raise ScenarioError(f"{w}.dry_inertia: the dry stage plus the non-sloshing liquid has J_{entry} = "
+                                f"{jv[k]:.5g} kg m^2 at t = 0, but body.inertia has {have[k]:.5g} (inconsistent by "
+                                f"more than 1 % of {big:.5g})")
     return burn
