@@ -223,7 +223,7 @@ def _frozen_inputs(m: Model, sc, cond: Condition) -> tuple[np.ndarray, np.ndarra
     suspension points at rest), and the specific force a_s of the thrust and external force."""
     v = m.vehicle
     fns = scenario_functions(m, sc)
-    ox, ou, op = offsets(m.layout_x), offsets(m.layout_u), offsets(m.layout_p)
+    ox, ou = offsets(m.layout_x), offsets(m.layout_u)
     # the condition's inputs and parameters (the state enters only through held programs' tm)
     x_probe = np.zeros(m.layout_x.size)
     if "q" in ox:
@@ -235,9 +235,22 @@ def _frozen_inputs(m: Model, sc, cond: Condition) -> tuple[np.ndarray, np.ndarra
         for name in (f"dl_{tk.name}", f"ddl_{tk.name}", f"vd_{tk.name}", f"ad_{tk.name}"):
             o, n = ou[name]
             u0[o:o + n] = 0.0
-    M = (p0[op["m_e"][0]] if "m_e" in op else v.body_mass) + sum(p0[op[f"m_{t.name}"][0]] for t in v.tanks)
+    m_e, _, bobs = _masses(m, u0, p0)
+    M = m_e + sum(mb for _, mb, _, _ in bobs)
     force = u0[ou["R"][0]:ou["R"][0] + 3] + u0[ou["F_e"][0]:ou["F_e"][0] + 3]
     return u0, p0, force / M
+
+
+def _masses(m: Model, u0: np.ndarray, p0: np.ndarray) -> tuple[float, np.ndarray, list[tuple]]:
+    """The body's mass and centre of mass from p, and per tank (name, bob mass, suspension point,
+    rod length), as the condition's inputs and parameters set them."""
+    v = m.vehicle
+    ou, op = offsets(m.layout_u), offsets(m.layout_p)
+    m_e = p0[op["m_e"][0]] if "m_e" in op else v.body_mass
+    r_pe = p0[op["rho_pe"][0]:op["rho_pe"][0] + 3] if "rho_pe" in op else np.array(v.body_com)
+    bobs = [(tk.name, p0[op[f"m_{tk.name}"][0]], p0[op[f"rho_pd_{tk.name}"][0]:op[f"rho_pd_{tk.name}"][0] + 3],
+             u0[ou[f"l_{tk.name}"][0]]) for tk in v.tanks]
+    return m_e, r_pe, bobs
 
 
 def hang_directions(m: Model, u0: np.ndarray, p0: np.ndarray, a_s: np.ndarray) -> dict[str, np.ndarray]:
@@ -247,7 +260,7 @@ def hang_directions(m: Model, u0: np.ndarray, p0: np.ndarray, a_s: np.ndarray) -
     gravity gradient (10^-6 of a 0.5 m/s^2 thrust in low orbit): the fixed point, two iterations
     from the thrust's direction. Without a specific force, the tanks' rest directions."""
     v = m.vehicle
-    ou, op = offsets(m.layout_u), offsets(m.layout_p)
+    op = offsets(m.layout_p)
     if np.linalg.norm(a_s) <= 1e-12:
         return {tk.name: np.array(tk.rest_direction) for tk in v.tanks}
     r_op, _ = nominal_orbit(v)  # the condition's attitude is the identity: body = inertial axes
@@ -262,10 +275,7 @@ def hang_directions(m: Model, u0: np.ndarray, p0: np.ndarray, a_s: np.ndarray) -
         r = np.asarray(r_op) + r_from_p
         return -mu * r / np.linalg.norm(r) ** 3
 
-    m_e = p0[op["m_e"][0]] if "m_e" in op else v.body_mass
-    r_pe = p0[op["rho_pe"][0]:op["rho_pe"][0] + 3] if "rho_pe" in op else np.array(v.body_com)
-    bobs = [(tk.name, p0[op[f"m_{tk.name}"][0]], p0[op[f"rho_pd_{tk.name}"][0]:op[f"rho_pd_{tk.name}"][0] + 3],
-             u0[ou[f"l_{tk.name}"][0]]) for tk in v.tanks]
+    m_e, r_pe, bobs = _masses(m, u0, p0)
     M = m_e + sum(mb for _, mb, _, _ in bobs)
     n = {name: -a_s / np.linalg.norm(a_s) for name, _, _, _ in bobs}
     for _ in range(2):
@@ -333,24 +343,18 @@ def _perturbed_inputs(m: Model, sc, cond: Condition, u0: np.ndarray, w) -> ca.SX
 
 
 def _moment_about_com(m: Model, u0: np.ndarray, p0: np.ndarray) -> tuple[float, float]:
-    """The applied moment about the vehicle's centre of mass (the bobs at rest along the thrust)
+    """The applied moment about the vehicle's centre of mass (the bobs at rest along the force)
     and the distance the force's line passes from it: what turns a vehicle whose tank is off the
     axis while the thrust acts at p."""
-    v = m.vehicle
-    ou, op = offsets(m.layout_u), offsets(m.layout_p)
+    ou = offsets(m.layout_u)
     F = u0[ou["R"][0]:ou["R"][0] + 3] + u0[ou["F_e"][0]:ou["F_e"][0] + 3]
     T = u0[ou["T_R"][0]:ou["T_R"][0] + 3] + u0[ou["T_e"][0]:ou["T_e"][0] + 3]
-    m_e = p0[op["m_e"][0]] if "m_e" in op else v.body_mass
-    r_pe = p0[op["rho_pe"][0]:op["rho_pe"][0] + 3] if "rho_pe" in op else np.array(v.body_com)
-    first, M = m_e * r_pe, m_e
-    n = -F / np.linalg.norm(F) if np.linalg.norm(F) > 0 else np.zeros(3)
-    for tk in v.tanks:
-        mb = p0[op[f"m_{tk.name}"][0]]
-        pd = p0[op[f"rho_pd_{tk.name}"][0]:op[f"rho_pd_{tk.name}"][0] + 3]
-        first = first + mb * (pd + u0[ou[f"l_{tk.name}"][0]] * (n if n.any() else np.array(tk.rest_direction)))
-        M += mb
-    tau = T - np.cross(first / M, F)
-    return float(np.linalg.norm(tau)), float(np.linalg.norm(tau) / np.linalg.norm(F)) if np.linalg.norm(F) else 0.0
+    m_e, r_pe, bobs = _masses(m, u0, p0)
+    f = float(np.linalg.norm(F))
+    rest = {tk.name: np.array(tk.rest_direction) for tk in m.vehicle.tanks}
+    first = m_e * r_pe + sum(mb * (pd + l * (-F / f if f > 0 else rest[name])) for name, mb, pd, l in bobs)
+    tau = T - np.cross(first / (m_e + sum(mb for _, mb, _, _ in bobs)), F)
+    return float(np.linalg.norm(tau)), (float(np.linalg.norm(tau)) / f if f > 0 else 0.0)
 
 
 def _check_equilibrium(cond: Condition, zd0: np.ndarray, states: list[str], a_s: np.ndarray,

@@ -10,6 +10,7 @@ modes the user's umask asks for (``mkstemp``/``mkdtemp`` alone would make them p
 from __future__ import annotations
 
 import errno
+import hashlib
 import json
 import math
 import os
@@ -165,6 +166,9 @@ def write_all(files: dict[Path, str | bytes]) -> None:
 #: The file that marks an output directory as one command's (:class:`Owner`).
 MARKER = "sloshgen-output.json"
 
+#: The lock file a long-running command holds in its output directory (:class:`DirectoryLock`).
+LOCK = ".sloshgen.lock"
+
 
 @dataclass(frozen=True)
 class Owner:
@@ -185,8 +189,6 @@ class Owner:
 def inputs_digest(*parts) -> str:
     """SHA-256 of validated inputs (dataclasses, tables) by their text: the same vehicle and
     scenario give the same digest whatever file they were read from."""
-    import hashlib
-
     h = hashlib.sha256()
     for part in parts:
         h.update(repr(part).encode("utf-8") + b"\0")
@@ -197,9 +199,7 @@ def claim(out: Path, command: str, subject: str, where: str = "--out") -> dict |
     """Refuse (one line, exit 2) to publish into ``out`` unless it is absent, empty, or marked as
     ``command``'s outputs of ``subject``: a directory of another command, of another scenario or
     study, or of files sloshgen did not write stays untouched. The earlier marker, if any."""
-    if not out.is_dir():
-        return None
-    entries = sorted(p.name for p in out.iterdir() if not _is_staging(p.name))
+    entries = contents(out)
     if not entries:
         return None
     marker = out / MARKER
@@ -254,8 +254,12 @@ def remove_stale(parent: Path, prefix: str) -> list[Path]:
     return removed
 
 
-def _is_staging(name: str) -> bool:
-    return name == ".sloshgen.lock" or (".sloshgen-" in name and name.startswith("."))
+def contents(out: Path) -> list[str]:
+    """What ``out`` holds besides a run's lock and staging: the names an owner is judged by."""
+    if not out.is_dir():
+        return []
+    return sorted(p.name for p in out.iterdir()
+                  if not (p.name == LOCK or (p.name.startswith(".") and ".sloshgen-" in p.name)))
 
 
 class Staging:
@@ -264,7 +268,9 @@ class Staging:
 
     With an ``owner``, ``out`` is claimed first (:func:`claim`), the marker is published with the
     outputs, and whatever the owner published there before and did not publish now is removed,
-    so no stale file of an earlier run stays beside the new ones.
+    so no stale file of an earlier run stays beside the new ones. The publication holds the
+    directory's lock and judges the marker as it is then, so two runs of one command that finish
+    together leave one run's outputs, not a mixture.
 
     ``names`` lists what was published. Environment failures while writing (full disk, no
     permission) become a one-line :class:`RunError` naming ``out``.
@@ -275,13 +281,12 @@ class Staging:
         self.owner = owner
         self.names: list[str] = []
         self.stage: Path | None = None
-        self._earlier: dict | None = None
 
     def __enter__(self) -> Path:
         if self.out.exists() and not self.out.is_dir():
             raise InputError(f"--out: {self.out} exists and is not a directory")
-        if self.owner is not None:
-            self._earlier = claim(self.out, self.owner.command, self.owner.subject)
+        if self.owner is not None:  # refused before anything is written
+            claim(self.out, self.owner.command, self.owner.subject)
         parent = _parent(self.out)
         prefix = f".{self.out.name}.sloshgen-"
         try:
@@ -309,30 +314,39 @@ class Staging:
         names = sorted(p.name for p in self.stage.iterdir())
         if self.owner is not None:
             (self.stage / MARKER).write_text(json_text(self.owner.record(names)), encoding="utf-8")
-        stale = [n for n in (self._earlier or {}).get("files", []) if isinstance(n, str) and n not in names
-                 and "/" not in n and n not in (".", "..", MARKER)]
         try:
             if not self.out.exists():
                 os.replace(self.stage, self.out)
+            elif self.owner is None:
+                self._replace(names, [])
             else:
-                for name in sorted(p.name for p in self.stage.iterdir()):
-                    target = self.out / name
-                    if target.is_dir() and not target.is_symlink():
-                        shutil.rmtree(target)
-                    os.replace(self.stage / name, target)
-                for name in stale:  # the owner's earlier outputs that this run did not make
-                    target = self.out / name
-                    if target.is_dir() and not target.is_symlink():
-                        shutil.rmtree(target)
-                    elif target.exists() or target.is_symlink():
-                        target.unlink()
+                # another run of the same command may have published here while this one computed:
+                # under the directory's lock, judge it and its earlier outputs by its marker now
+                lock = DirectoryLock(self.out).acquire()
+                try:
+                    earlier = claim(self.out, self.owner.command, self.owner.subject) or {}
+                    self._replace(names, [n for n in earlier.get("files", []) if isinstance(n, str)
+                                          and n not in names and "/" not in n and n not in (".", "..", MARKER)])
+                finally:
+                    lock.release()
         except OSError as exc:
             raise os_problem(self.out, exc) from None
         self.names = names
 
-
-#: The lock file a long-running command holds in its output directory.
-LOCK = ".sloshgen.lock"
+    def _replace(self, names: list[str], stale: list[str]) -> None:
+        """Move the staged entries into ``out``, then remove the owner's ``stale`` earlier outputs."""
+        assert self.stage is not None
+        for name in sorted(p.name for p in self.stage.iterdir()):
+            target = self.out / name
+            if target.is_dir() and not target.is_symlink():
+                shutil.rmtree(target)
+            os.replace(self.stage / name, target)
+        for name in stale:
+            target = self.out / name
+            if target.is_dir() and not target.is_symlink():
+                shutil.rmtree(target)
+            elif target.exists() or target.is_symlink():
+                target.unlink()
 
 
 class DirectoryLock:

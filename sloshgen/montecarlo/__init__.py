@@ -6,7 +6,7 @@ scheduler at ``--scheduler``. Each task samples and validates its runs in Python
 all of them in one call of the C engine (:mod:`sloshgen.simulation.engine`; the scenario's numbers are the
 engine's runtime input theta, so nothing is rebuilt per run; ``threads`` threads per call) and
 evaluates their outputs in one more. The engine is compiled once on the client and its shared
-library shipped to the workers as bytes (scattered once): workers need no compiler and every run
+library shipped to the workers as bytes (with every task): workers need no compiler and every run
 uses the same binary, so results do not depend on which worker ran them. Workers must share the client's
 platform (the library is x86-64/glibc code where it was built). Each finished batch is written to
 ``batches/batch-NNNNN.parquet`` at once (a lost worker loses no completed result); ``--resume``

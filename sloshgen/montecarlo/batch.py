@@ -28,8 +28,8 @@ _CACHE: dict = {}
 
 @dataclass(frozen=True)
 class Job:
-    """What every batch of a study needs besides the engine library's bytes (shipped apart, once
-    per worker): the vehicle, the nominal scenario table, the study, the seed, the library's
+    """What every batch of a study needs besides the engine library's bytes (passed beside it to
+    every task): the vehicle, the nominal scenario table, the study, the seed, the library's
     SHA-256 and the threads per engine call."""
 
     vehicle: Vehicle

@@ -11,7 +11,7 @@ from pathlib import Path
 from sloshgen.codegen.config import Vehicle
 from sloshgen.errors import os_problem
 from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy
-from sloshgen.staging import LOCK, Owner, inputs_digest, json_text, mark, write_atomic
+from sloshgen.staging import Owner, contents, inputs_digest, json_text, mark, write_atomic
 
 from .batch import Job, run_batch
 
@@ -100,7 +100,7 @@ def plan(v: Vehicle, study: MonteCarloStudy, seed: int, runs: int, out: Path, re
             "vehicle": v.name, "inputs": inputs_digest(replace(v, source=""), study)}
     bdir = out / "batches"
     meta_path = out / "study.json"
-    names = sorted(p.name for p in out.iterdir() if p.name != LOCK) if out.is_dir() else []
+    names = contents(out)
     if names and not meta_path.exists():
         raise MonteCarloError(f"--out: {out} is not a Monte Carlo directory (it holds "
                               f"{', '.join(names[:3])}{', ...' if len(names) > 3 else ''}); "

@@ -111,8 +111,8 @@ def check_reachable(v: Vehicle, st: Study) -> None:
         problems.append("the body's inertia has xy or yz products")
 
     def image(t, mirror: bool) -> tuple:
-        m_b = float(par.get(f"m_{t.name}", [t.bob_mass])[0]) if isinstance(par.get(f"m_{t.name}"), list) \
-            else float(par.get(f"m_{t.name}", t.bob_mass))
+        given = par.get(f"m_{t.name}", t.bob_mass)  # a parameter override: a number or a list of one
+        m_b = float(given[0] if isinstance(given, list) else given)
         sy = -1.0 if mirror else 1.0
         return tuple(round(a, 9) for a in (m_b, t.length, t.suspension[0], sy * t.suspension[1], t.suspension[2],
                                            t.rest_direction[0], sy * t.rest_direction[1], t.rest_direction[2]))
