@@ -60,15 +60,31 @@ def optimize(mission, study: str | Study, kernel: str = "compiled", say=lambda m
     res = run(mission.vehicle, st, kernel=kernel, say=say)
     stats = res.optimum.stats
     if not stats.get("success", False):
-        raise RunError(not_converged(st, stats))
+        raise RunError(not_converged(res.setup.study, stats, violations=res.optimum.violations))
     return res
 
 
-def not_converged(st: Study, stats: dict, stage: str = "") -> str:
-    """One line: why there is no solution, naming the bounds to loosen when they are the cause;
-    ``stage``: the solve that failed when it is not the study's last (``nominal``, ``shooting``)."""
+def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "") -> RunError:
+    """The error of a failed solve, naming the bounds that keep the study from a solution (the
+    elastic problem from the failed iterate, :func:`sloshgen.ocp.why_infeasible`)."""
+    why = ocp.why_infeasible(s, sol)
+    found = why.violations if why.stats.get("success", False) else ()
+    return RunError(not_converged(s.study, sol.stats, stage, found))
+
+
+def not_converged(st: Study, stats: dict, stage: str = "", violations=()) -> str:
+    """One line: why there is no solution, naming the constraints violated at IPOPT's last iterate
+    (``violations``: :attr:`sloshgen.ocp.Solution.violations`) and the study keys that bound them,
+    else the bounds to loosen; ``stage``: the solve that failed when it is not the study's last
+    (``nominal``, ``shooting``)."""
     status = stats.get("return_status", "unknown status")
     where = f"optimize {st.name}" + (f" ({stage})" if stage else "")
+    if violations:
+        worst = "; ".join(f"{what} needs {factor:.3g} x study.{st.name}.{key}" if key else f"{what} ({factor:.3g} x)"
+                          for what, key, factor in violations[:4])
+        more = f" and {len(violations) - 4} more" if len(violations) > 4 else ""
+        return (f"{where}: the bounds cannot all be met (IPOPT: {status}); for a solution, {worst}{more}; "
+                "no solution written")
     if "Infeasible" in status:
         names = ["bound", "rate_bound", "slosh_max_deg", "slosh_deg", "slosh_rate_deg", "horizon"]
         if st.robust:
@@ -82,6 +98,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
     """Solve study ``st`` for vehicle ``v``: rigid-body programme, slosh-aware optimum, replays."""
     t0 = time.perf_counter()
     s = ocp.setup(v, st, kernel, say=say)
+    st = s.study  # its torque axes decided (ocp.resolve_axes)
     ocp.interval_function(s)  # built (or loaded) once, before the copies of s below share it
     say(f"rigid-body programme ({st.name})")
     rigid = ocp.solve_rigid(s)
@@ -98,7 +115,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         nominal, _ = ocp.solve(replace(s, study=replace(st, dispersions=())), rigid,
                                warm=exact if exact.stats.get("success") else None)
         if not nominal.stats.get("success", False):
-            raise RunError(not_converged(st, nominal.stats, "nominal"))
+            raise _failed(replace(s, study=replace(st, dispersions=())), nominal, "nominal")
         say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
             f"{kernel} kernel (IPOPT)")
         opt, _ = ocp.solve(s, rigid, warm=nominal)
@@ -112,13 +129,17 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         shoot, _ = ocp.solve(replace(s, study=replace(st, transcription="shooting", hessian="limited-memory")),
                              rigid)
         if not shoot.stats.get("success", False):
-            raise RunError(not_converged(st, shoot.stats, "shooting"))
+            raise _failed(replace(s, study=replace(st, transcription="shooting", hessian="limited-memory")), shoot,
+                          "shooting")
         say(f"Radau collocation optimum, degree {st.degree}, {st.hessian} Hessian (IPOPT)")
         opt, _ = ocp.solve(s, rigid, warm=shoot)
         comps["shooting optimum"] = shoot
     else:
         say(f"slosh-aware optimum with the {kernel} kernel (IPOPT)")
         opt, _ = ocp.solve(s, rigid)
+    if not opt.stats.get("success", False):
+        say("no solution: which bounds keep the study from one (the elastic problem)")
+        raise _failed(s, opt)
     say("replaying through the simulator")
     replays = {"optimum": ocp.replay(s, opt, "dop853"), "optimum (rk4)": ocp.replay(s, opt, "rk4")}
     for label, sol in comps.items():
@@ -175,27 +196,45 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None) -> dict:
                                       "slosh_deg": st.slosh_deg, "slosh_rate_deg_s": st.slosh_rate_deg},
                            "check": {k: {a: b for a, b in c.items() if a != "values"}
                                      for k, c in robust.get("check", {}).items()}}
-    rates = np.abs(np.diff(np.concatenate([[0.0], opt.w, [0.0]]))) * st.bound / (opt.T / st.intervals)
+    rates = control_rates(st, opt)
     return {
         "study": st.name, "description": st.description, "vehicle": s.vehicle.name,
         "kernel": kernel, "transcription": transcription_text(st), "hessian": st.hessian,
         "free_time": st.free_time,
-        "control": {"kind": st.control, "bound": st.bound, "rate_bound": st.rate_bound,
+        "control": {"kind": st.control, "components": control_names(st), "bound": list(st.control_bounds),
+                    "rate_bound": None if st.control_rate_bounds is None else list(st.control_rate_bounds),
                     "unit": "N m" if st.control == "torque" else "deg"},
+        "target": {"axis": list(st.rotation[0]), "angle_deg": float(np.degrees(st.rotation[1])),
+                   "quaternion": list(st.target)},
         "optimum": {"T_s": opt.T, "objective": opt.objective, "ipopt": opt.stats,
                     "solve_s": opt.solve_s, "max_constraint_violation": opt.constraint_violation,
                     "evaluations": opt.timings,
-                    "controls": (np.asarray(opt.w) * st.bound).tolist()},
+                    "controls": ocp.physical_controls(st, opt.w).tolist()},
         "replay": {"dop853": replays["optimum"].metrics, "rk4": replays["optimum (rk4)"].metrics},
         "comparisons": {label: {"T_s": sol.T, "ipopt": sol.stats,
                                 "replay_on_slosh_model": replays[label].metrics}
                         for label, sol in comps.items()},
-        "path": {"slosh_max_deg": st.slosh_max_deg, "max_control_rate": float(np.max(rates)),
+        "path": {"slosh_max_deg": st.slosh_max_deg, "max_control_rate": np.max(rates, axis=0).tolist(),
                  "max_deflection_deg_during": {tk.name: replays["optimum"].metrics[
                      f"max_deflection_deg_during_{tk.name}"] for tk in s.vehicle.tanks}},
         **extra,
         "wall_s": round(wall, 2),
     }
+
+
+def control_names(st: Study) -> list[str]:
+    """The control's components as the summary and the plots name them."""
+    if st.control == "gimbal":
+        return ["gimbal pitch"]
+    return [f"T_e,{'xyz'[a]}" for a in st.control_axes]
+
+
+def control_rates(st: Study, sol: ocp.Solution) -> np.ndarray:
+    """|jump| / interval length of each control component, from rest, between intervals and back
+    to rest: (intervals + 1, components), the quantity the rate bound holds on."""
+    c = ocp.physical_controls(st, sol.w)
+    z = np.zeros((1, c.shape[1]))
+    return np.abs(np.diff(np.vstack([z, c, z]), axis=0)) / (sol.T / st.intervals)
 
 
 def transcription_text(st: Study) -> str:
@@ -232,8 +271,9 @@ def summary_text(sm: dict) -> str:
     pa = sm["path"]
     lines.append("  path: largest deflection during the manoeuvre "
                  + ", ".join(f"{t} {pa['max_deflection_deg_during'][t]:.3g}" for t in tanks)
-                 + f" deg (bound {pa['slosh_max_deg']:g}); largest control rate {pa['max_control_rate']:.4g} "
-                 f"{sm['control']['unit']}/s (bound {sm['control']['rate_bound']})")
+                 + f" deg (bound {pa['slosh_max_deg']:g}); largest control rate "
+                 + ", ".join(f"{n} {r:.4g}" for n, r in zip(sm["control"]["components"], pa["max_control_rate"]))
+                 + f" {sm['control']['unit']}/s (bound {_listed(sm['control']['rate_bound'])})")
     rb = sm.get("robust")
     if rb is not None:
         lines.append(f"  robust over {len(rb['members'])} vehicles; T = {o['T_s']:.4f} s against the nominal "
@@ -245,16 +285,22 @@ def summary_text(sm: dict) -> str:
     return "\n".join(lines)
 
 
+def _listed(v) -> str:
+    if v is None:
+        return "none"
+    return ", ".join(f"{a:g}" for a in v)
+
+
 def write_npz(path, res: StudyResult) -> None:
     """``solution.npz``: nodes, controls and every replayed trajectory."""
     arrays: dict[str, Any] = {"T": res.optimum.T, "t_nodes": res.optimum.t_nodes, "x_nodes": res.optimum.x,
-              "controls": np.asarray(res.optimum.w) * res.setup.study.bound}
+              "controls": ocp.physical_controls(res.setup.study, res.optimum.w)}
     for label, rp in res.replays.items():
         key = label.replace(" ", "_").replace("(", "").replace(")", "")
         arrays[f"replay_{key}_t"] = rp.run.trajectory.t
         arrays[f"replay_{key}_x"] = rp.run.trajectory.x
     for label, sol in res.comparisons.items():
-        arrays[f"{label.replace(' ', '_')}_controls"] = np.asarray(sol.w) * res.setup.study.bound
+        arrays[f"{label.replace(' ', '_')}_controls"] = ocp.physical_controls(res.setup.study, sol.w)
     for label, vals in res.robust_values.items():  # columns: the measures of solution.json's check
         arrays[f"dispersed_{label}_measures"] = vals
     if res.optimum.members is not None:
@@ -285,40 +331,57 @@ def plot_study(out, res: StudyResult) -> list[str]:
 
 def _plot_controls(plt, res: StudyResult):
     st = res.setup.study
-    unit = "T_e,y [N m]" if st.control == "torque" else "gimbal pitch [deg]"
+    names = control_names(st)
+    unit = "N m" if st.control == "torque" else "deg"
     series = [("optimum (slosh-aware)", res.optimum)] + list(res.comparisons.items())
-    fig, axc = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-    ax = axc[0]
+    nc = len(names)
+    fig, axc = plt.subplots(2, nc, figsize=(8 if nc == 1 else 4.2 * nc, 5.5), sharex=True, squeeze=False)
     for label, sol in series:
         tt = st.start + np.linspace(0, sol.T, st.intervals + 1)
-        ax.step(tt, np.append(sol.w, sol.w[-1]) * st.bound, where="post", label=label)
+        c = ocp.physical_controls(st, sol.w)
         # the rate bound holds between intervals and from and to rest: jump / interval length
-        jumps = np.diff(np.concatenate([[0.0], sol.w, [0.0]])) * st.bound / (sol.T / st.intervals)
-        axc[1].plot(tt, jumps, ".-", label=label)
-    for a, lim in ((ax, st.bound), (axc[1], st.rate_bound)):
-        if lim is not None:
-            for sgn in (-1, 1):
-                a.axhline(sgn * lim, color="k", lw=0.6, ls=":")
-    ax.set_ylabel(unit)
-    axc[1].set_ylabel("jump / interval [" + ("N m/s]" if st.control == "torque" else "deg/s]"))
-    axc[1].set_xlabel("t [s]")
-    ax.set_title(f"study {st.name}: control programmes and their rates (dotted: bounds)")
-    ax.legend(fontsize=8)
+        z = np.zeros((1, nc))
+        jumps = np.diff(np.vstack([z, c, z]), axis=0) / (sol.T / st.intervals)
+        for j in range(nc):
+            axc[0, j].step(tt, np.append(c[:, j], c[-1, j]), where="post", label=label)
+            axc[1, j].plot(tt, jumps[:, j], ".-", label=label)
+    rates = st.control_rate_bounds
+    for j, name in enumerate(names):
+        for a, lim in ((axc[0, j], st.control_bounds[j]), (axc[1, j], None if rates is None else rates[j])):
+            if lim is not None:
+                for sgn in (-1, 1):
+                    a.axhline(sgn * lim, color="k", lw=0.6, ls=":")
+        axc[0, j].set_ylabel(f"{name} [{unit}]")
+        axc[1, j].set_ylabel(f"jump / interval [{unit}/s]")
+        axc[1, j].set_xlabel("t [s]")
+    title = f"study {st.name}: control programmes and their rates (dotted: bounds)"
+    if nc == 1:
+        axc[0, 0].set_title(title)
+    else:
+        fig.suptitle(title)
+    axc[0, 0].legend(fontsize=8)
     return fig
 
 
 def _plot_attitude(plt, res: StudyResult):
     st = res.setup.study
+    pitch = st.control_axes == (1,)
     fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for label in ["optimum"] + list(res.comparisons):
         d = res.replays[label].derived
         t = d.get("t")
         name = "optimum (slosh-aware)" if label == "optimum" else label
-        ax[0].plot(t, d.get("pitch"), label=name)
-        ax[1].plot(t, d.get("omega_body[1]"), label=name)
-    ax[0].axhline(st.angle_deg, color="k", lw=0.6, ls=":")
-    ax[0].set_ylabel("pitch [deg]")
-    ax[1].set_ylabel("pitch rate [deg/s]")
+        if pitch:
+            ax[0].plot(t, d.get("pitch"), label=name)
+            ax[1].plot(t, d.get("omega_body[1]"), label=name)
+        else:  # the rotation from the start, which 3-2-1 angles would wrap past 90 deg of pitch
+            R = np.einsum("ji,njk->nik", d.C[0], d.C)
+            cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+            ax[0].plot(t, np.degrees(np.arccos(cos)), label=name)
+            ax[1].plot(t, np.linalg.norm([d.get(f"omega_body[{k}]") for k in range(3)], axis=0), label=name)
+    ax[0].axhline(np.degrees(st.rotation[1]) if not pitch else st.angle_deg, color="k", lw=0.6, ls=":")
+    ax[0].set_ylabel("pitch [deg]" if pitch else "rotation from the start [deg]")
+    ax[1].set_ylabel("pitch rate [deg/s]" if pitch else "|body rate| [deg/s]")
     ax[1].set_xlabel("t [s]")
     ax[0].legend(fontsize=8)
     ax[0].set_title(f"study {st.name}: programmes replayed on the slosh model (DOP853)")

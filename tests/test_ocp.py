@@ -275,6 +275,7 @@ def test_a_study_out_of_its_controls_reach_is_refused_in_seconds(tmp_path):
 
     cfg = _three_tank(tmp_path, '\n[[tank]]\nname = "aux"\nbob_mass = 30.0\nsuspension = [1.0, 0.5, 0.3]\n'
                                 'length = 0.15\n')
+    cfg.write_text(cfg.read_text() + '\n[study.slew]\naxes = "y"\n')  # the pitch torque alone, by choice
     t0 = time.perf_counter()
     root = Path(__file__).resolve().parents[1]
     p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", "slew", "--config", str(cfg), "--quiet",
@@ -283,7 +284,7 @@ def test_a_study_out_of_its_controls_reach_is_refused_in_seconds(tmp_path):
     assert p.returncode == 2, p.stderr
     err = p.stderr.strip()
     assert err.count("\n") == 0 and "Traceback" not in err
-    assert "study.slew" in err and "tank aux" in err and "roll and yaw" in err
+    assert "study.slew" in err and "tank aux" in err and "roll and yaw" in err and 'axes = "xyz"' in err
     assert time.perf_counter() - t0 < 30  # no kernel built, no solve started
     assert not (tmp_path / "o").exists()
 
@@ -294,7 +295,10 @@ def test_a_vehicle_symmetric_about_its_pitch_plane_is_in_reach(tmp_path):
     tanks = ''.join(f'\n[[tank]]\nname = "{n}"\nbob_mass = 40.0\nsuspension = [1.2, {y}, 0.0]\nlength = 0.2\n'
                     for n, y in (("left", 0.6), ("right", -0.6)))
     m = mission.load(_three_tank(tmp_path, tanks))
-    ocp.check_reachable(m.vehicle, m.study("slew"))
+    st = ocp.resolve_axes(m.vehicle, m.study("slew"))
+    assert st.axes == "y"  # "auto": the pitch torque suffices
+    ocp.check_reachable(m.vehicle, st)
     bad = mission.load(_three_tank(tmp_path, tanks.replace("bob_mass = 40.0", "bob_mass = 41.0", 1)))
+    assert ocp.resolve_axes(bad.vehicle, bad.study("slew")).axes == "xyz"  # "auto": the full torque
     with pytest.raises(Exception, match="tank left .* no mirror image"):
-        ocp.check_reachable(bad.vehicle, bad.study("slew"))
+        ocp.check_reachable(bad.vehicle, replace(bad.study("slew"), axes="y"))

@@ -31,8 +31,12 @@ def _study_default(k: Key) -> str:
     vals = {n: getattr(st, k.name) for n, st in studies.STUDIES.items()}
     if k.name in studies.ROBUST_ONLY:
         return f"{vals['slew_robust']:g} (slew_robust)"
-    return ", ".join(f"{v if isinstance(v, str) else format(v, 'g')} ({n})" for n, v in vals.items()
-                     if v is not None)
+    def text(v) -> str:
+        if isinstance(v, tuple):
+            return "[" + ", ".join(format(a, "g") for a in v) + "]"
+        return v if isinstance(v, str) else format(v, "g")
+    shown = ", ".join(f"{text(v)} ({n})" for n, v in vals.items() if v is not None)
+    return shown or k.default
 
 
 def _default(t: Table, k: Key) -> str:

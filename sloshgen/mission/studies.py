@@ -12,9 +12,10 @@ the wall wave grows by about 0.015 R per degree of deflection (the unbounded sle
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, replace
 
-from sloshgen.validate import ConfigError, Key, Table, keys, number
+from sloshgen.validate import ConfigError, Key, Table, choice, keys, number, vector
 
 from .dispersions import Dispersion, copy_table, parse_dispersions
 
@@ -25,10 +26,10 @@ class Study:
 
     name: str
     description: str
-    control: str  # "torque": T_e about body y [N m]; "gimbal": thrust pitch angle [deg]
-    bound: float
-    rate_bound: float | None  # control rate limit [N m/s or deg/s]
-    angle_deg: float  # commanded pitch change
+    control: str  # "torque": T_e in body axes [N m] (``axes``); "gimbal": thrust pitch angle [deg]
+    bound: float | tuple[float, float, float]  # one for every axis, or per body axis x, y, z
+    rate_bound: float | tuple[float, float, float] | None  # control rate limit [N m/s or deg/s]
+    angle_deg: float  # the rotation's angle about ``axis``
     intervals: int
     substeps: int
     free_time: bool
@@ -54,10 +55,56 @@ class Study:
     transcription: str = "shooting"
     degree: int = 3
     hessian: str = "limited-memory"  # or "exact" (radau: the compiled second derivatives)
+    # the torque's axes: "y" (pitch only), "xyz" (the full torque) or "auto" (ocp.setup: "y" for a
+    # pitch rotation of a vehicle symmetric about its pitch plane, else "xyz")
+    axes: str = "auto"
+    axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # the rotation's axis, body axes at the start
+    quaternion: tuple[float, float, float, float] | None = None  # or the target attitude (w, x, y, z)
 
     @property
     def robust(self) -> bool:
         return bool(self.dispersions)
+
+    @property
+    def control_axes(self) -> tuple[int, ...]:
+        """The body axes the control acts about: one (y) for a gimbal or ``axes = "y"``, else x, y, z."""
+        return (1,) if self.control == "gimbal" or self.axes == "y" else (0, 1, 2)
+
+    def _per_axis(self, b) -> tuple[float, ...]:
+        if isinstance(b, tuple):
+            return tuple(b[i] for i in self.control_axes)
+        return (float(b),) * len(self.control_axes)
+
+    @property
+    def control_bounds(self) -> tuple[float, ...]:
+        """Each control component's bound (the normalised controls w are in [-1, 1])."""
+        return self._per_axis(self.bound)
+
+    @property
+    def control_rate_bounds(self) -> tuple[float, ...] | None:
+        return None if self.rate_bound is None else self._per_axis(self.rate_bound)
+
+    @property
+    def target(self) -> tuple[float, float, float, float]:
+        """The target attitude relative to the start, a unit quaternion (w, x, y, z): ``quaternion``,
+        or the rotation of ``angle_deg`` about ``axis``."""
+        if self.quaternion is not None:
+            return self.quaternion
+        h = math.radians(self.angle_deg) / 2
+        return (math.cos(h), *(math.sin(h) * a for a in self.axis))
+
+    @property
+    def rotation(self) -> tuple[tuple[float, float, float], float]:
+        """The target as (unit axis, angle in rad, 0 .. pi)."""
+        if self.quaternion is None:
+            sign = 1.0 if self.angle_deg >= 0 else -1.0
+            return tuple(sign * a for a in self.axis), math.radians(abs(self.angle_deg))  # type: ignore[return-value]
+        w, *v = self.target
+        s = math.sqrt(sum(a * a for a in v))
+        if s == 0.0:
+            return (0.0, 1.0, 0.0), 0.0
+        sign = 1.0 if w >= 0 else -1.0  # q and -q are one attitude: the shorter way round
+        return tuple(sign * a / s for a in v), 2 * math.atan2(s, abs(w))  # type: ignore[return-value]
 
 
 SLEW = Study(
@@ -104,11 +151,17 @@ SLEW_ROBUST = replace(
 # the built-in study of that name; the last five only for a robust study (slew_robust).
 STUDY_TABLE = Table("[study.NAME]", "overrides of a built-in optimal-control study (`sloshgen optimize NAME`: "
                     "slew, slew_robust, switch)", (
-    Key("bound", "number", "the control's bound: torque about body y (slew) or gimbal pitch (switch)",
-        "N m | deg", "1500 | 2", "> 0"),
-    Key("rate_bound", "number", "the control's rate bound, between intervals and from and to rest",
-        "N m/s | deg/s", "1500 | 4", "> 0"),
-    Key("angle_deg", "number", "the pitch rotation to reach", "deg", "60 | 10", "0 < |angle| < 180"),
+    Key("bound", "number or list of 3", "the control's bound: the torque's about each body axis (one for all, "
+        "or x, y, z) or the gimbal's pitch (switch)", "N m | deg", "1500 | 2", "> 0"),
+    Key("rate_bound", "number or list of 3", "the control's rate bound (one for all axes, or x, y, z), between "
+        "intervals and from and to rest", "N m/s | deg/s", "1500 | 4", "> 0"),
+    Key("axes", "string", "the torque's axes: pitch only, the full torque, or auto: y for a pitch rotation of a "
+        "vehicle symmetric about its x-z plane, else xyz (torque studies)", "", "auto", "auto | y | xyz"),
+    Key("angle_deg", "number", "the rotation to reach, about `axis`", "deg", "60 | 10", "0 < |angle| < 180"),
+    Key("axis", "list of 3", "the rotation's axis, body axes at the start (normalised)", "", "[0, 1, 0]",
+        "not zero"),
+    Key("quaternion", "list of 4", "the target attitude relative to the start (w, x, y, z; normalised), "
+        "instead of `axis` and `angle_deg`", "", "-", "not zero, not the identity"),
     Key("intervals", "integer", "control intervals of the transcription", "", "30 | 32", "1 .. 400"),
     Key("substeps", "integer", "RK4 steps per shooting interval", "", "2", "1 .. 400"),
     Key("horizon", "number", "the horizon (fixed time) or its upper bound (free time)", "s", "30 | 8", "> 0"),
@@ -181,6 +234,20 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
             kw[k] = val
         elif k == "dispersion":
             kw[k] = val  # checked against the filled base table below
+        elif k in ("bound", "rate_bound"):
+            kw[k] = _bound(val, f"{where}.{k}", st.control)
+        elif k == "axes":
+            if st.control != "torque":
+                raise ConfigError(f"{where}.axes: only a torque study has axes (this one gimbals the thrust)")
+            kw[k] = choice(val, f"{where}.axes", ("auto", "y", "xyz"))
+        elif k == "axis":
+            a = vector(val, f"{where}.axis")
+            n = math.sqrt(sum(c * c for c in a))
+            if n < 1e-12:
+                raise ConfigError(f"{where}.axis: expected a non-zero vector, got {val!r}")
+            kw[k] = tuple(c / n for c in a)
+        elif k == "quaternion":
+            kw[k] = _quaternion(val, f"{where}.quaternion")
         elif k == "slosh_max_deg":
             kw[k] = number(val, f"{where}.{k}", positive=True)
             if kw[k] >= 90:
@@ -192,6 +259,8 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
         else:
             kw[k] = number(val, f"{where}.{k}", positive=k != "coast_after", nonneg=True)
     items = kw.pop("dispersion", None)
+    if "quaternion" in kw and ({"angle_deg", "axis"} & set(kw)):
+        raise ConfigError(f"{where}.quaternion: give the target as a quaternion or as axis and angle_deg, not both")
     st = replace(st, **kw)
     if st.hessian == "exact" and st.transcription != "radau":
         raise ConfigError(f"{where}.hessian: \"exact\" needs transcription = \"radau\" (the compiled "
@@ -213,6 +282,32 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
         base = filled_base(st.base, [t for t in targets if isinstance(t, str)], defaults)
         st = replace(st, base=base, dispersions=parse_dispersions(items, f"{where}.dispersion", base))
     return st
+
+
+def _bound(val, where: str, control: str) -> float | tuple[float, float, float]:
+    """A control bound: one positive number, or (torque) one per body axis x, y, z."""
+    if isinstance(val, list):
+        if control != "torque":
+            raise ConfigError(f"{where}: the gimbal has one axis: expected a number, got {val!r}")
+        a = vector(val, where)
+        for i, c in enumerate(a):
+            number(c, f"{where}[{i}]", positive=True)
+        return a
+    return number(val, where, positive=True)
+
+
+def _quaternion(val, where: str) -> tuple[float, float, float, float]:
+    """A target attitude: four numbers (w, x, y, z), normalised; not the identity."""
+    if not isinstance(val, list) or len(val) != 4:
+        raise ConfigError(f"{where}: expected a list of 4 numbers (w, x, y, z), got {val!r}")
+    q = [number(c, f"{where}[{i}]") for i, c in enumerate(val)]
+    n = math.sqrt(sum(c * c for c in q))
+    if n < 1e-12:
+        raise ConfigError(f"{where}: expected a non-zero quaternion, got {val!r}")
+    q = [c / n for c in q]
+    if math.sqrt(sum(c * c for c in q[1:])) < 1e-9:
+        raise ConfigError(f"{where}: {val!r} is no rotation (the identity): nothing to slew")
+    return q[0], q[1], q[2], q[3]
 
 
 def default_dispersions(st: Study, defaults: dict) -> tuple[Dispersion, ...]:

@@ -53,7 +53,10 @@ from .problem import (
     ensemble,
     model_rhs,
     nominal_member,
+    physical_controls,
+    pitch_symmetric,
     quat_conj_mul,
+    resolve_axes,
     setup,
     slosh_terms,
     study_vehicle,
@@ -62,13 +65,14 @@ from .problem import (
 from .replay import Replay, replay, replay_scenario, replay_table
 from .rigid import rigid_properties, rigid_torque, solve_rigid
 from .shooting import initial_guess_from, interval_function, rk4_interval, state_scale
-from .solve import solve
+from .solve import solve, why_infeasible
 
 __all__ = [
     "KERNELS", "Member", "Problem", "Replay", "Solution", "check_reachable", "collocation_defects",
     "collocation_function", "collocation_guess", "control_inputs", "end_conditions", "ensemble",
-    "initial_guess_from", "interval_function", "ipopt_options", "model_rhs", "nominal_member", "quat_conj_mul",
-    "radau", "replay", "replay_scenario", "replay_table", "rigid_properties", "rigid_torque", "rk4_interval",
+    "initial_guess_from", "interval_function", "ipopt_options", "model_rhs", "nominal_member", "physical_controls",
+    "pitch_symmetric", "quat_conj_mul", "radau", "resolve_axes", "replay", "replay_scenario", "replay_table",
+    "rigid_properties", "rigid_torque", "rk4_interval",
     "setup", "slosh_path", "slosh_terms", "solve", "solve_rigid", "state_scale", "study_vehicle",
-    "target_quaternion", "terminal_measures",
+    "target_quaternion", "terminal_measures", "why_infeasible",
 ]

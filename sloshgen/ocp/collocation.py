@@ -84,7 +84,7 @@ def collocation_function(s: Problem) -> ca.Function:
             units = functions(s.ode, ctrl, s.functions.shape.stabilise, m.layout_x.size,
                               s.functions.theta.size, exact)
             return prepare(m, units, exact, say=s.say)
-        t, x, w = ca.MX.sym("t"), ca.MX.sym("x", m.layout_x.size), ca.MX.sym("w")
+        t, x, w = ca.MX.sym("t"), ca.MX.sym("x", m.layout_x.size), ca.MX.sym("w", len(s.study.control_axes))
         th = ca.MX.sym("theta", s.functions.theta.size)
         return ca.Function("F", [t, x, w, th], [model_rhs(s, ctrl, s.ode, t, x, w, th)])
     return s.built.get(("collocation", exact, *control_key(s)), make)

@@ -23,9 +23,19 @@ def slosh_path(s: Problem):
     f = ca.Function("slosh_path", [x, t, th], [ca.vertcat(*[ca.sumsqr(lat) / (l ** 2 * lim)
                                                              for tk, lat, rd, l, mb in terms])]).expand()
 
+    names = [(f"tank {tk.name}: deflection during the manoeuvre", "slosh_max_deg", 2) for tk, *_ in terms]
+
     def path(xk, tk, theta):
-        return [(f(xk, tk, theta), -ca.inf, 1.0)]
+        return [(f(xk, tk, theta), -ca.inf, 1.0, names)]
     return path
+
+
+def terminal_names(s: Problem) -> list[tuple[str, str]] | None:
+    """The rows of the "hard" end conditions by name (the attitude error's vector part, the body
+    rates): what a failed solve reports."""
+    if s.study.terminal != "hard":
+        return None
+    return [(f"the end attitude ({a})", "angle_deg") for a in "xyz"] + [(f"the end rate ({a})", "") for a in "xyz"]
 
 
 def end_conditions(s: Problem):
@@ -36,7 +46,7 @@ def end_conditions(s: Problem):
     st = s.study
     m = s.model
     ox = offsets(m.layout_x)
-    qT = target_quaternion(st.angle_deg)
+    qT = target_quaternion(st)
     oq, ow = ox["q"][0], ox["omega"][0]
 
     def attitude_rate(xN):
@@ -51,8 +61,9 @@ def end_conditions(s: Problem):
         def soft(xN, tN, th):
             cons = []
             for tk, lat, rd, l, mb in slosh_terms(s, xN, tN, th):
-                cons.append((lat / l, [-pos] * 3, [pos] * 3))
-                cons.append((rd / l, [-rate] * 3, [rate] * 3))
+                cons.append((lat / l, [-pos] * 3, [pos] * 3, (f"tank {tk.name}: deflection at the end", "slosh_deg")))
+                cons.append((rd / l, [-rate] * 3, [rate] * 3,
+                             (f"tank {tk.name}: deflection rate at the end", "slosh_rate_deg")))
             return 0, cons
     elif st.terminal == "bounds":  # every member within the bounds: squared norms (smooth) over
         def terminal(xN, tN, th):  # the squared bound, so IPOPT's absolute tolerance is relative
@@ -60,11 +71,15 @@ def end_conditions(s: Problem):
 
         def soft(xN, tN, th):
             e = attitude_rate(xN)
-            cons = [(ca.sumsqr(e[0:3]) / math.sin(math.radians(st.pointing_deg) / 2) ** 2, -ca.inf, 1.0),
-                    (ca.sumsqr(e[3:6]) / math.radians(st.pointing_rate_deg) ** 2, -ca.inf, 1.0)]
+            cons = [(ca.sumsqr(e[0:3]) / math.sin(math.radians(st.pointing_deg) / 2) ** 2, -ca.inf, 1.0,
+                     ("the attitude error at the end", "pointing_deg", 2)),
+                    (ca.sumsqr(e[3:6]) / math.radians(st.pointing_rate_deg) ** 2, -ca.inf, 1.0,
+                     ("the rate at the end", "pointing_rate_deg", 2))]
             for tk, lat, rd, l, mb in slosh_terms(s, xN, tN, th):
-                cons.append((ca.sumsqr(lat) / (l * pos) ** 2, -ca.inf, 1.0))
-                cons.append((ca.sumsqr(rd) / (l * rate) ** 2, -ca.inf, 1.0))
+                cons.append((ca.sumsqr(lat) / (l * pos) ** 2, -ca.inf, 1.0,
+                             (f"tank {tk.name}: deflection at the end", "slosh_deg", 2)))
+                cons.append((ca.sumsqr(rd) / (l * rate) ** 2, -ca.inf, 1.0,
+                             (f"tank {tk.name}: deflection rate at the end", "slosh_rate_deg", 2)))
             return 0, cons
     else:
         def terminal(xN, tN, th):
@@ -92,7 +107,7 @@ def terminal_measures(s: Problem, shape) -> ca.Function:
     x = ca.MX.sym("x", m.layout_x.size)
     t = ca.MX.sym("t")
     th = ca.MX.sym("theta", len(shape.theta_names))
-    qT = target_quaternion(s.study.angle_deg)
+    qT = target_quaternion(s.study)
     e = quat_conj_mul(ca.DM(qT), x[ox["q"][0]:ox["q"][0] + 4])
     d = 180 / math.pi
     out = [2 * d * ca.asin(ca.fmin(1, ca.norm_2(e[1:4]))), d * ca.norm_2(x[ox["omega"][0]:ox["omega"][0] + 3])]

@@ -50,13 +50,15 @@ WHAT = "one shooting interval (RK4) and its Jacobian"  # named in every file's p
 
 def rhs(ode: ca.Function, ctrl: ca.Function, stabilise: ca.Function, nx: int, ntheta: int):
     """F(t, x, w, theta) and its tangent G(t, x, w, theta, D_t, D_x, D_w, D_theta) as SX functions,
-    for ``nd`` = 2 + nx + 1 + ntheta directions (one per input of Phi)."""
-    t, w = ca.SX.sym("t"), ca.SX.sym("w")
+    for ``nd`` = 2 + nx + nw + ntheta directions (one per input of Phi; nw: the control's
+    components, ``ctrl``'s third input)."""
+    nw = ctrl.size1_in(2)
+    t, w = ca.SX.sym("t"), ca.SX.sym("w", nw)
     x, th = ca.SX.sym("x", nx), ca.SX.sym("theta", ntheta)
     u, p = ctrl.expand()(t, x, w, th)
     f = ode(x, stabilise(x, u, p, th), p)
-    nd = 2 + nx + 1 + ntheta
-    D = [ca.SX.sym("D_t", 1, nd), ca.SX.sym("D_x", nx, nd), ca.SX.sym("D_w", 1, nd),
+    nd = 2 + nx + nw + ntheta
+    D = [ca.SX.sym("D_t", 1, nd), ca.SX.sym("D_x", nx, nd), ca.SX.sym("D_w", nw, nd),
          ca.SX.sym("D_theta", ntheta, nd)]
     Df = sum(ca.mtimes(ca.jacobian(f, v), d) for v, d in zip((t, x, w, th), D))
     F = ca.Function("F", [t, x, w, th], [f], ["t", "x", "w", "theta"], ["f"])
@@ -70,7 +72,8 @@ def functions(ode: ca.Function, ctrl: ca.Function, stabilise: ca.Function, nx: i
     """``Phi`` and ``jac_Phi`` (CasADi's Jacobian signature: the inputs, then the nominal outputs,
     then one block per output and input) as MX functions calling the SX ``F`` and ``G``."""
     F, G = rhs(ode, ctrl, stabilise, nx, ntheta)
-    t0, h, X, W = ca.MX.sym("t0"), ca.MX.sym("h"), ca.MX.sym("x", nx), ca.MX.sym("w")
+    nw = ctrl.size1_in(2)
+    t0, h, X, W = ca.MX.sym("t0"), ca.MX.sym("h"), ca.MX.sym("x", nx), ca.MX.sym("w", nw)
     TH = ca.MX.sym("theta", ntheta)
     args = [t0, h, X, W, TH]
 
@@ -81,10 +84,10 @@ def functions(ode: ca.Function, ctrl: ca.Function, stabilise: ca.Function, nx: i
     inner = ca.horzcat(*values[:-1]) if substeps > 1 else ca.MX.zeros(nx, 0)
     Phi = ca.Function("Phi", args, [xv, inner], list(INPUTS), ["xf", "inner"])
 
-    nd = 2 + nx + 1 + ntheta
+    nd = 2 + nx + nw + ntheta
     E = ca.DM.eye(nd)
     e_t0, e_h = ca.MX(E[0, :]), ca.MX(E[1, :])
-    Dw, Dth = ca.MX(E[2 + nx, :]), ca.MX(E[3 + nx:, :])
+    Dw, Dth = ca.MX(E[2 + nx:2 + nx + nw, :]), ca.MX(E[2 + nx + nw:, :])
     x, Dx = X, ca.MX(E[2:2 + nx, :])
     tangents = []
     for j in range(substeps):
@@ -104,8 +107,8 @@ def functions(ode: ca.Function, ctrl: ca.Function, stabilise: ca.Function, nx: i
         tangents.append(Dx)
     J_xf = tangents[-1]
     J_inner = ca.vertcat(*tangents[:-1]) if substeps > 1 else ca.MX(0, nd)
-    cols = {"t0": slice(0, 1), "h": slice(1, 2), "x": slice(2, 2 + nx), "w": slice(2 + nx, 3 + nx),
-            "theta": slice(3 + nx, nd)}
+    cols = {"t0": slice(0, 1), "h": slice(1, 2), "x": slice(2, 2 + nx), "w": slice(2 + nx, 2 + nx + nw),
+            "theta": slice(2 + nx + nw, nd)}
     nominal = [ca.MX.sym("out_xf", ca.Sparsity(nx, 1)), ca.MX.sym("out_inner", ca.Sparsity(nx, substeps - 1))]
     blocks, names = [], []
     for out, J in (("xf", J_xf), ("inner", J_inner)):

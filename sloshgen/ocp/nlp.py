@@ -28,7 +28,7 @@ class Solution:
     T: float
     t_nodes: np.ndarray
     x: np.ndarray  # (intervals+1, nx) or rigid (intervals+1, 7)
-    w: np.ndarray  # normalised controls (intervals,)
+    w: np.ndarray  # normalised controls: (intervals,) for one component, else (intervals, components)
     stats: dict
     objective: float
     constraint_violation: float
@@ -36,6 +36,9 @@ class Solution:
     timings: dict = field(default_factory=dict)
     members: np.ndarray | None = None  # (members, intervals+1, nx): every member's nodes
     member_labels: tuple[str, ...] = ()
+    # an elastic solve's answer (Options.elastic): the bounds that must move for the problem to
+    # have a solution, largest first: (what, the study key that bounds it, the factor it needs)
+    violations: tuple[tuple[str, str, float], ...] = ()
 
     @property
     def controls(self) -> np.ndarray:
@@ -79,11 +82,14 @@ class Transcription(Protocol):
 class Conditions:
     """``terminal(xN, tN, theta)``: equalities at the end; ``soft(xN, tN, theta)``: (cost,
     [(expr, lo, hi)]) at the end, or None; ``path(x, t, theta)``: [(expr, lo, hi)] at every
-    point a transcription names, or None."""
+    point a transcription names, or None. A constraint may carry a fourth element, its name per
+    row (what, study key), which a failed solve reports; ``terminal_names`` names the rows of
+    ``terminal``."""
 
     terminal: Any
     soft: Any = None
     path: Any = None
+    terminal_names: Any = None
 
 
 @dataclass(frozen=True)
@@ -102,6 +108,10 @@ class Options:
     exact_hessian: bool = False
     expand: bool = False  # the whole NLP expanded to SX (the ``sx`` kernel form)
     max_iter: int = 3000
+    # every inequality (rate bound, path bound, terminal bounds) and the horizon relaxed by a slack
+    # relative to its bound, the sum of the slacks minimised: which bounds keep the problem from a
+    # solution, and by how much (Solution.violations)
+    elastic: bool = False
 
 
 def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions, T_guess: float,
@@ -110,27 +120,32 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     The control's rate bound holds between neighbouring intervals and from and to rest (zero) at
     the ends of the manoeuvre."""
     N = st.intervals
-    nx, nm, nc = scale.size, len(members), tr.free
+    nx, nm, nc, nw = scale.size, len(members), tr.free, len(st.control_axes)
     var = _Variables(
         [[ca.MX.sym(f"z{i}_{k}", nx) for k in range(N + 1)] for i in range(nm)],
         [[[ca.MX.sym(f"c{i}_{k}_{j}", nx) for j in range(nc)] for k in range(N)] for i in range(nm)],
-        [ca.MX.sym(f"w{k}") for k in range(N)],
+        [ca.MX.sym(f"w{k}", nw) for k in range(N)],
         ca.MX.sym("Tn") if st.free_time else None)  # T / T_guess
     T = var.Tn * T_guess if var.Tn is not None else ca.DM(st.horizon)
-    J, g, lbg, ubg = _assemble(st, tr, members, cond, var, T, ca.DM(scale))
+    J, g, lbg, ubg, names = _assemble(st, tr, members, cond, var, T, ca.DM(scale))
     v = ca.vertcat(*[z for zi in var.Z for z in zi], *[c for ci in var.Zc for ck in ci for c in ck], *var.W,
                    *([var.Tn] if var.Tn is not None else []))
+    o = nm * (N + 1) * nx + nm * N * nc * nx  # nodes, free states, then the controls
+    lbx, ubx = _bounds(v.shape[0], o, N * nw, st, T_guess, var.Tn is not None)
+    z0 = _start(members, scale, N, nc, warm, T_guess, var.Tn is not None, nw)
+    G = ca.vertcat(*g)
+    nv = v.shape[0]
+    if opts.elastic:
+        J, G, lbg, ubg, v, lbx, ubx, z0, names = _elastic(G, lbg, ubg, names, v, lbx, ubx, z0, var.Tn)
     t_build = time.perf_counter()
     options = dict(ipopt_options(opts.exact_hessian, opts.max_iter, expand=opts.expand), **tr.solver_options)
-    solver = ca.nlpsol("solver", "ipopt", {"x": v, "f": J, "g": ca.vertcat(*g)}, options)
+    solver = ca.nlpsol("solver", "ipopt", {"x": v, "f": J, "g": G}, options)
     t_build = time.perf_counter() - t_build
-    o = nm * (N + 1) * nx + nm * N * nc * nx  # nodes, free states, then the controls
-    lbx, ubx = _bounds(v.shape[0], o, N, st, T_guess, var.Tn is not None)
-    z0 = _start(members, scale, N, nc, warm, T_guess, var.Tn is not None)
     t_start = time.perf_counter()
     res = solver(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     wall = time.perf_counter() - t_start
-    zopt = np.array(res["x"]).ravel()
+    zall = np.array(res["x"]).ravel()
+    zopt = zall[:nv]
     xs = zopt[:nm * (N + 1) * nx].reshape(nm, N + 1, nx) * scale
     Topt = float(zopt[-1] * T_guess) if var.Tn is not None else st.horizon
     gval = np.array(res["g"]).ravel()
@@ -138,9 +153,59 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     viol = float(np.max(np.maximum(0, np.maximum(lb - gval, gval - ub)))) if gval.size else 0.0
     stats = solver.stats()
     keep = {k: stats[k] for k in ("return_status", "success", "iter_count") if k in stats}
-    return Solution(Topt, st.start + np.linspace(0, Topt, N + 1), xs[0], zopt[o:o + N], keep,
+    w = zopt[o:o + N * nw].reshape(N, nw) if nw > 1 else zopt[o:o + N]
+    worst = relaxations(names, zall[nv:]) if opts.elastic else ()
+    return Solution(Topt, st.start + np.linspace(0, Topt, N + 1), xs[0], w, keep,
                     float(res["f"]), viol, wall, _timings(stats, t_build), members=xs,
-                    member_labels=tuple(mb.label for mb in members))
+                    member_labels=tuple(mb.label for mb in members), violations=worst)
+
+
+def _elastic(G, lbg, ubg, names, v, lbx, ubx, z0, Tn):
+    """The elastic problem (:attr:`Options.elastic`): per inequality row a slack s >= 0 relative to
+    its bound (g <= hi + |hi| s, g >= lo - |lo| s), and for a free horizon T <= horizon (1 + s),
+    the sum of the slacks as the cost. Returns the problem's parts and the name of each slack."""
+    lb, ub = np.array(lbg, dtype=float), np.array(ubg, dtype=float)
+    rows = [i for i in range(lb.size) if lb[i] != ub[i]]
+    S = ca.MX.sym("slack", len(rows))
+    ge, gl, gu, snames = [G], list(lb), list(ub), []
+    for j, i in enumerate(rows):  # the row itself unbounded, its bounds as elastic rows
+        gl[i], gu[i] = -np.inf, np.inf
+        if np.isfinite(ub[i]):
+            ge.append(G[i] - max(abs(ub[i]), 1e-12) * S[j])
+            gl.append(-np.inf)
+            gu.append(ub[i])
+        if np.isfinite(lb[i]):
+            ge.append(G[i] + max(abs(lb[i]), 1e-12) * S[j])
+            gl.append(lb[i])
+            gu.append(np.inf)
+        snames.append(names[i])
+    extra = []
+    lbx, ubx = lbx.copy(), ubx.copy()
+    if Tn is not None:  # the horizon's bound, elastic too
+        sT = ca.MX.sym("slack_T")
+        horizon = float(ubx[v.shape[0] - 1])
+        ubx[v.shape[0] - 1] = np.inf
+        ge.append(Tn - horizon * sT)
+        gl.append(-np.inf)
+        gu.append(horizon)
+        extra = [sT]
+        snames.append(("the horizon", "horizon", 1))
+    slacks = ca.vertcat(S, *extra)
+    n = slacks.shape[0]
+    return (ca.sum1(slacks), ca.vertcat(*ge), gl, gu, ca.vertcat(v, slacks), np.concatenate([lbx, np.zeros(n)]),
+            np.concatenate([ubx, np.inf * np.ones(n)]), np.concatenate([z0, np.ones(n)]), snames)
+
+
+def relaxations(names: list, slacks: np.ndarray, tol: float = 1e-4) -> tuple[tuple[str, str, float], ...]:
+    """The bounds an elastic solve had to move by more than ``tol`` (relative), each name once with
+    the factor its bound needs (1 + s; the square root for a bound on a squared ratio), largest
+    first."""
+    worst: dict = {}
+    for (what, key, power), sl in zip(names, slacks, strict=True):
+        if sl > tol:
+            f = (1 + float(sl)) ** (1 / power)
+            worst[(what, key)] = max(worst.get((what, key), 1.0), f)
+    return tuple((w, k, f) for (w, k), f in sorted(worst.items(), key=lambda kv: -kv[1]))
 
 
 @dataclass(frozen=True)
@@ -162,50 +227,62 @@ def _assemble(st: Study, tr: Transcription, members: list[Member], cond: Conditi
     g: list = []
     lbg: list = []
     ubg: list = []
+    names: list = []  # per row: (what, the study key bounding it)
+    prefix = ""
 
-    def add(expr, lo, hi):
+    def add(expr, lo, hi, name=("", "")):
         g.append(expr)
         n = expr.shape[0]
         lbg.extend(lo if isinstance(lo, list) else [lo] * n)
         ubg.extend(hi if isinstance(hi, list) else [hi] * n)
+        rows = name if isinstance(name, list) else [name] * n
+        # (what, key[, power]): power 2 where the row bounds a squared ratio
+        names.extend((prefix + r[0], r[1], r[2] if len(r) > 2 else 1) for r in rows)
 
     J: Any = 0
-    if st.rate_bound is not None:  # rate from rest, between intervals, back to rest
-        ext = [0.0] + var.W + [0.0]
+    rates = st.control_rate_bounds
+    if rates is not None:  # rate from rest, between intervals, back to rest
+        rest = ca.DM.zeros(len(st.control_axes))
+        ext = [rest] + var.W + [rest]
+        b = ca.DM(list(st.control_bounds))
         for k in range(N + 1):
-            add((ext[k + 1] - ext[k]) * st.bound / (T / N), -st.rate_bound, st.rate_bound)
+            add((ext[k + 1] - ext[k]) * b / (T / N), [-r for r in rates], list(rates),
+                ("the control's rate", "rate_bound"))
     for i, mb in enumerate(members):
+        prefix = f"member {mb.label}: " if len(members) > 1 else ""
         th = ca.DM(mb.theta)
         Z = var.Z[i]
-        add(Z[0] * sc - ca.DM(mb.x0), 0.0, 0.0)
+        add(Z[0] * sc - ca.DM(mb.x0), 0.0, 0.0, ("the start state", ""))
         for k in range(N):
             defects, points = interval(k, Z[k] * sc, [z * sc for z in var.Zc[i][k]], Z[k + 1] * sc, var.W[k], th)
             for defect in defects:
-                add(defect / sc, 0.0, 0.0)
+                add(defect / sc, 0.0, 0.0, ("the dynamics (continuity of the states)", ""))
             if cond.path is not None:
                 for xp, tp in points:
-                    for expr, lo, hi in cond.path(xp, tp, th):
-                        add(expr, lo, hi)
+                    for c in cond.path(xp, tp, th):
+                        add(*c)
         xN = Z[N] * sc
-        add(cond.terminal(xN, st.start + T, th), 0.0, 0.0)
+        end = cond.terminal(xN, st.start + T, th)
+        add(end, 0.0, 0.0, cond.terminal_names or ("the end conditions", ""))
         if cond.soft is not None:
             cost, cons = cond.soft(xN, st.start + T, th)
             J = J + cost
-            for expr, lo, hi in cons:
-                add(expr, lo, hi)
-    effort = sum(var.W[k] ** 2 * (T / N) for k in range(N))
+            for c in cons:
+                add(*c)
+    effort = sum(ca.sumsqr(var.W[k]) * (T / N) for k in range(N))
     J = J + st.effort_weight * effort
     if st.free_time:
         J = J + T
-    return J, g, lbg, ubg
+    return J, g, lbg, ubg, names
 
 
-def _bounds(nv: int, o: int, N: int, st: Study, T_guess: float, free_time: bool):
-    """Variable bounds: the controls within [-1, 1], a free horizon within (0.05 T_guess, horizon]."""
+def _bounds(nv: int, o: int, nw: int, st: Study, T_guess: float, free_time: bool):
+    """Variable bounds: the ``nw`` controls from ``o`` within [-1, 1], a free horizon within
+    (0.05 T_guess, horizon]."""
     lbx = -np.inf * np.ones(nv)
     ubx = np.inf * np.ones(nv)
-    lbx[o:o + N] = -1.0
-    ubx[o:o + N] = 1.0
+    lbx[o:o + nw] = -1.0
+    ubx[o:o + nw] = 1.0
     if free_time:
         lbx[-1] = 0.05
         ubx[-1] = st.horizon / T_guess
@@ -213,16 +290,16 @@ def _bounds(nv: int, o: int, N: int, st: Study, T_guess: float, free_time: bool)
 
 
 def _start(members: list[Member], scale: np.ndarray, N: int, nc: int, warm: Start | None, T_guess: float,
-           free_time: bool) -> np.ndarray:
+           free_time: bool, nw: int = 1) -> np.ndarray:
     """The scaled initial point: ``warm``, or every state at its member's x0 and no control."""
     tail = [np.ones(1)] if free_time else []
     if warm is None:
         return np.concatenate([np.asarray(mb.x0) / scale for mb in members for _ in range(N + 1 + N * nc)]
-                              + [np.zeros(N)] + tail)
+                              + [np.zeros(N * nw)] + tail)
     nm, nx = len(members), scale.size
     wx = np.asarray(warm.x).reshape(nm, N + 1, nx)
     wc = np.asarray(warm.free).reshape(nm, N, nc, nx) if nc else np.zeros((0, nx))
-    return np.concatenate([(wx / scale).ravel(), (wc / scale).ravel(), warm.w]
+    return np.concatenate([(wx / scale).ravel(), (wc / scale).ravel(), np.asarray(warm.w).ravel()]
                           + ([np.array([warm.T / T_guess])] if free_time else []))
 
 

@@ -45,10 +45,61 @@ def quat_conj_mul(a, b):
     return ca.vertcat(aw * bw - ca.dot(av, bv), aw * bv + bw * av + ca.cross(av, bv))
 
 
-def target_quaternion(angle_deg: float) -> np.ndarray:
-    """The attitude reached by a pitch rotation of ``angle_deg`` about body y."""
-    h = math.radians(angle_deg) / 2
-    return np.array([math.cos(h), 0.0, math.sin(h), 0.0])
+def target_quaternion(st: Study) -> np.ndarray:
+    """The study's target attitude relative to the start (w, x, y, z): :attr:`Study.target`."""
+    return np.array(st.target)
+
+
+def pitch_symmetric(v: Vehicle, st: Study) -> list[str]:
+    """Why the vehicle under the study's base scenario is not symmetric about its pitch plane
+    (y -> -y: the body's centre of mass and inertia, every tank with its mirror image); empty
+    when it is."""
+    par = st.base.get("parameters", {})
+    com = [float(a) for a in par.get("rho_pe", v.body_com)]
+    if "J_com" in par:
+        jv = [float(a) for a in par["J_com"]]
+        jxy, jyz, big = jv[3], jv[5], max(abs(a) for a in jv)
+    else:
+        J = v.body_inertia
+        jxy, jyz, big = J[0][1], J[1][2], max(abs(a) for r in J for a in r)
+    problems = []
+    if abs(com[1]) > 1e-9 * max(1.0, max(abs(a) for a in com)):
+        problems.append(f"the body's centre of mass is {com[1]:g} m off the pitch plane")
+    if max(abs(jxy), abs(jyz)) > 1e-9 * big:
+        problems.append("the body's inertia has xy or yz products")
+
+    def image(t, mirror: bool) -> tuple:
+        given = par.get(f"m_{t.name}", t.bob_mass)  # a parameter override: a number or a list of one
+        m_b = float(given[0] if isinstance(given, list) else given)
+        sy = -1.0 if mirror else 1.0
+        return tuple(round(a, 9) for a in (m_b, t.length, t.suspension[0], sy * t.suspension[1], t.suspension[2],
+                                           t.rest_direction[0], sy * t.rest_direction[1], t.rest_direction[2]))
+
+    unmatched = [image(t, False) for t in v.tanks]
+    for t in v.tanks:
+        mirror = image(t, True)
+        if mirror in unmatched:
+            unmatched.remove(mirror)
+        else:
+            problems.append(f"tank {t.name} (suspension y = {t.suspension[1]:g} m) has no mirror image across "
+                            "the pitch plane")
+    return problems
+
+
+def _pitch_target(st: Study) -> bool:
+    """Whether the study's target is a rotation about body y."""
+    (ax, ay, az), angle = st.rotation
+    return abs(ax) < 1e-12 and abs(az) < 1e-12
+
+
+def resolve_axes(v: Vehicle, st: Study) -> Study:
+    """The study with ``axes = "auto"`` decided: the pitch torque alone where it reaches the target
+    and leaves roll and yaw at rest (a rotation about y of a vehicle symmetric about its pitch
+    plane), else the full torque."""
+    if st.control != "torque" or st.axes != "auto":
+        return st
+    one = _pitch_target(st) and not pitch_symmetric(v, st)
+    return replace(st, axes="y" if one else "xyz")
 
 
 class Built:
@@ -87,48 +138,28 @@ class Problem:
 
 def check_reachable(v: Vehicle, st: Study) -> None:
     """Refuse in one line, before anything is built, a study whose end conditions fix states its
-    control cannot reach. The control (a torque about body y, or the gimbal's pitch) acts in the
-    pitch plane (x-z) only, and end conditions "hard" and "bounds" bring every attitude and rate to
-    rest: roll and yaw then stay at rest only if the manoeuvre does not move them, which holds for
-    a vehicle symmetric about its pitch plane (y -> -y: the body's centre of mass and inertia, and
-    every tank with its mirror image). An asymmetric vehicle couples the pitch slosh into roll and
-    yaw (IPOPT then fails after minutes: Restoration_Failed or Infeasible_Problem_Detected)."""
+    control cannot reach. The full torque (``axes = "xyz"``) moves every attitude and rate. A
+    pitch-only control (a torque about body y, or the gimbal's pitch) acts in the pitch plane (x-z):
+    it reaches only a rotation about y, and with end conditions "hard" and "bounds" (every attitude
+    and rate at rest) roll and yaw stay at rest only if the manoeuvre does not move them, which
+    holds for a vehicle symmetric about its pitch plane (:func:`pitch_symmetric`). An asymmetric
+    vehicle couples the pitch slosh into roll and yaw (IPOPT then fails after minutes:
+    Restoration_Failed or Infeasible_Problem_Detected)."""
+    if st.control_axes == (0, 1, 2):
+        return
+    what = "a torque about body y" if st.control == "torque" else "the gimbal's pitch"
+    fix = 'set axes = "xyz" (the full torque)' if st.control == "torque" else "use a torque study"
+    if not _pitch_target(st):
+        (ax, ay, az), angle = st.rotation
+        raise ConfigError(f"study.{st.name}: the control ({what}) turns the vehicle about y only and the target is a "
+                          f"rotation about [{ax:.3g}, {ay:.3g}, {az:.3g}]; {fix}")
     if st.terminal not in ("hard", "bounds"):
         return
-    par = st.base.get("parameters", {})
-    com = [float(a) for a in par.get("rho_pe", v.body_com)]
-    if "J_com" in par:
-        jv = [float(a) for a in par["J_com"]]
-        jxy, jyz, big = jv[3], jv[5], max(abs(a) for a in jv)
-    else:
-        J = v.body_inertia
-        jxy, jyz, big = J[0][1], J[1][2], max(abs(a) for r in J for a in r)
-    what = "a torque about body y" if st.control == "torque" else "the gimbal's pitch"
-    problems = []
-    if abs(com[1]) > 1e-9 * max(1.0, max(abs(a) for a in com)):
-        problems.append(f"the body's centre of mass is {com[1]:g} m off the pitch plane")
-    if max(abs(jxy), abs(jyz)) > 1e-9 * big:
-        problems.append("the body's inertia has xy or yz products")
-
-    def image(t, mirror: bool) -> tuple:
-        given = par.get(f"m_{t.name}", t.bob_mass)  # a parameter override: a number or a list of one
-        m_b = float(given[0] if isinstance(given, list) else given)
-        sy = -1.0 if mirror else 1.0
-        return tuple(round(a, 9) for a in (m_b, t.length, t.suspension[0], sy * t.suspension[1], t.suspension[2],
-                                           t.rest_direction[0], sy * t.rest_direction[1], t.rest_direction[2]))
-
-    unmatched = [image(t, False) for t in v.tanks]
-    for t in v.tanks:
-        mirror = image(t, True)
-        if mirror in unmatched:
-            unmatched.remove(mirror)
-        else:
-            problems.append(f"tank {t.name} (suspension y = {t.suspension[1]:g} m) has no mirror image across "
-                            "the pitch plane")
+    problems = pitch_symmetric(v, st)
     if problems:
         raise ConfigError(f"study.{st.name}: the control ({what}) acts in the pitch plane only and {problems[0]}: "
                           "the manoeuvre would move roll and yaw, which no control reaches and the end "
-                          "conditions bring to rest; make the vehicle symmetric about its x-z plane")
+                          f"conditions bring to rest; {fix}, or make the vehicle symmetric about its x-z plane")
 
 
 def setup(v: Vehicle, st: Study, kernel: str = "compiled", say=None) -> Problem:
@@ -137,6 +168,7 @@ def setup(v: Vehicle, st: Study, kernel: str = "compiled", say=None) -> Problem:
 
     if kernel not in KERNELS:
         raise ConfigError(f"--kernel: expected one of {', '.join(KERNELS)}, got {kernel!r}")
+    st = resolve_axes(v, st)
     check_reachable(v, st)
     vs = study_vehicle(v)
     # the transcription's steps are coarse: Baumgarte terms would be stiff on them, so a study's
@@ -167,29 +199,31 @@ def initial_state_at_start(s: Problem) -> np.ndarray:
 
 def control_key(s: Problem) -> tuple:
     """What :func:`control_inputs` reads: part of the cache key of every function built on it."""
-    return (s.kernel, id(s.functions.shape), s.study.control, s.study.bound)
+    return (s.kernel, id(s.functions.shape), s.study.control, s.study.control_axes, s.study.control_bounds)
 
 
 def control_inputs(s: Problem):
     """u(t, x, w, theta), p: the scenario's inputs (numbers ``theta``, :func:`~sloshgen.dynamics.theta_of`)
-    with the decision variable w (normalised) placed."""
+    with the decision variables w (normalised: one per control component,
+    :attr:`~sloshgen.mission.studies.Study.control_bounds`) placed."""
     m = s.model
     st = s.study
     t = ca.MX.sym("t")
     x = ca.MX.sym("x", m.layout_x.size)
-    w = ca.MX.sym("w")
+    w = ca.MX.sym("w", len(st.control_axes))
     th = ca.MX.sym("theta", s.functions.theta.size)
     u, p = s.functions.shape.inputs(t, x, t, th)  # the base scenario holds no programme: tm unused
     ou = offsets(m.layout_u)
     if st.control == "torque":
         o, _ = ou["T_e"]
-        e = np.zeros(m.layout_u.size)
-        e[o + 1] = st.bound
-        u = u + ca.DM(e) * w
+        E = np.zeros((m.layout_u.size, len(st.control_axes)))
+        for j, (axis, b) in enumerate(zip(st.control_axes, st.control_bounds)):
+            E[o + axis, j] = b
+        u = u + ca.mtimes(ca.DM(E), w)
     else:
         b = s.scenario.burn
         assert b is not None  # a gimbal study runs on a burn (checked by study_from_config)
-        Rb = thrust_body(b, w * math.radians(st.bound))
+        Rb = thrust_body(b, w * math.radians(st.control_bounds[0]))
         TR = ca.cross(ca.DM(list(b.gimbal_point)), Rb)
         oR, _ = ou["R"]
         oT, _ = ou["T_R"]
@@ -201,6 +235,13 @@ def control_inputs(s: Problem):
         put[oT:oT + 3] = TR
         u = u * ca.DM(sel) + put
     return ca.Function("ctrl", [t, x, w, th], [u, p], ["t", "x", "w", "theta"], ["u", "p"])
+
+
+def physical_controls(st: Study, w) -> np.ndarray:
+    """The programme of normalised controls ``w`` ((intervals,) or (intervals, components)) in
+    physical units, (intervals, components): N m per torque axis, or deg of gimbal pitch."""
+    w = np.asarray(w, dtype=float)
+    return w.reshape(w.shape[0], -1) * np.array(st.control_bounds)
 
 
 def model_rhs(s: Problem, ctrl: ca.Function, ode_call, t, x, w, theta):

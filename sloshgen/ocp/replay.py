@@ -18,7 +18,7 @@ from sloshgen.simulation.run import Run, run
 from sloshgen.validate import ConfigError
 
 from .nlp import Solution
-from .problem import Problem, quat_conj_mul, target_quaternion
+from .problem import Problem, physical_controls, quat_conj_mul, target_quaternion
 
 
 def replay_scenario(s: Problem, sol: Solution, integrator: str):
@@ -48,11 +48,18 @@ def replay_table(s: Problem, sol: Solution, integrator: str) -> tuple[str, dict]
     raw = dict(st.base)
     raw.update({"duration": n_total * out, "output_step": out, "step": h if aligned else out,
                 "integrator": integrator, "rtol": 1e-11, "atol": 1e-11})
+    ctrl = physical_controls(st, sol.w)
     if st.control == "torque":
-        vals = [[0.0, 0.0, 0.0]] + [[0.0, st.bound * float(w), 0.0] for w in sol.w] + [[0.0, 0.0, 0.0]]
+        rows = []
+        for c in ctrl:
+            T = [0.0, 0.0, 0.0]
+            for axis, val in zip(st.control_axes, c):
+                T[axis] = float(val)
+            rows.append(T)
+        vals = [[0.0, 0.0, 0.0]] + rows + [[0.0, 0.0, 0.0]]
         raw["inputs"] = dict(raw.get("inputs", {}), T_e={"t": times, "value": vals, "interpolation": "hold"})
     else:
-        vals = [[0.0, 0.0]] + [[st.bound * float(w), 0.0] for w in sol.w] + [[0.0, 0.0]]
+        vals = [[0.0, 0.0]] + [[float(c[0]), 0.0] for c in ctrl] + [[0.0, 0.0]]
         raw["burn"] = dict(raw["burn"], gimbal_deg={"t": times, "value": vals, "interpolation": "hold"})
     if st.start == 0.0:  # a program starting at 0: drop the leading zero segment
         times = times[1:]
@@ -83,7 +90,7 @@ def replay(s: Problem, sol: Solution, integrator: str = "dop853") -> Replay:
     end = st.start + sol.T
     after = t >= end - 1e-9
     i_end = int(np.argmin(np.abs(t - end)))
-    qT = target_quaternion(st.angle_deg)
+    qT = target_quaternion(st)
     ox = offsets(r.model.layout_x)
     oq, ow = ox["q"][0], ox["omega"][0]
     q = r.trajectory.x[i_end, oq:oq + 4]

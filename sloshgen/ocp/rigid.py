@@ -51,10 +51,13 @@ def rigid_torque(s: Problem, w, t, com, u):
     """Body-axes moment about the centre of mass produced by the normalised control w."""
     st = s.study
     if st.control == "torque":
-        return ca.vertcat(0, st.bound * w, 0)
+        tau = [0, 0, 0]
+        for j, (axis, b) in enumerate(zip(st.control_axes, st.control_bounds)):
+            tau[axis] = b * w[j]
+        return ca.vertcat(*tau)
     b = s.scenario.burn
     assert b is not None
-    Rb = thrust_body(b, w * math.radians(st.bound))
+    Rb = thrust_body(b, w * math.radians(st.control_bounds[0]))
     return ca.cross(ca.DM(list(b.gimbal_point)) - com, Rb)
 
 
@@ -68,7 +71,7 @@ def solve_rigid(s: Problem, abrupt: bool = False) -> nlp.Solution:
     Msub = st.substeps
     q = ca.MX.sym("q", 4)
     w_b = ca.MX.sym("w", 3)
-    c = ca.MX.sym("c")
+    c = ca.MX.sym("c", len(st.control_axes))
     t = ca.MX.sym("t")
     Mt, com, J, u = rigid_properties(s, t)
     tau = rigid_torque(s, c, t, com, u)
@@ -82,7 +85,7 @@ def solve_rigid(s: Problem, abrupt: bool = False) -> nlp.Solution:
         xx = rk4_step(lambda tt, y: f(tt, y, c), t0 + j * h, xx, h)
     Phi = ca.Function("Phi_rigid", [t0, h, X, c, ca.MX.sym("theta", 0)], [xx, ca.MX.zeros(7, 0)])
     x0 = np.array([1.0, 0, 0, 0, 0, 0, 0])
-    qT = target_quaternion(st.angle_deg)
+    qT = target_quaternion(st)
     T_guess = st.horizon if not st.free_time else min(st.horizon, _rigid_time_guess(s))
     end = nlp.Conditions(lambda xN, tN, th: ca.vertcat(quat_conj_mul(ca.DM(qT), xN[0:4])[1:4], xN[4:7]))
     return nlp.solve(st, Shooting(Phi, Msub), [Member("nominal", np.zeros(0), x0)], end, T_guess, np.ones(7),
@@ -90,8 +93,54 @@ def solve_rigid(s: Problem, abrupt: bool = False) -> nlp.Solution:
 
 
 def _rigid_time_guess(s: Problem) -> float:
-    """Bang-bang time of the rigid slew: 2 sqrt(theta J / T_max)."""
+    """Bang-bang time of the rigid rotation by theta about the unit axis a: 2 sqrt(theta J_a / T_a)
+    with J_a = a' J a the vehicle's own inertia about the axis and T_a the largest torque along
+    it within the per-axis bounds. A torque study's (the gimbal's studies have a fixed horizon)."""
     st = s.study
     Mt, com, J, u = rigid_properties(s, ca.DM(st.start))
-    Jyy = float(ca.evalf(J[1, 1]))
-    return 2 * math.sqrt(math.radians(abs(st.angle_deg)) * Jyy / st.bound)
+    a, theta = st.rotation
+    Ja = float(ca.evalf(ca.mtimes([ca.DM(a).T, J, ca.DM(a)])))
+    if st.control != "torque":
+        return st.horizon
+    Ta = min(b / abs(a[i]) for i, b in zip(st.control_axes, st.control_bounds) if abs(a[i]) > 1e-12)
+    return 2 * math.sqrt(theta * Ja / Ta)
+
+
+def slosh_periods(s: Problem) -> list[float]:
+    """Each pendulum's period 2 pi sqrt(l / a) at the manoeuvre's start under the thrust's
+    acceleration a = |R| / m (inf without thrust: nothing restores a bob)."""
+    m = s.model
+    Mt, com, J, u = rigid_properties(s, ca.DM(s.study.start))
+    ou = offsets(m.layout_u)
+    oR = ou["R"][0]
+    a = float(ca.norm_2(ca.evalf(u[oR:oR + 3]))) / float(ca.evalf(Mt))
+    out = []
+    for tk in s.vehicle.tanks:
+        l = float(ca.evalf(u[ou[f"l_{tk.name}"][0]]))
+        out.append(2 * math.pi * math.sqrt(l / a) if a > 0 else math.inf)
+    return out
+
+
+def gentle_start(s: Problem, rigid: nlp.Solution) -> nlp.Solution:
+    """The warm start of a free-time torque study, from the vehicle's own numbers: the rigid
+    optimum (``rigid``) of a manoeuvre slow against the slosh, lasting at least two periods of the
+    slowest pendulum (:func:`slosh_periods`), its torque and rate bounds scaled by (T / T_slow)^2.
+    The rigid optimum itself swings the bobs far past the path bound (to 90 deg on a stage with a
+    short rod off the axis, where IPOPT's restoration then fails); from the slow one the slew's
+    NLP converges in half the iterations. ``rigid`` itself where it is slow enough already, and
+    for a gimbal or fixed-time study."""
+    st = s.study
+    finite = [p for p in slosh_periods(s) if math.isfinite(p)]
+    if st.control != "torque" or not st.free_time or not finite:
+        return rigid
+    T_slow = min(st.horizon, 2 * max(finite))
+    if rigid.T >= T_slow:
+        return rigid
+    f = (rigid.T / T_slow) ** 2
+
+    def scaled(b):
+        return None if b is None else (tuple(f * a for a in b) if isinstance(b, tuple) else f * b)
+    slow = solve_rigid(replace(s, study=replace(st, bound=scaled(st.bound), rate_bound=scaled(st.rate_bound))))
+    if not slow.stats.get("success", False):
+        return rigid
+    return replace(slow, w=np.asarray(slow.w) * f)

@@ -30,7 +30,7 @@ def rk4_interval(s: Problem, ode_call) -> ca.Function:
     ctrl = control_inputs(s)
     t0, h = ca.MX.sym("t0"), ca.MX.sym("h")
     X = ca.MX.sym("x", nx)
-    W = ca.MX.sym("w")
+    W = ca.MX.sym("w", len(s.study.control_axes))
     TH = ca.MX.sym("theta", s.functions.theta.size)
 
     def F(t, x):

@@ -14,24 +14,27 @@ from __future__ import annotations
 import numpy as np
 
 from . import collocation, nlp
-from .constraints import end_conditions, slosh_path
+from .constraints import end_conditions, slosh_path, terminal_names
 from .nlp import Solution
 from .problem import Problem, ensemble, nominal_member
-from .rigid import solve_rigid
+from .rigid import gentle_start, solve_rigid
 from .shooting import Shooting, initial_guess_from, interval_function, state_scale
 
 
 def solve(s: Problem, rigid: Solution | None = None, max_iter: int = 3000,
-          warm: Solution | None = None) -> tuple[Solution, Solution]:
-    """The slosh-aware optimum (warm-started from the rigid one, which is returned too, or from
-    ``warm``); a robust study solves for its whole :func:`~sloshgen.ocp.problem.ensemble` at once.
+          warm: Solution | None = None, elastic: bool = False) -> tuple[Solution, Solution]:
+    """The slosh-aware optimum (warm-started from ``warm``, else from a rigid-body programme slow
+    against the slosh, :func:`~sloshgen.ocp.rigid.gentle_start`; the rigid optimum is returned too);
+    a robust study solves for its whole :func:`~sloshgen.ocp.problem.ensemble` at once.
     A collocation study should be given the shooting optimum as ``warm`` (what
     :func:`sloshgen.optimize.run` does): from the rigid programme its free states start far outside
-    the path bound."""
+    the path bound. ``elastic``: the elastic problem instead (:attr:`sloshgen.ocp.nlp.Options.elastic`),
+    whose :attr:`~sloshgen.ocp.nlp.Solution.violations` name the bounds that keep the study from a
+    solution (:func:`why_infeasible`)."""
     st = s.study
     rigid = rigid or solve_rigid(s)
     Phi = interval_function(s)
-    start = warm or rigid
+    start = warm or gentle_start(s, rigid)
     T0 = start.T
     members = ensemble(s) if st.robust else [nominal_member(s)]
     warm_x = np.array([initial_guess_from(s, Phi, start.w, T0, mb) for mb in members])
@@ -43,6 +46,13 @@ def solve(s: Problem, rigid: Solution | None = None, max_iter: int = 3000,
         free = np.array([collocation.collocation_guess(s, Phi, wx, start.w, T0, mb, radau.tau)
                          for wx, mb in zip(warm_x, members)])
         tr = radau
-    return nlp.solve(st, tr, members, nlp.Conditions(terminal, soft, slosh_path(s)), T0, state_scale(s.model, warm_x),
-                     nlp.Start(warm_x, start.w, T0, free),
-                     nlp.Options(st.hessian == "exact", s.kernel == "sx", max_iter)), rigid
+    cond = nlp.Conditions(terminal, soft, slosh_path(s), terminal_names(s))
+    return nlp.solve(st, tr, members, cond, T0, state_scale(s.model, warm_x), nlp.Start(warm_x, start.w, T0, free),
+                     nlp.Options(st.hessian == "exact", s.kernel == "sx", max_iter, elastic)), rigid
+
+
+def why_infeasible(s: Problem, failed: Solution, rigid: Solution | None = None) -> Solution:
+    """After a failed solve (``failed``), the elastic problem from its last iterate: the bounds
+    (path, rate, terminal, horizon) that must move for the study to have a solution, by name, with
+    the factor each needs. Its ``stats`` say whether that problem itself was solved."""
+    return solve(s, rigid, max_iter=500, warm=failed, elastic=True)[0]
