@@ -170,27 +170,10 @@ def parse(data: dict, source: str) -> Vehicle:
         if tname in names:
             raise ConfigError(f"{where}.name: duplicate tank name {tname!r}")
         names.add(tname)
-        rest = vector(t.get("rest_direction", [-1.0, 0.0, 0.0]), f"{where}.rest_direction")
-        norm = math.sqrt(sum(v * v for v in rest))
-        if norm < 1e-12:
-            raise ConfigError(f"{where}.rest_direction: must not be the zero vector (degenerate rod)")
-        zeta = number(t.get("damping_ratio", 0.0), f"{where}.damping_ratio", nonneg=True)
-        if zeta >= 1.0:
-            raise ConfigError(f"{where}.damping_ratio: {zeta} is not below 1 (critical damping); "
-                              "slosh damping ratios are a few per cent at most")
-        if zeta > 0 and not damping:
-            raise ConfigError(f"{where}.damping_ratio: needs model.damping = true (the kernels "
-                              "then carry a damping parameter per tank)")
-        tanks.append(Tank(
-            name=tname,
-            bob_mass=within(number(t["bob_mass"], f"{where}.bob_mass", positive=True), f"{where}.bob_mass",
-                            MIN_MASS, MAX_MASS, "kg"),
-            suspension=distance(vector(t["suspension"], f"{where}.suspension"), f"{where}.suspension"),
-            length=within(number(t["length"], f"{where}.length", positive=True), f"{where}.length",
-                          MIN_LENGTH, MAX_LENGTH, "m"),
-            rest_direction=(rest[0] / norm, rest[1] / norm, rest[2] / norm),
-            damping_ratio=zeta,
-        ))
+        try:
+            tanks.append(_tank(t, where, tname, damping))
+        except ConfigError as e:  # the index says where in the file, the name which tank
+            raise ConfigError(f"{e} (tank {tname!r})") from None
     cg = data.get("codegen", {})
     CODEGEN.check(cg, "codegen")
     bake = cg.get("bake", [])
@@ -263,3 +246,28 @@ def with_overrides(v: Vehicle, pendulums: int | None = None, frame: str | None =
             seen[t.name] = k
         v = replace(v, tanks=tuple(tanks))
     return v
+
+
+def _tank(t: dict, where: str, tname: str, damping: bool) -> Tank:
+    """One ``[[tank]]`` table (its name already read and checked)."""
+    rest = vector(t.get("rest_direction", [-1.0, 0.0, 0.0]), f"{where}.rest_direction")
+    norm = math.sqrt(sum(v * v for v in rest))
+    if norm < 1e-12:
+        raise ConfigError(f"{where}.rest_direction: must not be the zero vector (degenerate rod)")
+    zeta = number(t.get("damping_ratio", 0.0), f"{where}.damping_ratio", nonneg=True)
+    if zeta >= 1.0:
+        raise ConfigError(f"{where}.damping_ratio: {zeta} is not below 1 (critical damping); "
+                          "slosh damping ratios are a few per cent at most")
+    if zeta > 0 and not damping:
+        raise ConfigError(f"{where}.damping_ratio: needs model.damping = true (the kernels "
+                          "then carry a damping parameter per tank)")
+    return Tank(
+        name=tname,
+        bob_mass=within(number(t["bob_mass"], f"{where}.bob_mass", positive=True), f"{where}.bob_mass",
+                        MIN_MASS, MAX_MASS, "kg"),
+        suspension=distance(vector(t["suspension"], f"{where}.suspension"), f"{where}.suspension"),
+        length=within(number(t["length"], f"{where}.length", positive=True), f"{where}.length",
+                      MIN_LENGTH, MAX_LENGTH, "m"),
+        rest_direction=(rest[0] / norm, rest[1] / norm, rest[2] / norm),
+        damping_ratio=zeta,
+    )

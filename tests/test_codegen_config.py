@@ -62,3 +62,13 @@ def test_cli_refuses_bad_config_without_output(tmp_path):
     assert p.returncode == 2
     assert p.stderr.strip().splitlines() == ["sloshgen: error: body.mass: must be positive, got -5.0"]
     assert not out.exists()
+
+
+def test_a_tank_error_names_the_tank_as_well_as_its_index(tmp_path):
+    bad = DEFAULT.replace("length = 0.571", "length = 5000.0", 1)
+    assert bad != DEFAULT
+    (tmp_path / "v.toml").write_text(bad)
+    with pytest.raises(config.ConfigError) as e:
+        config.load(tmp_path / "v.toml")
+    assert str(e.value).startswith("tank[0].length: 5000 m is outside the stated limits")
+    assert str(e.value).endswith(f"(tank {config.load().tanks[0].name!r})")
