@@ -67,6 +67,11 @@ def optimize(mission, study: str | Study, kernel: str = "compiled", say=lambda m
 def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "") -> RunError:
     """The error of a failed solve, naming the bounds that keep the study from a solution (the
     elastic problem from the failed iterate, :func:`sloshgen.ocp.why_infeasible`)."""
+    if sol.constraint_violation < 1e-6:  # feasible, not optimal: no bound to move
+        where = f"optimize {s.study.name}" + (f" ({stage})" if stage else "")
+        return RunError(f"{where}: IPOPT did not converge ({sol.stats.get('return_status')}) although its last "
+                        f"iterate meets every bound (violation {sol.constraint_violation:.1e}): the study has "
+                        "solutions but none was proved optimal; no solution written")
     why = ocp.why_infeasible(s, sol)
     found = why.violations if why.stats.get("success", False) else ()
     return RunError(not_converged(s.study, sol.stats, stage, found))
