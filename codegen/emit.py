@@ -68,7 +68,7 @@ def comment(path: str, text: str) -> str:
     lines = text.splitlines()
     if path.endswith((".c", ".h")):
         return "/*\n" + "".join(f" * {ln}".rstrip() + "\n" for ln in lines) + " */\n"
-    if path.endswith(".md"):
+    if path.endswith((".md", ".xml")):
         return "<!--\n" + "\n".join(lines) + "\n-->\n"
     return "".join(f"# {ln}".rstrip() + "\n" for ln in lines)
 

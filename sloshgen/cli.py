@@ -178,6 +178,22 @@ def cmd_linearize(args) -> int:
     return 0
 
 
+def cmd_fmu(args) -> int:
+    from . import fmu
+
+    m = mission.load(args.config)
+    name = args.scenario or m.default_scenario
+    m.scenario(name)  # an unknown name is refused before the directory is claimed
+    out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-fmu-{name}", "--out")
+    claim(out, "fmu", f"scenario {name}")
+    result = fmu.build(m, name, fmi=args.fmi, kind=args.kind, say=_say(args))
+    names = result.write(out)
+    if not args.quiet:
+        print(result.text())
+    print(f"wrote {out}/: " + ", ".join(names))
+    return 0
+
+
 def cmd_bench(args) -> int:
     try:
         ns = [int(a) for a in args.pendulums.split(",")]
@@ -324,6 +340,15 @@ def build_parser() -> argparse.ArgumentParser:
     li.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     li.add_argument("--quiet", action="store_true", help=QUIET)
     li.set_defaults(func=cmd_linearize)
+    f = command("fmu", "export the model and a scenario as an FMU (FMI 2.0, Model Exchange and Co-Simulation)")
+    f.add_argument("--config", metavar="FILE.toml", help="vehicle and scenarios (default: built-in)")
+    f.add_argument("--scenario", metavar="NAME", help="which [scenario.NAME] (default: the first)")
+    f.add_argument("--fmi", default="2", metavar="VERSION", help="FMI version (default 2; 3 is not offered yet)")
+    f.add_argument("--kind", default="both", metavar="me|cs|both",
+                   help="Model Exchange, Co-Simulation or both in one FMU (default: both)")
+    f.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-fmu-<scenario>)")
+    f.add_argument("--quiet", action="store_true", help=QUIET)
+    f.set_defaults(func=cmd_fmu)
     b = command("bench", "benchmark the kernels against Pinocchio, MuJoCo and PyDy")
     b.add_argument("--pendulums", default="1,2,3,5,10,20", metavar="N,N,...", help="values of N")
     b.add_argument("--repeats", type=int, default=5, help="interleaved repeats (default 5)")

@@ -23,13 +23,14 @@ LAYERS = {
     "ocp": {"derivation", "codegen", "mission", "build", "dynamics", "simulation"},
     "montecarlo": {"derivation", "codegen", "mission", "build", "dynamics", "simulation"},
     "linearize": {"derivation", "codegen", "mission", "build", "dynamics", "simulation"},
+    "fmu": {"derivation", "codegen", "mission", "build", "dynamics", "simulation"},
     "optimize": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "ocp", "montecarlo"},
     "bench": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "montecarlo"},
     "cli": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "ocp", "montecarlo",
-            "linearize", "optimize", "bench"},
+            "linearize", "fmu", "optimize", "bench"},
 }
 BUILD = {"sloshgen.kernels", "sloshgen.rk4"}
-PACKAGES = ("derivation", "codegen", "mission", "dynamics", "simulation", "ocp", "montecarlo", "bench")
+PACKAGES = ("derivation", "codegen", "mission", "dynamics", "simulation", "ocp", "montecarlo", "fmu", "bench")
 
 
 def module_name(path: Path) -> str:

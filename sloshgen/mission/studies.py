@@ -91,7 +91,8 @@ class Study:
         if self.quaternion is not None:
             return self.quaternion
         h = math.radians(self.angle_deg) / 2
-        return (math.cos(h), *(math.sin(h) * a for a in self.axis))
+        x, y, z = (math.sin(h) * a for a in self.axis)
+        return math.cos(h), x, y, z
 
     @property
     def rotation(self) -> tuple[tuple[float, float, float], float]:

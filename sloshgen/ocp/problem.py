@@ -217,8 +217,8 @@ def control_inputs(s: Problem):
     if st.control == "torque":
         o, _ = ou["T_e"]
         E = np.zeros((m.layout_u.size, len(st.control_axes)))
-        for j, (axis, b) in enumerate(zip(st.control_axes, st.control_bounds)):
-            E[o + axis, j] = b
+        for j, (axis, bound) in enumerate(zip(st.control_axes, st.control_bounds)):
+            E[o + axis, j] = bound
         u = u + ca.mtimes(ca.DM(E), w)
     else:
         b = s.scenario.burn

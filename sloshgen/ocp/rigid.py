@@ -52,8 +52,8 @@ def rigid_torque(s: Problem, w, t, com, u):
     st = s.study
     if st.control == "torque":
         tau = [0, 0, 0]
-        for j, (axis, b) in enumerate(zip(st.control_axes, st.control_bounds)):
-            tau[axis] = b * w[j]
+        for j, (axis, bound) in enumerate(zip(st.control_axes, st.control_bounds)):
+            tau[axis] = bound * w[j]
         return ca.vertcat(*tau)
     b = s.scenario.burn
     assert b is not None

@@ -1,0 +1,208 @@
+"""The FMU (FMI 2.0) checked by a real importer, FMPy: its model description validated, its
+Co-Simulation against `sloshgen simulate` (same engine, same integrator and step: to round-off), its
+Model Exchange with FMPy's own CVode against the same trajectory (to CVode's tolerance, the rod
+constraints held by the Baumgarte terms over the whole run), and bad input answered with an FMI
+error status and a log message, never a crash of the importer."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+from fmpy.validation import validate_fmu  # noqa: E402
+
+from sloshgen import fmu, mission  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    m = mission.load()
+    out = tmp_path_factory.mktemp("fmu")
+    made = {}
+    for name in ("coast", "switch"):
+        f = fmu.build(m, name)
+        d = out / name
+        f.write(d)
+        made[name] = (d / f"{f.name}.fmu", f)
+    return m, made
+
+
+def _states(m, res):
+    from sloshgen.kernels import prepare
+
+    comps = prepare(m.vehicle).model.layout_x.components()
+    return np.column_stack([res[c] for c in comps])
+
+
+@pytest.mark.parametrize("name", ["coast", "switch"])
+def test_fmpy_validates_the_fmu(built, name):
+    m, made = built
+    path, _ = made[name]
+    assert validate_fmu(str(path)) == []
+
+
+@pytest.mark.parametrize("name,stop", [("coast", 6.0), ("switch", 14.0)])
+def test_co_simulation_is_the_simulators_trajectory(built, name, stop):
+    """The FMU's doStep runs the engine's loop (DOP853, the scenario's drift control): FMPy's
+    Co-Simulation on the scenario's output grid gives `sloshgen simulate`'s states to round-off
+    (switch: across the gimbal programme's kinks)."""
+    m, made = built
+    path, f = made[name]
+    sc = m.scenario(name)
+    from sloshgen.kernels import prepare
+
+    comps = prepare(m.vehicle).model.layout_x.components()
+    res = fmpy.simulate_fmu(str(path), fmi_type="CoSimulation", stop_time=stop, output_interval=sc.output_step,
+                            output=comps)
+    from sloshgen.simulation.run import run
+
+    r = run(m.vehicle, m.scenario(name, duration=stop))
+    x = _states(m, res)
+    np.testing.assert_allclose(res["time"], r.trajectory.t, atol=1e-12)
+    scale = np.maximum(1.0, np.max(np.abs(r.trajectory.x), axis=0))
+    assert np.max(np.abs(x - r.trajectory.x) / scale) < 1e-12  # measured: 0 (the same bits)
+
+
+def test_model_exchange_with_cvode_follows_and_keeps_the_rods(built):
+    """FMPy integrates the derivatives itself (CVode, rtol 1e-9): the trajectory is the simulator's
+    within that tolerance's reach, and every rod stays at its length (the Baumgarte terms)."""
+    m, made = built
+    path, _ = made["coast"]
+    sc = m.scenario("coast")
+    from sloshgen.kernels import prepare
+    from sloshgen.simulation.run import run
+
+    k = prepare(m.vehicle)
+    comps = k.model.layout_x.components()
+    res = fmpy.simulate_fmu(str(path), fmi_type="ModelExchange", solver="CVode", relative_tolerance=1e-9,
+                            stop_time=6.0, output_interval=sc.output_step, output=comps)
+    r = run(m.vehicle, m.scenario("coast", duration=6.0))
+    x = _states(m, res)
+    t = res["time"]
+    ref = np.array([np.interp(t, r.trajectory.t, r.trajectory.x[:, j]) for j in range(x.shape[1])]).T
+    scale = np.maximum(1.0, np.max(np.abs(r.trajectory.x), axis=0))
+    assert np.max(np.abs(x - ref) / scale) < 1e-5
+    # rods: |r_pa - rho_pd| = l for every tank at every output
+    for tk in m.vehicle.tanks:
+        o = comps.index(f"r_{tk.name}[0]")
+        d = x[:, o:o + 3] - np.array(tk.suspension)
+        assert np.max(np.abs(np.linalg.norm(d, axis=1) - tk.length)) / tk.length < 1e-7
+
+
+@pytest.mark.parametrize("start,fragment", [
+    ({"parameters.mu[0]": float("nan")}, "parameters.mu[0]: not a finite number"),
+    ({"parameters.mu[0]": -1.0}, "parameters.mu[0]: must not be negative"),
+])
+def test_bad_parameters_give_an_fmi_error_and_a_log_line(built, start, fragment):
+    m, made = built
+    path, _ = made["coast"]
+    lines = []
+
+    def logger(component, instance, status, category, message):
+        lines.append(message.decode() if isinstance(message, bytes) else str(message))
+
+    with pytest.raises(Exception):
+        fmpy.simulate_fmu(str(path), fmi_type="CoSimulation", stop_time=0.1, start_values=start,
+                          logger=logger, debug_logging=False)
+    assert any(fragment in ln for ln in lines), lines
+
+
+def test_the_same_scenario_gives_the_same_fmu_byte_for_byte():
+    m = mission.load()
+    assert fmu.build(m, "coast").data == fmu.build(m, "coast").data
+
+
+@pytest.mark.parametrize("args,fragment", [
+    (["--fmi", "3"], "--fmi: FMI 3 is not offered yet"),
+    (["--scenario", "nope"], "--scenario: no scenario 'nope'"),
+])
+def test_the_command_refuses_in_one_line(tmp_path, args, fragment):
+    p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "fmu", *args, "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, cwd=tmp_path)
+    assert p.returncode == 2 and fragment in p.stderr and p.stderr.strip().count("\n") == 0, p.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_model_exchange_of_a_burn_keeps_its_rods_as_they_shorten(built):
+    """The switch scenario under FMPy's CVode: a burn whose rods change length with the fill, and a
+    gimbal programme whose kinks are the FMU's time events. The rod residuals |r_da|^2 - l^2 (an
+    output) stay at CVode's tolerance over the whole run, and the states follow the simulator's."""
+    m, made = built
+    path, _ = made["switch"]
+    from sloshgen.kernels import prepare
+    from sloshgen.simulation.run import run
+
+    comps = prepare(m.vehicle).model.layout_x.components()
+    n = len(m.vehicle.tanks)
+    rods = [f"rod_length[{j}]" for j in range(n)] if n > 1 else ["rod_length"]
+    res = fmpy.simulate_fmu(str(path), fmi_type="ModelExchange", solver="CVode", relative_tolerance=1e-9,
+                            stop_time=14.0, output_interval=0.02, output=comps + rods)
+    for j, tk in enumerate(m.vehicle.tanks):
+        assert np.max(np.abs(res[rods[j]])) / tk.length ** 2 < 1e-6
+    r = run(m.vehicle, m.scenario("switch", duration=14.0))
+    x = _states(m, res)
+    ref = np.array([np.interp(res["time"], r.trajectory.t, r.trajectory.x[:, j]) for j in range(x.shape[1])]).T
+    scale = np.maximum(1.0, np.max(np.abs(r.trajectory.x), axis=0))
+    assert np.max(np.abs(x - ref) / scale) < 1e-4
+
+
+@pytest.mark.parametrize("frame,attitude", [("inertial", "quaternion"), ("body", "quaternion")])
+def test_another_vehicle_in_either_frame_and_attitude_form(tmp_path, frame, attitude):
+    """Three tanks, one off the axis, in system (1) or (2) with a quaternion: the FMU validates, and
+    its Co-Simulation is the simulator's trajectory."""
+    from sloshgen.codegen import config
+    from sloshgen.kernels import prepare
+    from sloshgen.simulation.run import run
+
+    text = config.DEFAULT_CONFIG.read_text().replace('frame = "body"', f'frame = "{frame}"').replace(
+        'attitude = "dcm"', f'attitude = "{attitude}"')
+    text += ('\n[[tank]]\nname = "aux"\nbob_mass = 30.0\nsuspension = [1.0, 0.5, 0.3]\nlength = 0.15\n'
+             '\n[scenario.coast]\nduration = 2.0\nintegrator = "rk4"\nstep = 0.01\noutput_step = 0.02\n'
+             '[scenario.coast.initial]\nomega = [0.02, 0.05, -0.03]\n[scenario.coast.parameters]\nmu = 0.0\n'
+             '[scenario.coast.inputs]\nT_e = [0.0, 20.0, 5.0]\n')
+    cfg = tmp_path / "v.toml"
+    cfg.write_text(text)
+    m = mission.load(cfg)
+    f = fmu.build(m, "coast")
+    f.write(tmp_path / "o")
+    path = tmp_path / "o" / f"{f.name}.fmu"
+    assert validate_fmu(str(path)) == []
+    comps = prepare(m.vehicle).model.layout_x.components()
+    defl = [f"deflection_{tk.name}" for tk in m.vehicle.tanks]
+    res = fmpy.simulate_fmu(str(path), fmi_type="CoSimulation", stop_time=2.0, output_interval=0.02,
+                            output=comps + defl + ["energy"])
+    r = run(m.vehicle, m.scenario("coast"))
+    x = _states(m, res)
+    scale = np.maximum(1.0, np.max(np.abs(r.trajectory.x), axis=0))
+    assert np.max(np.abs(x - r.trajectory.x) / scale) < 1e-12
+    # the outputs against the simulator's own derived quantities (sloshgen.simulation.results)
+    from sloshgen.simulation.results import evaluate
+
+    k = prepare(m.vehicle)
+    d = evaluate(r, k.external("invariants"))
+    for name in defl:
+        np.testing.assert_allclose(res[name], d.get(name), atol=1e-9)
+    assert np.max(res[defl[0]]) > 0.01  # the pendulums swing: a deflection to compare
+    np.testing.assert_allclose(res["energy"], d.get("energy"), rtol=1e-12)
+
+
+def test_the_sources_in_the_fmu_build_on_their_own(built, tmp_path):
+    """A source FMU: its sources/ (the FMI headers included) build the binary with their Makefile
+    and nothing else."""
+    import zipfile
+
+    _, made = built
+    path, f = made["coast"]
+    with zipfile.ZipFile(path) as z:
+        for n in z.namelist():
+            if n.startswith("sources/"):
+                (tmp_path / n[len("sources/"):]).write_bytes(z.read(n))
+    p = subprocess.run(["make", "-s"], cwd=tmp_path, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / f"{f.name}.so").stat().st_size > 10000
