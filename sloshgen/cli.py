@@ -340,10 +340,11 @@ def build_parser() -> argparse.ArgumentParser:
     li.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     li.add_argument("--quiet", action="store_true", help=QUIET)
     li.set_defaults(func=cmd_linearize)
-    f = command("fmu", "export the model and a scenario as an FMU (FMI 2.0, Model Exchange and Co-Simulation)")
+    f = command("fmu", "export the model and a scenario as an FMU for any FMI importer (FMI 2.0 or 3.0, ModelExchange "
+                "and CoSimulation)")
     f.add_argument("--config", metavar="FILE.toml", help="vehicle and scenarios (default: built-in)")
     f.add_argument("--scenario", metavar="NAME", help="which [scenario.NAME] (default: the first)")
-    f.add_argument("--fmi", default="2", metavar="VERSION", help="FMI version (default 2; 3 is not offered yet)")
+    f.add_argument("--fmi", default="2", metavar="2|3", help="FMI version (default 2)")
     f.add_argument("--kind", default="both", metavar="me|cs|both",
                    help="Model Exchange, Co-Simulation or both in one FMU (default: both)")
     f.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-fmu-<scenario>)")

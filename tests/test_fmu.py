@@ -1,4 +1,4 @@
-"""The FMU (FMI 2.0) checked by a real importer, FMPy: its model description validated, its
+"""The FMU (FMI 2.0 and 3.0) checked by a real importer, FMPy: its model description validated, its
 Co-Simulation against `sloshgen simulate` (same engine, same integrator and step: to round-off), its
 Model Exchange with FMPy's own CVode against the same trajectory (to CVode's tolerance, the rod
 constraints held by the Baumgarte terms over the whole run), and bad input answered with an FMI
@@ -25,11 +25,11 @@ def built(tmp_path_factory):
     m = mission.load()
     out = tmp_path_factory.mktemp("fmu")
     made = {}
-    for name in ("coast", "switch"):
-        f = fmu.build(m, name)
-        d = out / name
+    for name, fmi in (("coast", "2"), ("switch", "2"), ("coast", "3"), ("switch", "3")):
+        f = fmu.build(m, name, fmi=fmi)
+        d = out / f"{name}-{fmi}"
         f.write(d)
-        made[name] = (d / f"{f.name}.fmu", f)
+        made[name if fmi == "2" else f"{name} fmi3"] = (d / f"{f.name}.fmu", f)
     return m, made
 
 
@@ -40,20 +40,21 @@ def _states(m, res):
     return np.column_stack([res[c] for c in comps])
 
 
-@pytest.mark.parametrize("name", ["coast", "switch"])
+@pytest.mark.parametrize("name", ["coast", "switch", "coast fmi3", "switch fmi3"])
 def test_fmpy_validates_the_fmu(built, name):
     m, made = built
     path, _ = made[name]
     assert validate_fmu(str(path)) == []
 
 
-@pytest.mark.parametrize("name,stop", [("coast", 6.0), ("switch", 14.0)])
+@pytest.mark.parametrize("name,stop", [("coast", 6.0), ("switch", 14.0), ("coast fmi3", 6.0), ("switch fmi3", 14.0)])
 def test_co_simulation_is_the_simulators_trajectory(built, name, stop):
     """The FMU's doStep runs the engine's loop (DOP853, the scenario's drift control): FMPy's
     Co-Simulation on the scenario's output grid gives `sloshgen simulate`'s states to round-off
     (switch: across the gimbal programme's kinks)."""
     m, made = built
     path, f = made[name]
+    name = name.split()[0]
     sc = m.scenario(name)
     from sloshgen.kernels import prepare
 
@@ -69,11 +70,12 @@ def test_co_simulation_is_the_simulators_trajectory(built, name, stop):
     assert np.max(np.abs(x - r.trajectory.x) / scale) < 1e-12  # measured: 0 (the same bits)
 
 
-def test_model_exchange_with_cvode_follows_and_keeps_the_rods(built):
+@pytest.mark.parametrize("which", ["coast", "coast fmi3"])
+def test_model_exchange_with_cvode_follows_and_keeps_the_rods(built, which):
     """FMPy integrates the derivatives itself (CVode, rtol 1e-9): the trajectory is the simulator's
     within that tolerance's reach, and every rod stays at its length (the Baumgarte terms)."""
     m, made = built
-    path, _ = made["coast"]
+    path, _ = made[which]
     sc = m.scenario("coast")
     from sloshgen.kernels import prepare
     from sloshgen.simulation.run import run
@@ -95,16 +97,18 @@ def test_model_exchange_with_cvode_follows_and_keeps_the_rods(built):
         assert np.max(np.abs(np.linalg.norm(d, axis=1) - tk.length)) / tk.length < 1e-7
 
 
+@pytest.mark.parametrize("which", ["coast", "coast fmi3"])
 @pytest.mark.parametrize("start,fragment", [
     ({"parameters.mu[0]": float("nan")}, "parameters.mu[0]: not a finite number"),
     ({"parameters.mu[0]": -1.0}, "parameters.mu[0]: must not be negative"),
 ])
-def test_bad_parameters_give_an_fmi_error_and_a_log_line(built, start, fragment):
+def test_bad_parameters_give_an_fmi_error_and_a_log_line(built, start, fragment, which):
     m, made = built
-    path, _ = made["coast"]
+    path, _ = made[which]
     lines = []
 
-    def logger(component, instance, status, category, message):
+    def logger(*args):  # FMI 2: (component, instance, status, category, message); FMI 3: (env, status, category, message)
+        message = args[-1]
         lines.append(message.decode() if isinstance(message, bytes) else str(message))
 
     with pytest.raises(Exception):
@@ -119,7 +123,7 @@ def test_the_same_scenario_gives_the_same_fmu_byte_for_byte():
 
 
 @pytest.mark.parametrize("args,fragment", [
-    (["--fmi", "3"], "--fmi: FMI 3 is not offered yet"),
+    (["--fmi", "1"], "--fmi: expected one of 2, 3, got '1'"),
     (["--scenario", "nope"], "--scenario: no scenario 'nope'"),
 ])
 def test_the_command_refuses_in_one_line(tmp_path, args, fragment):

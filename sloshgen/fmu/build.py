@@ -1,10 +1,13 @@
-"""An FMU of a scenario (FMI 2.0, Model Exchange and Co-Simulation): the model and the scenario's
-programmes as a Functional Mock-up Unit that any FMI importer runs.
+"""An FMU of a scenario (FMI 2.0 or 3.0, Model Exchange and Co-Simulation): the model and the
+scenario's programmes as a Functional Mock-up Unit that any FMI importer runs.
 
 The FMU is the simulation engine's tree (:func:`sloshgen.simulation.engine.render`: the verified
-kernel of system (1)/(2), the scenario functions, the integration loops) plus ``fmi2.c``, rendered
-from ``templates/fmi2.c.j2``, and ``modelDescription.xml`` from ``templates/modelDescription2.xml.j2``,
-both from the layout and the scenario. The binary is built by the kernel cache's one build
+kernel of system (1)/(2), the scenario functions, the integration loops) plus the FMU's core
+``sloshgen_fmu.h`` (``templates/fmu_core.c.j2``: variables, checks, outputs, derivatives, the
+Co-Simulation step), the interface of the FMI version (``fmi2.c`` or ``fmi3.c``, from
+``templates/fmi2.c.j2`` / ``fmi3.c.j2``) and ``modelDescription.xml`` (``modelDescription2.xml.j2`` /
+``modelDescription3.xml.j2``), all from the layout and the scenario; :data:`VERSIONS` names each
+version's templates, headers and platform folder. The binary is built by the kernel cache's one build
 (:func:`sloshgen.kernels.ensure`, ``templates/fmu.mk.j2``); the sources travel in the FMU with the
 FMI headers, so it builds anywhere (a source FMU).
 
@@ -45,14 +48,39 @@ from sloshgen.staging import Owner, Staging, inputs_digest
 from sloshgen.templating import environment
 
 TEMPLATES = Path(__file__).parent / "templates"
-FMI_VERSIONS = ("2",)
 KINDS = ("me", "cs", "both")
 #: Baumgarte gains (alpha, beta) of Model Exchange for a scenario that states none [1/s]
 ME_GAINS = (5.0, 5.0)
 #: the largest rod residual |(|r_da|^2 - l^2)| / l^2 an FMU accepts after a step or at initialisation
 ROD_TOL = 1e-3
-PLATFORM = "linux64"
-FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+
+
+@dataclass(frozen=True)
+class Version:
+    """One FMI version's part of the FMU: its interface's template and C file, its model
+    description's template, the standard's headers it compiles with, the binaries' platform folder,
+    and the attributes of its ModelExchange and CoSimulation elements."""
+
+    name: str
+    interface_template: str
+    interface: str
+    description_template: str
+    headers: tuple[str, ...]
+    platform: str
+    me_attrs: str
+    cs_attrs: str
+
+
+VERSIONS = {
+    "2": Version("2.0", "fmi2.c.j2", "fmi2.c", "modelDescription2.xml.j2",
+                 ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"), "linux64",
+                 ' canNotUseMemoryManagementFunctions="false"',
+                 ' canNotUseMemoryManagementFunctions="false" canHandleVariableCommunicationStepSize="true"'),
+    "3": Version("3.0", "fmi3.c.j2", "fmi3.c", "modelDescription3.xml.j2",
+                 ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"), "x86_64-linux",
+                 "", ' canHandleVariableCommunicationStepSize="true"'),
+}
+FMI_VERSIONS = tuple(VERSIONS)
 INPUTS = ("F_e", "T_e")
 GUID_MARK = "@GUID@"
 
@@ -76,6 +104,7 @@ class Fmu:
     scenario: str
     kind: str
     owner: Owner
+    version: str = "2.0"
 
     def write(self, out) -> list[str]:
         """``<model>.fmu`` into directory ``out``, all or nothing."""
@@ -89,7 +118,7 @@ class Fmu:
         for _, c in self.variables:
             counts[c] = counts.get(c, 0) + 1
         kinds = {"me": "Model Exchange", "cs": "Co-Simulation", "both": "Model Exchange and Co-Simulation"}
-        return (f"FMU {self.name}.fmu (FMI 2.0, {kinds[self.kind]}), scenario {self.scenario}: "
+        return (f"FMU {self.name}.fmu (FMI {self.version}, {kinds[self.kind]}), scenario {self.scenario}: "
                 + ", ".join(f"{n} {c}" for c, n in counts.items()) + f"; {len(self.data) / 1024:.0f} kB")
 
 
@@ -137,8 +166,9 @@ def _units(m) -> dict[str, str]:
 
 def build(mission, scenario: str | None = None, fmi: str = "2", kind: str = "both", say=None) -> Fmu:
     """The FMU of ``scenario`` (default: the mission's first): the command ``sloshgen fmu``."""
-    if fmi not in FMI_VERSIONS:
-        raise InputError(f"--fmi: FMI {fmi} is not offered yet (offered: {', '.join(FMI_VERSIONS)})")
+    if fmi not in VERSIONS:
+        raise InputError(f"--fmi: expected one of {', '.join(VERSIONS)}, got {fmi!r}")
+    ver = VERSIONS[fmi]
     if kind not in KINDS:
         raise InputError(f"--kind: expected one of {', '.join(KINDS)}, got {kind!r}")
     v = mission.vehicle
@@ -153,40 +183,44 @@ def build(mission, scenario: str | None = None, fmi: str = "2", kind: str = "bot
     files = engine.render(m, fns.shape, k.directory)
     files.pop("Makefile")
     include = fmi_include()
-    for header in FMI_HEADERS:
+    for header in ver.headers:
         files[header] = (include / header).read_text(encoding="utf-8")
-    ctx = context(m, sc, fns, x0, own_gains, kind)
+    ctx = context(m, sc, fns, x0, own_gains, kind, ver)
     env = environment(TEMPLATES)
-    files["fmi2.c"] = preamble(m, "fmi2.c", f"FMI 2.0 interface, scenario {name}") + env.get_template(
-        "fmi2.c.j2").render(ctx)
+    files["sloshgen_fmu.h"] = preamble(m, "sloshgen_fmu.h", f"FMU core, scenario {name}") + env.get_template(
+        "fmu_core.c.j2").render(ctx)
+    files[ver.interface] = preamble(m, ver.interface, f"FMI {ver.name} interface, scenario {name}") + env.get_template(
+        ver.interface_template).render(ctx)
     be = emit.C_BACKEND
     lib = f"{m.name}.so"
     files["Makefile"] = preamble(m, "Makefile", f"FMU binary, scenario {name}") + env.get_template(
         "fmu.mk.j2").render({"cflags": be.cflags, "opt": be.opt_primal, "fmi_include": ".", "name": m.name,
-                             "library": lib})
+                             "library": lib, "interface": Path(ver.interface).stem})
     files = dict(sorted(files.items()))
     # the GUID: a digest of everything the FMU is made of (its own place left blank), so the same
     # model and scenario give the same FMU byte for byte
-    xml0 = env.get_template("modelDescription2.xml.j2").render(
+    xml0 = env.get_template(ver.description_template).render(
         dict(ctx["xml"], guid=GUID_MARK, sources=[f for f in files if f.endswith(".c")]))
     h = hashlib.sha256(without_preamble("modelDescription.xml", xml0).encode() + b"\0")
     for rel, text in files.items():
         h.update(rel.encode() + b"\0" + without_preamble(rel, text).encode() + b"\0")
     g = h.hexdigest()
     guid = f"{{{g[:8]}-{g[8:12]}-{g[12:16]}-{g[16:20]}-{g[20:32]}}}"
-    files["fmi2.c"] = files["fmi2.c"].replace(GUID_MARK, guid)
+    files["sloshgen_fmu.h"] = files["sloshgen_fmu.h"].replace(GUID_MARK, guid)
     decl, body = xml0.replace(GUID_MARK, guid).split("\n", 1)  # the preamble after the XML declaration
     xml = decl + "\n" + preamble(m, "modelDescription.xml", f"FMU model description, scenario {name}") + body
     d = cache_root() / f"{m.name}-fmu-{g[:16]}"
     ensure(d, files, [lib], say=say, what=f"the {m.name} FMU binary", objects=(k.directory / f"{m.name}.o",))
-    data = _zip(xml, files, (d / lib).read_bytes(), m.name)
+    data = _zip(xml, files, (d / lib).read_bytes(), m.name, ver.platform)
     owner = Owner("fmu", f"scenario {name}", inputs_digest(m.name, g),
                   {"fmi": fmi, "kind": kind})
-    return Fmu(m.name, data, ctx["causalities"], name, kind, owner)
+    return Fmu(m.name, data, ctx["causalities"], name, kind, owner, ver.name)
 
 
-def context(m, sc, fns, x0, own_gains, kind) -> dict:
-    """One plain dict for both templates: the C arrays of ``fmi2.c`` and the variables of the XML."""
+def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
+    """One plain dict for every template: the C arrays of the core and the variables of the XML
+    (with the attributes of both FMI versions: a derivative names its state by index in FMI 2, by
+    value reference in FMI 3)."""
     names = list(fns.shape.theta_names)
     theta = np.asarray(fns.theta, dtype=float)
     nx = m.layout_x.size
@@ -234,19 +268,22 @@ def context(m, sc, fns, x0, own_gains, kind) -> dict:
     used: set[str] = set()
 
     def var(name, vr, description, causality, variability, initial=None, start=None, unit="", derivative=None):
-        real = ""
+        real = real3 = ""
         if unit and unit not in ("-", "1"):
             real += f' unit="{escape(unit)}"'
             used.add(escape(unit))
+        real3 = real
         if derivative is not None:
             real += f' derivative="{derivative}"'
+            real3 += f' derivative="{variables[derivative - 1]["vr"]}"'
         if start is not None:
             real += f' start="{float(start)!r}"'
+            real3 += f' start="{float(start)!r}"'
         name = name.replace("][", ",")  # FMI's structured names: a[i,j], not a[i][j]
         variables.append({"index": len(variables) + 1, "name": escape(name), "vr": vr,
                           "description": escape(description, {'"': "&quot;"}), "causality": causality,
                           "variability": variability, "initial_attr": f' initial="{initial}"' if initial else "",
-                          "real_attr": real})
+                          "real_attr": real, "real_attr3": real3})
         causalities.append((name, causality))
         return len(variables)
 
@@ -271,10 +308,13 @@ def context(m, sc, fns, x0, own_gains, kind) -> dict:
         "tool": f"sloshgen {__version__}", "identifier": m.name, "units": sorted(used), "stop_time": repr(sc.duration),
         "step_size": repr(sc.output_step), "variables": variables, "outputs": outs, "derivatives": ders,
         "initial_unknowns": sorted(ders + outs), "sources": [],
-        "interfaces": [i for i, on in ((("ModelExchange", ""), kind in ("me", "both")),
-                                       (("CoSimulation", ' canHandleVariableCommunicationStepSize="true"'),
-                                        kind in ("cs", "both"))) if on],
+        "interfaces": [i for i, on in ((("ModelExchange", ver.me_attrs), kind in ("me", "both")),
+                                       (("CoSimulation", ver.cs_attrs), kind in ("cs", "both"))) if on],
+        "time_vr": ctx["n_vr"],
     }
+    vr_of = {v["index"]: v["vr"] for v in variables}
+    ctx["xml"].update(output_vrs=[vr_of[i] for i in outs], derivative_vrs=[vr_of[i] for i in ders],
+                      initial_vrs=[vr_of[i] for i in sorted(ders + outs)])
     ctx["causalities"] = causalities
     return ctx
 
@@ -294,7 +334,7 @@ def _per_second(unit: str) -> str:
     return f"{unit}/s"
 
 
-def _zip(xml: str, files: dict[str, str], binary: bytes, identifier: str) -> bytes:
+def _zip(xml: str, files: dict[str, str], binary: bytes, identifier: str, platform: str) -> bytes:
     """The FMU archive, byte-stable: fixed entry times and order."""
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
@@ -306,5 +346,5 @@ def _zip(xml: str, files: dict[str, str], binary: bytes, identifier: str) -> byt
         put("modelDescription.xml", xml)
         for rel, text in files.items():
             put(f"sources/{rel}", text)
-        put(f"binaries/{PLATFORM}/{identifier}.so", binary)
+        put(f"binaries/{platform}/{identifier}.so", binary)
     return buf.getvalue()
