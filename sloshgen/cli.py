@@ -380,6 +380,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
     previous = signal.signal(signal.SIGTERM, _terminate)
+    # Ctrl-C is an interruption even where the parent started us with SIGINT ignored (a background
+    # job of a non-interactive shell, some test runners' workers): Python would keep ignoring it
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         status = args.func(args)
         check_terminated()  # a SIGTERM whose exception something swallowed
@@ -405,6 +408,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
 
 
 def console() -> None:
