@@ -24,6 +24,11 @@ from .montecarlo import Job, engine_library, integrate_batch
 from .simulation.results import write_json
 from .staging import Owner, Staging, inputs_digest
 
+#: Iterations allowed to a robust study's stepping stones (the exact-target and the nominal
+#: problems): the built-in ones take 23 and 18; where one stalls (measured: 3000 iterations, 2 min
+#: on a stage with a tank off the pitch plane) the answer comes in seconds instead.
+STEPPING_MAX_ITER = 500
+
 
 @dataclass
 class StudyResult:
@@ -85,11 +90,12 @@ def not_converged(st: Study, stats: dict, stage: str = "", violations=()) -> str
     status = stats.get("return_status", "unknown status")
     where = f"optimize {st.name}" + (f" ({stage})" if stage else "")
     if violations:
-        worst = "; ".join(f"{what} needs {factor:.3g} x study.{st.name}.{key}" if key else f"{what} ({factor:.3g} x)"
+        # the elastic problem is solved locally, from IPOPT's last iterate: the message says so
+        worst = "; ".join(f"{what} at {factor:.3g} x study.{st.name}.{key}" if key else f"{what} ({factor:.3g} x)"
                           for what, key, factor in violations[:4])
         more = f" and {len(violations) - 4} more" if len(violations) > 4 else ""
-        return (f"{where}: the bounds cannot all be met (IPOPT: {status}); for a solution, {worst}{more}; "
-                "no solution written")
+        return (f"{where}: the bounds cannot all be met (IPOPT: {status}); relaxed from IPOPT's last iterate, "
+                f"a solution needs {worst}{more}; no solution written")
     if "Infeasible" in status:
         names = ["bound", "rate_bound", "slosh_max_deg", "slosh_deg", "slosh_rate_deg", "horizon"]
         if st.robust:
@@ -116,8 +122,9 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         # stepping stones: the rigid programme swings the bobs far past the path bound, and from
         # there the bounded terminal problem's restoration can fail; the exact-target problem
         # converges from it, and its optimum is a feasible start for the bounded one
-        exact, _ = ocp.solve(replace(s, study=replace(st, dispersions=(), terminal="hard")), rigid)
-        nominal, _ = ocp.solve(replace(s, study=replace(st, dispersions=())), rigid,
+        exact, _ = ocp.solve(replace(s, study=replace(st, dispersions=(), terminal="hard")), rigid,
+                             max_iter=STEPPING_MAX_ITER)
+        nominal, _ = ocp.solve(replace(s, study=replace(st, dispersions=())), rigid, max_iter=STEPPING_MAX_ITER,
                                warm=exact if exact.stats.get("success") else None)
         if not nominal.stats.get("success", False):
             raise _failed(replace(s, study=replace(st, dispersions=())), nominal, "nominal")
