@@ -256,9 +256,17 @@ def cmd_cache(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its refusals in one line (a bad option, an unknown study), exit 2, like every
+    other refusal; the usage stays one ``--help`` away."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
-    ap = argparse.ArgumentParser(prog="sloshgen", description=DESCRIPTION)
+    ap = _Parser(prog="sloshgen", description=DESCRIPTION)
     ap.add_argument("--version", action="version", version=f"sloshgen {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
 

@@ -78,6 +78,8 @@ def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "") -> RunError:
                         f"iterate meets every bound (violation {sol.constraint_violation:.1e}): the study has "
                         "solutions but none was proved optimal; no solution written")
     why = ocp.why_infeasible(s, sol)
+    if not why.stats.get("success", False):  # from a diverged iterate: from the study's own start
+        why = ocp.why_infeasible(s, None)
     found = why.violations if why.stats.get("success", False) else ()
     return RunError(not_converged(s.study, sol.stats, stage, found))
 
@@ -90,12 +92,12 @@ def not_converged(st: Study, stats: dict, stage: str = "", violations=()) -> str
     status = stats.get("return_status", "unknown status")
     where = f"optimize {st.name}" + (f" ({stage})" if stage else "")
     if violations:
-        # the elastic problem is solved locally, from IPOPT's last iterate: the message says so
+        # the elastic problem is solved locally (from IPOPT's last iterate or the warm start): the message says so
         worst = "; ".join(f"{what} at {factor:.3g} x study.{st.name}.{key}" if key else f"{what} ({factor:.3g} x)"
                           for what, key, factor in violations[:4])
         more = f" and {len(violations) - 4} more" if len(violations) > 4 else ""
-        return (f"{where}: the bounds cannot all be met (IPOPT: {status}); relaxed from IPOPT's last iterate, "
-                f"a solution needs {worst}{more}; no solution written")
+        return (f"{where}: the bounds cannot all be met (IPOPT: {status}); with its bounds relaxed (a local "
+                f"solve), a solution needs {worst}{more}; no solution written")
     if "Infeasible" in status:
         names = ["bound", "rate_bound", "slosh_max_deg", "slosh_deg", "slosh_rate_deg", "horizon"]
         if st.robust:

@@ -210,3 +210,30 @@ def test_the_sources_in_the_fmu_build_on_their_own(built, tmp_path):
     p = subprocess.run(["make", "-s"], cwd=tmp_path, capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert (tmp_path / f"{f.name}.so").stat().st_size > 10000
+
+
+def test_a_changed_fill_level_starts_the_bobs_on_their_new_rods(built):
+    """A burn parameter that moves the rods (the fuel's fill level): the FMU places the bobs as the
+    scenario would with that fill, and its Co-Simulation is the simulator's run of the scenario
+    with the same fill (the same initial state, the same trajectory)."""
+    m, made = built
+    path, _ = made["switch"]
+    from sloshgen.kernels import prepare
+    from sloshgen.mission.scenario import param_sizes
+    from sloshgen.mission.scenario import parse as parse_scenario
+    from sloshgen.simulation.run import run
+
+    raw = m.scenario_table("switch")
+    fill = raw["burn"]["tank"]["fuel"]["fill"]
+    raw["burn"]["tank"]["fuel"]["fill"] = 0.99 * fill
+    raw["duration"] = 4.0
+    r = run(m.vehicle, parse_scenario("switch", raw, m.vehicle, param_sizes(m.vehicle)))
+    comps = prepare(m.vehicle).model.layout_x.components()
+    res = fmpy.simulate_fmu(str(path), fmi_type="CoSimulation", stop_time=4.0, output_interval=0.02,
+                            start_values={"burn.tank.fuel.fill": 0.99 * fill}, output=comps)
+    x = _states(m, res)
+    scale = np.maximum(1.0, np.max(np.abs(r.trajectory.x), axis=0))
+    assert np.max(np.abs(x - r.trajectory.x) / scale) < 1e-12
+    o = comps.index("r_fuel[0]")
+    base = run(m.vehicle, m.scenario("switch", duration=4.0))
+    assert np.max(np.abs(base.trajectory.x[0, o:o + 3] - x[0, o:o + 3])) > 1e-4  # the rod did move

@@ -114,7 +114,7 @@ def test_a_study_without_a_solution_names_the_bound_and_by_how_much(tmp_path):
     with pytest.raises(RunError) as e:
         optimize.optimize(m, st)
     msg = str(e.value)
-    assert "\n" not in msg and "a solution needs the horizon at" in msg and "study.slew.horizon" in msg
+    assert "\n" not in msg and "relaxed (a local solve), a solution needs the horizon at" in msg and "study.slew.horizon" in msg
     factor = float(msg.split("the horizon at ")[1].split(" x")[0])
     assert 1.05 < factor < 2.0
     res = optimize.optimize(m, replace(st, horizon=12.0 * factor * 1.02))

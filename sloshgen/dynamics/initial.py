@@ -15,7 +15,7 @@ from .attitude import dcm_from_euler_321, quat_from_dcm
 from .functions import ScenarioFunctions, offsets
 
 
-def _deflected(n: np.ndarray, theta: float, phi: float):
+def deflected(n: np.ndarray, theta: float, phi: float):
     """Unit direction at angle theta from n, azimuth phi from the body y (or z) axis about n."""
     ref = np.array([0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.array([0.0, 0.0, 1.0])
     e1 = ref - ref.dot(n) * n
@@ -65,7 +65,7 @@ def initial_state(m: Model, sc: Scenario, fns: ScenarioFunctions) -> np.ndarray:
         pd = p[o:o + 3]
         theta, phi = (math.radians(a) for a in ini["deflection_deg"].get(tk.name, (0.0, 0.0)))
         rate = math.radians(ini["deflection_rate_deg"].get(tk.name, (0.0,))[0])
-        dirn, ddir = _deflected(np.array(tk.rest_direction), theta, phi)
+        dirn, ddir = deflected(np.array(tk.rest_direction), theta, phi)
         vals[f"r_{tk.name}"] = to_m(pd + l * dirn)
         vals[f"v_{tk.name}"] = to_m(vd + l * rate * ddir + dl * dirn)
     x = provisional

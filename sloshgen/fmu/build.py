@@ -258,6 +258,7 @@ def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
         "tank_l": _c_list([ou[f"l_{t.name}"] for t in tanks], str),
         "tank_n": ", ".join("{" + _c_list(t.rest_direction) + "}" for t in tanks),
         "tank_names": _c_list([t.name for t in tanks], lambda n: '"' + n + '"'),
+        **_initial_bobs(m, sc, ou),
         "duration": repr(sc.duration), "output_step": repr(sc.output_step), "method": method,
         "project": int(sc.drift.project), "frame": m.vehicle.frame, "inertial": int(m.vehicle.frame != "body"),
         "rod_at": _offset_of(inv, "rod_length"), "steps_per_output": st.steps_per_output, "step": repr(st.step),
@@ -317,6 +318,28 @@ def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
                       initial_vrs=[vr_of[i] for i in sorted(ders + outs)])
     ctx["causalities"] = causalities
     return ctx
+
+
+def _initial_bobs(m, sc, ou) -> dict:
+    """What the core needs to place the bobs as :func:`sloshgen.dynamics.initial_state` does, for
+    parameters the importer changes: each tank's direction and its rate term, the initial attitude."""
+    import math
+
+    from sloshgen.dynamics.attitude import dcm_from_euler_321
+    from sloshgen.dynamics.initial import deflected
+
+    ini = sc.initial
+    C = dcm_from_euler_321(*(math.radians(a) for a in ini.get("attitude_deg", (0.0, 0.0, 0.0))))
+    dirs, ddirs = [], []
+    for tk in m.vehicle.tanks:
+        theta, phi = (math.radians(a) for a in ini["deflection_deg"].get(tk.name, (0.0, 0.0)))
+        rate = math.radians(ini["deflection_rate_deg"].get(tk.name, (0.0,))[0])
+        d, dd = deflected(np.array(tk.rest_direction), theta, phi)
+        dirs.append("{" + _c_list(d) + "}")
+        ddirs.append("{" + _c_list(rate * dd) + "}")
+    return {"tank_dir": ", ".join(dirs), "tank_ddir": ", ".join(ddirs), "c0": _c_list(np.asarray(C).ravel()),
+            "tank_dl": _c_list([ou[f"dl_{t.name}"] for t in m.vehicle.tanks], str),
+            "tank_vd": _c_list([ou[f"vd_{t.name}"] for t in m.vehicle.tanks], str)}
 
 
 def _offset_of(inv: list[tuple[str, int]], name: str) -> int:

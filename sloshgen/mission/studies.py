@@ -167,9 +167,11 @@ STUDY_TABLE = Table("[study.NAME]", "overrides of a built-in optimal-control stu
     Key("substeps", "integer", "RK4 steps per shooting interval", "", "2", "1 .. 400"),
     Key("horizon", "number", "the horizon (fixed time) or its upper bound (free time)", "s", "30 | 8", "> 0"),
     Key("effort_weight", "number", "weight of the control effort in the cost", "", "0.1 | 0.001", ">= 0"),
-    Key("slosh_deg", "number", "terminal bound (or weight scale) of each deflection", "deg", "0.1", "> 0"),
-    Key("slosh_rate_deg", "number", "terminal bound (or weight scale) of each deflection rate", "deg/s", "0.1",
+    Key("slosh_deg", "number", "terminal bound (or weight scale) of each deflection: hard, on each component of "
+        "the bob's lateral offset / l (so the angle within 1.41 times it); bounds, on the angle", "deg", "0.1",
         "> 0"),
+    Key("slosh_rate_deg", "number", "terminal bound (or weight scale) of each deflection rate, as slosh_deg",
+        "deg/s", "0.1", "> 0"),
     Key("coast_after", "number", "the replay's coast after the manoeuvre", "s", "20 | 15", ">= 0"),
     Key("slosh_max_deg", "number", "the path bound on every deflection, at every RK4 step", "deg", "5",
         "0 .. < 90"),
@@ -260,6 +262,9 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
         else:
             kw[k] = number(val, f"{where}.{k}", positive=k != "coast_after", nonneg=True)
     items = kw.pop("dispersion", None)
+    if kw:  # the built-in description states the built-in numbers: say which ones the table changed
+        changed = ", ".join(f"{k} = {list(v) if isinstance(v, tuple) else v}" for k, v in kw.items())
+        kw["description"] = f"{st.description}; as changed by [study.{name}]: {changed}"
     if "quaternion" in kw and ({"angle_deg", "axis"} & set(kw)):
         raise ConfigError(f"{where}.quaternion: give the target as a quaternion or as axis and angle_deg, not both")
     st = replace(st, **kw)

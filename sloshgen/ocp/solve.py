@@ -51,8 +51,9 @@ def solve(s: Problem, rigid: Solution | None = None, max_iter: int = 3000,
                      nlp.Options(st.hessian == "exact", s.kernel == "sx", max_iter, elastic)), rigid
 
 
-def why_infeasible(s: Problem, failed: Solution, rigid: Solution | None = None) -> Solution:
-    """After a failed solve (``failed``), the elastic problem from its last iterate: the bounds
-    (path, rate, terminal, horizon) that must move for the study to have a solution, by name, with
-    the factor each needs. Its ``stats`` say whether that problem itself was solved."""
+def why_infeasible(s: Problem, failed: Solution | None, rigid: Solution | None = None) -> Solution:
+    """After a failed solve (``failed``), the elastic problem from its last iterate (None: from the
+    study's own warm start, for an iterate that diverged): the bounds (path, rate, terminal,
+    horizon) that must move for the study to have a solution, by name, with the factor each needs.
+    Its ``stats`` say whether that problem itself was solved."""
     return solve(s, rigid, max_iter=500, warm=failed, elastic=True)[0]
