@@ -69,7 +69,7 @@ def optimize(mission, study: str | Study, kernel: str = "compiled", say=lambda m
     return res
 
 
-def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "") -> RunError:
+def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "", say=lambda m: None) -> RunError:
     """The error of a failed solve, naming the bounds that keep the study from a solution (the
     elastic problem from the failed iterate, :func:`sloshgen.ocp.why_infeasible`)."""
     if sol.constraint_violation < 1e-6:  # feasible, not optimal: no bound to move
@@ -77,6 +77,7 @@ def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "") -> RunError:
         return RunError(f"{where}: IPOPT did not converge ({sol.stats.get('return_status')}) although its last "
                         f"iterate meets every bound (violation {sol.constraint_violation:.1e}): the study has "
                         "solutions but none was proved optimal; no solution written")
+    say("no solution: which bounds keep the study from one (the elastic problem)")
     why = ocp.why_infeasible(s, sol)
     if not why.stats.get("success", False):  # from a diverged iterate: from the study's own start
         why = ocp.why_infeasible(s, None)
@@ -129,7 +130,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         nominal, _ = ocp.solve(replace(s, study=replace(st, dispersions=())), rigid, max_iter=STEPPING_MAX_ITER,
                                warm=exact if exact.stats.get("success") else None)
         if not nominal.stats.get("success", False):
-            raise _failed(replace(s, study=replace(st, dispersions=())), nominal, "nominal")
+            raise _failed(replace(s, study=replace(st, dispersions=())), nominal, "nominal", say)
         say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
             f"{kernel} kernel (IPOPT)")
         opt, _ = ocp.solve(s, rigid, warm=nominal)
@@ -144,7 +145,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
                              rigid)
         if not shoot.stats.get("success", False):
             raise _failed(replace(s, study=replace(st, transcription="shooting", hessian="limited-memory")), shoot,
-                          "shooting")
+                          "shooting", say)
         say(f"Radau collocation optimum, degree {st.degree}, {st.hessian} Hessian (IPOPT)")
         opt, _ = ocp.solve(s, rigid, warm=shoot)
         comps["shooting optimum"] = shoot
@@ -152,8 +153,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         say(f"slosh-aware optimum with the {kernel} kernel (IPOPT)")
         opt, _ = ocp.solve(s, rigid)
     if not opt.stats.get("success", False):
-        say("no solution: which bounds keep the study from one (the elastic problem)")
-        raise _failed(s, opt)
+        raise _failed(s, opt, say=say)
     say("replaying through the simulator")
     replays = {"optimum": ocp.replay(s, opt, "dop853"), "optimum (rk4)": ocp.replay(s, opt, "rk4")}
     for label, sol in comps.items():
