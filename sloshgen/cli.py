@@ -64,6 +64,14 @@ def _progress(total: int):
     return step, done
 
 
+def _report(args, out: Path, names: list[str], text) -> None:
+    """What every writing command prints: the result's summary (``text()``) unless ``--quiet``,
+    then the one line naming what was written."""
+    if not args.quiet:
+        print(text())
+    print(f"wrote {out}/: " + ", ".join(names))
+
+
 def cmd_verify(args) -> int:
     json_path = preflight_file(args.json, "--json") if args.json else None
     report_path = preflight_file(args.report, "--report") if args.report else None
@@ -120,9 +128,7 @@ def cmd_simulate(args) -> int:
         raise RunError(f"scenario.{sc.name}: {why} (nothing written; --keep-violated writes the "
                        "outputs for diagnosis)")
     names = result.write(out, plots=not args.no_plots)
-    if not args.quiet:
-        print(result.text())
-    print(f"wrote {out}/: " + ", ".join(names))
+    _report(args, out, names, result.text)
     if why:
         raise RunError(f"scenario.{sc.name}: {why} (outputs kept for diagnosis)")
     return 0
@@ -137,9 +143,7 @@ def cmd_optimize(args) -> int:
     claim(out, "optimize", f"study {st.name}")
     result = optimize.optimize(m, st, kernel=args.kernel, say=_say(args))
     names = result.write(out, plots=not args.no_plots)
-    if not args.quiet:
-        print(result.text())
-    print(f"wrote {out}/: " + ", ".join(names))
+    _report(args, out, names, result.text)
     return 0
 
 
@@ -157,9 +161,7 @@ def cmd_montecarlo(args) -> int:
     finally:
         bar.close()
     names = result.write(plots=not args.no_plots)
-    if not args.quiet:
-        print(result.text())
-    print(f"wrote {out}/: " + ", ".join(names))
+    _report(args, out, names, result.text)
     return 0
 
 
@@ -172,9 +174,7 @@ def cmd_linearize(args) -> int:
     claim(out, "linearize", f"condition {cond.name}")
     result = linearize.linearize(m, cond, say=_say(args))
     names = result.write(out, plots=not args.no_plots)
-    if not args.quiet:
-        print(result.text())
-    print(f"wrote {out}/: " + ", ".join(names))
+    _report(args, out, names, result.text)
     return 0
 
 
@@ -188,9 +188,7 @@ def cmd_fmu(args) -> int:
     claim(out, "fmu", f"scenario {name}")
     result = fmu.build(m, name, fmi=args.fmi, kind=args.kind, say=_say(args))
     names = result.write(out)
-    if not args.quiet:
-        print(result.text())
-    print(f"wrote {out}/: " + ", ".join(names))
+    _report(args, out, names, result.text)
     return 0
 
 
@@ -210,9 +208,7 @@ def cmd_bench(args) -> int:
     staged = Staging(out, Owner("bench", "kernel timings", settings={"pendulums": ns, "repeats": args.repeats}))
     with staged as stage:
         timing.run(ns, args.repeats, stage, quick=args.quick, say=_say(args))
-    if not args.quiet:
-        print((out / "peers.md").read_text())
-    print(f"wrote {out}/: " + ", ".join(staged.names))
+    _report(args, out, staged.names, (out / "peers.md").read_text)
     return 0
 
 

@@ -62,11 +62,7 @@ def optimize(mission, study: str | Study, kernel: str = "compiled", say=lambda m
     """Solve the mission's study ``study`` (a name, or a study from :meth:`Mission.study`); an
     optimiser that does not converge is a :class:`~sloshgen.errors.RunError` (nothing to write)."""
     st = study if isinstance(study, Study) else mission.study(study)
-    res = run(mission.vehicle, st, kernel=kernel, say=say)
-    stats = res.optimum.stats
-    if not stats.get("success", False):
-        raise RunError(not_converged(res.setup.study, stats, violations=res.optimum.violations))
-    return res
+    return run(mission.vehicle, st, kernel=kernel, say=say)  # run raises when a solve fails
 
 
 def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "", say=lambda m: None) -> RunError:
@@ -109,7 +105,8 @@ def not_converged(st: Study, stats: dict, stage: str = "", violations=()) -> str
 
 
 def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResult:
-    """Solve study ``st`` for vehicle ``v``: rigid-body programme, slosh-aware optimum, replays."""
+    """Solve study ``st`` for vehicle ``v``: rigid-body programme, slosh-aware optimum, replays; a
+    solve that fails is a :class:`~sloshgen.errors.RunError` naming why (:func:`_failed`)."""
     t0 = time.perf_counter()
     s = ocp.setup(v, st, kernel, say=say)
     st = s.study  # its torque axes decided (ocp.resolve_axes)
@@ -158,7 +155,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
     replays = {"optimum": ocp.replay(s, opt, "dop853"), "optimum (rk4)": ocp.replay(s, opt, "rk4")}
     for label, sol in comps.items():
         replays[label] = ocp.replay(s, sol, "dop853")
-    if robust is not None and opt.stats.get("success", False):
+    if robust is not None:
         say(f"both programmes on {st.mc_runs} dispersed vehicles (Monte Carlo engine)")
         robust["check"] = {label: dispersed_check(s, sol, st.mc_runs, say=say)
                            for label, sol in (("robust", opt), ("nominal", comps["nominal optimum"]))}
@@ -243,12 +240,17 @@ def control_names(st: Study) -> list[str]:
     return [f"T_e,{'xyz'[a]}" for a in st.control_axes]
 
 
-def control_rates(st: Study, sol: ocp.Solution) -> np.ndarray:
-    """|jump| / interval length of each control component, from rest, between intervals and back
-    to rest: (intervals + 1, components), the quantity the rate bound holds on."""
+def control_jumps(st: Study, sol: ocp.Solution) -> np.ndarray:
+    """Jump / interval length of each control component, from rest, between intervals and back to
+    rest: (intervals + 1, components); the rate bound holds on its magnitude."""
     c = ocp.physical_controls(st, sol.w)
     z = np.zeros((1, c.shape[1]))
-    return np.abs(np.diff(np.vstack([z, c, z]), axis=0)) / (sol.T / st.intervals)
+    return np.diff(np.vstack([z, c, z]), axis=0) / (sol.T / st.intervals)
+
+
+def control_rates(st: Study, sol: ocp.Solution) -> np.ndarray:
+    """|:func:`control_jumps`|: what the rate bound holds on."""
+    return np.abs(control_jumps(st, sol))
 
 
 def transcription_text(st: Study) -> str:
@@ -353,9 +355,7 @@ def _plot_controls(plt, res: StudyResult):
     for label, sol in series:
         tt = st.start + np.linspace(0, sol.T, st.intervals + 1)
         c = ocp.physical_controls(st, sol.w)
-        # the rate bound holds between intervals and from and to rest: jump / interval length
-        z = np.zeros((1, nc))
-        jumps = np.diff(np.vstack([z, c, z]), axis=0) / (sol.T / st.intervals)
+        jumps = control_jumps(st, sol)  # the rate bound holds between intervals and from and to rest
         for j in range(nc):
             axc[0, j].step(tt, np.append(c[:, j], c[-1, j]), where="post", label=label)
             axc[1, j].plot(tt, jumps[:, j], ".-", label=label)

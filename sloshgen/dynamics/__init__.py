@@ -9,8 +9,8 @@
 """
 
 from .functions import ScenarioFunctions, ScenarioShape, offsets, program_sx, scenario_functions, thrust_body
-from .initial import initial_state
+from .initial import bob_direction, initial_attitude, initial_state
 from .theta import shape_key, theta_of
 
-__all__ = ["ScenarioFunctions", "ScenarioShape", "initial_state", "offsets", "program_sx", "scenario_functions",
-           "shape_key", "theta_of", "thrust_body"]
+__all__ = ["ScenarioFunctions", "ScenarioShape", "bob_direction", "initial_attitude", "initial_state", "offsets",
+           "program_sx", "scenario_functions", "shape_key", "theta_of", "thrust_body"]

@@ -25,11 +25,27 @@ def deflected(n: np.ndarray, theta: float, phi: float):
     return math.cos(theta) * n + math.sin(theta) * side, -math.sin(theta) * n + math.cos(theta) * side
 
 
+def initial_attitude(sc: Scenario) -> np.ndarray:
+    """C (body -> inertial) at t = 0 from the scenario's 3-2-1 angles."""
+    return dcm_from_euler_321(*(math.radians(a) for a in sc.initial.get("attitude_deg", (0.0, 0.0, 0.0))))
+
+
+def bob_direction(sc: Scenario, tk) -> tuple[np.ndarray, np.ndarray, float]:
+    """Tank ``tk``'s bob at t = 0 (body axes): its unit direction d from the suspension point, the
+    direction d' it swings along, and the deflection rate [rad/s]: r_da = l d, r-dot_da = l rate d'
+    + l-dot d."""
+    ini = sc.initial
+    theta, phi = (math.radians(a) for a in ini["deflection_deg"].get(tk.name, (0.0, 0.0)))
+    rate = math.radians(ini["deflection_rate_deg"].get(tk.name, (0.0,))[0])
+    dirn, ddir = deflected(np.array(tk.rest_direction), theta, phi)
+    return dirn, ddir, rate
+
+
 def initial_state(m: Model, sc: Scenario, fns: ScenarioFunctions) -> np.ndarray:
     """The state x(0) from the scenario's physical initial conditions, on the constraints."""
     v = m.vehicle
     ini = sc.initial
-    C = dcm_from_euler_321(*(math.radians(a) for a in ini.get("attitude_deg", (0.0, 0.0, 0.0))))
+    C = initial_attitude(sc)
     r_nominal, v_nominal = nominal_orbit(v)
     r = np.array(ini.get("position", r_nominal))
     vel = np.array(ini.get("velocity", v_nominal))
@@ -63,9 +79,7 @@ def initial_state(m: Model, sc: Scenario, fns: ScenarioFunctions) -> np.ndarray:
         vd = u[o:o + 3] if body else C.T @ u[o:o + 3]
         o = op[f"rho_pd_{tk.name}"][0]
         pd = p[o:o + 3]
-        theta, phi = (math.radians(a) for a in ini["deflection_deg"].get(tk.name, (0.0, 0.0)))
-        rate = math.radians(ini["deflection_rate_deg"].get(tk.name, (0.0,))[0])
-        dirn, ddir = deflected(np.array(tk.rest_direction), theta, phi)
+        dirn, ddir, rate = bob_direction(sc, tk)
         vals[f"r_{tk.name}"] = to_m(pd + l * dirn)
         vals[f"v_{tk.name}"] = to_m(vd + l * rate * ddir + dl * dirn)
     x = provisional

@@ -37,7 +37,7 @@ import numpy as np
 
 from sloshgen import __version__
 from sloshgen.codegen import emit
-from sloshgen.dynamics import initial_state, offsets, scenario_functions
+from sloshgen.dynamics import bob_direction, initial_attitude, initial_state, offsets, scenario_functions
 from sloshgen.errors import InputError
 from sloshgen.kernels import cache_root, ensure, preamble, without_preamble
 from sloshgen.kernels import prepare as kernels_prepare
@@ -126,8 +126,8 @@ def fmu_scenario(mission, name: str) -> tuple[dict, tuple[float, float] | None]:
     """The scenario table the FMU is built from: ``name``'s, with F_e and T_e constants (the
     inputs' start values) and Baumgarte gains for Model Exchange; and the scenario's own gains
     (None: it has none, Co-Simulation runs with zero gains)."""
+    sc = mission.scenario(name)  # an unknown name is refused here, naming the choices
     raw = mission.scenario_table(name)
-    sc = mission.scenario(name)
     if sc.integrator not in engine.METHODS:
         raise InputError(f"scenario.{name}.integrator: the FMU's Co-Simulation integrates with the C engine "
                          f"({' or '.join(engine.METHODS)}), not {sc.integrator}")
@@ -145,9 +145,10 @@ def fmu_scenario(mission, name: str) -> tuple[dict, tuple[float, float] | None]:
 
 
 def _c_list(values, fmt=None) -> str:
-    """A C initialiser list (at least one element: C needs one)."""
-    fmt = fmt or (lambda v: repr(float(v)))
-    return ", ".join(fmt(v) for v in values) or "0"
+    """A C initialiser list (at least one element: C needs one): numbers as :func:`emit.fmt_floats`
+    writes them, or each by ``fmt``."""
+    text = ", ".join(fmt(v) for v in values) if fmt else emit.fmt_floats(values)
+    return text or "0"
 
 
 def _positivity(name: str) -> int:
@@ -173,7 +174,6 @@ def build(mission, scenario: str | None = None, fmi: str = "2", kind: str = "bot
         raise InputError(f"--kind: expected one of {', '.join(KINDS)}, got {kind!r}")
     v = mission.vehicle
     name = scenario or mission.default_scenario
-    mission.scenario(name)  # an unknown name is refused here, naming the choices
     raw, own_gains = fmu_scenario(mission, name)
     sc = parse_scenario(name, raw, v, param_sizes(v))
     k = kernels_prepare(v)
@@ -323,21 +323,13 @@ def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
 def _initial_bobs(m, sc, ou) -> dict:
     """What the core needs to place the bobs as :func:`sloshgen.dynamics.initial_state` does, for
     parameters the importer changes: each tank's direction and its rate term, the initial attitude."""
-    import math
-
-    from sloshgen.dynamics.attitude import dcm_from_euler_321
-    from sloshgen.dynamics.initial import deflected
-
-    ini = sc.initial
-    C = dcm_from_euler_321(*(math.radians(a) for a in ini.get("attitude_deg", (0.0, 0.0, 0.0))))
     dirs, ddirs = [], []
     for tk in m.vehicle.tanks:
-        theta, phi = (math.radians(a) for a in ini["deflection_deg"].get(tk.name, (0.0, 0.0)))
-        rate = math.radians(ini["deflection_rate_deg"].get(tk.name, (0.0,))[0])
-        d, dd = deflected(np.array(tk.rest_direction), theta, phi)
+        d, dd, rate = bob_direction(sc, tk)
         dirs.append("{" + _c_list(d) + "}")
         ddirs.append("{" + _c_list(rate * dd) + "}")
-    return {"tank_dir": ", ".join(dirs), "tank_ddir": ", ".join(ddirs), "c0": _c_list(np.asarray(C).ravel()),
+    return {"tank_dir": ", ".join(dirs), "tank_ddir": ", ".join(ddirs),
+            "c0": _c_list(np.asarray(initial_attitude(sc)).ravel()),
             "tank_dl": _c_list([ou[f"dl_{t.name}"] for t in m.vehicle.tanks], str),
             "tank_vd": _c_list([ou[f"vd_{t.name}"] for t in m.vehicle.tanks], str)}
 

@@ -97,11 +97,11 @@ def _rigid_time_guess(s: Problem) -> float:
     with J_a = a' J a the vehicle's own inertia about the axis and T_a the largest torque along
     it within the per-axis bounds. A torque study's (the gimbal's studies have a fixed horizon)."""
     st = s.study
+    if st.control != "torque":
+        return st.horizon
     Mt, com, J, u = rigid_properties(s, ca.DM(st.start))
     a, theta = st.rotation
     Ja = float(ca.evalf(ca.mtimes([ca.DM(a).T, J, ca.DM(a)])))
-    if st.control != "torque":
-        return st.horizon
     Ta = min(b / abs(a[i]) for i, b in zip(st.control_axes, st.control_bounds) if abs(a[i]) > 1e-12)
     return 2 * math.sqrt(theta * Ja / Ta)
 
