@@ -140,6 +140,14 @@ class Resources:
 def _client(res: Resources, say):
     """A Dask client on ``res`` (None for a serial study), closed with its local cluster after."""
     client = cluster = None
+    # distributed's sync() schedules a cancel callback when Ctrl-C or SIGTERM interrupts it, and
+    # that callback can fail (NameError on its unset future) on the event loop's thread before
+    # this thread reaches _quiet_dask below: tornado then logs a traceback over the one line that
+    # matters (seen once in 6 CI runs of the SIGTERM test). Loop-callback errors stay silent while
+    # the client lives; the tasks' own errors still arrive through their futures.
+    callbacks = logging.getLogger("tornado.application")
+    level = callbacks.level
+    callbacks.setLevel(logging.CRITICAL + 1)
     try:
         if res.scheduler:
             from distributed import Client
@@ -173,6 +181,7 @@ def _client(res: Resources, say):
             client.close()
         if cluster is not None:
             cluster.close()
+        callbacks.setLevel(level)
 
 
 def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, resources: Resources = Resources(),
