@@ -46,7 +46,9 @@ class CBackend:
     )
     casadi_int: str = "long long int"
     casadi_real: str = "double"
-    cflags: str = "-std=c99 -Wall -Wextra -pedantic -Wno-unused-parameter"
+    # gcc's -Wmisleading-indentation (in -Wall) tracks the columns of every token: on the
+    # Jacobian's sparsity tables (a million integers at N = 64) it took 20 of the 28 s
+    cflags: str = "-std=c99 -Wall -Wextra -pedantic -Wno-unused-parameter -Wno-misleading-indentation"
     # the primal kernels get the full optimiser; the (much larger) derivative kernels -O1, since
     # gcc's -O2 passes grow superlinearly with function size (57 s vs 12 s for N = 2)
     opt_primal: str = "-O2"
@@ -364,9 +366,9 @@ CHECK_TOLERANCE = 1e-12
 def check_compiled(m: Model, lib: Path, points: int = 5, seed: int = 0) -> float:
     """Max relative difference between the compiled kernels and the CasADi SX functions.
 
-    Every primal kernel is compared, and the ODE's Jacobian: the compiled ``jac_`` where it is
-    emitted (nx <= JACOBIAN_MAX_STATES), else the one ``casadi.external`` assembles from the
-    compiled ``fwd1_``/``adj1_``, so the derivative kernels are checked at every N.
+    Every primal kernel is compared, and the ODE's Jacobian as ``casadi.external`` finds it in
+    the library (the compiled ``jac_``) against the structured Jacobian of the model, and the
+    directional derivatives ``fwd1_``/``adj1_`` against CasADi's.
     """
     rng = np.random.default_rng(seed)
     d = default_values(m.vehicle)
@@ -377,15 +379,17 @@ def check_compiled(m: Model, lib: Path, points: int = 5, seed: int = 0) -> float
     funs: list[ca.Function] = [s.function for s in specs(m)]
     ode = specs(m)[2].function
     pairs = [(f, ca.external(f.name(), str(lib))) for f in funs]
-    pairs.append((ode.jacobian(), ca.external(ode.name(), str(lib)).jacobian()))
+    ext = ca.external(ode.name(), str(lib))
+    pairs += [(m.functions["ode_jacobian"], ext.jacobian()), (ode.forward(1), ext.forward(1)),
+              (ode.reverse(1), ext.reverse(1))]
     for f, ext in pairs:
         for _ in range(points):
             x = x0 * (1 + 0.01 * rng.normal(size=x0.size)) + 0.01 * rng.normal(size=x0.size)
             u = u0 + rng.normal(size=u0.size)
             p = p0 * (1 + 0.01 * rng.normal(size=p0.size))
             vals = {"x": x, "u": u, "p": p}
-            # derivative functions also take the nominal outputs (unused for jac_): zeros
-            args = [vals.get(f.name_in(k), np.zeros(f.nnz_in(k))) for k in range(f.n_in())]
+            # derivative functions also take the nominal outputs (unused) and seeds: random
+            args = [vals.get(f.name_in(k), rng.normal(size=f.nnz_in(k))) for k in range(f.n_in())]
             out_ref, out_got = f(*args), ext(*args)
             refs = out_ref if isinstance(out_ref, (list, tuple)) else [out_ref]
             gots = out_got if isinstance(out_got, (list, tuple)) else [out_got]

@@ -25,27 +25,22 @@ class Spec:
 
 def specs(m: Model) -> list[Spec]:
     """The primal kernels of model ``m`` (mass matrix, RHS, ODE, accelerations, invariants) with their docs."""
-    n = m.name
-    x, u, p = m.x, m.u, m.p
+    f = m.functions
     q_doc = ("q = (v-dot'_op, omega-dot') in body axes" if m.vehicle.frame == "body"
              else "q = (a_op, d omega/dt) in inertial axes")
     out = [
-        Spec(ca.Function(f"{n}_mass_matrix", [x, p], [m.mass_matrix, m.mass_matrix_full],
-                         ["x", "p"], ["M", "M_full"]),
+        Spec(f["mass_matrix"],
              f"Mass matrices: M (6x6, symmetric positive definite) of M q = f, {q_doc}; M_full "
              "((6+3N) square) of the block system [[M, 0], [-A, I]] (q, r-ddot_pa) = (f, b)."),
-        Spec(ca.Function(f"{n}_rhs", [x, u, p], [m.forcing, m.forcing_full],
-                         ["x", "u", "p"], ["f", "f_full"]),
+        Spec(f["rhs"],
              "Right-hand sides: f (6) of M q = f and f_full = (f, b_1, ..., b_N) of the block system."),
-        Spec(ca.Function(f"{n}_ode", [x, u, p], [m.xdot], ["x", "u", "p"], ["xdot"]),
+        Spec(f["ode"],
              "Explicit first-order form xdot = F(x, u, p): M q = f solved by LDL^T inside the kernel.",
              derivatives=True),
-        Spec(ca.Function(f"{n}_accelerations", [x, u, p], [m.accelerations], ["x", "u", "p"],
-                         ["acc"]),
+        Spec(f["accelerations"],
              "Accelerations (q, r-ddot_pa_1, ..., r-ddot_pa_N), relative accelerations of the bobs "
              "in the model's frame."),
-        Spec(ca.Function(f"{n}_invariants", [x, u, p], list(m.invariants.values()),
-                         ["x", "u", "p"], list(m.invariants.keys())),
+        Spec(f["invariants"],
              "Invariants: total energy (kinetic + gravitational), linear momentum and angular "
              "momentum about o in inertial axes, rod residuals |r_da|^2 - l^2 and "
              "r_da . r-dot_da - l l-dot per pendulum, attitude residual (||C^T C - I||_F or "
@@ -54,24 +49,14 @@ def specs(m: Model) -> list[Spec]:
     return out
 
 
-# A full symbolic Jacobian grows with nx^2 and gcc's optimiser superlinearly with function size;
-# above this many states only fwd1_/adj1_ are emitted and casadi.external assembles Jacobians
-# from directional derivatives (one forward sweep per column).
-JACOBIAN_MAX_STATES = 36
-
-
 def primal_functions(m: Model) -> list[ca.Function]:
     """The CasADi functions of :func:`specs`, in emission order."""
     return [s.function for s in specs(m)]
 
 
 def derivative_functions(m: Model) -> list[ca.Function]:
-    """jac_/fwd1_/adj1_ of the ODE, named as casadi.external expects them."""
-    fs = []
-    for s in specs(m):
-        if s.derivatives:
-            f = s.function
-            if m.layout_x.size <= JACOBIAN_MAX_STATES:
-                fs.append(f.jacobian())
-            fs += [f.forward(1), f.reverse(1)]
-    return fs
+    """jac_/fwd1_/adj1_ of the ODE, named as casadi.external expects them. ``jac_`` is the
+    structured Jacobian of :func:`codegen.model.build` (linear in N but for its dense rows), for
+    every N; ``fwd1_``/``adj1_`` are CasADi's, through the same per-pendulum parts."""
+    ode = m.functions["ode"]
+    return [m.functions["ode_jacobian"], ode.forward(1), ode.reverse(1)]

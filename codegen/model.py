@@ -19,11 +19,12 @@ Conventions (all documented per entry in ``<model>_layout.json``):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import casadi as ca
 
-from sloshgen.derivation.blocks import Concrete, Pend, blocks
+from sloshgen.derivation.blocks import NO_TERMS, Concrete, Pend, blocks, rank_one
 
 from .config import ConfigError, Vehicle
 
@@ -70,6 +71,10 @@ class Mx:
     def __truediv__(self, o):
         return Mx(self.v / Mx._of(o).v)
 
+    @property
+    def T(self):
+        return Mx(self.v.T)
+
 
 def skew(v):
     """S(v): the skew matrix with S(v) r = v x r (the paper's Sec. 1)."""
@@ -92,7 +97,23 @@ class CasadiOps:
     def sq(v):
         return Mx(ca.dot(v.v, v.v))
 
-    sum = staticmethod(Concrete.sum)  # a plain fold, as for sympy
+    @staticmethod
+    def dot(a, b):
+        return Mx(ca.dot(a.v, b.v))
+
+    @staticmethod
+    def cross(a, b):
+        return Mx(ca.cross(a.v, b.v))
+
+    @staticmethod
+    def outer(a, b):
+        return Mx(ca.mtimes(a.v, b.v.T))
+
+    @staticmethod
+    def sum(items, term):
+        """A plain fold, as for sympy; over no pendulums (the body's own part) zero."""
+        out = Concrete.sum(items, term)
+        return Mx(0) if out is NO_TERMS else out
 
     @staticmethod
     def scalar(x):
@@ -265,7 +286,8 @@ def pack(layout: Layout, values: dict) -> list[float]:
 
 
 def ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
-    """Solve M x = b for symmetric positive definite M by an unrolled LDL^T factorisation.
+    """Solve M x = b (b one column or several) for symmetric positive definite M by an unrolled
+    LDL^T factorisation.
 
     M is SPD (verified: body mass matrix plus one rank-one term per bob), so LDL^T needs no
     pivoting and no square roots; unrolled for n = 6 it costs about n^3/6 multiply-adds, fewer
@@ -284,19 +306,22 @@ def ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
             for k in range(j):
                 s = s - L[i][k] * L[j][k] * D[k]
             L[i][j] = s / D[j]
-    y: list[Any] = [None] * n
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s = s - L[i][k] * y[k]
-        y[i] = s
-    xs: list[Any] = [None] * n
-    for i in reversed(range(n)):
-        s = y[i] / D[i]
-        for k in range(i + 1, n):
-            s = s - L[k][i] * xs[k]
-        xs[i] = s
-    return ca.vertcat(*xs)
+    cols = []
+    for c in range(b.shape[1]):
+        y: list[Any] = [None] * n
+        for i in range(n):
+            s = b[i, c]
+            for k in range(i):
+                s = s - L[i][k] * y[k]
+            y[i] = s
+        xs: list[Any] = [None] * n
+        for i in reversed(range(n)):
+            s = y[i] / D[i]
+            for k in range(i + 1, n):
+                s = s - L[k][i] * xs[k]
+            xs[i] = s
+        cols.append(ca.vertcat(*xs))
+    return ca.horzcat(*cols)
 
 
 def quat_to_dcm(q):
@@ -317,14 +342,13 @@ def quat_mul(a, b):
 
 
 @dataclass
-class Model:
-    vehicle: Vehicle
+class Flat:
+    """The kernels as single SX expressions in the symbols x, u, p: what symbolic consumers
+    (linearisation, the optimal control's SX kernel) differentiate and substitute."""
+
     x: ca.SX
     u: ca.SX
     p: ca.SX
-    layout_x: Layout
-    layout_u: Layout
-    layout_p: Layout
     mass_matrix: ca.SX
     mass_matrix_full: ca.SX
     forcing: ca.SX
@@ -333,84 +357,211 @@ class Model:
     accelerations: ca.SX
     invariants: dict
 
+
+@dataclass
+class Model:
+    """The verified model of a vehicle: its layouts and its kernels.
+
+    ``functions`` are the kernels that ship (CasADi MX functions keeping the equations' O(N)
+    structure: the body's part, one per-pendulum function mapped over the pendulums, the 6x6
+    LDL^T solve, each bob's acceleration from the solution); ``parts`` are the SX functions they
+    call. The flat SX expressions (:class:`Flat`: ``m.x``, ``m.xdot``, ...) are the same kernels
+    expanded, built on first use.
+    """
+
+    vehicle: Vehicle
+    layout_x: Layout
+    layout_u: Layout
+    layout_p: Layout
+    functions: dict[str, ca.Function]
+    parts: dict[str, ca.Function]
+
     @property
     def name(self) -> str:
         return self.vehicle.name
 
+    @cached_property
+    def flat(self) -> Flat:
+        x = ca.SX.sym("x", self.layout_x.size)
+        u = ca.SX.sym("u", self.layout_u.size)
+        p = ca.SX.sym("p", self.layout_p.size)
+        fs = self.functions
 
-def build(v: Vehicle) -> Model:
-    """The verified model of systems (1)/(2) for vehicle ``v`` as CasADi SX, with its layouts."""
-    lx, lu, lp = layouts(v)
-    x, X = lx.symbols()
-    u, U = lu.symbols()
-    p, Pp = lp.symbols()
-    defaults = default_values(v)["p"]
+        def ev(role, *args):
+            return [ca.cse(e) for e in fs[role].expand().call(list(args))]
 
-    def param(name, bake_key):
-        if bake_key in v.bake:
-            return ca.SX(ca.DM(defaults[name]))
-        return Pp[name]
+        M, Mf = ev("mass_matrix", x, p)
+        f, ff = ev("rhs", x, u, p)
+        (xdot,) = ev("ode", x, u, p)
+        (acc,) = ev("accelerations", x, u, p)
+        inv = dict(zip(fs["invariants"].name_out(), ev("invariants", x, u, p)))
+        return Flat(x, u, p, M, Mf, f, ff, xdot, acc, inv)
 
-    body = v.frame == "body"
-    fr = _frame(v, X, param)
-    C, w, m_e, r_pe = fr["C"], fr["w"], fr["m_e"], fr["r_pe"]
-    r_op_model, v_op = fr["r_op"], X["v_op"]
+    # the flat expressions under the names sympy.physics.mechanics uses for the same contract
+    x = property(lambda self: self.flat.x)
+    u = property(lambda self: self.flat.u)
+    p = property(lambda self: self.flat.p)
+    mass_matrix = property(lambda self: self.flat.mass_matrix)
+    mass_matrix_full = property(lambda self: self.flat.mass_matrix_full)
+    forcing = property(lambda self: self.flat.forcing)
+    forcing_full = property(lambda self: self.flat.forcing_full)
+    xdot = property(lambda self: self.flat.xdot)
+    accelerations = property(lambda self: self.flat.accelerations)
+    invariants = property(lambda self: self.flat.invariants)
 
-    def gravity_at(r_from_p):
-        r = r_op_model + r_from_p
-        if v.gravity == "none":
+
+# ----------------------------------------------------------------------------------------------
+# What every pendulum shares: the frame, and how it enters a pendulum's terms
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Frame:
+    """The body's attitude C (body to inertial components), omega, v'_op (the transport velocity
+    of system (2)), the position of p and gravity in the model's frame: what each pendulum's terms
+    need of the rest of the vehicle. ``g`` is gravity's parameter already in the model's frame
+    (uniform: the vector g, central: mu, none: empty)."""
+
+    v: Vehicle
+    C: Any
+    w: Any
+    v_op: Any
+    r_op: Any
+    g: Any
+    w_x_v: Any = None  # omega x v'_op, formed once for all pendulums
+
+    def __post_init__(self):
+        if self.w_x_v is None:
+            self.w_x_v = ca.cross(self.w, self.v_op)
+
+    @property
+    def body(self) -> bool:
+        return self.v.frame == "body"
+
+    def to_model(self, vb):
+        """A body-fixed vector in the model's frame."""
+        return vb if self.body else ca.mtimes(self.C, vb)
+
+    def to_inertial(self, a):
+        return ca.mtimes(self.C, a) if self.body else a
+
+    def gravity_at(self, r_from_p):
+        """Gravitational acceleration at a point ``r_from_p`` from p, model frame."""
+        if self.v.gravity == "none":
             return ca.SX.zeros(3, 1)
-        if v.gravity == "uniform":
-            g = param("g", "gravity.g")
-            return ca.mtimes(C.T, g) if body else g
-        mu = param("mu", "gravity.mu")
-        return -mu * r / ca.power(ca.dot(r, r), 1.5)
+        if self.v.gravity == "uniform":
+            return self.g
+        r = self.r_op + r_from_p
+        return -self.g * r / ca.power(ca.dot(r, r), 1.5)
 
-    g_e = gravity_at(r_pe)
-    F = U["F_e"] + U["R"] + m_e * g_e
-    T = U["T_e"] + U["T_R"] + m_e * ca.cross(r_pe, g_e)
-    frozen = (m_e, m_e * r_pe, fr["J_e"], F, T)
-    M, first, Jp, F, T, pends, tanks = _bobs(v, X, U, Pp, fr["to_model"], gravity_at, frozen)
-    bl = blocks(CasadiOps, Mx(M), Mx(first), Mx(Jp), Mx(F), Mx(T), Mx(w), pends,
-                transport=Mx(v_op) if body else None)
-    Mred = ca.vertcat(ca.horzcat(bl.M11.v, bl.M12.v), ca.horzcat(bl.M21.v, bl.M22.v))
-    # symmetrise exactly: the two off-diagonal blocks are transposes (verified), use one of them
-    Mred = ca.tril(Mred) + ca.tril(Mred, False).T
-    f = ca.vertcat(bl.f1.v, bl.f2.v)
-    A = [ca.horzcat(a1.v, a2.v) for a1, a2 in bl.A]
-    b = [bi.v for bi in bl.b]
-    n3 = 3 * v.n
-    Mfull = ca.vertcat(ca.horzcat(Mred, ca.SX.zeros(6, n3)),
-                       ca.horzcat(-ca.vertcat(*A), ca.SX.eye(n3)))
-    ffull = ca.vertcat(f, *b)
-    qdd = ldl_solve(Mred, f)
-    rdd = [ca.mtimes(Ai, qdd) + bi for Ai, bi in zip(A, b)]
-    acc = ca.vertcat(qdd, *rdd)
-    xdot = _first_order(v, X, C, w, qdd, tanks, rdd)
-    invariants = _invariants(v, fr, X, U, tanks, param)
-    # The builder works in 3x3 blocks and forms the same products more than once (S(r) S(r)
-    # per pendulum in several blocks, the LDL^T factors in every solve); common-subexpression
-    # elimination merges identical nodes: exact (the same operations on the same operands), and
-    # the ODE kernel has 2.4 times fewer operations at N = 10.
-    Mred, Mfull, f, ffull = (ca.cse(e) for e in (Mred, Mfull, f, ffull))
-    xdot, acc = ca.cse(xdot), ca.cse(acc)
-    invariants = {k: ca.cse(e) for k, e in invariants.items()}
-    return Model(v, x, u, p, lx, lu, lp, Mred, Mfull, f, ffull, xdot, acc, invariants)
+    def potential(self, m, r_from_p):
+        """Gravitational potential energy of a point mass ``m`` at ``r_from_p``."""
+        if self.v.gravity == "none":
+            return ca.SX(0)
+        r = self.r_op + r_from_p
+        if self.v.gravity == "uniform":
+            return -m * ca.dot(self.g, r)
+        return -self.g * m / ca.sqrt(ca.dot(r, r))
+
+    def pack(self):
+        return ca.vertcat(ca.reshape(self.C, 9, 1), self.w, self.v_op, self.r_op, self.w_x_v, self.g)
+
+    @staticmethod
+    def size(v: Vehicle) -> int:
+        return 21 + {"none": 0, "uniform": 3, "central": 1}[v.gravity]
+
+    @staticmethod
+    def unpack(v: Vehicle, s) -> Frame:
+        return Frame(v, ca.reshape(s[0:9], 3, 3), s[9:12], s[12:15], s[15:18], s[21:], s[18:21])
 
 
-def _frame(v: Vehicle, X: dict, param) -> dict:
-    """The attitude C (body to inertial components), the map of body vectors into the model's
-    frame, omega, and the body's mass, centre of mass and inertia (about the centre of mass and,
-    by parallel axes, about p) in the model's frame; the position of p."""
+@dataclass
+class Bob:
+    """One pendulum's quantities in the model's frame."""
+
+    m: Any
+    r_pa: Any
+    rd_pa: Any
+    r_pd: Any
+    rd_pd: Any
+    rdd_pd: Any
+    l: Any
+    dl: Any
+    ddl: Any
+    c: Any  # slosh damping rate, None without damping
+
+    def pend(self, fr: Frame) -> Pend:
+        """What :func:`derivation.blocks.blocks` needs of this pendulum (eqs. (20)-(27))."""
+        g_a = fr.gravity_at(self.r_pa)
+        g_bob = g_a
+        if self.c is not None:
+            # slosh damping, an extension beyond the paper: D = -m c (r-dot_da across the rod) on
+            # the bob, -D on the tank wall at the bob. The pair is internal and has no moment, so
+            # F and T keep only gravity; the bob's applied force per unit mass becomes g + D/m,
+            # and the blocks' body rows receive -D through Q (g + D/m) (Q D = -D across the rod).
+            r_da, rd_da = self.r_pa - self.r_pd, self.rd_pa - self.rd_pd
+            across = rd_da - ca.dot(r_da, rd_da) / ca.dot(r_da, r_da) * r_da
+            g_bob = g_a - self.c * across
+        return Pend(m=Mx(self.m), r_pa=Mx(self.r_pa), rd_pa=Mx(self.rd_pa),
+                    r_da=Mx(self.r_pa - self.r_pd), rd_da=Mx(self.rd_pa - self.rd_pd),
+                    rdd_pd=Mx(self.rdd_pd), l=Mx(self.l), dl=Mx(self.dl), ddl=Mx(self.ddl),
+                    g=Mx(g_bob))
+
+    def frozen(self, fr: Frame) -> tuple:
+        """The bob's share of the frozen vehicle of (20): mass, first moment and inertia about p,
+        gravity force and its moment about p."""
+        g_a = fr.gravity_at(self.r_pa)
+        S_ = skew(self.r_pa)
+        return (self.m, self.m * self.r_pa, -self.m * ca.mtimes(S_, S_), self.m * g_a,
+                self.m * ca.cross(self.r_pa, g_a))
+
+
+# one pendulum's slices of x, u and p, in layout order (see :func:`layouts`)
+NX_BOB, NU_BOB = 6, 9
+
+
+def np_bob(v: Vehicle) -> int:
+    return 5 if v.damping else 4
+
+
+def _bob(fr: Frame, xi, ui, pi) -> Bob:
+    """A :class:`Bob` from one pendulum's slices of x (r_pa, v_pa), u (l, dl, ddl, vd, ad) and
+    p (m, rho_pd[, c])."""
+    return Bob(m=pi[0], r_pa=xi[0:3], rd_pa=xi[3:6], r_pd=fr.to_model(pi[1:4]),
+               rd_pd=fr.to_model(ui[3:6]), rdd_pd=fr.to_model(ui[6:9]), l=ui[0], dl=ui[1],
+               ddl=ui[2], c=pi[4] if fr.v.damping else None)
+
+
+def _reduced(bl) -> tuple[ca.SX, ca.SX]:
+    """The 6x6 M and the 6-vector f of blocks ``bl``; M symmetric exactly (the off-diagonal blocks
+    are transposes, verified: the lower one is used for both)."""
+    M = ca.vertcat(ca.horzcat(bl.M11.v, bl.M12.v), ca.horzcat(bl.M21.v, bl.M22.v))
+    return ca.tril(M) + ca.tril(M, False).T, ca.vertcat(bl.f1.v, bl.f2.v)
+
+
+# ----------------------------------------------------------------------------------------------
+# The body's part
+# ----------------------------------------------------------------------------------------------
+
+
+def _body(v: Vehicle, X: dict, U: dict, param) -> tuple[Frame, dict, tuple]:
+    """The frame, the body's mass properties in the model's frame (inertia about the centre of
+    mass and, by parallel axes, about p) and its frozen terms (M, first, Jp, F, T) of (20)."""
     body = v.frame == "body"
-    # attitude: C maps body components to inertial components
     if v.attitude == "quaternion":
         C = quat_to_dcm(X["q"])
     elif body:
         C = ca.reshape(X["E"], 3, 3).T
     else:
         C = ca.reshape(X["C"], 3, 3)
-    to_model = (lambda vb: vb) if body else (lambda vb: ca.mtimes(C, vb))
+    if v.gravity == "uniform":
+        g = param("g", "gravity.g")
+        g = ca.mtimes(C.T, g) if body else g
+    elif v.gravity == "central":
+        g = param("mu", "gravity.mu")
+    else:
+        g = ca.SX(0, 1)
+    fr = Frame(v, C, X["omega"], X["v_op"], X["rho_op"] if body else X["r_op"], g)
     m_e = param("m_e", "body.mass")
     rho_pe = param("rho_pe", "body.com")
     Jv = param("J_com", "body.inertia")
@@ -418,123 +569,302 @@ def _frame(v: Vehicle, X: dict, param) -> dict:
                          ca.horzcat(Jv[4], Jv[5], Jv[2]))
     Sb = skew(rho_pe)
     J_e_b = J_com_b - m_e * ca.mtimes(Sb, Sb)  # about p, parallel axes
-    if body:
-        return {"C": C, "to_model": to_model, "w": X["omega"], "m_e": m_e, "r_pe": rho_pe, "J_e": J_e_b,
-                "J_com": J_com_b, "r_op": X["rho_op"]}
-    return {"C": C, "to_model": to_model, "w": X["omega"], "m_e": m_e, "r_pe": to_model(rho_pe),
-            "J_e": ca.mtimes([C, J_e_b, C.T]), "J_com": ca.mtimes([C, J_com_b, C.T]), "r_op": X["r_op"]}
+    to_frame = (lambda J: J) if body else (lambda J: ca.mtimes([C, J, C.T]))
+    r_pe = fr.to_model(rho_pe)
+    mass = {"m_e": m_e, "r_pe": r_pe, "J_e": to_frame(J_e_b), "J_com": to_frame(J_com_b)}
+    g_e = fr.gravity_at(r_pe)
+    F = U["F_e"] + U["R"] + m_e * g_e
+    T = U["T_e"] + U["T_R"] + m_e * ca.cross(r_pe, g_e)
+    return fr, mass, (m_e, m_e * r_pe, mass["J_e"], F, T)
 
 
-def _bobs(v: Vehicle, X: dict, U: dict, Pp: dict, to_model, gravity_at, frozen: tuple):
-    """Each pendulum's terms of (20): its mass, first moment and inertia added to the frozen
-    vehicle's ``frozen = (M, first, Jp, F, T)`` (in this order, pendulum by pendulum), its gravity
-    to the applied F and T, and its :class:`Pend` for the blocks; also each tank's (tank, m, r_pa,
-    rd_pa, r_pd, rd_pd, g_a) for the invariants."""
+def _blocks(fr: Frame, frozen: tuple, bobs: list[Bob]):
+    """:func:`derivation.blocks.blocks` on the CasADi algebra: system (1), or (2) with the
+    transport velocity v'_op in body axes."""
     M, first, Jp, F, T = frozen
-    pends = []
-    tanks = []
-    for t in v.tanks:
-        m = Pp[f"m_{t.name}"]
-        r_pa = X[f"r_{t.name}"]
-        rd_pa = X[f"v_{t.name}"]
-        r_pd = to_model(Pp[f"rho_pd_{t.name}"])
-        rd_pd = to_model(U[f"vd_{t.name}"])
-        rdd_pd = to_model(U[f"ad_{t.name}"])
-        g_a = gravity_at(r_pa)
-        g_bob = g_a
-        if v.damping:
-            # slosh damping, an extension beyond the paper: D = -m c (r-dot_da across the rod) on
-            # the bob, -D on the tank wall at the bob. The pair is internal and has no moment, so
-            # F and T keep only gravity; the bob's applied force per unit mass becomes g + D/m,
-            # and the blocks' body rows receive -D through Q (g + D/m) (Q D = -D across the rod).
-            r_da, rd_da = r_pa - r_pd, rd_pa - rd_pd
-            across = rd_da - ca.dot(r_da, rd_da) / ca.dot(r_da, r_da) * r_da
-            g_bob = g_a - Pp[f"c_{t.name}"] * across
-        M = M + m
-        first = first + m * r_pa
-        Jp = Jp - m * ca.mtimes(skew(r_pa), skew(r_pa))
-        F = F + m * g_a
-        T = T + m * ca.cross(r_pa, g_a)
-        pends.append(Pend(m=Mx(m), r_pa=Mx(r_pa), rd_pa=Mx(rd_pa), r_da=Mx(r_pa - r_pd),
-                          rd_da=Mx(rd_pa - rd_pd), rdd_pd=Mx(rdd_pd), l=Mx(U[f"l_{t.name}"]),
-                          dl=Mx(U[f"dl_{t.name}"]), ddl=Mx(U[f"ddl_{t.name}"]), g=Mx(g_bob)))
-        tanks.append((t, m, r_pa, rd_pa, r_pd, rd_pd, g_a))
-    return M, first, Jp, F, T, pends, tanks
+    return blocks(CasadiOps, Mx(M), Mx(first), Mx(Jp), Mx(F), Mx(T), Mx(fr.w),
+                  [b.pend(fr) for b in bobs], transport=Mx(fr.v_op) if fr.body else None)
 
 
-def _first_order(v: Vehicle, X: dict, C, w, qdd, tanks, rdd):
-    """x-dot: the state derivatives as derivatives of the components (the kinematic rows of
-    (1)/(2): position, attitude, the bobs' positions) with the accelerations ``qdd``, ``rdd``."""
+def _rank_one(fr: Frame, b: Bob):
+    """Bob ``b``'s share of M q = f and its coupling, :func:`derivation.blocks.rank_one`."""
+    g_a = fr.gravity_at(b.r_pa)
+    return rank_one(CasadiOps, Mx(fr.w), b.pend(fr), Mx(g_a) if b.c is not None else None,
+                    transport=Mx(fr.w_x_v) if fr.body else None)
+
+
+def _bob_acceleration(c, xi, q):
+    """r-ddot_pa = e (w^T q) - [I, -S(r_pa)] q + b of :class:`derivation.blocks.RankOne`, with
+    c = (e, w, b)."""
+    return c[0:3] * ca.dot(c[3:9], q) - q[0:3] + ca.cross(xi[0:3], q[3:6]) + c[9:12]
+
+
+def _body_rates(v: Vehicle, X: dict, fr: Frame, q):
+    """The body's rows of x-dot (the kinematic rows of (1)/(2): position, attitude) with q."""
     body = v.frame == "body"
-    v_op = X["v_op"]
+    w = fr.w
     W = skew(w)
-    parts = []
-    if body:
-        parts.append(v_op - ca.mtimes(W, X["rho_op"]))
-    else:
-        parts.append(v_op)
-    parts.append(qdd[0:3])
+    parts = [X["v_op"] - ca.mtimes(W, X["rho_op"]) if body else X["v_op"], q[0:3]]
     if v.attitude == "quaternion":
-        q = X["q"]
+        qa = X["q"]
         wq = ca.vertcat(0, w)
-        parts.append(0.5 * (quat_mul(q, wq) if body else quat_mul(wq, q)))
+        parts.append(0.5 * (quat_mul(qa, wq) if body else quat_mul(wq, qa)))
     elif body:
-        E = ca.reshape(X["E"], 3, 3)
-        parts.append(ca.reshape(-ca.mtimes(W, E), 9, 1))
+        parts.append(ca.reshape(-ca.mtimes(W, ca.reshape(X["E"], 3, 3)), 9, 1))
     else:
-        parts.append(ca.reshape(ca.mtimes(W, C), 9, 1))
-    parts.append(qdd[3:6])
-    for (t, m, r_pa, rd_pa, *_), r2 in zip(tanks, rdd):
-        if body:
-            parts += [rd_pa, r2]
-        else:  # inertial components: d/dt = relative derivative + omega x (.)
-            parts += [rd_pa + ca.mtimes(W, r_pa), r2 + ca.mtimes(W, rd_pa)]
+        parts.append(ca.reshape(ca.mtimes(W, fr.C), 9, 1))
+    parts.append(q[3:6])
     return ca.vertcat(*parts)
 
 
-def _invariants(v: Vehicle, fr: dict, X: dict, U: dict, tanks: list, param) -> dict:
-    """Energy, momenta about o (inertial components), rod residuals, attitude residual, from the
-    frame and body quantities ``fr`` of :func:`_frame` and each tank's terms of :func:`_bobs`."""
-    body = v.frame == "body"
-    C, w, m_e, r_pe, J_com, r_op = fr["C"], fr["w"], fr["m_e"], fr["r_pe"], fr["J_com"], fr["r_op"]
-    v_op = X["v_op"]
-    to_inertial = (lambda a: ca.mtimes(C, a)) if body else (lambda a: a)
-    v_e = v_op + ca.cross(w, r_pe)
-    kin = 0.5 * m_e * ca.dot(v_e, v_e) + 0.5 * ca.dot(w, ca.mtimes(J_com, w))
-    mom = m_e * v_e
-    r_oe = r_op + r_pe
-    ang = m_e * ca.cross(r_oe, v_e) + ca.mtimes(J_com, w)
+def _bob_rates(fr: Frame, r_pa, rd_pa, rdd):
+    """One bob's rows of x-dot: in body axes the relative derivatives, in inertial components
+    d/dt = relative derivative + omega x (.)."""
+    if fr.body:
+        return ca.vertcat(rd_pa, rdd)
+    W = skew(fr.w)
+    return ca.vertcat(rd_pa + ca.mtimes(W, r_pa), rdd + ca.mtimes(W, rd_pa))
 
-    def potential(m, r_from_p):
-        r = r_op + r_from_p
-        if v.gravity == "none":
-            return ca.SX(0)
-        if v.gravity == "uniform":
-            g = param("g", "gravity.g")
-            return -m * ca.dot(ca.mtimes(C.T, g) if body else g, r)
-        return -param("mu", "gravity.mu") * m / ca.sqrt(ca.dot(r, r))
 
-    pot = potential(m_e, r_pe)
-    rod_len, rod_rate = [], []
-    for t, m, r_pa, rd_pa, r_pd, rd_pd, g_a in tanks:
-        v_a = v_op + ca.cross(w, r_pa) + rd_pa
-        kin = kin + 0.5 * m * ca.dot(v_a, v_a)
-        mom = mom + m * v_a
-        ang = ang + m * ca.cross(r_op + r_pa, v_a)
-        pot = pot + potential(m, r_pa)
-        r_da = r_pa - r_pd
-        l, dl = U[f"l_{t.name}"], U[f"dl_{t.name}"]
-        rod_len.append(ca.dot(r_da, r_da) - l * l)
-        rod_rate.append(ca.dot(r_da, rd_pa - rd_pd) - l * dl)
+def _body_invariants(v: Vehicle, X: dict, fr: Frame, mass: dict) -> list:
+    """The body's energy, momentum and angular momentum about o (inertial components), and the
+    attitude residual."""
+    m_e, r_pe, J_com = mass["m_e"], mass["r_pe"], mass["J_com"]
+    v_e = fr.v_op + ca.cross(fr.w, r_pe)
+    kin = 0.5 * m_e * ca.dot(v_e, v_e) + 0.5 * ca.dot(fr.w, ca.mtimes(J_com, fr.w))
+    ang = m_e * ca.cross(fr.r_op + r_pe, v_e) + ca.mtimes(J_com, fr.w)
     if v.attitude == "quaternion":
         att = ca.dot(X["q"], X["q"]) - 1
     else:
-        att = ca.norm_fro(ca.mtimes(C.T, C) - ca.SX.eye(3))
-    return {
-        "energy": kin + pot,
-        "momentum": to_inertial(mom),
-        "angular_momentum": to_inertial(ang),
-        "rod_length": ca.vertcat(*rod_len),
-        "rod_rate": ca.vertcat(*rod_rate),
-        "attitude": att,
+        att = ca.norm_fro(ca.mtimes(fr.C.T, fr.C) - ca.SX.eye(3))
+    return [kin + fr.potential(m_e, r_pe), fr.to_inertial(m_e * v_e), fr.to_inertial(ang), att]
+
+
+def _bob_invariants(fr: Frame, b: Bob) -> list:
+    """One bob's energy, momentum and angular momentum (inertial components), and its rod
+    residuals |r_da|^2 - l^2 and r_da . r-dot_da - l l-dot."""
+    v_a = fr.v_op + ca.cross(fr.w, b.r_pa) + b.rd_pa
+    energy = 0.5 * b.m * ca.dot(v_a, v_a) + fr.potential(b.m, b.r_pa)
+    r_da = b.r_pa - b.r_pd
+    return [energy, fr.to_inertial(b.m * v_a), fr.to_inertial(b.m * ca.cross(fr.r_op + b.r_pa, v_a)),
+            ca.dot(r_da, r_da) - b.l * b.l, ca.dot(r_da, b.rd_pa - b.rd_pd) - b.l * b.dl]
+
+
+INVARIANTS = ("energy", "momentum", "angular_momentum", "rod_length", "rod_rate", "attitude")
+
+
+# ----------------------------------------------------------------------------------------------
+# The kernels
+# ----------------------------------------------------------------------------------------------
+
+
+def _parts(v: Vehicle, lx: Layout, lu: Layout, lp: Layout) -> dict[str, ca.Function]:
+    """The SX functions every kernel is assembled from: the body's part, one pendulum's part
+    (called once per pendulum), the solve and the rates. Each goes through CasADi's exact
+    common-subexpression elimination (the 3x3 blocks of the builder form the same products more
+    than once)."""
+    n = v.name
+    x, X = lx.symbols()
+    u, U = lu.symbols()
+    p, Pp = lp.symbols()
+    defaults = default_values(v)["p"]
+
+    def param(name, bake_key):
+        return ca.SX(ca.DM(defaults[name])) if bake_key in v.bake else Pp[name]
+
+    fr, mass, frozen = _body(v, X, U, param)
+    Mb, fb = _reduced(_blocks(fr, frozen, []))
+    Mb = ca.tril(Mb)
+    s = fr.pack()
+
+    def fn(name, ins, outs, names_in, names_out):
+        return ca.Function(f"{n}_{name}", ins, [ca.cse(e) for e in outs], names_in, names_out)
+
+    q = ca.SX.sym("q", 6)
+    parts = {
+        "body": fn("body", [x, u, p], [Mb, fb, s], ["x", "u", "p"], ["M", "f", "s"]),
+        "body_rates": fn("body_rates", [x, u, p, q], [_body_rates(v, X, fr, q)],
+                         ["x", "u", "p", "q"], ["xdot"]),
+        "body_invariants": fn("body_invariants", [x, u, p], _body_invariants(v, X, fr, mass),
+                              ["x", "u", "p"], ["energy", "momentum", "angular_momentum", "attitude"]),
     }
+    # the LDL^T solve reads the lower triangle only: the reduced M travels as its 21 entries
+    M6 = ca.SX.sym("M", ca.Sparsity.lower(6))
+    f6 = ca.SX.sym("f", 6)
+    parts["solve"] = fn("solve", [M6, f6], [ldl_solve(M6, f6)], ["M", "f"], ["q"])
+    si = ca.SX.sym("s", Frame.size(v))
+    xi, ui, pi = ca.SX.sym("x_i", NX_BOB), ca.SX.sym("u_i", NU_BOB), ca.SX.sym("p_i", np_bob(v))
+    fri = Frame.unpack(v, si)
+    bob = _bob(fri, xi, ui, pi)
+    t = _rank_one(fri, bob)
+    Mi = ca.tril(ca.vertcat(ca.horzcat(t.M11.v, t.M21.v.T), ca.horzcat(t.M21.v, t.M22.v)))
+    fi = ca.vertcat(t.f1.v, t.f2.v)
+    ci = ca.vertcat(t.e.v, t.w1.v, t.w2.v, t.b.v)  # what the bob's acceleration needs of it
+    parts["pendulum"] = fn("pendulum", [si, xi, ui, pi], [Mi, fi, ci],
+                           ["s", "x_i", "u_i", "p_i"], ["M_i", "f_i", "c_i"])
+    c = ca.SX.sym("c_i", 12)
+    rdd = _bob_acceleration(c, xi, q)
+    parts["bob_rates"] = fn("bob_rates", [q, si, xi, c], [rdd, _bob_rates(fri, xi[0:3], xi[3:6], rdd)],
+                            ["q", "s", "x_i", "c_i"], ["rdd_i", "xdot_i"])
+    # A_i of r-ddot_pa = A_i q + b_i, for the block system of the mass-matrix kernel
+    A = ca.horzcat(ca.mtimes(c[0:3], c[3:6].T) - ca.SX.eye(3), ca.mtimes(c[0:3], c[6:9].T) + skew(xi[0:3]))
+    parts["coupling"] = fn("coupling", [xi, c], [A.T], ["x_i", "c_i"], ["A_i_T"])
+    parts["bob_invariants"] = fn("bob_invariants", [si, xi, ui, pi], _bob_invariants(fri, bob),
+                                 ["s", "x_i", "u_i", "p_i"],
+                                 ["energy", "momentum", "angular_momentum", "rod_length", "rod_rate"])
+    # The Jacobian's parts. With q fixed, r = f - M q and the state rates h(q, .) have dq = M^-1 dr
+    # (M q = f differentiated), so the ODE's Jacobian is assembled from local Jacobians: the body's
+    # over (x, u, p), each pendulum's over its own slices and the frame s, and one 6x6 inverse.
+    r_i = fi - ca.mtimes(Mi + ca.tril(Mi, False).T, q)
+    h_i = _bob_rates(fri, xi[0:3], xi[3:6], _bob_acceleration(ci, xi, q))
+    jac = ca.jacobian
+    parts["pendulum_jacobian"] = fn(
+        "pendulum_jacobian", [q, si, xi, ui, pi],
+        [jac(r_i, si), jac(r_i, xi), jac(r_i, ui), jac(r_i, pi), jac(h_i, q).T, jac(h_i, si).T,
+         jac(h_i, xi), jac(h_i, ui), jac(h_i, pi)],
+        ["q", "s", "x_i", "u_i", "p_i"], ["dr_ds", "dr_dx", "dr_du", "dr_dp", "dh_dq_T", "dh_ds_T",
+                                          "dh_dx", "dh_du", "dh_dp"])
+    r_b = fb - ca.mtimes(Mb + ca.tril(Mb, False).T, q)
+    h_b = _body_rates(v, X, fr, q)
+    parts["body_jacobian"] = fn(
+        "body_jacobian", [q, x, u, p],
+        [jac(r_b, x), jac(r_b, u), jac(r_b, p), jac(s, x), jac(s, u), jac(s, p), jac(h_b, q),
+         jac(h_b, x), jac(h_b, u), jac(h_b, p)],
+        ["q", "x", "u", "p"], ["dr_dx", "dr_du", "dr_dp", "ds_dx", "ds_du", "ds_dp", "dh_dq",
+                               "dh_dx", "dh_du", "dh_dp"])
+    parts["inverse"] = fn("inverse", [M6], [ldl_solve(M6, ca.SX.eye(6))], ["M"], ["M_inv"])
+    return parts
+
+
+def _first_offset(layout: Layout, name: str) -> int:
+    return next(off for e, off in layout.offsets() if e.name == name)
+
+
+def _kernels(v: Vehicle, lx: Layout, lu: Layout, lp: Layout, parts: dict) -> dict[str, ca.Function]:
+    """The kernels as MX functions of (x, u, p): the body's part once, the pendulum's part mapped
+    over the N pendulums (a loop in the generated C, its M_i and f_i summed), M q = f solved once,
+    each bob's acceleration r-ddot_pa = A_i q + b_i of (27) in a second loop. Each pendulum's
+    share is the rank-one form of :func:`derivation.blocks.rank_one`."""
+    n, N = v.name, v.n
+    x, u, p = (ca.MX.sym(g, lay.size) for g, lay in (("x", lx), ("u", lu), ("p", lp)))
+    t0 = v.tanks[0].name
+    ox, ou, op = (_first_offset(lx, f"r_{t0}"), _first_offset(lu, f"l_{t0}"),
+                  _first_offset(lp, f"m_{t0}"))
+    kp = np_bob(v)
+    Xb = ca.reshape(x[ox: ox + NX_BOB * N], NX_BOB, N)
+    Ub = ca.reshape(u[ou: ou + NU_BOB * N], NU_BOB, N)
+    Pb = ca.reshape(p[op: op + kp * N], kp, N)
+
+    def mapped(part, reduce_in, reduce_out):
+        f = parts[part]
+        return f if N == 1 else f.map(f"{f.name()}_loop", "serial", N, reduce_in, reduce_out, {})
+
+    Mb, fb, s = parts["body"](x, u, p)
+    Mi, fi, c = mapped("pendulum", [0], [0, 1])(s, Xb, Ub, Pb)
+    M, f = Mb + Mi, fb + fi  # M: its lower triangle
+    q = parts["solve"](M, f)
+    rdd, xdot_b = mapped("bob_rates", [0, 1], [])(q, s, Xb, c)
+    xdot = ca.vertcat(parts["body_rates"](x, u, p, q), ca.reshape(xdot_b, NX_BOB * N, 1))
+    acc = ca.vertcat(q, ca.reshape(rdd, 3 * N, 1))
+    n3 = 3 * N
+    ffull = ca.vertcat(f, ca.reshape(c[9:12, :], n3, 1))
+    eb, mb, hb, att = parts["body_invariants"](x, u, p)
+    ei, mi, hi, rl, rr = mapped("bob_invariants", [0], [0, 1, 2])(s, Xb, Ub, Pb)
+    inv = [eb + ei, mb + mi, hb + hi, rl.T, rr.T, att]
+    # the mass matrix does not depend on u: its kernel evaluates the same parts at u = 0
+    Mb0, _, s0 = parts["body"](x, ca.MX(lu.size, 1), p)
+    Mi0, _, c0 = mapped("pendulum", [0], [0, 1])(s0, Xb, ca.MX(NU_BOB, N), Pb)
+    M0 = Mb0 + Mi0
+    M0 = M0 + ca.tril(M0, False).T
+    At0 = mapped("coupling", [], [])(Xb, c0)
+    Mfull0 = ca.densify(ca.vertcat(ca.horzcat(M0, ca.MX(6, n3)), ca.horzcat(-At0.T, ca.MX.eye(n3))))
+    xup = ["x", "u", "p"]
+    jac = _jacobian(v, (x, u, p), (ox, ou, op), (Xb, Ub, Pb), q, M, s, parts, mapped)
+    return {
+        "ode_jacobian": ca.Function(f"jac_{n}_ode", [x, u, p, ca.MX.sym("out_xdot", ca.Sparsity(lx.size, 1))],
+                                    jac, [*xup, "out_xdot"], ["jac_xdot_x", "jac_xdot_u", "jac_xdot_p"]),
+        "mass_matrix": ca.Function(f"{n}_mass_matrix", [x, p], [M0, Mfull0], ["x", "p"], ["M", "M_full"]),
+        "rhs": ca.Function(f"{n}_rhs", [x, u, p], [f, ffull], xup, ["f", "f_full"]),
+        "ode": ca.Function(f"{n}_ode", [x, u, p], [xdot], xup, ["xdot"]),
+        "accelerations": ca.Function(f"{n}_accelerations", [x, u, p], [acc], xup, ["acc"]),
+        "invariants": ca.Function(f"{n}_invariants", [x, u, p], inv, xup, list(INVARIANTS)),
+    }
+
+
+def _jacobian(v: Vehicle, z, offsets, slices, q, M, s, parts, mapped) -> list:
+    """d x-dot / d(x, u, p) from the parts' local Jacobians (see :func:`_parts`): dq = M^-1 dr with
+    r = f - M q at the solution q; each pendulum's rows are its dh/dq dq plus its own local terms.
+    The work is linear in N but for the rows of the bobs' accelerations, which are dense (every
+    bob feels every input through q): the output's own size."""
+    N = v.n
+    x, u, p = z
+    Xb, Ub, Pb = slices
+    Rb = parts["body_jacobian"](q, x, u, p)
+    dr_b, ds, dh_dq_b, dh_b = Rb[0:3], Rb[3:6], Rb[6], Rb[7:10]
+    Pj = mapped("pendulum_jacobian", [0, 1], [0])(q, s, Xb, Ub, Pb)
+    dr_ds, dr_loc, G, H, dh_loc = Pj[0], Pj[1:4], Pj[4].T, Pj[5].T, Pj[6:9]
+    Minv = parts["inverse"](M)
+    out = []
+    for k, (zk, off) in enumerate(zip(z, offsets)):
+        nz, w = zk.size1(), dr_loc[k].size2()
+        tail = nz - off - w
+
+        def place(blk, rows):
+            return ca.horzcat(ca.MX(rows, off), blk, ca.MX(rows, tail))
+
+        dr = dr_b[k] + ca.mtimes(dr_ds, ds[k]) + place(dr_loc[k], 6)
+        dq = ca.mtimes(Minv, dr)
+        # the map stacks the pendulums' local blocks side by side; block-diagonal, the same
+        # non-zeros are in the same order (column-major, one block per column)
+        local = ca.sparsity_cast(dh_loc[k], ca.diagcat(*[parts["pendulum_jacobian"].sparsity_out(6 + k)] * N))
+        rows_b = ca.mtimes(dh_dq_b, dq) + dh_b[k]
+        rows_i = ca.mtimes(G, dq) + ca.mtimes(H, ds[k]) + place(local, NX_BOB * N)
+        out.append(ca.vertcat(rows_b, rows_i))
+    return out
+
+
+def build(v: Vehicle) -> Model:
+    """The verified model of systems (1)/(2) for vehicle ``v``: layouts and kernels."""
+    lx, lu, lp = layouts(v)
+    parts = _parts(v, lx, lu, lp)
+    return Model(v, lx, lu, lp, _kernels(v, lx, lu, lp, parts), parts)
+
+
+def build_flat(v: Vehicle) -> Flat:
+    """The same builder in one piece: :func:`derivation.blocks.blocks` called once with all N
+    pendulums, M q = f solved, every output one SX expression (the form the kernels had before
+    they were split per pendulum). The tests hold the structured kernels of :func:`build` to it:
+    the split rests on (20)'s blocks being sums of one term per pendulum."""
+    lx, lu, lp = layouts(v)
+    x, X = lx.symbols()
+    u, U = lu.symbols()
+    p, Pp = lp.symbols()
+    defaults = default_values(v)["p"]
+
+    def param(name, bake_key):
+        return ca.SX(ca.DM(defaults[name])) if bake_key in v.bake else Pp[name]
+
+    fr, mass, frozen = _body(v, X, U, param)
+    bobs = []
+    for t in v.tanks:
+        k = t.name
+        bobs.append(_bob(fr, ca.vertcat(X[f"r_{k}"], X[f"v_{k}"]),
+                         ca.vertcat(U[f"l_{k}"], U[f"dl_{k}"], U[f"ddl_{k}"], U[f"vd_{k}"], U[f"ad_{k}"]),
+                         ca.vertcat(Pp[f"m_{k}"], Pp[f"rho_pd_{k}"], *([Pp[f"c_{k}"]] if v.damping else []))))
+        frozen = tuple(a + b for a, b in zip(frozen, bobs[-1].frozen(fr)))
+    bl = _blocks(fr, frozen, bobs)
+    M, f = _reduced(bl)
+    A = [ca.horzcat(a1.v, a2.v) for a1, a2 in bl.A]
+    b = [bi.v for bi in bl.b]
+    n3 = 3 * v.n
+    Mfull = ca.vertcat(ca.horzcat(M, ca.SX.zeros(6, n3)), ca.horzcat(-ca.vertcat(*A), ca.SX.eye(n3)))
+    q = ldl_solve(M, f)
+    rdd = [ca.mtimes(Ai, q) + bi for Ai, bi in zip(A, b)]
+    xdot = ca.vertcat(_body_rates(v, X, fr, q), *[_bob_rates(fr, bo.r_pa, bo.rd_pa, r) for bo, r in zip(bobs, rdd)])
+    eb, mb, hb, att = _body_invariants(v, X, fr, mass)
+    per = [_bob_invariants(fr, bo) for bo in bobs]
+    inv = {"energy": eb + sum(c[0] for c in per), "momentum": mb + sum(c[1] for c in per),
+           "angular_momentum": hb + sum(c[2] for c in per),
+           "rod_length": ca.vertcat(*[c[3] for c in per]), "rod_rate": ca.vertcat(*[c[4] for c in per]),
+           "attitude": att}
+    return Flat(x, u, p, M, Mfull, f, ca.vertcat(f, *b), xdot, ca.vertcat(q, *rdd), inv)

@@ -29,6 +29,32 @@ from .algebra import I3, S, sq
 # ----------------------------------------------------------------------------------------------
 
 
+class _NoTerms:
+    """The sum over no pendulums: the additive identity of any algebra's matrices."""
+
+    def __add__(self, o):
+        return o
+
+    __radd__ = __add__
+
+    def __sub__(self, o):
+        return -o
+
+    def __rsub__(self, o):
+        return o
+
+    def __neg__(self):
+        return self
+
+    def __mul__(self, o):
+        return self
+
+    __rmul__ = __mul__
+
+
+NO_TERMS = _NoTerms()
+
+
 class Concrete:
     """Sympy matrices; sums over pendulums are written out."""
 
@@ -37,6 +63,18 @@ class Concrete:
     @staticmethod
     def S(v):
         return S(v)
+
+    @staticmethod
+    def dot(a, b):
+        return (a.T * b)[0, 0]
+
+    @staticmethod
+    def cross(a, b):
+        return S(a) * b
+
+    @staticmethod
+    def outer(a, b):
+        return a * b.T
 
     @staticmethod
     def inv_sq(v):
@@ -51,7 +89,7 @@ class Concrete:
         out = None
         for it in items:
             out = term(it) if out is None else out + term(it)
-        return out
+        return NO_TERMS if out is None else out
 
     @staticmethod
     def scalar(x):
@@ -221,6 +259,81 @@ def blocks(ops, M, first_moment, J, F, T_, omega, pends: Sequence[Pend],
         f2 = f2 - M21 * Wv
         b = [bi + Q(p) * Wv for bi, p in zip(b, ps)]
     return Blocks(M11, M12, M21, M22, f1, f2, A, b)
+
+
+@dataclass(frozen=True)
+class RankOne:
+    """Pendulum i's whole share of M q = f (its frozen mass, first moment, inertia and gravity
+    included) and its coupling, in rank-one form. With d = r_{d_i a_i}, w = (d, r_pa x d),
+    k = m_a / |d|^2 and e = d / |d|^2:
+
+        M_i = k w w^T,  f_i = k sigma w (+ the part of the applied force the frozen body carries
+        that the bob does not, e.g. slosh damping),  r-ddot_pa = e (w^T q) - [I, -S(r_pa)] q + b,
+
+    b = u - sigma e, u = g - omega x (omega x r_pa) - 2 omega x r-dot_pa (- omega x v'_op in body
+    axes), sigma = d . (u - r-ddot_pd) + |r-dot_da|^2 - l-dot^2 - l l-ddot.
+
+    It follows from Q = |d|^-2 S^2(d) = e d^T - I in :func:`blocks`: (I + Q) is the projection on
+    the rod, so each pendulum's 3x3 blocks collapse onto the one direction w; the gyroscopic terms
+    omega x (J_i omega) and S(r_pa) Q S^2(omega) r_pa cancel. ``sloshgen verify`` checks the sum of
+    the body's blocks and these terms against the derivation of (1) and (2). About 150 flops per
+    pendulum instead of the 3x3 products."""
+
+    M11: object
+    M21: object
+    M22: object
+    f1: object
+    f2: object
+    e: object
+    w1: object  # d
+    w2: object  # r_pa x d
+    b: object
+
+
+def rank_one(ops, omega, p: Pend, g_frozen=None, transport=None) -> RankOne:
+    """The :class:`RankOne` terms of pendulum ``p``; ``g_frozen`` is the force per unit mass the
+    frozen body carries for the bob (its gravity) when it differs from the bob's applied ``p.g``;
+    ``transport`` is omega x v'_op in body axes (shared by all pendulums, so formed once)."""
+    X = ops.cross
+    d, r = p.r_da, p.r_pa
+    wd = X(r, d)
+    inv = ops.inv_sq(d)
+    k = p.m * inv
+    # omega x (omega x r) + 2 omega x r-dot = omega x (omega x r + 2 r-dot): one product fewer
+    u = p.g - X(omega, X(omega, r) + 2 * p.rd_pa)
+    if transport is not None:
+        u = u - transport
+    sigma = ops.dot(d, u - p.rdd_pd) + ops.sq(p.rd_da) - p.dl * p.dl - p.l * p.ddl
+    e = inv * d
+    ks = k * sigma
+    f1, f2 = ks * d, ks * wd
+    if g_frozen is not None:
+        extra = p.m * (g_frozen - p.g)
+        f1, f2 = f1 + extra, f2 + X(r, extra)
+    kd, kw = k * d, k * wd
+    return RankOne(M11=ops.outer(kd, d), M21=ops.outer(kw, d), M22=ops.outer(kw, wd), f1=f1, f2=f2,
+                   e=e, w1=d, w2=wd, b=u - sigma * e)
+
+
+def rank_one_blocks(ops, M, first_moment, J, F, T_, omega, pends: Sequence[Pend],
+                    g_frozen: Sequence[object] | None = None, transport: object | None = None) -> Blocks:
+    """The blocks of (1) (with ``transport``, (2)) as the body's own blocks plus one
+    :class:`RankOne` share per pendulum. ``M``, ``first_moment``, ``J``, ``F``, ``T_`` are the
+    body's alone (without the bobs); the result equals :func:`blocks` with the aggregates."""
+    body = blocks(ops, M, first_moment, J, F, T_, omega, [], transport)
+    gs = list(g_frozen) if g_frozen is not None else [None] * len(pends)
+    tr = None if transport is None else ops.cross(omega, transport)
+    ts = [rank_one(ops, omega, p, g, tr) for p, g in zip(pends, gs)]
+    return Blocks(
+        M11=body.M11 + ops.sum(ts, lambda t: t.M11),
+        M12=body.M12 + ops.sum(ts, lambda t: t.M21.T),
+        M21=body.M21 + ops.sum(ts, lambda t: t.M21),
+        M22=body.M22 + ops.sum(ts, lambda t: t.M22),
+        f1=body.f1 + ops.sum(ts, lambda t: t.f1),
+        f2=body.f2 + ops.sum(ts, lambda t: t.f2),
+        A=[(ops.outer(t.e, t.w1) - ops.I3, ops.outer(t.e, t.w2) + ops.S(p.r_pa)) for t, p in zip(ts, pends)],
+        b=[t.b for t in ts],
+    )
 
 
 def tex_pendulum(i: str = "i", frame: str = "inertial") -> Pend:

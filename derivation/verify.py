@@ -37,6 +37,7 @@ from .blocks import (
     assemble,
     blocks,
     concrete_pendulum,
+    rank_one_blocks,
     tex_blocks,
 )
 from .bobs import BodyWithBobs
@@ -132,6 +133,16 @@ class Context:
 
     def law2(self, p) -> sp.Matrix:
         return self.sys_b.law(p)
+
+    @cached_property
+    def rank_one(self):
+        """The body's own blocks plus one rank-one share per pendulum (the kernels' form),
+        inertial and body axes."""
+        s = self.sys
+        pends = [concrete_pendulum(p) for p in s.p]
+        args = (Concrete, s.m_e, s.m_e * s.r_pe, s.J_e, s.F_e + s.R, s.T_e + s.T_R, s.omega, pends)
+        return {"inertial": assemble(rank_one_blocks(*args)),
+                "body": assemble(rank_one_blocks(*args, transport=self.v_b))}
 
     @cached_property
     def structured(self):
@@ -741,6 +752,17 @@ def consistency_checks(ctx: Context, progress: Callable[[str], None] | None = No
     for i, ((A, b), (A_d, b_d)) in enumerate(zip(pend, s.coupling)):
         add(f"paper-grouped pendulum {i + 1} coupling = derived", sp.Matrix.hstack(A - A_d, b - b_d),
             symbolic=False)
+    for frame in ("inertial", "body"):
+        (M1, f1, p1), (M0, f0, p0) = ctx.rank_one[frame], ctx.structured[frame]
+        ref = "derived" if frame == "inertial" else "paper-grouped, body axes"
+        if frame == "inertial":
+            M0, f0, p0 = s.mass_matrix, s.forcing, s.coupling
+        add(f"rank-one shares (derivation.blocks.rank_one) = {ref} mass matrix of ({1 if frame == 'inertial' else 2})",
+            M1 - M0, symbolic=False)
+        add(f"rank-one shares (derivation.blocks.rank_one) = {ref} forcing of ({1 if frame == 'inertial' else 2})",
+            f1 - f0, symbolic=False)
+        for i, ((A, b), (A_d, b_d)) in enumerate(zip(p1, p0)):
+            add(f"rank-one pendulum {i + 1} coupling = {ref}", sp.Matrix.hstack(A - A_d, b - b_d), symbolic=False)
     add("reduced mass matrix of (1) is symmetric", s.mass_matrix - s.mass_matrix.T, symbolic=False)
     add("reduced mass matrix of (1) = T^T diag(m_e I, J_com) T + sum m_a B_i^T n_i n_i^T B_i, "
         "hence positive definite for m_e > 0, J_com > 0",

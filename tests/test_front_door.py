@@ -131,16 +131,31 @@ def test_version_and_plain_help(tmp_path):
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler and make")
-def test_generate_compile_above_the_jacobian_limit(tmp_path):
-    """N = 4 (42 states): no jac_ is emitted; the check uses fwd1_/adj1_ instead."""
-    from sloshgen.codegen.functions import JACOBIAN_MAX_STATES
+def test_generate_compile_emits_the_ode_jacobian_at_any_size(tmp_path):
+    """N = 20 (138 states): the compiled jac_, found by casadi.external, equals CasADi's own
+    automatic differentiation of the flat SX model (an independent Jacobian)."""
+    import casadi as ca
+    import numpy as np
 
-    p = run("generate", "--pendulums", "4", "--compile", "--out", "g4", cwd=tmp_path)
+    from sloshgen.codegen import config, model
+
+    p = run("generate", "--pendulums", "20", "--compile", "--out", "g20", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
-    assert 18 + 6 * 4 > JACOBIAN_MAX_STATES
     assert "agrees with the CasADi functions" in p.stdout
-    assert "jac_upper_stage_ode" not in (tmp_path / "g4" / "upper_stage_derivatives.h").read_text()
-    assert (tmp_path / "g4" / "libupper_stage.so").is_file()
+    assert "jac_upper_stage_ode" in (tmp_path / "g20" / "upper_stage_derivatives.h").read_text()
+    v = config.with_overrides(config.load(), pendulums=20)
+    fl = model.build_flat(v)
+    ad = ca.Function("ad", [fl.x, fl.u, fl.p], [fl.xdot]).jacobian()
+    ext = ca.external("upper_stage_ode", str(tmp_path / "g20" / "libupper_stage.so")).jacobian()
+    m = model.build(v)
+    d = model.default_values(v)
+    rng = np.random.default_rng(3)
+    x = np.array(model.pack(m.layout_x, d["x"])) + 0.01 * rng.normal(size=m.layout_x.size)
+    u = np.array(model.pack(m.layout_u, d["u"])) + rng.normal(size=m.layout_u.size)
+    pv = np.array(model.pack(m.layout_p, d["p"]))
+    for got, ref in zip(ext(x, u, pv, 0), ad(x, u, pv, 0)):
+        g, r = np.array(got), np.array(ref)
+        assert np.abs(g - r).max() <= 1e-12 * max(1.0, np.abs(r).max())
 
 
 # ---------------------------------------------------------------------------------------------

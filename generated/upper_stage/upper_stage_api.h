@@ -101,13 +101,13 @@
  *   in  x: rho_op[0], rho_op[1], rho_op[2], v_op[0], v_op[1], v_op[2], E[0], E[1], E[2], E[3], E[4], E[5], E[6], E[7], E[8], omega[0], omega[1], omega[2], r_oxidizer[0], r_oxidizer[1], r_oxidizer[2], v_oxidizer[0], v_oxidizer[1], v_oxidizer[2], r_fuel[0], r_fuel[1], r_fuel[2], v_fuel[0], v_fuel[1], v_fuel[2]
  *   in  p: m_e, rho_pe[0], rho_pe[1], rho_pe[2], J_com[0], J_com[1], J_com[2], J_com[3], J_com[4], J_com[5], m_oxidizer, rho_pd_oxidizer[0], rho_pd_oxidizer[1], rho_pd_oxidizer[2], c_oxidizer, m_fuel, rho_pd_fuel[0], rho_pd_fuel[1], rho_pd_fuel[2], c_fuel, mu
  *   out M: 6x6, dense, column-major
- *   out M_full: 12x12, 114 structural non-zeros in CasADi's compressed-column order (see upper_stage_mass_matrix_sparsity_out)
+ *   out M_full: 12x12, dense, column-major
  * Returns 0 on success. */
 static inline int upper_stage_mass_matrix_eval(const casadi_real* x, const casadi_real* p, casadi_real* M, casadi_real* M_full) {
-  const casadi_real* arg[2];
-  casadi_real* res[2];
-  casadi_int iw[1];
-  casadi_real w[76];
+  const casadi_real* arg[14];
+  casadi_real* res[11];
+  casadi_int iw[13];
+  casadi_real w[968];
   arg[0] = x;
   arg[1] = p;
   res[0] = M;
@@ -123,10 +123,10 @@ static inline int upper_stage_mass_matrix_eval(const casadi_real* x, const casad
  *   out f_full: 12x1, dense, column-major
  * Returns 0 on success. */
 static inline int upper_stage_rhs_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* f, casadi_real* f_full) {
-  const casadi_real* arg[3];
-  casadi_real* res[2];
+  const casadi_real* arg[15];
+  casadi_real* res[11];
   casadi_int iw[1];
-  casadi_real w[162];
+  casadi_real w[431];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;
@@ -142,10 +142,10 @@ static inline int upper_stage_rhs_eval(const casadi_real* x, const casadi_real* 
  *   out xdot: 30x1, dense, column-major
  * Returns 0 on success. */
 static inline int upper_stage_ode_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* xdot) {
-  const casadi_real* arg[3];
-  casadi_real* res[1];
+  const casadi_real* arg[15];
+  casadi_real* res[10];
   casadi_int iw[1];
-  casadi_real w[156];
+  casadi_real w[485];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;
@@ -160,10 +160,10 @@ static inline int upper_stage_ode_eval(const casadi_real* x, const casadi_real* 
  *   out acc: 12x1, dense, column-major
  * Returns 0 on success. */
 static inline int upper_stage_accelerations_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* acc) {
-  const casadi_real* arg[3];
-  casadi_real* res[1];
+  const casadi_real* arg[15];
+  casadi_real* res[10];
   casadi_int iw[1];
-  casadi_real w[156];
+  casadi_real w[452];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;
@@ -183,10 +183,10 @@ static inline int upper_stage_accelerations_eval(const casadi_real* x, const cas
  *   out attitude: 1x1, dense, column-major
  * Returns 0 on success. */
 static inline int upper_stage_invariants_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* energy, casadi_real* momentum, casadi_real* angular_momentum, casadi_real* rod_length, casadi_real* rod_rate, casadi_real* attitude) {
-  const casadi_real* arg[3];
-  casadi_real* res[6];
+  const casadi_real* arg[15];
+  casadi_real* res[21];
   casadi_int iw[1];
-  casadi_real w[52];
+  casadi_real w[314];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;

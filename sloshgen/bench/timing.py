@@ -53,7 +53,8 @@ def available() -> dict[str, bool]:
 
 def vehicle(n: int):
     v = config.with_overrides(config.load(), pendulums=n, frame="body")
-    return replace(v, gravity="uniform", attitude="dcm")
+    # the peers model no slosh damping: neither does the kernel they are compared with
+    return replace(v, gravity="uniform", attitude="dcm", damping=False)
 
 
 def _env():
