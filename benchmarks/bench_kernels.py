@@ -40,10 +40,10 @@ import numpy as np
 
 from sloshgen.bench import peers, timing
 from sloshgen.codegen import config, emit, model
+from sloshgen.codegen.functions import operation_count as ops
 
 ROOT = Path(__file__).resolve().parents[1]
 FLAGS = ("-O2", "-O3 -march=native")
-SKIP = {ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST}
 EST_FIXED, EST_PER = timing.FLOPS_FIXED, timing.FLOPS_PER_PENDULUM
 
 HARNESS = r"""#define _POSIX_C_SOURCE 199309L
@@ -80,11 +80,6 @@ int main(void) {{
   return 0;
 }}
 """
-
-
-def ops(f: ca.Function) -> int:
-    g = f.expand() if f.is_a("MXFunction") else f
-    return sum(1 for i in range(g.n_instructions()) if g.instruction_id(i) not in SKIP)
 
 
 def nominal(m):
@@ -224,7 +219,7 @@ def pydy_rows(ns, say) -> list[dict]:
         t0 = time.perf_counter()
         v = timing.vehicle(n)
         m = model.build(v)
-        P = peers.params(m)
+        P = peers.params_of(v)
         py = peers.PyDy(P)
         KM = py.KM
         kd = KM.kindiffdict()
@@ -242,6 +237,7 @@ def pydy_rows(ns, say) -> list[dict]:
         sg = peers.Sloshgen(m, m.functions["ode"], P)
         s = peers.random_state(P, rng)
         xq = py.coordinates(s)
+        physics = peers.agreement(sg.accelerations(s), py.accelerations(s))
         with tempfile.TemporaryDirectory() as tmp:
             d = Path(tmp)
             (d / "pydy_model.c").write_text(source.replace('#include "pydy_model.h"', ""))
@@ -263,21 +259,24 @@ def pydy_rows(ns, say) -> list[dict]:
             ref = py.rhs(xq, 0.0)
             agree = float(np.max(np.abs(out - ref)) / max(1.0, np.max(np.abs(ref))))
             # timing: PyDy's C and the shipped kernel, same flags, same harness shape
-            src = (HARNESS.replace("int {fn}(const casadi_real** arg", "int {fn}(const casadi_real** arg", 1))
-            (d / "h.c").write_text(src.format(
+            (d / "h.c").write_text(HARNESS.format(
                 fn="pydy_ode", nin=nq + nu, vals=emit.fmt_floats(xq), nout=nq + nu, niw=1, nw=1, narg=2,
                 nres=1, reps=max(500, int(2e6 / (400 + 600 * n))), perturb=nq - 1,
-                setup="  arg[0] = in;\n  arg[1] = in + %d;\n  res[0] = out;\n" % nq,
+                setup=f"  arg[0] = in;\n  arg[1] = in + {nq};\n  res[0] = out;\n",
                 calls="      pydy_ode(arg, res, iw, w, 0);"))
             subprocess.run(["cc", "-std=c99", "-O3", "-march=native", "-o", "h", "h.c", "pydy_model.c",
                             "pydy_main.c", "-lm"], cwd=d, check=True)
-            t_pydy = float(subprocess.run(["./h"], cwd=d, capture_output=True, text=True, check=True).stdout.split()[0])
+            run = subprocess.run(["./h"], cwd=d, capture_output=True, text=True, check=True)
+            t_pydy = float(run.stdout.split()[0])
             ins = [sg.state(s), sg.u, sg.p]
             setup, call = ode_call(m.functions["ode"], [a.size for a in ins])
-            t_sg = time_c([m.functions["ode"]], ins, call, "-O3 -march=native", d, max(2000, int(3e6 / (400 + 150 * n))), setup)
-        rows.append({"N": n, "pydy_ns": t_pydy, "sloshgen_ns": t_sg, "agree": agree, "derive_s": derive})
+            t_sg = time_c([m.functions["ode"]], ins, call, "-O3 -march=native", d,
+                          max(2000, int(3e6 / (400 + 150 * n))), setup)
+        rows.append({"N": n, "pydy_ns": t_pydy, "sloshgen_ns": t_sg, "agree": agree, "physics": physics,
+                     "derive_s": derive})
         say(f"N={n:2d}  PyDy C {t_pydy:.0f} ns  sloshgen {t_sg:.0f} ns  x{t_pydy / t_sg:.1f}  "
-            f"(PyDy's C vs its lambdify {agree:.1e}; Kane + C generation {derive:.0f} s)")
+            f"(PyDy's C vs its lambdify {agree:.1e}, sloshgen vs PyDy {physics:.1e}; "
+            f"Kane + C generation {derive:.0f} s)")
     return rows
 
 
@@ -327,7 +326,8 @@ def write(res: dict, out: Path) -> None:
           "Peers' vehicle: body axes, uniform gravity, no damping (the physics of `sloshgen bench`). "
           "The built-in vehicle's kernel also carries central gravity at every bob, slosh damping and "
           "the moving-suspension and variable-length inputs.", "",
-          "| N | estimate | shipped (peers' vehicle) | ratio | one-piece | ratio | shipped (built-in) | one-piece (built-in) |",
+          "| N | estimate | shipped (peers' vehicle) | ratio | one-piece | ratio | shipped (built-in) "
+          "| one-piece (built-in) |",
           "|---|---|---|---|---|---|---|---|"]
     for r in k:
         est = EST_FIXED + EST_PER * r["N"]
@@ -344,14 +344,15 @@ def write(res: dict, out: Path) -> None:
                  f"**{r['fwd1_ x nz'] / r['jac_']:.0f}x** |")
     if res["pydy"]:
         L += ["", "## PyDy's generated C (Kane's method) + Cholesky, -O3 -march=native, pure C", "",
-              "The peers' physics; PyDy's compiled C is first checked against PyDy's own lambdified "
-              "ODE at a random state (relative difference below), sloshgen's against all peers in "
-              "`sloshgen bench`.", "",
-              "| N | PyDy C [ns] | sloshgen [ns] | ratio | PyDy C vs PyDy | Kane + C generation [s] |",
-              "|---|---|---|---|---|---|"]
+              "The peers' physics; before timing, PyDy's compiled C is checked against PyDy's own "
+              "lambdified ODE, and sloshgen's accelerations against PyDy's, at a random state "
+              "(largest relative differences below).", "",
+              "| N | PyDy C [ns] | sloshgen [ns] | ratio | PyDy C vs PyDy | sloshgen vs PyDy | "
+              "Kane + C generation [s] |", "|---|---|---|---|---|---|---|"]
         for r in res["pydy"]:
-            L.append(f"| {r['N']} | {r['pydy_ns']:.0f} | {r['sloshgen_ns']:.0f} | **{r['pydy_ns'] / r['sloshgen_ns']:.1f}x** | "
-                     f"{r['agree']:.1e} | {r['derive_s']:.0f} |")
+            ratio = r["pydy_ns"] / r["sloshgen_ns"]
+            L.append(f"| {r['N']} | {r['pydy_ns']:.0f} | {r['sloshgen_ns']:.0f} | **{ratio:.1f}x** | "
+                     f"{r['agree']:.1e} | {r['physics']:.1e} | {r['derive_s']:.0f} |")
     L += ["", "## `sloshgen generate --compile` (a fresh process, derivatives included)", "",
           "| N | wall [s] | C [MB] |", "|---|---|---|"]
     for r in res["build"]:

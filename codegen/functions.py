@@ -60,3 +60,13 @@ def derivative_functions(m: Model) -> list[ca.Function]:
     every N; ``fwd1_``/``adj1_`` are CasADi's, through the same per-pendulum parts."""
     ode = m.functions["ode"]
     return [m.functions["ode_jacobian"], ode.forward(1), ode.reverse(1)]
+
+
+_NOT_ARITHMETIC = (ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST)
+
+
+def operation_count(f: ca.Function) -> int:
+    """Arithmetic operations of one call of ``f`` (an MX function expanded, its maps unrolled):
+    CasADi's SX instructions less inputs, outputs and constants."""
+    g = f.expand() if f.is_a("MXFunction") else f
+    return sum(1 for i in range(g.n_instructions()) if g.instruction_id(i) not in _NOT_ARITHMETIC)

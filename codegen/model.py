@@ -521,6 +521,7 @@ NX_BOB, NU_BOB = 6, 9
 
 
 def np_bob(v: Vehicle) -> int:
+    """Entries of one pendulum's slice of p: m, rho_pd (and c with damping)."""
     return 5 if v.damping else 4
 
 

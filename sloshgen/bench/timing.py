@@ -38,6 +38,7 @@ import numpy as np
 
 from .. import kernels
 from ..codegen import config, emit
+from ..codegen.functions import operation_count
 from ..templating import environment
 from . import peers
 
@@ -65,10 +66,9 @@ def sloshgen_c(k, sg, x, reps: int, blocks: int, tmp: Path) -> Path:
     """Render and build the C harness of the kernels; returns the executable."""
     m = k.model
     name = m.name
-    ode = ca.Function(f"{name}_ode", [m.x, m.u, m.p], [m.xdot], ["x", "u", "p"], ["xdot"])
     has_jac = (k.directory / f"{name}_derivatives.c").read_text().find(f"int jac_{name}_ode(") >= 0
     jac_lines = []
-    jf = ode.jacobian()
+    jf = m.functions["ode_jacobian"]
     nnz = [jf.nnz_out(i) for i in range(jf.n_out())]
     if has_jac:
         offs = np.cumsum([0] + nnz[:-1])
@@ -243,7 +243,7 @@ def _row(n: int, have: dict[str, bool], rng, repeats: int, quick: bool, say) -> 
     sx = ca.Function("sx", [m.x, m.u, m.p], [m.xdot])
     samples = _timings(k, sg, sx, impls, states[0], repeats, quick, notes)
     return {"N": n, "nx": m.layout_x.size, "build_s": build_s, "agreement": agree, "notes": notes,
-            "ode_ops": int(sx.n_instructions()),
+            "ode_ops": operation_count(m.functions["ode"]),
             "times": {key: {"median": statistics.median(v_), "spread": (max(v_) - min(v_)) / 2}
                       for key, v_ in samples.items()}}
 

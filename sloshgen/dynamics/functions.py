@@ -191,8 +191,10 @@ def _burn(m: Model, sc: Scenario, t, tm, uv: dict, pv: dict, body_force: dict) -
     pv["m_e"] = bp["m_e"]
     pv["rho_pe"] = ca.vertcat(*bp["rho_pe"])
     pv["J_com"] = ca.vertcat(*bp["J_com"])
+    modes = fill.pendulums(b.tanks)
     for tk in v.tanks:
-        sp = fill.slosh_parameters(b.tanks[tk.name], fill.fill_height(b.tanks[tk.name], t))
+        k, j = modes[tk.name]
+        sp = fill.slosh_parameters(b.tanks[k], fill.fill_height(b.tanks[k], t), j)
         l = sp["l"]
         dl = ca.jacobian(l, t)
         pd = ca.vertcat(sp["hinge"], tk.suspension[1], tk.suspension[2])
@@ -209,9 +211,11 @@ def _burn(m: Model, sc: Scenario, t, tm, uv: dict, pv: dict, body_force: dict) -
     if v.damping:  # c = 2 zeta omega at the fill level, omega^2 = a / l (heavy-body frequency)
         a = ca.norm_2(Rb) / (pv["m_e"] + sum(pv[f"m_{tk.name}"] for tk in v.tanks))
         for tk in v.tanks:
-            tf = b.tanks[tk.name]
+            k, j = modes[tk.name]
+            tf = b.tanks[k]
             h = fill.fill_height(tf, t)
-            zeta = (fill.damping_ratio_sp106(tf, h, a) if tf.viscosity is not None
+            # SP-106's viscous damping is the first mode's; a higher mode keeps its tank's ratio
+            zeta = (fill.damping_ratio_sp106(tf, h, a) if tf.viscosity is not None and j == 1
                     else tf.damping_ratio if tf.damping_ratio is not None else tk.damping_ratio)
             pv[f"c_{tk.name}"] = 2 * zeta * ca.sqrt(a / uv[f"l_{tk.name}"])
     body_force["R"] = Rb

@@ -44,7 +44,7 @@ def map_numbers(sc: Scenario, f) -> Scenario:
             tanks[name] = TankFill(*(f(f"{w}.{fld}", getattr(tf, fld))
                                      for fld in ("radius", "density", "bottom", "fill", "flow")),
                                    *(None if getattr(tf, fld) is None else f(f"{w}.{fld}", getattr(tf, fld))
-                                     for fld in ("damping_ratio", "viscosity")))
+                                     for fld in ("damping_ratio", "viscosity")), modes=tf.modes)
         burn = Burn(f("burn.exhaust_velocity", b.exhaust_velocity),
                     vec("burn.gimbal_point", b.gimbal_point), prog("burn.gimbal_deg", b.gimbal_deg),
                     f("burn.dry_mass", b.dry_mass), vec("burn.dry_com", b.dry_com),

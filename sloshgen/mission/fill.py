@@ -1,17 +1,20 @@
-"""Tank fill level -> pendulum analog and body mass properties, for burn scenarios.
+"""Tank fill level -> pendulum analogs and body mass properties, for burn scenarios.
 
-The first slosh mode of a flat-bottomed upright cylindrical tank of radius R filled to height h,
-from H. N. Abramson (ed.), "The Dynamic Behavior of Liquids in Moving Containers", NASA SP-106
-(1966), ch. 6 (and its update, F. T. Dodge, SwRI 2000, ch. 3), with xi = 1.841 the first root of
-J_1'(xi) = 0 and m = rho pi R^2 h the liquid mass:
+The lateral slosh modes n = 1, 2, 3 of a flat-bottomed upright cylindrical tank of radius R
+filled to height h, from H. N. Abramson (ed.), "The Dynamic Behavior of Liquids in Moving
+Containers", NASA SP-106 (1966), ch. 6 (and its update, F. T. Dodge, SwRI 2000, ch. 3), with
+xi_n = 1.841, 5.331, 8.536 the roots of J_1'(xi) = 0 and m = rho pi R^2 h the liquid mass, each
+mode one pendulum:
 
-* pendulum length             l   = R / (xi tanh(xi h / R))
-* sloshing (bob) mass         m_1 = m 2 R tanh(xi h / R) / (xi (xi^2 - 1) h)
+* pendulum length             l_n = R / (xi_n tanh(xi_n h / R))
+* sloshing (bob) mass         m_n = m 2 R tanh(xi_n h / R) / (xi_n (xi_n^2 - 1) h)
 * bob height above the liquid's centre of mass
-                              h_1 = h / 2 - (2 R / xi) tanh(xi h / (2 R))
-* hinge (suspension point)    a rod length above the bob, along the thrust axis.
+                              h_n = h / 2 - (2 R / xi_n) tanh(xi_n h / (2 R))
+* hinge (suspension point)    a rod length above the bob, along the thrust axis;
 
-The rest of the liquid, m_0 = m - m_1, moves with the tank (part of the paper's body of variable
+so omega_n^2 = a / l_n = (a xi_n / R) tanh(xi_n h / R), SP-106's natural frequencies.
+
+The rest of the liquid, m_0 = m - sum m_n, moves with the tank (part of the paper's body of variable
 mass), placed so that the equivalent model keeps the liquid's centre of mass, and given the
 inertia of a frozen cylinder of liquid (an upper bound: SP-106 notes the effective inertia of
 the non-sloshing liquid is smaller; a simplification documented in the summary).
@@ -26,7 +29,21 @@ from __future__ import annotations
 
 import math
 
-XI = 1.841
+#: the first roots of J_1'(xi) = 0: lateral modes 1, 2, 3 (SP-106 ch. 6)
+XIS = (1.841, 5.331, 8.536)
+XI = XIS[0]
+MAX_MODES = len(XIS)
+
+
+def mode_tank(name: str, n: int) -> str:
+    """The vehicle tank that carries mode ``n`` of burn tank ``name``: itself for the first mode,
+    ``<name>_mode<n>`` for the others."""
+    return name if n == 1 else f"{name}_mode{n}"
+
+
+def pendulums(tanks: dict) -> dict[str, tuple[str, int]]:
+    """Vehicle tank -> (burn tank, mode) for every pendulum that a burn's ``tanks`` drive."""
+    return {mode_tank(k, n): (k, n) for k, tf in tanks.items() for n in range(1, tf.modes + 1)}
 
 
 def _tanh(x):
@@ -42,17 +59,25 @@ def fill_height(tf, t):
     return tf.fill - tf.flow * t / (tf.density * math.pi * tf.radius ** 2)
 
 
-def slosh_parameters(tf, h) -> dict:
-    """SP-106 first-mode pendulum analog of tank ``tf`` at fill height ``h``: l, m_1, bob and hinge positions."""
+def slosh_parameters(tf, h, mode: int = 1) -> dict:
+    """SP-106 pendulum analog of mode ``mode`` of tank ``tf`` at fill height ``h``: l, its bob
+    mass m1 and position x1, the hinge; and the liquid that moves with the tank (m0 at x0) once
+    all the tank's ``tf.modes`` modes are taken out."""
     R = tf.radius
     m_liq = tf.density * math.pi * R * R * h
-    th = _tanh(XI * h / R)
-    l = R / (XI * th)
-    m1 = m_liq * 2 * R * th / (XI * (XI * XI - 1) * h)
     x_cg = tf.bottom + h / 2
-    x1 = x_cg + h / 2 - (2 * R / XI) * _tanh(XI * h / (2 * R))
-    m0 = m_liq - m1
-    x0 = (m_liq * x_cg - m1 * x1) / m0
+
+    def one(xi):
+        th = _tanh(xi * h / R)
+        l = R / (xi * th)
+        m1 = m_liq * 2 * R * th / (xi * (xi * xi - 1) * h)
+        x1 = x_cg + h / 2 - (2 * R / xi) * _tanh(xi * h / (2 * R))
+        return l, m1, x1
+
+    modes = [one(XIS[n]) for n in range(tf.modes)]
+    l, m1, x1 = one(XIS[mode - 1])
+    m0 = m_liq - sum(mm for _, mm, _ in modes)
+    x0 = (m_liq * x_cg - sum(mm * xx for _, mm, xx in modes)) / m0
     return {"m_liq": m_liq, "l": l, "m1": m1, "x1": x1, "hinge": x1 + l, "m0": m0, "x0": x0, "h": h}
 
 

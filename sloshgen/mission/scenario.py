@@ -42,6 +42,9 @@ from sloshgen.validate import (
     within,
 )
 
+from .fill import MAX_MODES, mode_tank, slosh_parameters
+from .fill import pendulums as fill_pendulums
+
 INTEGRATORS = ("dop853", "cvodes", "rk4")
 
 #: Where a scenario without ``initial.position``/``initial.velocity`` flies: a circular orbit of
@@ -155,8 +158,11 @@ BURN_TANK = Table("[scenario.NAME.burn.tank.TANK]", "one draining tank (rest_dir
     Key("flow", "number", "the drain rate", "kg/s", required=True, limits=">= 0; the fill stays >= 0.1 R"),
     Key("damping_ratio", "number", "a constant slosh damping ratio (model.damping = true)", "",
         "the tank's damping_ratio", "0 .. < 1; not with viscosity"),
-    Key("viscosity", "number", "the liquid's kinematic viscosity: SP-106's smooth-wall damping at each fill "
-        "level (model.damping = true)", "m^2/s", "", "> 0; not with damping_ratio"),
+    Key("viscosity", "number", "the liquid's kinematic viscosity: SP-106's smooth-wall damping of the first "
+        "mode at each fill level (model.damping = true; higher modes keep their tanks' damping_ratio)",
+        "m^2/s", "", "> 0; not with damping_ratio"),
+    Key("modes", "integer", "lateral slosh modes, each one pendulum (SP-106 ch. 6, xi = 1.841, 5.331, "
+        "8.536): mode 1 is the tank TANK, mode n the vehicle's tank TANK_mode<n>", "", "1", "1 .. 3"),
 ), example="""[scenario.burn.burn.tank.oxidizer]
 radius = 1.0
 density = 1141.0
@@ -205,6 +211,7 @@ class TankFill:
     flow: float  # drain rate, kg/s
     damping_ratio: float | None = None  # of the slosh mode, given (model.damping)
     viscosity: float | None = None  # kinematic, m^2/s: the damping ratio from SP-106 instead
+    modes: int = 1  # lateral slosh modes, each one pendulum (fill.pendulums)
 
 
 @dataclass(frozen=True)
@@ -493,11 +500,30 @@ def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> B
     for k in tt:
         if k not in names:
             raise ScenarioError(f"{w}.tank.{k}: unknown tank (the vehicle has {', '.join(names)})")
-    missing = [k for k in names if k not in tt]
+    modes = {}
+    for k, x in tt.items():
+        if not isinstance(x, dict):
+            raise ScenarioError(f"{w}.tank.{k}: expected a table")
+        n = x.get("modes", 1)
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_MODES:
+            raise ScenarioError(f"{w}.tank.{k}.modes: expected an integer 1 .. {MAX_MODES}, got {n!r}")
+        modes[k] = n
+    # the vehicle's tanks that carry the higher modes of a burn tank (fill.mode_tank)
+    mode_of = {mode_tank(k, j): (k, j) for k, n in modes.items() for j in range(2, n + 1)}
+    for tank, (k, j) in mode_of.items():
+        if tank not in names:
+            raise ScenarioError(f"{w}.tank.{k}.modes: mode {j} needs the vehicle tank {tank!r} (a [[tank]] "
+                                f"entry: its bob, rod and hinge are SP-106's mode {j} at t = 0)")
+        if tank in tt:
+            raise ScenarioError(f"{w}.tank.{tank}: carries mode {j} of tank {k} (its modes), "
+                                "it has no table of its own")
+    missing = [k for k in names if k not in tt and k not in mode_of]
     if missing:
         raise ScenarioError(f"{w}.tank.{missing[0]}: missing (every tank drains in a burn)")
     tanks = {}
     for t in v.tanks:
+        if t.name in mode_of:
+            continue
         tw = f"{w}.tank.{t.name}"
         x = tt[t.name]
         BURN_TANK.check(x, tw)
@@ -516,26 +542,31 @@ def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> B
                       density=number(x["density"], f"{tw}.density", positive=True),
                       bottom=number(x["bottom"], f"{tw}.bottom"),
                       fill=number(x["fill"], f"{tw}.fill", positive=True),
-                      flow=number(x["flow"], f"{tw}.flow", nonneg=True), **damp)
+                      flow=number(x["flow"], f"{tw}.flow", nonneg=True), modes=modes[t.name], **damp)
         h_end = tf.fill - tf.flow * duration / (tf.density * math.pi * tf.radius ** 2)
         if h_end < 0.1 * tf.radius:
             raise ScenarioError(f"{tw}.flow: the tank drains to a fill height of {h_end:.3g} m "
                                 f"before t = {duration} s (the pendulum analog needs h >= 0.1 R)")
         tanks[t.name] = tf
+    by_name = {t.name: t for t in v.tanks}
+    for tank, (k, j) in sorted(fill_pendulums(tanks).items(), key=lambda kv: names.index(kv[0])):
+        t, tf, tw = by_name[tank], tanks[k], f"{w}.tank.{k}"
         if t.rest_direction != (-1.0, 0.0, 0.0):
             raise ScenarioError(f"{tw}: a draining tank needs rest_direction [-1, 0, 0] (liquid "
                                 f"settled by thrust along +x), tank {t.name} has {list(t.rest_direction)}")
-        # the vehicle's tank entries describe the same tank at t = 0: they must agree
-        from .fill import slosh_parameters
-
-        sp = slosh_parameters(tf, tf.fill)
+        # the vehicle's tank entries describe the same tank (mode) at t = 0: they must agree
+        sp = slosh_parameters(tf, tf.fill, j)
         # the entries that set each: the fill (with radius and density) the bob and the rod, the
         # bottom (with the fill) the hinge
+        mode = "" if j == 1 else f" (mode {j})"
+        first = by_name[k]  # a higher mode hangs in the same tank: its hinge has the tank's y, z
         for entry, what, have, want in (("fill", "bob_mass", t.bob_mass, sp["m1"]),
                                         ("fill", "length", t.length, sp["l"]),
-                                        ("bottom", "suspension x", t.suspension[0], sp["hinge"])):
+                                        ("bottom", "suspension x", t.suspension[0], sp["hinge"]),
+                                        ("modes", "suspension y", t.suspension[1], first.suspension[1]),
+                                        ("modes", "suspension z", t.suspension[2], first.suspension[2])):
             if consistency and abs(have - want) > 0.01 * max(abs(want), t.length):
-                raise ScenarioError(f"{tw}.{entry}: gives {what} {want:.4g} at t = 0, but the vehicle's "
+                raise ScenarioError(f"{tw}.{entry}: gives {what} {want:.4g} at t = 0{mode}, but the vehicle's "
                                     f"tank {t.name} has {have:.4g} (inconsistent by more than 1%; a vehicle of "
                                     "your own: adapt or remove the burn scenarios, docs/mission.md)")
     burn = Burn(ve, gp, gimbal, dry, com, J, tanks)
