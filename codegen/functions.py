@@ -25,7 +25,7 @@ class Spec:
 
 def specs(m: Model) -> list[Spec]:
     """The primal kernels of model ``m`` (mass matrix, RHS, ODE, accelerations, invariants) with their docs."""
-    f = m.functions
+    f = {k: emitted(m, fn) for k, fn in m.functions.items()}
     q_doc = ("q = (v-dot'_op, omega-dot') in body axes" if m.vehicle.frame == "body"
              else "q = (a_op, d omega/dt) in inertial axes")
     out = [
@@ -54,12 +54,30 @@ def primal_functions(m: Model) -> list[ca.Function]:
     return [s.function for s in specs(m)]
 
 
+#: Up to this many states (N <= 2) the kernels are emitted expanded, as straight-line code: from C
+#: the ODE is 1.4x (N = 1) and 2x (N = 2) faster than the loop over pendulums, whose calls and
+#: copies cost about 50 ns plus 25 ns per pendulum at -O2, and ``jac_`` 5x and 4x, its sparse
+#: products in CasADi's generic loops. Expanded, the C grows with N (``jac_``: 1 MB and 4 s of gcc
+#: at N = 5, 3 MB and 17 s at 10); as loops it does not.
+EXPANDED_MAX_STATES = 30
+
+
+def emitted(m: Model, f: ca.Function) -> ca.Function:
+    """Kernel ``f`` of model ``m`` in the form its C is generated from (see EXPANDED_MAX_STATES)."""
+    return f.expand(f.name(), {}) if m.layout_x.size <= EXPANDED_MAX_STATES else f
+
+
+def ode_jacobian(m: Model) -> ca.Function:
+    """``jac_<model>_ode``: the structured Jacobian of :func:`codegen.model.build` (linear in N
+    but for its dense rows), in its emitted form."""
+    return emitted(m, m.functions["ode_jacobian"])
+
+
 def derivative_functions(m: Model) -> list[ca.Function]:
-    """jac_/fwd1_/adj1_ of the ODE, named as casadi.external expects them. ``jac_`` is the
-    structured Jacobian of :func:`codegen.model.build` (linear in N but for its dense rows), for
-    every N; ``fwd1_``/``adj1_`` are CasADi's, through the same per-pendulum parts."""
-    ode = m.functions["ode"]
-    return [m.functions["ode_jacobian"], ode.forward(1), ode.reverse(1)]
+    """jac_/fwd1_/adj1_ of the ODE, named as casadi.external expects them, for every N;
+    ``fwd1_``/``adj1_`` are CasADi's, through the same per-pendulum parts."""
+    ode = emitted(m, m.functions["ode"])
+    return [ode_jacobian(m), ode.forward(1), ode.reverse(1)]
 
 
 _NOT_ARITHMETIC = (ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST)

@@ -296,16 +296,18 @@ def ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
     n = M.shape[0]
     L: list[list[Any]] = [[None] * n for _ in range(n)]
     D: list[Any] = [None] * n
+    inv: list[Any] = [None] * n  # 1 / D_j: six divisions instead of 21 on the solve's critical path
     for j in range(n):
         d = M[j, j]
         for k in range(j):
             d = d - L[j][k] * L[j][k] * D[k]
         D[j] = d
+        inv[j] = 1 / d
         for i in range(j + 1, n):
             s = M[i, j]
             for k in range(j):
                 s = s - L[i][k] * L[j][k] * D[k]
-            L[i][j] = s / D[j]
+            L[i][j] = s * inv[j]
     cols = []
     for c in range(b.shape[1]):
         y: list[Any] = [None] * n
@@ -316,7 +318,7 @@ def ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
             y[i] = s
         xs: list[Any] = [None] * n
         for i in reversed(range(n)):
-            s = y[i] / D[i]
+            s = y[i] * inv[i]
             for k in range(i + 1, n):
                 s = s - L[k][i] * xs[k]
             xs[i] = s
@@ -659,7 +661,7 @@ INVARIANTS = ("energy", "momentum", "angular_momentum", "rod_length", "rod_rate"
 # ----------------------------------------------------------------------------------------------
 
 
-def _parts(v: Vehicle, lx: Layout, lu: Layout, lp: Layout) -> dict[str, ca.Function]:
+def _parts(v: Vehicle, lx: Layout, lu: Layout, lp: Layout) -> tuple[dict[str, ca.Function], dict[str, list[int]]]:
     """The SX functions every kernel is assembled from: the body's part, one pendulum's part
     (called once per pendulum), the solve and the rates. Each goes through CasADi's exact
     common-subexpression elimination (the 3x3 blocks of the builder form the same products more
@@ -677,8 +679,22 @@ def _parts(v: Vehicle, lx: Layout, lu: Layout, lp: Layout) -> dict[str, ca.Funct
     Mb, fb = _reduced(_blocks(fr, frozen, []))
     Mb = ca.tril(Mb)
     s = fr.pack()
+    frame_entries: dict[str, list[int]] = {}
 
     def fn(name, ins, outs, names_in, names_out):
+        if "s" in names_in:
+            # a part reads only some of the frame s (body axes, uniform gravity: omega, omega x v
+            # and g of 24 entries): it takes those, which the loop then copies once per pendulum
+            k = names_in.index("s")
+            # (one entry at least: CasADi's map of an empty argument does not compile cleanly)
+            used = [i for i, d in enumerate(ca.which_depends(ca.veccat(*outs), ins[k], 1, False)) if d] or [0]
+            su = ca.SX.sym("s", len(used))
+            full = ca.SX.zeros(ins[k].numel(), 1)  # the other entries are never read
+            for j, i in enumerate(used):
+                full[i] = su[j]
+            outs = [ca.substitute(e, ins[k], full) for e in outs]
+            ins = [*ins[:k], su, *ins[k + 1:]]
+            frame_entries[name] = used
         return ca.Function(f"{n}_{name}", ins, [ca.cse(e) for e in outs], names_in, names_out)
 
     q = ca.SX.sym("q", 6)
@@ -734,14 +750,15 @@ def _parts(v: Vehicle, lx: Layout, lu: Layout, lp: Layout) -> dict[str, ca.Funct
         ["q", "x", "u", "p"], ["dr_dx", "dr_du", "dr_dp", "ds_dx", "ds_du", "ds_dp", "dh_dq",
                                "dh_dx", "dh_du", "dh_dp"])
     parts["inverse"] = fn("inverse", [M6], [ldl_solve(M6, ca.SX.eye(6))], ["M"], ["M_inv"])
-    return parts
+    return parts, frame_entries
 
 
 def _first_offset(layout: Layout, name: str) -> int:
     return next(off for e, off in layout.offsets() if e.name == name)
 
 
-def _kernels(v: Vehicle, lx: Layout, lu: Layout, lp: Layout, parts: dict) -> dict[str, ca.Function]:
+def _kernels(v: Vehicle, lx: Layout, lu: Layout, lp: Layout, parts: dict,
+             frame_entries: dict[str, list[int]]) -> dict[str, ca.Function]:
     """The kernels as MX functions of (x, u, p): the body's part once, the pendulum's part mapped
     over the N pendulums (a loop in the generated C, its M_i and f_i summed), M q = f solved once,
     each bob's acceleration r-ddot_pa = A_i q + b_i of (27) in a second loop. Each pendulum's
@@ -760,27 +777,31 @@ def _kernels(v: Vehicle, lx: Layout, lu: Layout, lp: Layout, parts: dict) -> dic
         f = parts[part]
         return f if N == 1 else f.map(f"{f.name()}_loop", "serial", N, reduce_in, reduce_out, {})
 
+    def frame(part, s):
+        """The entries of the frame s that part ``part`` reads."""
+        return s[frame_entries[part]]
+
     Mb, fb, s = parts["body"](x, u, p)
-    Mi, fi, c = mapped("pendulum", [0], [0, 1])(s, Xb, Ub, Pb)
+    Mi, fi, c = mapped("pendulum", [0], [0, 1])(frame("pendulum", s), Xb, Ub, Pb)
     M, f = Mb + Mi, fb + fi  # M: its lower triangle
     q = parts["solve"](M, f)
-    rdd, xdot_b = mapped("bob_rates", [0, 1], [])(q, s, Xb, c)
+    rdd, xdot_b = mapped("bob_rates", [0, 1], [])(q, frame("bob_rates", s), Xb, c)
     xdot = ca.vertcat(parts["body_rates"](x, u, p, q), ca.reshape(xdot_b, NX_BOB * N, 1))
     acc = ca.vertcat(q, ca.reshape(rdd, 3 * N, 1))
     n3 = 3 * N
     ffull = ca.vertcat(f, ca.reshape(c[9:12, :], n3, 1))
     eb, mb, hb, att = parts["body_invariants"](x, u, p)
-    ei, mi, hi, rl, rr = mapped("bob_invariants", [0], [0, 1, 2])(s, Xb, Ub, Pb)
+    ei, mi, hi, rl, rr = mapped("bob_invariants", [0], [0, 1, 2])(frame("bob_invariants", s), Xb, Ub, Pb)
     inv = [eb + ei, mb + mi, hb + hi, rl.T, rr.T, att]
     # the mass matrix does not depend on u: its kernel evaluates the same parts at u = 0
     Mb0, _, s0 = parts["body"](x, ca.MX(lu.size, 1), p)
-    Mi0, _, c0 = mapped("pendulum", [0], [0, 1])(s0, Xb, ca.MX(NU_BOB, N), Pb)
+    Mi0, _, c0 = mapped("pendulum", [0], [0, 1])(frame("pendulum", s0), Xb, ca.MX(NU_BOB, N), Pb)
     M0 = Mb0 + Mi0
     M0 = M0 + ca.tril(M0, False).T
     At0 = mapped("coupling", [], [])(Xb, c0)
     Mfull0 = ca.densify(ca.vertcat(ca.horzcat(M0, ca.MX(6, n3)), ca.horzcat(-At0.T, ca.MX.eye(n3))))
     xup = ["x", "u", "p"]
-    jac = _jacobian(v, (x, u, p), (ox, ou, op), (Xb, Ub, Pb), q, M, s, parts, mapped)
+    jac = _jacobian(v, (x, u, p), (ox, ou, op), (Xb, Ub, Pb), q, M, frame("pendulum_jacobian", s), parts, mapped)
     return {
         "ode_jacobian": ca.Function(f"jac_{n}_ode", [x, u, p, ca.MX.sym("out_xdot", ca.Sparsity(lx.size, 1))],
                                     jac, [*xup, "out_xdot"], ["jac_xdot_x", "jac_xdot_u", "jac_xdot_p"]),
@@ -827,8 +848,8 @@ def _jacobian(v: Vehicle, z, offsets, slices, q, M, s, parts, mapped) -> list:
 def build(v: Vehicle) -> Model:
     """The verified model of systems (1)/(2) for vehicle ``v``: layouts and kernels."""
     lx, lu, lp = layouts(v)
-    parts = _parts(v, lx, lu, lp)
-    return Model(v, lx, lu, lp, _kernels(v, lx, lu, lp, parts), parts)
+    parts, frame_entries = _parts(v, lx, lu, lp)
+    return Model(v, lx, lu, lp, _kernels(v, lx, lu, lp, parts, frame_entries), parts)
 
 
 def build_flat(v: Vehicle) -> Flat:

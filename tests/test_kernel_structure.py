@@ -113,19 +113,19 @@ def test_the_structured_jacobian_equals_automatic_differentiation(case):
 
 
 def test_the_generated_kernel_code_does_not_grow_with_n():
-    """One per-pendulum function in a loop: the kernels' C at N = 40 is the C at N = 2 but for
-    its sizes and sparsity tables."""
+    """One per-pendulum function in a loop: the kernels' C at N = 40 is the C at N = 3 (the first
+    size emitted as loops) but for its sizes and sparsity tables."""
     sizes = {}
-    for n in (2, 40):
+    for n in (3, 40):
         m = model.build(config.with_overrides(config.load(), pendulums=n))
         files = emit.render_files(m)
         text = files["upper_stage.c"]
         body = [ln for ln in text.splitlines() if not ln.startswith("static const casadi_int casadi_s")
                 and not re.fullmatch(r"[\s\d,{};]*", ln)]  # the sparsity tables' rows
         sizes[n] = (len(text), sum(len(ln) for ln in body), text.count("static int casadi_f"))
-    assert sizes[40][2] == sizes[2][2]  # the same functions
-    assert sizes[40][1] < 1.1 * sizes[2][1]  # the same code
-    assert sizes[40][0] < 1.5 * sizes[2][0]
+    assert sizes[40][2] == sizes[3][2]  # the same functions
+    assert sizes[40][1] < 1.1 * sizes[3][1]  # the same code
+    assert sizes[40][0] < 1.5 * sizes[3][0]
 
 
 def test_a_wrong_rank_one_term_is_caught_by_verify(monkeypatch):

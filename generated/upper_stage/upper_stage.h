@@ -36,10 +36,10 @@ const casadi_int* upper_stage_mass_matrix_sparsity_in(casadi_int i);
 const casadi_int* upper_stage_mass_matrix_sparsity_out(casadi_int i);
 int upper_stage_mass_matrix_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int upper_stage_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define upper_stage_mass_matrix_SZ_ARG 14
-#define upper_stage_mass_matrix_SZ_RES 11
-#define upper_stage_mass_matrix_SZ_IW 13
-#define upper_stage_mass_matrix_SZ_W 916
+#define upper_stage_mass_matrix_SZ_ARG 2
+#define upper_stage_mass_matrix_SZ_RES 2
+#define upper_stage_mass_matrix_SZ_IW 0
+#define upper_stage_mass_matrix_SZ_W 0
 int upper_stage_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int upper_stage_rhs_checkout(void);
 void upper_stage_rhs_release(int mem);
@@ -54,10 +54,10 @@ const casadi_int* upper_stage_rhs_sparsity_in(casadi_int i);
 const casadi_int* upper_stage_rhs_sparsity_out(casadi_int i);
 int upper_stage_rhs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int upper_stage_rhs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define upper_stage_rhs_SZ_ARG 15
-#define upper_stage_rhs_SZ_RES 11
+#define upper_stage_rhs_SZ_ARG 3
+#define upper_stage_rhs_SZ_RES 2
 #define upper_stage_rhs_SZ_IW 0
-#define upper_stage_rhs_SZ_W 310
+#define upper_stage_rhs_SZ_W 0
 int upper_stage_ode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int upper_stage_ode_checkout(void);
 void upper_stage_ode_release(int mem);
@@ -72,10 +72,10 @@ const casadi_int* upper_stage_ode_sparsity_in(casadi_int i);
 const casadi_int* upper_stage_ode_sparsity_out(casadi_int i);
 int upper_stage_ode_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int upper_stage_ode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define upper_stage_ode_SZ_ARG 15
-#define upper_stage_ode_SZ_RES 10
+#define upper_stage_ode_SZ_ARG 3
+#define upper_stage_ode_SZ_RES 1
 #define upper_stage_ode_SZ_IW 0
-#define upper_stage_ode_SZ_W 382
+#define upper_stage_ode_SZ_W 0
 int upper_stage_accelerations(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int upper_stage_accelerations_checkout(void);
 void upper_stage_accelerations_release(int mem);
@@ -90,10 +90,10 @@ const casadi_int* upper_stage_accelerations_sparsity_in(casadi_int i);
 const casadi_int* upper_stage_accelerations_sparsity_out(casadi_int i);
 int upper_stage_accelerations_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int upper_stage_accelerations_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define upper_stage_accelerations_SZ_ARG 15
-#define upper_stage_accelerations_SZ_RES 10
+#define upper_stage_accelerations_SZ_ARG 3
+#define upper_stage_accelerations_SZ_RES 1
 #define upper_stage_accelerations_SZ_IW 0
-#define upper_stage_accelerations_SZ_W 370
+#define upper_stage_accelerations_SZ_W 0
 int upper_stage_invariants(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int upper_stage_invariants_checkout(void);
 void upper_stage_invariants_release(int mem);
@@ -108,10 +108,10 @@ const casadi_int* upper_stage_invariants_sparsity_in(casadi_int i);
 const casadi_int* upper_stage_invariants_sparsity_out(casadi_int i);
 int upper_stage_invariants_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int upper_stage_invariants_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define upper_stage_invariants_SZ_ARG 15
-#define upper_stage_invariants_SZ_RES 21
+#define upper_stage_invariants_SZ_ARG 3
+#define upper_stage_invariants_SZ_RES 6
 #define upper_stage_invariants_SZ_IW 0
-#define upper_stage_invariants_SZ_W 190
+#define upper_stage_invariants_SZ_W 0
 void upper_stage_casadi_version(int* major, int* minor, int* patch);
 int upper_stage_casadi_int_size(void);
 int upper_stage_casadi_real_size(void);

@@ -104,10 +104,10 @@
  *   out M_full: 12x12, dense, column-major
  * Returns 0 on success. */
 static inline int upper_stage_mass_matrix_eval(const casadi_real* x, const casadi_real* p, casadi_real* M, casadi_real* M_full) {
-  const casadi_real* arg[14];
-  casadi_real* res[11];
-  casadi_int iw[13];
-  casadi_real w[968];
+  const casadi_real* arg[2];
+  casadi_real* res[2];
+  casadi_int iw[1];
+  casadi_real w[50];
   arg[0] = x;
   arg[1] = p;
   res[0] = M;
@@ -123,10 +123,10 @@ static inline int upper_stage_mass_matrix_eval(const casadi_real* x, const casad
  *   out f_full: 12x1, dense, column-major
  * Returns 0 on success. */
 static inline int upper_stage_rhs_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* f, casadi_real* f_full) {
-  const casadi_real* arg[15];
-  casadi_real* res[11];
+  const casadi_real* arg[3];
+  casadi_real* res[2];
   casadi_int iw[1];
-  casadi_real w[431];
+  casadi_real w[90];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;
@@ -142,10 +142,10 @@ static inline int upper_stage_rhs_eval(const casadi_real* x, const casadi_real* 
  *   out xdot: 30x1, dense, column-major
  * Returns 0 on success. */
 static inline int upper_stage_ode_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* xdot) {
-  const casadi_real* arg[15];
-  casadi_real* res[10];
+  const casadi_real* arg[3];
+  casadi_real* res[1];
   casadi_int iw[1];
-  casadi_real w[485];
+  casadi_real w[121];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;
@@ -160,10 +160,10 @@ static inline int upper_stage_ode_eval(const casadi_real* x, const casadi_real* 
  *   out acc: 12x1, dense, column-major
  * Returns 0 on success. */
 static inline int upper_stage_accelerations_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* acc) {
-  const casadi_real* arg[15];
-  casadi_real* res[10];
+  const casadi_real* arg[3];
+  casadi_real* res[1];
   casadi_int iw[1];
-  casadi_real w[452];
+  casadi_real w[121];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;
@@ -183,10 +183,10 @@ static inline int upper_stage_accelerations_eval(const casadi_real* x, const cas
  *   out attitude: 1x1, dense, column-major
  * Returns 0 on success. */
 static inline int upper_stage_invariants_eval(const casadi_real* x, const casadi_real* u, const casadi_real* p, casadi_real* energy, casadi_real* momentum, casadi_real* angular_momentum, casadi_real* rod_length, casadi_real* rod_rate, casadi_real* attitude) {
-  const casadi_real* arg[15];
-  casadi_real* res[21];
+  const casadi_real* arg[3];
+  casadi_real* res[6];
   casadi_int iw[1];
-  casadi_real w[314];
+  casadi_real w[55];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;

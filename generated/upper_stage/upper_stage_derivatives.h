@@ -36,10 +36,10 @@ const casadi_int* jac_upper_stage_ode_sparsity_in(casadi_int i);
 const casadi_int* jac_upper_stage_ode_sparsity_out(casadi_int i);
 int jac_upper_stage_ode_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int jac_upper_stage_ode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define jac_upper_stage_ode_SZ_ARG 19
-#define jac_upper_stage_ode_SZ_RES 30
-#define jac_upper_stage_ode_SZ_IW 31
-#define jac_upper_stage_ode_SZ_W 5947
+#define jac_upper_stage_ode_SZ_ARG 4
+#define jac_upper_stage_ode_SZ_RES 3
+#define jac_upper_stage_ode_SZ_IW 0
+#define jac_upper_stage_ode_SZ_W 0
 int fwd1_upper_stage_ode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int fwd1_upper_stage_ode_checkout(void);
 void fwd1_upper_stage_ode_release(int mem);
@@ -54,10 +54,10 @@ const casadi_int* fwd1_upper_stage_ode_sparsity_in(casadi_int i);
 const casadi_int* fwd1_upper_stage_ode_sparsity_out(casadi_int i);
 int fwd1_upper_stage_ode_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int fwd1_upper_stage_ode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define fwd1_upper_stage_ode_SZ_ARG 51
-#define fwd1_upper_stage_ode_SZ_RES 13
+#define fwd1_upper_stage_ode_SZ_ARG 7
+#define fwd1_upper_stage_ode_SZ_RES 1
 #define fwd1_upper_stage_ode_SZ_IW 0
-#define fwd1_upper_stage_ode_SZ_W 884
+#define fwd1_upper_stage_ode_SZ_W 0
 int adj1_upper_stage_ode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int adj1_upper_stage_ode_checkout(void);
 void adj1_upper_stage_ode_release(int mem);
@@ -72,10 +72,10 @@ const casadi_int* adj1_upper_stage_ode_sparsity_in(casadi_int i);
 const casadi_int* adj1_upper_stage_ode_sparsity_out(casadi_int i);
 int adj1_upper_stage_ode_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int adj1_upper_stage_ode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define adj1_upper_stage_ode_SZ_ARG 45
-#define adj1_upper_stage_ode_SZ_RES 19
+#define adj1_upper_stage_ode_SZ_ARG 5
+#define adj1_upper_stage_ode_SZ_RES 3
 #define adj1_upper_stage_ode_SZ_IW 0
-#define adj1_upper_stage_ode_SZ_W 997
+#define adj1_upper_stage_ode_SZ_W 0
 void upper_stage_derivatives_casadi_version(int* major, int* minor, int* patch);
 int upper_stage_derivatives_casadi_int_size(void);
 int upper_stage_derivatives_casadi_real_size(void);
