@@ -13,7 +13,7 @@ Measured side by side in one run, one thread, on this machine:
    against runs x right-hand sides x kernel time;
 4. MuJoCo's ``rollout`` (RK4, h = 0.002 s) and the engine (RK4, the same step) on the same free
    body + N spherical pendulums in uniform gravity (the peers of ``sloshgen bench``), after
-   checking that both give the same trajectory over 2 s: steps per second for N = 1, 2, 5, 10.
+   checking that both give the same trajectory over 2 s: steps per second for N = 1, 2, 5, 10, 20.
 
 Writes ``engine.md`` and ``engine.png``.
 """
@@ -280,6 +280,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--steps", type=int, default=20000, help="RK4 steps of the MuJoCo comparison")
+    ap.add_argument("--pendulums", default="1,2,5,10,20", help="N of the MuJoCo comparison")
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks"))
     args = ap.parse_args()
     m = mission.load()
@@ -292,7 +293,7 @@ def main() -> int:
     res["burn"] = burn_accuracy(m, k, say)
     res["montecarlo"] = monte_carlo(m, args.runs, say)
     say("MuJoCo rollout:")
-    res["mujoco"] = mujoco_side_by_side([1, 2, 5, 10], args.steps, args.repeats, say)
+    res["mujoco"] = mujoco_side_by_side([int(a) for a in args.pendulums.split(",")], args.steps, args.repeats, say)
     write(res, Path(args.out))
     print(f"wrote {args.out}/engine.md, engine.png")
     return 0

@@ -27,7 +27,7 @@ from sloshgen.staging import Staging
 from sloshgen.templating import environment
 
 from .config import Vehicle
-from .functions import derivative_functions, primal_functions, specs
+from .functions import derivative_functions, derivative_units, primal_functions, specs
 from .model import Model, build, default_values, pack
 
 TEMPLATES = Path(__file__).parent / "templates"
@@ -158,11 +158,13 @@ def context(m: Model, backend: CBackend = C_BACKEND) -> dict:
                                           f"({', '.join(f.name_out())})",
                              "doc": "derivative of the ODE kernel, found by casadi.external"})
     d = default_values(v)
+    units = derivative_units(m)
     files = [{"path": f"{name}.c", "what": "CasADi-generated kernels"},
-             {"path": f"{name}.h", "what": "CasADi declarations"},
-             {"path": f"{name}_derivatives.c", "what": "CasADi-generated derivatives of the ODE kernel"},
-             {"path": f"{name}_derivatives.h", "what": "their declarations"},
-             {"path": f"{name}_layout.json", "what": "name, offset, size, frame, unit, meaning of every entry"}]
+             {"path": f"{name}.h", "what": "CasADi declarations"}]
+    for suffix, _, what in units:
+        files += [{"path": f"{name}{suffix}.c", "what": what},
+                  {"path": f"{name}{suffix}.h", "what": "its declarations"}]
+    files.append({"path": f"{name}_layout.json", "what": "name, offset, size, frame, unit, meaning of every entry"})
     files += [{"path": out.format(name=name), "what": what} for _, out, what in backend.templates]
     frame_doc = ("System (2), body axes" if v.frame == "body" else "System (1), inertial axes")
     return {
@@ -177,7 +179,7 @@ def context(m: Model, backend: CBackend = C_BACKEND) -> dict:
         "x_names": ", ".join(f'"{c}"' for c in m.layout_x.components()),
         "cflags": backend.cflags, "opt_primal": backend.opt_primal,
         "opt_derivatives": backend.opt_derivatives, "function_names": repr([s.function.name() for s in specs(m)]),
-        "files": files, "functions": fun_docs,
+        "files": files, "functions": fun_docs, "derivative_stems": [f"{name}{sfx}" for sfx, _, _ in units],
         "tank_names": ", ".join(t.name for t in v.tanks),
     }
 
@@ -203,7 +205,8 @@ def render_files(m: Model, backend: CBackend = C_BACKEND) -> dict[str, str]:
     name = v.name
     files: dict[str, str] = {}
     with tempfile.TemporaryDirectory(prefix="sloshgen-cg-") as tmp:
-        for stem, funs in ((name, primal_functions(m)), (f"{name}_derivatives", derivative_functions(m))):
+        units = [(name, primal_functions(m))] + [(f"{name}{sfx}", funs) for sfx, funs, _ in derivative_units(m)]
+        for stem, funs in units:
             cg = ca.CodeGenerator(f"{stem}.c", backend.codegen_options())
             for f in funs:
                 cg.add(f)

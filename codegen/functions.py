@@ -73,11 +73,19 @@ def ode_jacobian(m: Model) -> ca.Function:
     return emitted(m, m.functions["ode_jacobian"])
 
 
-def derivative_functions(m: Model) -> list[ca.Function]:
-    """jac_/fwd1_/adj1_ of the ODE, named as casadi.external expects them, for every N;
-    ``fwd1_``/``adj1_`` are CasADi's, through the same per-pendulum parts."""
+def derivative_units(m: Model) -> list[tuple[str, list[ca.Function], str]]:
+    """The derivative kernels of the ODE by C file (suffix, functions, what they are), named as
+    casadi.external expects them, for every N: ``fwd1_``/``adj1_`` (CasADi's, through the same
+    per-pendulum parts) and ``jac_``. Two files, so that make -j2 compiles them side by side."""
     ode = emitted(m, m.functions["ode"])
-    return [ode_jacobian(m), ode.forward(1), ode.reverse(1)]
+    return [("_derivatives", [ode.forward(1), ode.reverse(1)],
+             "CasADi-generated directional derivatives of the ODE kernel (fwd1_, adj1_)"),
+            ("_jacobian", [ode_jacobian(m)], "the ODE kernel's Jacobian (jac_), with its sparsity")]
+
+
+def derivative_functions(m: Model) -> list[ca.Function]:
+    """jac_/fwd1_/adj1_ of the ODE (:func:`derivative_units`)."""
+    return [f for _, funs, _ in derivative_units(m) for f in funs]
 
 
 _NOT_ARITHMETIC = (ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST)

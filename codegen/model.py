@@ -1,10 +1,14 @@
-"""The verified model as CasADi SX expressions, with the state, input and parameter layouts.
+"""The verified model as CasADi functions, with the state, input and parameter layouts.
 
-The equations come from :func:`derivation.blocks.blocks`, the builder that the verification checks
+The equations come from :mod:`derivation.blocks`, the builder that the verification checks
 against the step-by-step derivation of systems (1) and (2) (``sloshgen verify``: "paper-grouped
-blocks = derived mass matrix / forcing / coupling"). Here it runs on :class:`CasadiOps`, an
-algebra over CasADi SX, so the C that ships is the formula that was verified; the tests evaluate
-every function against the sympy derivation at random points as well.
+blocks = derived mass matrix / forcing / coupling", "rank-one shares = ..."). Here it runs on
+:class:`CasadiOps`, an algebra over CasADi SX, so the C that ships is the formula that was
+verified. The kernels keep the equations' O(N) structure (:func:`build`): the body's blocks of
+(1)/(2) once, one per-pendulum function (its rank-one share, :func:`derivation.blocks.rank_one`)
+mapped over the pendulums, the 6x6 solve once, each bob's acceleration (27) in a second loop.
+:func:`build_flat` is the same builder in one piece, the reference the tests hold the kernels to;
+they evaluate every function against the sympy derivation at random points as well.
 
 Conventions (all documented per entry in ``<model>_layout.json``):
 
@@ -663,9 +667,9 @@ INVARIANTS = ("energy", "momentum", "angular_momentum", "rod_length", "rod_rate"
 
 def _parts(v: Vehicle, lx: Layout, lu: Layout, lp: Layout) -> tuple[dict[str, ca.Function], dict[str, list[int]]]:
     """The SX functions every kernel is assembled from: the body's part, one pendulum's part
-    (called once per pendulum), the solve and the rates. Each goes through CasADi's exact
-    common-subexpression elimination (the 3x3 blocks of the builder form the same products more
-    than once)."""
+    (called once per pendulum), the solve, the rates, the invariants and the Jacobian's local
+    parts; and, per part that reads the frame s, the entries of s it reads. Each goes through
+    CasADi's exact common-subexpression elimination (the builder forms some products twice)."""
     n = v.name
     x, X = lx.symbols()
     u, U = lu.symbols()
@@ -692,7 +696,7 @@ def _parts(v: Vehicle, lx: Layout, lu: Layout, lp: Layout) -> tuple[dict[str, ca
             full = ca.SX.zeros(ins[k].numel(), 1)  # the other entries are never read
             for j, i in enumerate(used):
                 full[i] = su[j]
-            outs = [ca.substitute(e, ins[k], full) for e in outs]
+            outs = ca.substitute(list(outs), [ins[k]], [full])  # all at once: shared nodes stay shared
             ins = [*ins[:k], su, *ins[k + 1:]]
             frame_entries[name] = used
         return ca.Function(f"{n}_{name}", ins, [ca.cse(e) for e in outs], names_in, names_out)

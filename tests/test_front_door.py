@@ -142,7 +142,7 @@ def test_generate_compile_emits_the_ode_jacobian_at_any_size(tmp_path):
     p = run("generate", "--pendulums", "20", "--compile", "--out", "g20", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert "agrees with the CasADi functions" in p.stdout
-    assert "jac_upper_stage_ode" in (tmp_path / "g20" / "upper_stage_derivatives.h").read_text()
+    assert "jac_upper_stage_ode" in (tmp_path / "g20" / "upper_stage_jacobian.h").read_text()
     v = config.with_overrides(config.load(), pendulums=20)
     fl = model.build_flat(v)
     ad = ca.Function("ad", [fl.x, fl.u, fl.p], [fl.xdot]).jacobian()

@@ -8,9 +8,10 @@ set(CMAKE_C_STANDARD 99)
 set(CMAKE_C_STANDARD_REQUIRED ON)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 
-set(SOURCES upper_stage.c upper_stage_derivatives.c)
+set(SOURCES upper_stage.c upper_stage_derivatives.c upper_stage_jacobian.c)
 set_source_files_properties(upper_stage.c PROPERTIES COMPILE_OPTIONS "-O2")
 set_source_files_properties(upper_stage_derivatives.c PROPERTIES COMPILE_OPTIONS "-O1")
+set_source_files_properties(upper_stage_jacobian.c PROPERTIES COMPILE_OPTIONS "-O1")
 
 add_library(upper_stage SHARED ${SOURCES})
 add_library(upper_stage_static STATIC ${SOURCES})

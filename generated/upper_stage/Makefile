@@ -6,7 +6,7 @@ CFLAGS ?= -std=c99 -Wall -Wextra -pedantic -Wno-unused-parameter -Wno-misleading
 OPT_PRIMAL ?= -O2
 OPT_DERIVATIVES ?= -O1
 LDLIBS = -lm
-OBJS = upper_stage.o upper_stage_derivatives.o
+OBJS = upper_stage.o upper_stage_derivatives.o upper_stage_jacobian.o
 
 all: libupper_stage.so libupper_stage.a upper_stage_example
 
@@ -15,6 +15,9 @@ upper_stage.o: upper_stage.c upper_stage.h
 
 upper_stage_derivatives.o: upper_stage_derivatives.c upper_stage_derivatives.h
 	$(CC) $(CFLAGS) $(OPT_DERIVATIVES) -fPIC -c -o $@ upper_stage_derivatives.c
+
+upper_stage_jacobian.o: upper_stage_jacobian.c upper_stage_jacobian.h
+	$(CC) $(CFLAGS) $(OPT_DERIVATIVES) -fPIC -c -o $@ upper_stage_jacobian.c
 
 libupper_stage.so: $(OBJS)
 	$(CC) -shared -o $@ $(OBJS) $(LDLIBS)

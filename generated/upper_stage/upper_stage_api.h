@@ -126,7 +126,7 @@ static inline int upper_stage_rhs_eval(const casadi_real* x, const casadi_real* 
   const casadi_real* arg[3];
   casadi_real* res[2];
   casadi_int iw[1];
-  casadi_real w[90];
+  casadi_real w[91];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;
@@ -145,7 +145,7 @@ static inline int upper_stage_ode_eval(const casadi_real* x, const casadi_real* 
   const casadi_real* arg[3];
   casadi_real* res[1];
   casadi_int iw[1];
-  casadi_real w[121];
+  casadi_real w[122];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;
@@ -163,7 +163,7 @@ static inline int upper_stage_accelerations_eval(const casadi_real* x, const cas
   const casadi_real* arg[3];
   casadi_real* res[1];
   casadi_int iw[1];
-  casadi_real w[121];
+  casadi_real w[122];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;
@@ -186,7 +186,7 @@ static inline int upper_stage_invariants_eval(const casadi_real* x, const casadi
   const casadi_real* arg[3];
   casadi_real* res[6];
   casadi_int iw[1];
-  casadi_real w[55];
+  casadi_real w[58];
   arg[0] = x;
   arg[1] = u;
   arg[2] = p;

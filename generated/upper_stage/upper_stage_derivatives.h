@@ -22,24 +22,6 @@ extern "C" {
 #define casadi_int long long int
 #endif
 
-int jac_upper_stage_ode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int jac_upper_stage_ode_checkout(void);
-void jac_upper_stage_ode_release(int mem);
-void jac_upper_stage_ode_incref(void);
-void jac_upper_stage_ode_decref(void);
-casadi_int jac_upper_stage_ode_n_in(void);
-casadi_int jac_upper_stage_ode_n_out(void);
-casadi_real jac_upper_stage_ode_default_in(casadi_int i);
-const char* jac_upper_stage_ode_name_in(casadi_int i);
-const char* jac_upper_stage_ode_name_out(casadi_int i);
-const casadi_int* jac_upper_stage_ode_sparsity_in(casadi_int i);
-const casadi_int* jac_upper_stage_ode_sparsity_out(casadi_int i);
-int jac_upper_stage_ode_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int jac_upper_stage_ode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define jac_upper_stage_ode_SZ_ARG 4
-#define jac_upper_stage_ode_SZ_RES 3
-#define jac_upper_stage_ode_SZ_IW 0
-#define jac_upper_stage_ode_SZ_W 0
 int fwd1_upper_stage_ode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int fwd1_upper_stage_ode_checkout(void);
 void fwd1_upper_stage_ode_release(int mem);

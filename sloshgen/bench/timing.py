@@ -66,7 +66,7 @@ def sloshgen_c(k, sg, x, reps: int, blocks: int, tmp: Path) -> Path:
     """Render and build the C harness of the kernels; returns the executable."""
     m = k.model
     name = m.name
-    has_jac = (k.directory / f"{name}_derivatives.c").read_text().find(f"int jac_{name}_ode(") >= 0
+    has_jac = (k.directory / f"{name}_jacobian.c").is_file()
     jac_lines = []
     jf = m.functions["ode_jacobian"]
     nnz = [jf.nnz_out(i) for i in range(jf.n_out())]
@@ -96,7 +96,7 @@ def sloshgen_c(k, sg, x, reps: int, blocks: int, tmp: Path) -> Path:
     objs = [str(tmp / "h.o"), str(tmp / "k.o")]
     if has_jac:
         subprocess.run(["cc", *be.cflags.split(), be.opt_derivatives, "-c", "-o", str(tmp / "d.o"),
-                        str(k.directory / f"{name}_derivatives.c")], check=True, capture_output=True)
+                        str(k.directory / f"{name}_jacobian.c")], check=True, capture_output=True)
         objs.append(str(tmp / "d.o"))
     subprocess.run(["cc", "-o", str(exe), *objs, "-lm"], check=True, capture_output=True)
     return exe
