@@ -22,12 +22,13 @@ blocks of a C loop (the least disturbed), with the same compiler flags for every
 5. ``sloshgen generate --compile`` wall time (a fresh process: imports, generation, make with
    the shipped flags, the check of every compiled kernel) at N = 20 and 64.
 
-Writes ``kernels.md`` and ``kernels.png``.
+Writes ``kernels.md``, ``kernels.png`` and the numbers as ``kernels.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import subprocess
@@ -315,16 +316,19 @@ def build_rows(ns, say) -> list[dict]:
     rows = []
     exe = Path(sys.executable).with_name("sloshgen")
     for n in ns:
-        with tempfile.TemporaryDirectory() as tmp:
-            env = dict(os.environ, SLOSHGEN_CACHE=str(Path(tmp) / "cache"))
-            t0 = time.perf_counter()
-            p = subprocess.run([str(exe), "generate", "--pendulums", str(n), "--compile", "--out",
-                                str(Path(tmp) / "g")], capture_output=True, text=True, env=env)
-            wall = time.perf_counter() - t0
-            if p.returncode != 0:
-                raise RuntimeError(p.stderr)
-            size = sum(f.stat().st_size for f in (Path(tmp) / "g").glob("*.c"))
-        rows.append({"N": n, "wall_s": wall, "c_bytes": size})
+        walls = []
+        for _ in range(ROUNDS):  # the fastest of ROUNDS fresh processes
+            with tempfile.TemporaryDirectory() as tmp:
+                env = dict(os.environ, SLOSHGEN_CACHE=str(Path(tmp) / "cache"))
+                t0 = time.perf_counter()
+                p = subprocess.run([str(exe), "generate", "--pendulums", str(n), "--compile", "--out",
+                                    str(Path(tmp) / "g")], capture_output=True, text=True, env=env)
+                walls.append(time.perf_counter() - t0)
+                if p.returncode != 0:
+                    raise RuntimeError(p.stderr)
+                size = sum(f.stat().st_size for f in (Path(tmp) / "g").glob("*.c"))
+        wall = min(walls)
+        rows.append({"N": n, "wall_s": wall, "slowest_s": max(walls), "c_bytes": size})
         say(f"N={n:2d}  generate --compile {wall:.1f} s, {size / 1e6:.2f} MB of C")
     return rows
 
@@ -334,7 +338,8 @@ def write(res: dict, out: Path) -> None:
     k = res["kernels"]
     L = ["# Kernels that scale", "",
          f"Measured by `benchmarks/bench_kernels.py` in one run on {res['machine']}, one thread; "
-         "each time is the fastest of 7 blocks of a C loop. Regenerate with "
+         f"each time is the fastest block of a C loop over {ROUNDS} round-robin runs of every "
+         "executable (a disturbance of the machine hits all contenders alike). Regenerate with "
          "`python benchmarks/bench_kernels.py`.", "",
          "## The ODE kernel: time per call and per pendulum", "",
          "Shipped: one per-pendulum function (the rank-one form, `derivation.blocks.rank_one`) in a "
@@ -369,7 +374,7 @@ def write(res: dict, out: Path) -> None:
           "`casadi.external` assembles when a library has no `jac_` (the kernels above 36 states "
           "before); the one-piece AD `jac_` is CasADi's Jacobian of the one-piece model, what shipped "
           "up to 36 states. `jac_` is the structured form, expanded to straight-line code up to 30 "
-          "states (functions.JACOBIAN_EXPANDED_MAX_STATES).", "",
+          "states (`codegen.functions.EXPANDED_MAX_STATES`).", "",
           "| N | columns | jac_ [us] | fwd1_ x columns [us] | ratio | one-piece AD jac_ [us] |",
           "|---|---|---|---|---|---|"]
     for r in k:
@@ -390,9 +395,11 @@ def write(res: dict, out: Path) -> None:
             L.append(f"| {r['N']} | {r['pydy_ns']:.0f} | {r['sloshgen_ns']:.0f} | **{ratio:.1f}x** | "
                      f"{r['agree']:.1e} | {r['physics']:.1e} | {r['derive_s']:.0f} |")
     L += ["", "## `sloshgen generate --compile` (a fresh process, derivatives included)", "",
-          "| N | wall [s] | C [MB] |", "|---|---|---|"]
+          "Imports, generation, make -j2 with the shipped flags (the primal kernels and the two "
+          "derivative files side by side), the check of every compiled kernel against CasADi.", "",
+          f"| N | wall [s], fastest of {ROUNDS} | slowest | C [MB] |", "|---|---|---|---|"]
     for r in res["build"]:
-        L.append(f"| {r['N']} | {r['wall_s']:.1f} | {r['c_bytes'] / 1e6:.2f} |")
+        L.append(f"| {r['N']} | {r['wall_s']:.1f} | {r['slowest_s']:.1f} | {r['c_bytes'] / 1e6:.2f} |")
     (out / "kernels.md").write_text("\n".join(L) + "\n")
     import matplotlib
 
@@ -425,14 +432,22 @@ def main() -> int:
     ap.add_argument("--pydy", default="1,5,10,20", help="N for PyDy's C (Kane's method grows fast)")
     ap.add_argument("--build", default="20,64")
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks"))
+    ap.add_argument("--only-build", action="store_true",
+                    help="time generate --compile only; the rest from the last run's kernels.json")
     a = ap.parse_args()
     ints = lambda s: [int(t) for t in s.split(",") if t]  # noqa: E731
     res = {"machine": f"{platform.machine()}, Python {sys.version.split()[0]}, CasADi {emit.CASADI_VERSION}"}
-    with tempfile.TemporaryDirectory(prefix="bench-kernels-") as tmp:
-        res["kernels"] = kernel_rows(ints(a.pendulums), print, Path(tmp))
-        res["pydy"] = pydy_rows(ints(a.pydy), print, Path(tmp))
+    out = Path(a.out)
+    if a.only_build:  # the other parts from the last run's results
+        res = json.loads((out / "kernels.json").read_text())
+    else:
+        with tempfile.TemporaryDirectory(prefix="bench-kernels-") as tmp:
+            res["kernels"] = kernel_rows(ints(a.pendulums), print, Path(tmp))
+            res["pydy"] = pydy_rows(ints(a.pydy), print, Path(tmp))
     res["build"] = build_rows(ints(a.build), print)
-    write(res, Path(a.out))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "kernels.json").write_text(json.dumps(res, indent=1, sort_keys=True) + "\n")
+    write(res, out)
     print(f"wrote {a.out}/kernels.md, kernels.png")
     return 0
 

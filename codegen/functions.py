@@ -55,10 +55,10 @@ def primal_functions(m: Model) -> list[ca.Function]:
 
 
 #: Up to this many states (N <= 2) the kernels are emitted expanded, as straight-line code: from C
-#: the ODE is 1.4x (N = 1) and 2x (N = 2) faster than the loop over pendulums, whose calls and
-#: copies cost about 50 ns plus 25 ns per pendulum at -O2, and ``jac_`` 5x and 4x, its sparse
-#: products in CasADi's generic loops. Expanded, the C grows with N (``jac_``: 1 MB and 4 s of gcc
-#: at N = 5, 3 MB and 17 s at 10); as loops it does not.
+#: the ODE is 1.4x (N = 1) and 2x (N = 2) faster at -O2 than through the loop's calls and copies,
+#: and ``jac_`` 5x and 4x (the loop form runs its sparse products in CasADi's generic loops).
+#: Expanded, the C grows with N (``jac_``: 1 MB and 4 s of gcc at N = 5, 3 MB and 17 s at 10);
+#: as loops it does not.
 EXPANDED_MAX_STATES = 30
 
 

@@ -41,10 +41,15 @@ def map_numbers(sc: Scenario, f) -> Scenario:
         tanks = {}
         for name, tf in b.tanks.items():
             w = f"burn.tank.{name}"
-            tanks[name] = TankFill(*(f(f"{w}.{fld}", getattr(tf, fld))
-                                     for fld in ("radius", "density", "bottom", "fill", "flow")),
-                                   *(None if getattr(tf, fld) is None else f(f"{w}.{fld}", getattr(tf, fld))
-                                     for fld in ("damping_ratio", "viscosity")), modes=tf.modes)
+            def num(fld, w=w, tf=tf):
+                return f(f"{w}.{fld}", getattr(tf, fld))
+
+            def opt(fld, tf=tf):
+                return None if getattr(tf, fld) is None else num(fld)
+
+            tanks[name] = TankFill(radius=num("radius"), density=num("density"), bottom=num("bottom"),
+                                   fill=num("fill"), flow=num("flow"), damping_ratio=opt("damping_ratio"),
+                                   viscosity=opt("viscosity"), modes=tf.modes)
         burn = Burn(f("burn.exhaust_velocity", b.exhaust_velocity),
                     vec("burn.gimbal_point", b.gimbal_point), prog("burn.gimbal_deg", b.gimbal_deg),
                     f("burn.dry_mass", b.dry_mass), vec("burn.dry_com", b.dry_com),

@@ -150,7 +150,10 @@ BURN = Table("[scenario.NAME.burn]", "a burn: the thrust from the drain rates, a
     Key("tank", "table of tank = {...}", "every tank's fill: [scenario.NAME.burn.tank.TANK]", required=True),
 ))
 BURN_TANK = Table("[scenario.NAME.burn.tank.TANK]", "one draining tank (rest_direction [-1, 0, 0]); at t = 0 "
-                  "it must reproduce the vehicle's tank entries and body mass to 1 %", (
+                  "it must reproduce the vehicle's tank entries and body mass to 1 %; with modes = k its "
+                  "lateral modes 2..k hang on the vehicle's tanks TANK_mode2, ..., each checked against "
+                  "SP-106's mode at t = 0 in the same way (a tank of the vehicle per mode: the kernels "
+                  "have one pendulum per mode)", (
     Key("radius", "number", "the cylinder's radius R", "m", required=True, limits="> 0"),
     Key("density", "number", "the liquid's density", "kg/m^3", required=True, limits="> 0"),
     Key("bottom", "number", "the tank bottom's x from p, body axes", "m", required=True),
@@ -549,8 +552,8 @@ def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> B
                                 f"before t = {duration} s (the pendulum analog needs h >= 0.1 R)")
         tanks[t.name] = tf
     by_name = {t.name: t for t in v.tanks}
-    for tank, (k, j) in sorted(fill_pendulums(tanks).items(), key=lambda kv: names.index(kv[0])):
-        t, tf, tw = by_name[tank], tanks[k], f"{w}.tank.{k}"
+    for tank, (owner, j) in sorted(fill_pendulums(tanks).items(), key=lambda kv: names.index(kv[0])):
+        t, tf, tw = by_name[tank], tanks[owner], f"{w}.tank.{owner}"
         if t.rest_direction != (-1.0, 0.0, 0.0):
             raise ScenarioError(f"{tw}: a draining tank needs rest_direction [-1, 0, 0] (liquid "
                                 f"settled by thrust along +x), tank {t.name} has {list(t.rest_direction)}")
@@ -559,7 +562,7 @@ def _burn(b, w: str, v: Vehicle, duration: float, consistency: bool = True) -> B
         # the entries that set each: the fill (with radius and density) the bob and the rod, the
         # bottom (with the fill) the hinge
         mode = "" if j == 1 else f" (mode {j})"
-        first = by_name[k]  # a higher mode hangs in the same tank: its hinge has the tank's y, z
+        first = by_name[owner]  # a higher mode hangs in the same tank: its hinge has the tank's y, z
         for entry, what, have, want in (("fill", "bob_mass", t.bob_mass, sp["m1"]),
                                         ("fill", "length", t.length, sp["l"]),
                                         ("bottom", "suspension x", t.suspension[0], sp["hinge"]),
