@@ -25,7 +25,7 @@ class Spec:
 
 def specs(m: Model) -> list[Spec]:
     """The primal kernels of model ``m`` (mass matrix, RHS, ODE, accelerations, invariants) with their docs."""
-    f = {k: emitted(m, fn) for k, fn in m.functions.items()}
+    f = {k: emitted(m, m.functions[k]) for k in ("mass_matrix", "rhs", "ode", "accelerations", "invariants")}
     q_doc = ("q = (v-dot'_op, omega-dot') in body axes" if m.vehicle.frame == "body"
              else "q = (a_op, d omega/dt) in inertial axes")
     out = [

@@ -665,12 +665,9 @@ INVARIANTS = ("energy", "momentum", "angular_momentum", "rod_length", "rod_rate"
 # ----------------------------------------------------------------------------------------------
 
 
-def _parts(v: Vehicle, lx: Layout, lu: Layout, lp: Layout) -> tuple[dict[str, ca.Function], dict[str, list[int]]]:
-    """The SX functions every kernel is assembled from: the body's part, one pendulum's part
-    (called once per pendulum), the solve, the rates, the invariants and the Jacobian's local
-    parts; and, per part that reads the frame s, the entries of s it reads. Each goes through
-    CasADi's exact common-subexpression elimination (the builder forms some products twice)."""
-    n = v.name
+def _symbols_and_body(v: Vehicle, lx: Layout, lu: Layout, lp: Layout) -> tuple:
+    """The symbols x, u, p with their entries by name, and the body's frame, mass properties and
+    frozen terms of :func:`_body` in them (baked parameters as constants)."""
     x, X = lx.symbols()
     u, U = lu.symbols()
     p, Pp = lp.symbols()
@@ -679,7 +676,16 @@ def _parts(v: Vehicle, lx: Layout, lu: Layout, lp: Layout) -> tuple[dict[str, ca
     def param(name, bake_key):
         return ca.SX(ca.DM(defaults[name])) if bake_key in v.bake else Pp[name]
 
-    fr, mass, frozen = _body(v, X, U, param)
+    return (x, X, u, U, p, Pp, *_body(v, X, U, param))
+
+
+def _parts(v: Vehicle, lx: Layout, lu: Layout, lp: Layout) -> tuple[dict[str, ca.Function], dict[str, list[int]]]:
+    """The SX functions every kernel is assembled from: the body's part, one pendulum's part
+    (called once per pendulum), the solve, the rates, the invariants and the Jacobian's local
+    parts; and, per part that reads the frame s, the entries of s it reads. Each goes through
+    CasADi's exact common-subexpression elimination (the builder forms some products twice)."""
+    n = v.name
+    x, X, u, U, p, Pp, fr, mass, frozen = _symbols_and_body(v, lx, lu, lp)
     Mb, fb = _reduced(_blocks(fr, frozen, []))
     Mb = ca.tril(Mb)
     s = fr.pack()
@@ -862,15 +868,7 @@ def build_flat(v: Vehicle) -> Flat:
     they were split per pendulum). The tests hold the structured kernels of :func:`build` to it:
     the split rests on (20)'s blocks being sums of one term per pendulum."""
     lx, lu, lp = layouts(v)
-    x, X = lx.symbols()
-    u, U = lu.symbols()
-    p, Pp = lp.symbols()
-    defaults = default_values(v)["p"]
-
-    def param(name, bake_key):
-        return ca.SX(ca.DM(defaults[name])) if bake_key in v.bake else Pp[name]
-
-    fr, mass, frozen = _body(v, X, U, param)
+    x, X, u, U, p, Pp, fr, mass, frozen = _symbols_and_body(v, lx, lu, lp)
     bobs = []
     for t in v.tanks:
         k = t.name
