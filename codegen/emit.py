@@ -23,7 +23,8 @@ import numpy as np
 
 from sloshgen import __version__
 from sloshgen.errors import BuildError
-from sloshgen.staging import Staging
+from sloshgen.escape import c_comment, line_comment, xml_comment
+from sloshgen.staging import MARKER, Owner, Staging, claim, json_text
 from sloshgen.templating import environment
 
 from .config import Vehicle
@@ -66,13 +67,15 @@ C_BACKEND = CBackend()
 
 
 def comment(path: str, text: str) -> str:
-    """``text`` as a comment of the kind file ``path`` takes (C block, Markdown, ``#`` lines)."""
+    """``text`` as a comment of the kind file ``path`` takes (C block, Markdown, ``#`` lines),
+    each line through the escaping function of that comment (:mod:`sloshgen.escape`): the text
+    names the configuration file, whose name is the user's."""
     lines = text.splitlines()
     if path.endswith((".c", ".h")):
-        return "/*\n" + "".join(f" * {ln}".rstrip() + "\n" for ln in lines) + " */\n"
+        return "/*\n" + "".join(f" * {c_comment(ln)}".rstrip() + "\n" for ln in lines) + " */\n"
     if path.endswith((".md", ".xml")):
-        return "<!--\n" + "\n".join(lines) + "\n-->\n"
-    return "".join(f"# {ln}".rstrip() + "\n" for ln in lines)
+        return "<!--\n" + "\n".join(xml_comment(ln) for ln in lines) + "\n-->\n"
+    return "".join(f"# {line_comment(ln)}".rstrip() + "\n" for ln in lines)
 
 
 #: CasADi's version, named in every preamble (CasADi's type stubs do not declare it).
@@ -220,13 +223,22 @@ def render_files(m: Model, backend: CBackend = C_BACKEND) -> dict[str, str]:
         path = out.format(name=name)
         files[path] = preamble(v, path) + env.get_template(template).render(ctx)
     files[f"{name}_layout.json"] = layout_json(m)
+    # the tree carries its own ownership marker, byte-stable like the rest (no digest of the
+    # configuration file's name): `generate --out` publishes only into a tree of the same model
+    files[MARKER] = json_text(owner(v).record(sorted(files)))
     return dict(sorted(files.items()))
 
 
-def write_tree(files: dict[str, str], out: Path) -> list[Path]:
-    """Write all files into ``out`` through a staging directory: all of them or none."""
+def owner(v: Vehicle) -> Owner:
+    """Who a generated tree belongs to: ``sloshgen generate`` of model ``v.name``."""
+    return Owner("generate", f"model {v.name}", settings={"pendulums": v.n, "frame": v.frame})
+
+
+def write_tree(files: dict[str, str], out: Path, own: Owner | None = None) -> list[Path]:
+    """Write all files into ``out`` through a staging directory: all of them or none (with
+    ``own``, only into a directory that is absent, empty or ``own``'s)."""
     out = Path(out)
-    with Staging(out) as stage:
+    with Staging(out, own) as stage:
         stage_files(files, stage)
     return [out / rel for rel in files]
 
@@ -344,13 +356,14 @@ def generate(v: Vehicle, out: Path, compile: bool = False, say=lambda msg: None)
     disagreement or Ctrl-C leaves ``out`` as it was.
     """
     out = Path(out)
+    claim(out, "generate", owner(v).subject)  # refused before any work: a user's files stay untouched
     say(f"building the model: {v.name}, {v.frame} axes, {v.n} pendulum(s)")
     m = build(v)
     say("generating C with CasADi and rendering templates")
     files = render_files(m)
     lib_name = f"lib{v.name}.so"
     err = None
-    with Staging(out) as stage:
+    with Staging(out, owner(v)) as stage:
         stage_files(files, stage)
         if compile:
             say("compiling (make)")

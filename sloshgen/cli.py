@@ -12,6 +12,7 @@ from pathlib import Path
 
 from . import __version__, mission
 from .errors import TERMINATION, InputError, RunError, SloshgenError, Terminated, check_terminated
+from .escape import message
 from .limits import MAX_PENDULUMS
 from .staging import (
     ENVIRONMENT_ERRNOS,
@@ -20,6 +21,7 @@ from .staging import (
     claim,
     preflight_dir,
     preflight_file,
+    run_dir,
     write_atomic,
 )
 
@@ -115,7 +117,7 @@ def cmd_simulate(args) -> int:
 
     m = mission.load(args.config).with_frame(args.frame)
     sc = m.scenario(args.scenario, duration=args.duration, integrator=args.integrator)
-    out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-{sc.name}", "--out")
+    out = preflight_dir(args.out or run_dir(m.vehicle.name, sc.name), "--out")
     claim(out, "simulate", simulation.command.subject(sc))
     bar = _bar(args, sc.n_output, f"{sc.name} ({sc.integrator})", "out")
     try:
@@ -139,7 +141,7 @@ def cmd_optimize(args) -> int:
 
     m = mission.load(args.config)
     st = m.study(args.study)
-    out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-optimize-{st.name}", "--out")
+    out = preflight_dir(args.out or run_dir(m.vehicle.name, "optimize", st.name), "--out")
     claim(out, "optimize", f"study {st.name}")
     result = optimize.optimize(m, st, kernel=args.kernel, say=_say(args))
     names = result.write(out, plots=not args.no_plots)
@@ -151,7 +153,7 @@ def cmd_montecarlo(args) -> int:
     from . import montecarlo
 
     m = mission.load(args.config)
-    out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-montecarlo", "--out")
+    out = preflight_dir(args.out or run_dir(m.vehicle.name, "montecarlo"), "--out")
     bar = _bar(args, args.runs, "runs", "run")
     try:
         where = montecarlo.Resources(args.workers, args.scheduler, args.threads)
@@ -170,7 +172,7 @@ def cmd_linearize(args) -> int:
 
     m = mission.load(args.config)
     cond = m.condition(args.condition)
-    out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-linearize-{cond.name}", "--out")
+    out = preflight_dir(args.out or run_dir(m.vehicle.name, "linearize", cond.name), "--out")
     claim(out, "linearize", f"condition {cond.name}")
     result = linearize.linearize(m, cond, say=_say(args))
     names = result.write(out, plots=not args.no_plots)
@@ -184,7 +186,7 @@ def cmd_fmu(args) -> int:
     m = mission.load(args.config)
     name = args.scenario or m.default_scenario
     m.scenario(name)  # an unknown name is refused before the directory is claimed
-    out = preflight_dir(args.out or Path("runs") / f"{m.vehicle.name}-fmu-{name}", "--out")
+    out = preflight_dir(args.out or run_dir(m.vehicle.name, "fmu", name), "--out")
     claim(out, "fmu", f"scenario {name}")
     result = fmu.build(m, name, fmi=args.fmi, kind=args.kind, say=_say(args))
     names = result.write(out)
@@ -201,7 +203,7 @@ def cmd_bench(args) -> int:
         raise InputError(f"--pendulums: each N must be in 1..{MAX_PENDULUMS}, got {args.pendulums!r}")
     if args.repeats < 1:
         raise InputError(f"--repeats: expected a positive integer, got {args.repeats}")
-    out = preflight_dir(args.out or Path("runs") / "bench", "--out")
+    out = preflight_dir(args.out or run_dir("bench"), "--out")
     claim(out, "bench", "kernel timings")
     from .bench import timing
 
@@ -378,6 +380,11 @@ def _terminate(signum, frame):
     raise Terminated()
 
 
+def _interrupt(signum, frame):
+    TERMINATION["interrupted"] = True
+    raise KeyboardInterrupt()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv``; the exit status (0, 1 environment/run, 2 input, 130 Ctrl-C,
     143 SIGTERM, 141 output into a closed pipe)."""
@@ -386,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, _terminate)
     # Ctrl-C is an interruption even where the parent started us with SIGINT ignored (a background
     # job of a non-interactive shell, some test runners' workers): Python would keep ignoring it
-    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    previous_int = signal.signal(signal.SIGINT, _interrupt)
     try:
         status = args.func(args)
         check_terminated()  # a SIGTERM whose exception something swallowed
@@ -399,13 +406,13 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         return 141
     except SloshgenError as exc:
-        print(f"sloshgen: error: {exc}", file=sys.stderr)
+        print(f"sloshgen: error: {message(exc)}", file=sys.stderr)
         return exc.exit_status
     except OSError as exc:  # the operating system's refusal, not a bug of ours
         if exc.errno not in ENVIRONMENT_ERRNOS:
             raise
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"sloshgen: error: {where}{exc.strerror}", file=sys.stderr)
+        print(f"sloshgen: error: {message(f'{where}{exc.strerror}')}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("sloshgen: interrupted", file=sys.stderr)

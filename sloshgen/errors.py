@@ -46,12 +46,17 @@ class Terminated(KeyboardInterrupt):
     staging removed and nothing half-written, then exit 143."""
 
 
-#: Set when SIGTERM arrived: the exception it raises can be swallowed (a signal handler that runs
-#: inside a ``__del__`` or a C callback), so publication checks this too (:func:`check_terminated`).
-TERMINATION = {"requested": False}
+#: Set when SIGTERM ("requested") or Ctrl-C ("interrupted") arrived: the exception either raises
+#: can be swallowed (a signal handler that runs inside a ``__del__`` or a C callback; CasADi turns
+#: a KeyboardInterrupt inside IPOPT into a return status), so every solve and every publication
+#: checks this too (:func:`check_terminated`).
+TERMINATION = {"requested": False, "interrupted": False}
 
 
 def check_terminated() -> None:
-    """Raise :class:`Terminated` if SIGTERM arrived, even if its exception was lost on the way."""
+    """Raise :class:`Terminated` if SIGTERM arrived, KeyboardInterrupt if Ctrl-C did, even if
+    their exception was lost on the way."""
     if TERMINATION["requested"]:
         raise Terminated()
+    if TERMINATION["interrupted"]:
+        raise KeyboardInterrupt()

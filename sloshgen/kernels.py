@@ -8,8 +8,11 @@ build), the compiler and its flags, so a changed model can never pick up a stale
 cache root is ``$SLOSHGEN_CACHE`` or ``~/.cache/sloshgen``.
 
 The cache trusts nothing it did not verify: ``manifest.json`` records the SHA-256 of every
-library built, and a library whose content no longer matches (a truncated copy, a full disk
-during an earlier build) is rebuilt before it is loaded. Builds run in ``.build-<pid>-*`` staging
+library and object built, and a library whose content no longer matches (a truncated copy, a full
+disk during an earlier build, an edited byte) is rebuilt before it is loaded. A rebuild reuses
+only the objects whose hash still matches and the sources whose text is the one rendered now;
+an object taken from another entry (the kernel's, linked into an engine) is hashed against that
+entry's manifest first. Builds run in ``.build-<pid>-*`` staging
 directories; one left by a killed process is removed by the next run.
 """
 
@@ -179,6 +182,25 @@ def _verified(d: Path, lib: str) -> bool:
     return bool(want) and path.is_file() and _sha256(path) == want
 
 
+def _reuse_verified(stage: Path, files: dict[str, str]) -> None:
+    """In a copy of a cache entry about to be rebuilt: drop every object whose hash is not the
+    manifest's, rewrite every source whose text is not the one rendered now (make then rebuilds
+    what depends on it), so nothing damaged or edited in the cache reaches a library."""
+    sums = _manifest(stage)
+    for obj in stage.glob("*.o"):
+        if sums.get(obj.name) != _sha256(obj):
+            obj.unlink()
+    for rel, text in files.items():
+        path = stage / rel
+        try:
+            same = path.read_text(encoding="utf-8") == text
+        except (OSError, UnicodeDecodeError):
+            same = False
+        if not same:
+            path.unlink(missing_ok=True)
+            emit.stage_files({rel: text}, stage)
+
+
 def clean_stale(root: Path) -> list[Path]:
     """Remove build staging left by processes that died (their pid is in the name)."""
     return remove_stale(root, ".build-")
@@ -240,13 +262,16 @@ def _build(d: Path, root: Path, files: dict[str, str], libs: list[str],
             shutil.copytree(d, stage, dirs_exist_ok=True)
             for lib in libs:
                 (stage / lib).unlink(missing_ok=True)
+            _reuse_verified(stage, files)
         else:
             emit.stage_files(files, stage)
             for obj in objects:
-                if obj.is_file():
+                if obj.is_file() and _verified(obj.parent, obj.name):
                     shutil.copyfile(obj, stage / obj.name)  # newer than its source: not rebuilt
         emit.compile_tree(stage, targets=tuple(libs), strict=False)
-        sums = {**_manifest(stage), **{lib: _sha256(stage / lib) for lib in libs}}
+        built = {lib: _sha256(stage / lib) for lib in libs}
+        built.update({o.name: _sha256(o) for o in sorted(stage.glob("*.o"))})
+        sums = {**_manifest(stage), **built}
         (stage / MANIFEST).write_text(json.dumps(sums, indent=1, sort_keys=True) + "\n")
         if not d.exists():
             try:
@@ -254,10 +279,9 @@ def _build(d: Path, root: Path, files: dict[str, str], libs: list[str],
                 return
             except OSError:  # another process finished first: merge into theirs
                 pass
-        for lib in libs:
-            os.replace(stage / lib, d / lib)
-        write_atomic(d / MANIFEST, json.dumps({**_manifest(d), **{lib: sums[lib] for lib in libs}},
-                                              indent=1, sort_keys=True) + "\n")
+        for rel in built:
+            os.replace(stage / rel, d / rel)
+        write_atomic(d / MANIFEST, json.dumps({**_manifest(d), **built}, indent=1, sort_keys=True) + "\n")
     except OSError as exc:
         raise os_problem(root, exc, "cannot build the kernels") from None
     finally:

@@ -21,7 +21,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeGuard
 
+from . import __version__
 from .errors import InputError, check_terminated, os_problem
+from .escape import path_component, shown
 
 #: Operating-system refusals that are the environment's, not a bug's: reported in one line.
 ENVIRONMENT_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.EROFS,
@@ -90,6 +92,20 @@ def _probe(directory: Path, shown: Path) -> None:
         os.rmdir(tempfile.mkdtemp(prefix=".sloshgen-probe-", dir=directory))
     except OSError as exc:
         raise os_problem(shown, exc) from None
+
+
+#: Where a command writes when no ``--out`` is given: ``runs/<model>-<subject>``.
+RUNS = Path("runs")
+
+
+def run_dir(*parts: str) -> Path:
+    """The default output directory of a command, ``runs/<part>-<part>...``, made from names of
+    the mission file through :func:`sloshgen.escape.path_component`: one component under
+    :data:`RUNS`, whatever the names hold."""
+    out = RUNS / path_component("-".join(parts))
+    if out.parent != RUNS or out.name in ("", ".", ".."):  # path_component guarantees it; kept as the contract
+        raise InputError(f"--out: cannot derive an output directory from {shown('-'.join(parts))}")
+    return out
 
 
 def preflight_dir(value: str | Path, field: str) -> Path:
@@ -182,7 +198,8 @@ class Owner:
     settings: dict[str, Any] = field(default_factory=dict)
 
     def record(self, files: list[str]) -> dict[str, Any]:
-        return {"command": self.command, "subject": self.subject, "inputs_sha256": self.inputs,
+        return {"generator": f"sloshgen {__version__}; do not edit: it marks the directory as this command's",
+                "command": self.command, "subject": self.subject, "inputs_sha256": self.inputs,
                 "settings": self.settings, "files": files}
 
 
@@ -254,6 +271,31 @@ def remove_stale(parent: Path, prefix: str) -> list[Path]:
     return removed
 
 
+def private_tempdir(what: str) -> Path:
+    """A new directory of this process only in the system's temporary directory: ``mkdtemp``
+    (mode 0700, a fresh name, never an existing path or a symlink another user planted), named
+    ``sloshgen-<what>-<pid>-*`` so that the next run removes it if this process is killed before
+    it can (only directories of this user, checked without following links)."""
+    base = Path(tempfile.gettempdir())
+    prefix = f"sloshgen-{what}-"
+    for p in base.glob(f"{prefix}*"):
+        try:
+            st = os.lstat(p)
+        except OSError:
+            continue
+        head = p.name[len(prefix):].split("-")[0]
+        import stat as _stat
+
+        if (_stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and head.isdigit()
+                and int(head) != os.getpid() and not process_alive(int(head))):
+            shutil.rmtree(p, ignore_errors=True)
+    d = Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}-"))
+    st = os.lstat(d)
+    if st.st_uid != os.getuid() or st.st_mode & 0o077:  # what mkdtemp promises, checked
+        raise OSError(f"{d}: not a private directory")
+    return d
+
+
 def contents(out: Path) -> list[str]:
     """What ``out`` holds besides a run's lock and staging: the names an owner is judged by."""
     if not out.is_dir():
@@ -311,8 +353,9 @@ class Staging:
     def _publish(self) -> None:
         assert self.stage is not None
         check_terminated()  # nothing is published once SIGTERM arrived
-        names = sorted(p.name for p in self.stage.iterdir())
-        if self.owner is not None:
+        names = sorted(p.name for p in self.stage.iterdir() if p.name != MARKER)
+        # a tree that carries its own marker (a generated tree, byte-stable and checked in) keeps it
+        if self.owner is not None and not (self.stage / MARKER).exists():
             (self.stage / MARKER).write_text(json_text(self.owner.record(names)), encoding="utf-8")
         try:
             if not self.out.exists():

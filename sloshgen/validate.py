@@ -12,9 +12,10 @@ import re
 from dataclasses import dataclass
 
 from .errors import InputError
+from .escape import shown
 from .limits import MAX_INERTIA, MAX_NAME
 
-C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 C_KEYWORDS = {
     "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum",
     "extern", "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict",
@@ -32,7 +33,7 @@ class ConfigError(InputError):
 def number(x, where: str, positive=False, nonneg=False) -> float:
     """A finite number (optionally positive or non-negative); booleans are not numbers."""
     if isinstance(x, bool) or not isinstance(x, (int, float)):
-        raise ConfigError(f"{where}: expected a number, got {x!r}")
+        raise ConfigError(f"{where}: expected a number, got {shown(x)}")
     try:
         x = float(x)
     except OverflowError:  # an integer literal beyond the float range
@@ -65,7 +66,7 @@ def tolerance(x, where: str) -> float:
 def vector(x, where: str) -> tuple[float, float, float]:
     """A list of three finite numbers."""
     if not isinstance(x, list) or len(x) != 3:
-        raise ConfigError(f"{where}: expected a list of 3 numbers, got {x!r}")
+        raise ConfigError(f"{where}: expected a list of 3 numbers, got {shown(x)}")
     a, b, c = (number(v, f"{where}[{k}]") for k, v in enumerate(x))
     return a, b, c
 
@@ -73,17 +74,36 @@ def vector(x, where: str) -> tuple[float, float, float]:
 def choice(x, where: str, options) -> str:
     """One of ``options``."""
     if x not in options:
-        raise ConfigError(f"{where}: expected one of {', '.join(options)}, got {x!r}")
+        raise ConfigError(f"{where}: expected one of {', '.join(options)}, got {shown(x)}")
+    return x
+
+
+#: The one rule for a name from a mission file (scenario, condition, study, model, tank): ASCII
+#: letters, digits, underscore and hyphen, starting with a letter or underscore, at most
+#: limits.MAX_NAME characters. Names that become C identifiers (model, tank) take no hyphen.
+NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*")
+NAME_RULE = (f"letters, digits, underscore and hyphen, starting with a letter or underscore, at most "
+             f"{MAX_NAME} characters")
+
+
+def name(x, where: str) -> str:
+    """A mission name (:data:`NAME`): it is echoed in messages, becomes part of output
+    directory names and appears in comments of generated files (each through its escaping
+    function, :mod:`sloshgen.escape`)."""
+    if not isinstance(x, str):
+        raise ConfigError(f"{where}: expected a name, got {type(x).__name__}")
+    if len(x) > MAX_NAME or not NAME.fullmatch(x):
+        raise ConfigError(f"{where}: {shown(x)} is not a usable name ({NAME_RULE})")
     return x
 
 
 def identifier(x, where: str) -> str:
     """A name that becomes C identifiers and file names: not a keyword, not CasADi's prefix."""
-    if not isinstance(x, str) or not C_IDENT.match(x):
-        raise ConfigError(f"{where}: {x!r} is not a usable C identifier "
+    if not isinstance(x, str) or not C_IDENT.fullmatch(x):
+        raise ConfigError(f"{where}: {shown(x)} is not a usable C identifier "
                           "(letters, digits, underscore; not starting with a digit)")
     if len(x) > MAX_NAME:
-        raise ConfigError(f"{where}: {x!r} is {len(x)} characters long, at most {MAX_NAME}")
+        raise ConfigError(f"{where}: {shown(x)} is {len(x)} characters long, at most {MAX_NAME}")
     if x.lower() in C_KEYWORDS:
         raise ConfigError(f"{where}: {x!r} is a C keyword")
     if x.lower().startswith(RESERVED_PREFIXES):
@@ -101,7 +121,9 @@ def keys(table: dict, where: str, allowed: set[str], required: frozenset[str] | 
         import difflib
 
         near = difflib.get_close_matches(str(unknown[0]), sorted(allowed), n=1, cutoff=0.75)
-        raise ConfigError(f"{where}.{unknown[0]}: unknown key" + (f" (did you mean {near[0]}?)" if near else ""))
+        key = str(unknown[0])
+        key = key if NAME.fullmatch(key) and len(key) <= MAX_NAME else shown(key)
+        raise ConfigError(f"{where}.{key}: unknown key" + (f" (did you mean {near[0]}?)" if near else ""))
     missing = sorted(set(required) - set(table))
     if missing:
         raise ConfigError(f"{where}.{missing[0]}: missing")

@@ -8,6 +8,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sloshgen import mission
@@ -126,6 +127,40 @@ def test_resume_skips_finished_batches(lib, serial, tmp_path):
     with pytest.raises(mc.MonteCarloError, match="--resume"):
         mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0])
     shutil.rmtree(tmp_path / "batches")
+
+
+def _rewritten_keeping_metadata(path):
+    """Batch ``path`` with one pitch angle changed in its last digits and its metadata (provenance
+    included) kept as it was: what a metadata check alone would take."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(path)
+    rows = t.to_pylist()
+    rows[0]["pitch_deg"] = rows[0]["pitch_deg"] + 1e-3
+    pq.write_table(pa.Table.from_pylist(rows, schema=t.schema), path)
+
+
+def _bit_flipped(path):
+    """Batch ``path`` with one bit flipped inside the first double of its pitch column's data."""
+    import pyarrow.parquet as pq
+
+    data = bytearray(path.read_bytes())
+    value = pq.read_table(path).column("pitch_deg")[0].as_py()
+    at = bytes(data).find(np.float64(value).tobytes())
+    assert at > 0
+    data[at + 2] ^= 0x01  # a low mantissa bit: a plausible number, not a broken file
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("tamper", [_rewritten_keeping_metadata, _bit_flipped])
+def test_resume_recomputes_a_batch_whose_data_was_changed(lib, serial, tmp_path, tamper):
+    v, study, base = load()
+    mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0])
+    tamper(tmp_path / "batches" / "batch-00001.parquet")
+    again = mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0], resume=True)
+    assert again.computed_batches == [1] and again.damaged_batches == [1]
+    assert strip(again.rows) == strip(serial.rows)
 
 
 def test_failed_runs_are_recorded_not_fatal(lib, tmp_path):

@@ -9,6 +9,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -444,3 +445,68 @@ def test_a_burn_whose_body_is_not_the_vehicles_is_refused(tmp_path):
     p = run("simulate", "--config", str(cfg), "--scenario", "coast", "--quiet", "--out", "o", cwd=tmp_path)
     one_line(p, 2, "scenario.burn.burn.dry_inertia", "J_yy")
     assert listing(tmp_path) == ["v.toml"]
+
+
+def _section(data: bytes, name: bytes) -> tuple[int, int]:
+    """File offset and size of ELF64 section ``name`` (little-endian, as gcc writes on x86-64)."""
+    import struct
+
+    shoff, = struct.unpack_from("<Q", data, 0x28)
+    shentsize, shnum, shstrndx = struct.unpack_from("<HHH", data, 0x3A)
+    def header(k):
+        return struct.unpack_from("<IIQQQQ", data, shoff + k * shentsize)
+    strtab = header(shstrndx)[4]
+    for k in range(shnum):
+        nm, _, _, _, off, size = header(k)
+        end = data.index(b"\0", strtab + nm)
+        if data[strtab + nm:end] == name:
+            return off, size
+    raise KeyError(name)
+
+
+def _flip_a_constant(path: Path) -> None:
+    """One low mantissa bit of every double constant of the object's literal pools (.rodata.cst8,
+    .rodata.cst16): plausible numbers, the kind of change nothing but a hash notices."""
+    data = bytearray(path.read_bytes())
+    flipped = 0
+    for name in (b".rodata.cst8", b".rodata.cst16"):
+        try:
+            off, size = _section(bytes(data), name)
+        except KeyError:
+            continue
+        for k in range(off, off + size - 7, 8):
+            data[k] ^= 0x01
+            flipped += 1
+    assert flipped
+    path.write_bytes(bytes(data))
+
+
+def _truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 3])
+
+
+@pytest.mark.parametrize("damage", [_flip_a_constant, _truncate])
+def test_a_damaged_object_in_the_cache_is_never_linked(tmp_path, damage):
+    """The engine links the kernel's object from the kernel's cache entry: a changed byte (a
+    constant in .rodata) or a truncated copy is found by its hash and compiled again, so the run
+    gives the clean run's trajectory bit for bit; the same for an object of the engine's own entry."""
+    cache = tmp_path / "cache"
+    cfg = config_with(tmp_path, extra=COAST)
+    env = {"SLOSHGEN_CACHE": str(cache)}
+
+    def simulate(out):
+        p = run("simulate", "--config", str(cfg), "--scenario", "quick", "--no-plots", "--quiet", "--out", out,
+                cwd=tmp_path, env=env)
+        assert p.returncode == 0, p.stderr
+        return (tmp_path / out / "trajectory.csv").read_bytes()
+
+    clean = simulate("clean")
+    kernel = next(d for d in cache.iterdir() if d.is_dir() and not d.name.startswith(".") and "-engine-" not in d.name)
+    engine = next(d for d in cache.iterdir() if "-engine-" in d.name)
+    damage(kernel / "upper_stage.o")
+    shutil.rmtree(engine)  # the next run builds the engine again, from the kernel's object
+    assert simulate("again") == clean
+    engine = next(d for d in cache.iterdir() if "-engine-" in d.name)
+    damage(engine / "sloshgen_engine.o")
+    next(engine.glob("*.so")).unlink()
+    assert simulate("third") == clean

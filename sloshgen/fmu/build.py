@@ -31,7 +31,6 @@ import re
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from xml.sax.saxutils import escape
 
 import numpy as np
 
@@ -39,6 +38,7 @@ from sloshgen import __version__
 from sloshgen.codegen import emit
 from sloshgen.dynamics import bob_direction, initial_attitude, initial_state, offsets, scenario_functions
 from sloshgen.errors import InputError
+from sloshgen.escape import c_comment, c_string, xml_attr
 from sloshgen.kernels import cache_root, ensure, preamble, without_preamble
 from sloshgen.kernels import prepare as kernels_prepare
 from sloshgen.mission.scenario import param_sizes
@@ -243,11 +243,12 @@ def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
     method = engine.METHODS[sc.integrator]
     st = engine.settings(sc)
     ctx = {
-        "name": m.name, "scenario": sc.name, "nx": nx, "ninv": sum(s for _, s in inv), "ntank": len(tanks),
+        "name": m.name, "scenario_comment": c_comment(sc.name), "nx": nx,
+        "ninv": sum(s for _, s in inv), "ntank": len(tanks),
         "nout": len(out_names), "vr_out": 2 * nx + len(names), "n_vr": 2 * nx + len(names) + len(out_names),
         "guid": GUID_MARK, "rod_tol": repr(ROD_TOL), "x0": _c_list(x0), "theta0": _c_list(theta),
         "positive": _c_list([_positivity(n) for n in names], str),
-        "theta_names": _c_list(names, lambda n: '"' + n + '"'),
+        "theta_names": _c_list(names, c_string),
         "is_input": _c_list([int(b) for b in is_input], str), "n_gains": 2, "gain_at": _c_list(gain_at, str),
         "gains_me": _c_list(theta[gain_at]), "gains_cs": _c_list(own_gains or (0.0, 0.0)),
         "gains_doc": f"{theta[gain_at[0]]:g}, {theta[gain_at[1]]:g} 1/s",
@@ -257,7 +258,7 @@ def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
         "tank_pd": _c_list([op[f"rho_pd_{t.name}"] for t in tanks], str),
         "tank_l": _c_list([ou[f"l_{t.name}"] for t in tanks], str),
         "tank_n": ", ".join("{" + _c_list(t.rest_direction) + "}" for t in tanks),
-        "tank_names": _c_list([t.name for t in tanks], lambda n: '"' + n + '"'),
+        "tank_names": _c_list([t.name for t in tanks], c_string),
         **_initial_bobs(m, sc, ou),
         "duration": repr(sc.duration), "output_step": repr(sc.output_step), "method": method,
         "project": int(sc.drift.project), "frame": m.vehicle.frame, "inertial": int(m.vehicle.frame != "body"),
@@ -271,8 +272,8 @@ def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
     def var(name, vr, description, causality, variability, initial=None, start=None, unit="", derivative=None):
         real = real3 = ""
         if unit and unit not in ("-", "1"):
-            real += f' unit="{escape(unit)}"'
-            used.add(escape(unit))
+            real += f' unit="{xml_attr(unit)}"'
+            used.add(xml_attr(unit))
         real3 = real
         if derivative is not None:
             real += f' derivative="{derivative}"'
@@ -281,8 +282,8 @@ def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
             real += f' start="{float(start)!r}"'
             real3 += f' start="{float(start)!r}"'
         name = name.replace("][", ",")  # FMI's structured names: a[i,j], not a[i][j]
-        variables.append({"index": len(variables) + 1, "name": escape(name), "vr": vr,
-                          "description": escape(description, {'"': "&quot;"}), "causality": causality,
+        variables.append({"index": len(variables) + 1, "name": xml_attr(name), "vr": vr,
+                          "description": xml_attr(description), "causality": causality,
                           "variability": variability, "initial_attr": f' initial="{initial}"' if initial else "",
                           "real_attr": real, "real_attr3": real3})
         causalities.append((name, causality))
@@ -304,7 +305,7 @@ def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
     system = "2" if m.vehicle.frame == "body" else "1"
     ctx["xml"] = {
         "model_name": m.name,
-        "description": escape(f"sloshgen model {m.name} (Kibzun & Miroshkin 2009, system ({system})), "
+        "description": xml_attr(f"sloshgen model {m.name} (Kibzun & Miroshkin 2009, system ({system})), "
                               f"scenario {sc.name}"),
         "tool": f"sloshgen {__version__}", "identifier": m.name, "units": sorted(used), "stop_time": repr(sc.duration),
         "step_size": repr(sc.output_step), "variables": variables, "outputs": outs, "derivatives": ders,

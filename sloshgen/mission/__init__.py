@@ -18,9 +18,11 @@ import copy
 from dataclasses import dataclass
 from pathlib import Path
 
+from sloshgen import validate
 from sloshgen.codegen import config
 from sloshgen.codegen.config import Vehicle
 from sloshgen.codegen.model import default_values
+from sloshgen.escape import shown
 from sloshgen.validate import keys
 
 from . import conditions, dispersions, studies
@@ -63,7 +65,7 @@ class Mission:
         integrator, ...) applied and validated; a refusal names the option beside the field."""
         name = name or self.default_scenario
         if name not in self.scenarios:
-            raise ScenarioError(f"--scenario: no scenario {name!r} (the configuration has "
+            raise ScenarioError(f"--scenario: no scenario {shown(name)} (the configuration has "
                                 f"{', '.join(self.scenarios) or 'none'})")
         given = {k: val for k, val in overrides.items() if val is not None}
         if not given:
@@ -89,7 +91,7 @@ class Mission:
                                             "[condition.<name>] table")
         name = name or next(iter(table))
         if name not in table:
-            raise conditions.ConditionError(f"--condition: no condition {name!r} (the configuration "
+            raise conditions.ConditionError(f"--condition: no condition {shown(name)} (the configuration "
                                             f"has {', '.join(table)})")
         return conditions.parse(name, table[name], self.scenarios)
 
@@ -112,6 +114,8 @@ def _validated(v: Vehicle, tables: dict, source: str) -> Mission:
     raw = tables.get("scenario", {})
     if not isinstance(raw, dict) or any(not isinstance(t, dict) for t in raw.values()):
         raise ScenarioError("scenario: expected tables [scenario.<name>]")
+    for name in raw:  # every name checked against the one rule before any is echoed or used
+        validate.name(name, "scenario")
     sizes = param_sizes(v)
     scenarios = {name: parse(name, dict(table), v, sizes) for name, table in raw.items()}
     named = tables.get("study", {})
@@ -122,6 +126,8 @@ def _validated(v: Vehicle, tables: dict, source: str) -> Mission:
     named = tables.get("condition", {})
     if not isinstance(named, dict):
         raise conditions.ConditionError("condition: expected tables [condition.<name>]")
+    for name in named:
+        validate.name(name, "condition")
     for name, table in named.items():
         conditions.parse(name, table, scenarios)
     if "montecarlo" in tables:

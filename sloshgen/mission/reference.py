@@ -13,7 +13,7 @@ import re
 from dataclasses import fields
 
 from sloshgen.codegen import config
-from sloshgen.validate import Key, Table
+from sloshgen.validate import NAME_RULE, Key, Table
 
 from . import builtin_text, conditions, dispersions, scenario, studies
 
@@ -83,6 +83,12 @@ def markdown() -> str:
            "before computing; a key that is not listed here is refused, naming it. `sloshgen init` writes the "
            "built-in mission as a commented template to start from. Units are SI; vectors are lists of 3 "
            "numbers in body axes unless stated; `NAME` and `TANK` stand for a name of yours and a tank's name.",
+           "", f"**Names.** Every name the file gives (a scenario, condition, study, model or tank) follows one "
+           f"rule: {NAME_RULE}. Model and tank names are also C identifiers (no hyphen, not a C keyword, not "
+           "starting with casadi). A name is refused in one line where the file is read; a name that "
+           "passes still reaches generated C, XML, output directories and messages only through the escaping "
+           "function of each (`sloshgen/escape.py`). The default output directory of a command, "
+           "`runs/<model>-<name>`, is one directory under `runs/`.",
            "", "Generated from the validators' own definitions (`sloshgen/mission/reference.py`): do not edit.", ""]
     for t in TABLES:
         out += [f"## `{t.header}`", "", t.meaning[0].upper() + t.meaning[1:] + ".", "",

@@ -30,6 +30,7 @@ from sloshgen import kernels as kern
 from sloshgen.codegen.config import Vehicle
 from sloshgen.dynamics import scenario_functions
 from sloshgen.errors import InputError
+from sloshgen.escape import shown
 from sloshgen.limits import MAX_RUNS, MAX_THREADS
 from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy, sample
 from sloshgen.mission.scenario import param_sizes
@@ -104,11 +105,18 @@ def _reachable(address: str) -> None:
     import socket
     from urllib.parse import urlsplit
 
-    u = urlsplit(address)
-    if u.scheme != "tcp" or not u.hostname or u.port is None:
-        return  # other protocols and malformed addresses: Dask's own error
     try:
-        socket.create_connection((u.hostname, u.port), timeout=10).close()
+        u = urlsplit(address)
+        port = u.port
+    except ValueError:  # "tcp://[::1", a port that is not a number
+        raise InputError(f"--scheduler: {shown(address)} is not an address (expected tcp://HOST:PORT)") from None
+    if u.scheme not in ("tcp", "tls") or not u.hostname or port is None:
+        raise InputError(f"--scheduler: {shown(address)} is not an address Dask's client takes here "
+                         "(expected tcp://HOST:PORT or tls://HOST:PORT)")
+    if u.scheme != "tcp":
+        return  # TLS: the connection needs the security settings, Dask's client checks it
+    try:
+        socket.create_connection((u.hostname, port), timeout=10).close()
     except OSError as exc:
         raise InputError(f"--scheduler: cannot connect to {address}: {exc}") from None
 
@@ -148,6 +156,7 @@ def _client(res: Resources, say):
     callbacks = logging.getLogger("tornado.application")
     level = callbacks.level
     callbacks.setLevel(logging.CRITICAL + 1)
+    interrupted = False
     try:
         if res.scheduler:
             from distributed import Client
@@ -156,7 +165,7 @@ def _client(res: Resources, say):
             _reachable(res.scheduler)
             try:
                 client = Client(res.scheduler, timeout=10)
-            except OSError as exc:
+            except (OSError, ValueError, TypeError) as exc:
                 raise InputError(f"--scheduler: cannot connect to {res.scheduler}: {exc}") from None
             try:
                 client.wait_for_workers(1, timeout=10)
@@ -175,13 +184,15 @@ def _client(res: Resources, say):
         yield client
     except KeyboardInterrupt:
         _quiet_dask()
+        interrupted = True
         raise
     finally:
         if client is not None:
             client.close()
         if cluster is not None:
             cluster.close()
-        callbacks.setLevel(level)
+        if not interrupted:  # after Ctrl-C the loop's callbacks still fail until exit: they stay silent
+            callbacks.setLevel(level)
 
 
 def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, resources: Resources = Resources(),
@@ -205,7 +216,10 @@ def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, resources: R
     try:
         pl = plan(v, study, seed, runs, out, resume=resume)  # again, now that no one else writes
         if pl.damaged:
-            say(f"{len(pl.damaged)} batch file(s) in {out}/batches cannot be read whole; recomputing them")
+            files = ", ".join(f"batch-{b:05d}.parquet" for b in pl.damaged[:3])
+            files += ", ..." if len(pl.damaged) > 3 else ""
+            say(f"{len(pl.damaged)} batch file(s) in {out}/batches cannot be read whole or fail their data "
+                f"digest ({files}); recomputing them")
         if pl.foreign:
             say(f"{len(pl.foreign)} batch file(s) in {out}/batches are not this study's (another seed or "
                 "study, or no provenance); recomputing them")

@@ -6,8 +6,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +20,7 @@ from sloshgen.mission.scenario import parse as parse_scenario
 from sloshgen.simulation.engine import LIBRARY, Engine, settings, status_text
 from sloshgen.simulation.results import derive
 from sloshgen.simulation.trajectory import Trajectory
+from sloshgen.staging import private_tempdir
 
 _CACHE: dict = {}
 
@@ -51,17 +50,31 @@ class Worker:
     engine: Engine
 
 
+_PRIVATE: list[Path] = []
+
+
+def _private_dir() -> Path:
+    if not _PRIVATE:
+        import atexit
+        import shutil
+
+        _PRIVATE.append(private_tempdir("mc"))
+        atexit.register(shutil.rmtree, _PRIVATE[0], True)
+    return _PRIVATE[0]
+
+
 def worker(v: Vehicle, base: dict, study: MonteCarloStudy, lib: bytes, digest: str) -> Worker:
     """This process's engine of the study, from the shipped library bytes (built once per process)."""
     key = (v.name, digest, study.digest(), json.dumps(base, sort_keys=True, default=str))
     if key not in _CACHE:
-        d = Path(tempfile.gettempdir()) / f"sloshgen-mc-{os.getuid()}" / digest
-        d.mkdir(parents=True, exist_ok=True)
-        path = d / LIBRARY
-        if not path.exists() or hashlib.sha256(path.read_bytes()).hexdigest() != digest:
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_bytes(lib)
-            os.replace(tmp, path)
+        # the library is loaded from a directory only this process can write (no other user can
+        # swap it between the check and the load), removed at exit or by the next run after a kill
+        if hashlib.sha256(lib).hexdigest() != digest:
+            raise RuntimeError("the engine library shipped to this worker does not match its digest")
+        d = _private_dir()
+        path = d / f"{digest[:16]}-{LIBRARY}"
+        if not path.exists():
+            path.write_bytes(lib)
         m = build(v)
         sc = parse_scenario(study.scenario, base, v, param_sizes(v), consistency=False)
         fns = scenario_functions(m, sc)

@@ -3,6 +3,7 @@ work (:func:`plan`), then computed serially or on Dask and each written at once 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from dataclasses import dataclass, field, replace
@@ -33,10 +34,19 @@ def write_table(path: Path, rows: list[dict], provenance: dict | None = None) ->
 
     table = pa.Table.from_pylist(rows)
     if provenance is not None:
-        table = table.replace_schema_metadata({PROVENANCE: json.dumps(provenance, sort_keys=True).encode()})
+        # the data's own digest beside where it came from: --resume takes a batch only if both hold
+        signed = dict(provenance, data_sha256=rows_digest(table.to_pylist()))
+        table = table.replace_schema_metadata({PROVENANCE: json.dumps(signed, sort_keys=True).encode()})
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink)
     write_atomic(path, sink.getvalue().to_pybytes())
+
+
+def rows_digest(rows: list[dict]) -> str:
+    """SHA-256 of a batch's rows as Parquet gives them back (every double by its exact ``repr``,
+    keys sorted): one changed bit in a value changes it."""
+    text = json.dumps(rows, sort_keys=True, allow_nan=True, default=repr)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def provenance(meta: dict, b: int, idx: list[int]) -> dict:
@@ -47,7 +57,9 @@ def provenance(meta: dict, b: int, idx: list[int]) -> dict:
 
 def read_batch(path: Path) -> tuple[list[dict] | None, dict | None]:
     """A batch file's rows and provenance; (None, None) when it cannot be read whole (truncated,
-    not Parquet), provenance None when it carries none (a file of an older or foreign writer)."""
+    not Parquet) or its rows are not those its digest was taken of (a flipped bit in a data page,
+    a value rewritten with the metadata kept), provenance None when it carries none (a file of an
+    older or foreign writer)."""
     import pyarrow.parquet as pq
 
     try:
@@ -59,7 +71,11 @@ def read_batch(path: Path) -> tuple[list[dict] | None, dict | None]:
         prov = json.loads(raw) if raw else None
     except ValueError:
         prov = None
-    return table.to_pylist(), prov
+    rows = table.to_pylist()
+    if isinstance(prov, dict):
+        if prov.pop("data_sha256", None) != rows_digest(rows):
+            return None, None
+    return rows, prov
 
 
 @dataclass

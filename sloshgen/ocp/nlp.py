@@ -18,6 +18,7 @@ from typing import Any, Protocol
 import casadi as ca
 import numpy as np
 
+from sloshgen.errors import RunError, check_terminated
 from sloshgen.mission.studies import Study
 
 from .problem import Member
@@ -114,6 +115,10 @@ class Options:
     elastic: bool = False
 
 
+#: IPOPT's return statuses of a solve that an exception or a stop request cut short.
+INTERRUPTED = ("NonIpopt_Exception_Thrown", "User_Requested_Stop", "Unrecoverable_Exception")
+
+
 def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions, T_guess: float,
           scale: np.ndarray, warm: Start | None = None, opts: Options = Options()) -> Solution:
     """The study's NLP on transcription ``tr`` for ``members`` (controls shared), solved by IPOPT.
@@ -142,7 +147,12 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     solver = ca.nlpsol("solver", "ipopt", {"x": v, "f": J, "g": G}, options)
     t_build = time.perf_counter() - t_build
     t_start = time.perf_counter()
-    res = solver(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    try:
+        res = solver(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    finally:
+        # Ctrl-C or SIGTERM inside IPOPT comes back as a return status (NonIpopt_Exception_Thrown),
+        # not as the exception: an interrupted solve must never be taken for an answer
+        check_terminated()
     wall = time.perf_counter() - t_start
     zall = np.array(res["x"]).ravel()
     zopt = zall[:nv]
@@ -153,6 +163,9 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     viol = float(np.max(np.maximum(0, np.maximum(lb - gval, gval - ub)))) if gval.size else 0.0
     stats = solver.stats()
     keep = {k: stats[k] for k in ("return_status", "success", "iter_count") if k in stats}
+    if keep.get("return_status") in INTERRUPTED:  # an exception inside the solve (Ctrl-C outside the CLI)
+        raise RunError(f"IPOPT was stopped ({keep['return_status']}): the solve was interrupted, nothing "
+                       "of it is an answer")
     w = zopt[o:o + N * nw].reshape(N, nw) if nw > 1 else zopt[o:o + N]
     worst = relaxations(names, zall[nv:]) if opts.elastic else ()
     return Solution(Topt, st.start + np.linspace(0, Topt, N + 1), xs[0], w, keep,

@@ -15,7 +15,6 @@ and runs it in a temporary directory and compares it with the run in this proces
 from __future__ import annotations
 
 import shutil
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -24,7 +23,7 @@ from sloshgen import kernels as kern
 from sloshgen.errors import InputError
 from sloshgen.mission import Mission
 from sloshgen.mission.scenario import Scenario
-from sloshgen.staging import Owner, Staging, inputs_digest
+from sloshgen.staging import Owner, Staging, inputs_digest, private_tempdir
 
 from . import engine as c_engine
 from . import results
@@ -116,7 +115,7 @@ def simulate(mission: Mission, scenario: str | Scenario | None = None, *, durati
     if c_driver:
         files = c_engine.render(r.model, r.functions.shape, k.directory)
         files[c_engine.DRIVER] = c_engine.render_driver(r.model, sc, r.functions, r.x0)
-        tmp = Path(tempfile.mkdtemp(prefix="sloshgen-cdriver-"))
+        tmp = private_tempdir("cdriver")  # removed below, or by the next run after a kill
         try:
             for rel, text in files.items():
                 (tmp / rel).write_text(text, encoding="utf-8", newline="\n")

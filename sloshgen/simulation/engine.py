@@ -37,6 +37,7 @@ from sloshgen import __version__
 from sloshgen.codegen import emit
 from sloshgen.codegen.model import Model
 from sloshgen.dynamics import ScenarioFunctions, ScenarioShape
+from sloshgen.escape import c_comment, c_string
 from sloshgen.kernels import Kernels, cache_root, ensure, preamble, without_preamble
 from sloshgen.limits import MAX_SEGMENT_STEPS, MAX_THREADS
 from sloshgen.mission.scenario import Scenario
@@ -132,7 +133,7 @@ def render(m: Model, shape: ScenarioShape, kernel_dir: Path) -> dict[str, str]:
     ctx = {
         "name": name, "nx": m.layout_x.size, "nu": m.layout_u.size, "np_": m.layout_p.size,
         "ntheta": len(shape.theta_names),
-        "theta_doc": [f"[{k}] {n}" for k, n in enumerate(shape.theta_names)] or ["(empty)"],
+        "theta_doc": [c_comment(f"[{k}] {n}") for k, n in enumerate(shape.theta_names)] or ["(empty)"],
         "wrappers": [emit.wrapper(f, doc, {}) for f, doc in funs], "dop": _dop853_context(),
         "cflags": be.cflags, "opt": be.opt_primal, "library": LIBRARY, "program": PROGRAM,
         "driver": DRIVER, "inputs_use_x": int(shape.inputs_use_x),
@@ -169,10 +170,10 @@ def render_driver(m: Model, sc: Scenario, fns: ScenarioFunctions, x0: np.ndarray
     def fmt(values) -> str:  # C needs at least one initialiser in an array
         return emit.fmt_floats(values) or "0"
 
-    ctx = {"name": m.name, "scenario": sc.name, "program": PROGRAM,
+    ctx = {"name": m.name, "scenario_comment": c_comment(sc.name), "program": PROGRAM,
            "x0": fmt(x0), "x_doc": ", ".join(comps), "theta": fmt(fns.theta),
-           "theta_doc": ", ".join(names) or "(empty)", "breaks": fmt(bps), "n_breaks": len(bps),
-           "header": ",".join(["t"] + comps), "method": st.method, "project": st.project,
+           "theta_doc": c_comment(", ".join(names)) or "(empty)", "breaks": fmt(bps), "n_breaks": len(bps),
+           "header": c_string(",".join(["t"] + comps)), "method": st.method, "project": st.project,
            "n_output": st.n_output, "duration": repr(st.duration),
            "steps_per_output": st.steps_per_output, "step": repr(st.step), "rtol": repr(st.rtol),
            "atol": repr(st.atol), "max_steps": st.max_steps}
