@@ -78,7 +78,7 @@ def without_preamble(rel: str, text: str) -> str:
 
 @dataclass(frozen=True)
 class Entry:
-    """One directory of the cache: its kind (kernels, engine, interval, collocation), size and the
+    """One directory of the cache: its kind (kernels, engine, interval, collocation, fmu), size and the
     time it was last used (its manifest's modification time)."""
 
     path: Path
@@ -94,7 +94,7 @@ def entries(root: Path | None = None) -> list[Entry]:
     for d in root.iterdir():
         if not d.is_dir() or d.name.startswith("."):
             continue
-        kind = next((k for k in ("engine", "interval", "collocation") if f"-{k}-" in d.name), "kernels")
+        kind = next((k for k in ("engine", "interval", "collocation", "fmu") if f"-{k}-" in d.name), "kernels")
         size = sum(f.stat().st_size for f in d.rglob("*") if f.is_file())
         m = d / MANIFEST
         used = m.stat().st_mtime if m.exists() else d.stat().st_mtime

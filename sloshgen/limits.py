@@ -45,6 +45,10 @@ MAX_INERTIA = 1e18  # kg m^2: room for the heavy-body limits the tests take (1e1
 MIN_LENGTH, MAX_LENGTH = 1e-3, 1e3  # m: a pendulum's rod
 MAX_DISTANCE = 1e9  # m: suspension points, centres of mass, positions
 MAX_DAMPING = 1e3  # 1/s: a slosh damping rate c = 2 zeta omega
+#: rad/s: an initial body rate or a bob's rate across its rod. 100 rad/s (955 rpm) is beyond any
+#: spacecraft's spin; above it an adaptive integrator's steps shrink without bound (1e6 rad/s ran
+#: for hours) and RK4's step no longer resolves a turn
+MAX_RATE = 100.0
 
 #: Knots of one program (a force, moment or gimbal table): each is an expression in the generated
 #: scenario functions.

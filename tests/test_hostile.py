@@ -255,3 +255,33 @@ def test_generate_refuses_another_commands_directory_and_takes_its_own(tmp_path)
     assert marker["command"] == "generate" and "upper_stage.c" in marker["files"]
     p = run("generate", "--out", str(ours), "--pendulums", "3", cwd=tmp_path, timeout=300)
     assert p.returncode == 0, p.stderr  # the same model at another N: the same owner
+
+
+# ---------------------------------------------------------------------------------------------
+# Bounded work, and what the cache listing says
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("old, new, field", [
+    ("omega = [0.0, 0.0, 0.0]", "omega = [1e6, 0.0, 0.0]", "scenario.burn.initial.omega: |omega| = 1e+06 rad/s"),
+    ("[scenario.burn.initial]", "[scenario.burn.initial]\ndeflection_rate_deg = { oxidizer = [1e7] }",
+     "scenario.burn.initial.deflection_rate_deg.oxidizer: 1e+07 deg/s"),
+])
+def test_rates_that_make_a_run_unbounded_are_refused(tmp_path, old, new, field):
+    assert old in CONFIG
+    cfg = tmp_path / "v.toml"
+    cfg.write_text(CONFIG.replace(old, new, 1), encoding="utf-8")
+    one_line(run("simulate", "--config", str(cfg), "--out", "o", cwd=tmp_path, timeout=120), 2, field,
+             "outside the stated limits")
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_cache_listing_names_fmu_entries(tmp_path):
+    from sloshgen import kernels
+
+    for name in ("upper_stage-0123456789abcdef", "upper_stage-fmu-0123456789abcdef",
+                 "upper_stage-engine-0123456789abcdef"):
+        (tmp_path / name).mkdir()
+    kinds = {e.path.name: e.kind for e in kernels.entries(tmp_path)}
+    assert kinds == {"upper_stage-0123456789abcdef": "kernels", "upper_stage-fmu-0123456789abcdef": "fmu",
+                     "upper_stage-engine-0123456789abcdef": "engine"}

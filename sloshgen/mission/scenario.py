@@ -25,6 +25,7 @@ from sloshgen.limits import (
     MAX_LENGTH,
     MAX_MASS,
     MAX_OUTPUT_SAMPLES,
+    MAX_RATE,
     MAX_STEPS,
     MIN_LENGTH,
     MIN_MASS,
@@ -99,11 +100,11 @@ INITIAL = Table("[scenario.NAME.initial]", "the initial state, placed on the rod
     Key("position", "3 numbers", "the position of p, inertial axes", "m", "a circular orbit of 6778.137 km"),
     Key("velocity", "3 numbers", "the velocity of p, inertial axes", "m/s", "that orbit's"),
     Key("attitude_deg", "3 numbers", "3-2-1 angles (yaw, pitch, roll) of the body axes", "deg", "[0, 0, 0]"),
-    Key("omega", "3 numbers", "the body rates, body axes", "rad/s", "[0, 0, 0]"),
+    Key("omega", "3 numbers", "the body rates, body axes", "rad/s", "[0, 0, 0]", limits="|omega| <= 100 rad/s"),
     Key("deflection_deg", "table of tank = [angle, azimuth]", "each bob's deflection from its rest "
         "direction and the azimuth of the deflection about it", "deg", "{} (at rest)", "angle in [0, 90)"),
     Key("deflection_rate_deg", "table of tank = [rate]", "each bob's initial angular rate across its rod",
-        "deg/s", "{}"),
+        "deg/s", "{}", "|rate| <= 5730 deg/s (100 rad/s)"),
 ))
 INPUTS = Table("[scenario.NAME.inputs]", "applied forces and moments, each a program of 3 components in "
                "body axes (" + PROGRAM + ")", (
@@ -415,12 +416,19 @@ def _initial(ini, w: str, tanks: list[str]) -> dict[str, Any]:
     for k in ("position", "velocity", "attitude_deg", "omega"):
         if k in ini:
             initial[k] = vector(ini[k], f"{w}.{k}")
+    if "omega" in initial and math.hypot(*initial["omega"]) > MAX_RATE:
+        raise ScenarioError(f"{w}.omega: |omega| = {math.hypot(*initial['omega']):g} rad/s is outside the stated "
+                            f"limits (at most {MAX_RATE:g} rad/s)")
     initial["deflection_deg"] = _tank_table(ini.get("deflection_deg", {}), f"{w}.deflection_deg", tanks, 2)
     for tank, (theta, _) in initial["deflection_deg"].items():
         if not 0.0 <= theta < 90.0:
             raise ScenarioError(f"{w}.deflection_deg.{tank}: deflection {theta} deg outside [0, 90)")
     initial["deflection_rate_deg"] = _tank_table(ini.get("deflection_rate_deg", {}),
                                                  f"{w}.deflection_rate_deg", tanks, 1)
+    for tank, (rate,) in initial["deflection_rate_deg"].items():
+        if abs(math.radians(rate)) > MAX_RATE:
+            raise ScenarioError(f"{w}.deflection_rate_deg.{tank}: {rate:g} deg/s is outside the stated limits "
+                                f"(at most {math.degrees(MAX_RATE):.0f} deg/s, {MAX_RATE:g} rad/s)")
     return initial
 
 

@@ -4,6 +4,7 @@ work (:func:`plan`), then computed serially or on Dask and each written at once 
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import time
 from dataclasses import dataclass, field, replace
@@ -177,14 +178,29 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
         # the library (~130 kB) travels with every task, not scattered once: a worker that dies
         # and is replaced, or one that joins late, gets it with its next batch (a scattered copy
         # dies with the only worker that held it and cancels every task)
-        futures = {client.submit(run_batch, job, pl.batches[b], lib,
-                                 key=f"sloshgen-mc-{job.digest[:8]}-{job.seed}-{b}", pure=False, retries=3): b
-                   for b in pl.todo}
-        for fut in as_completed(futures):
-            b = futures[fut]
+        def submit(b: int):
+            return client.submit(run_batch, job, pl.batches[b], lib,
+                                 key=f"sloshgen-mc-{job.digest[:8]}-{job.seed}-{b}", pure=False, retries=3)
+
+        # a bounded window of batches in flight, each future released once its file is written:
+        # the client's memory stays flat in the number of runs (every submitted task holds its
+        # arguments, the library included, until its future goes)
+        waiting = iter(pl.todo)
+        window = max(4, 4 * len(client.scheduler_info().get("workers", {})))
+        futures = {submit(b): b for b in itertools.islice(waiting, window)}
+        done = as_completed(list(futures))
+        for fut in done:
+            b = futures.pop(fut)
             rows = fut.result()
+            fut.release()
             write_table(bdir / f"batch-{b:05d}.parquet", rows, provenance(pl.meta, b, pl.batches[b]))
             tick(len(rows))
+            nxt = next(waiting, None)
+            if nxt is not None:
+                new = submit(nxt)
+                futures[new] = nxt
+                done.add(new)
+            del fut, rows
     rows = []
     for b, idx in enumerate(pl.batches):
         path = bdir / f"batch-{b:05d}.parquet"
