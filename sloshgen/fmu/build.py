@@ -47,6 +47,8 @@ from sloshgen.simulation import engine
 from sloshgen.staging import Owner, Staging, inputs_digest
 from sloshgen.templating import environment
 
+from . import rules
+
 TEMPLATES = Path(__file__).parent / "templates"
 KINDS = ("me", "cs", "both")
 #: Baumgarte gains (alpha, beta) of Model Exchange for a scenario that states none [1/s]
@@ -186,6 +188,7 @@ def build(mission, scenario: str | None = None, fmi: str = "2", kind: str = "bot
     for header in ver.headers:
         files[header] = (include / header).read_text(encoding="utf-8")
     ctx = context(m, sc, fns, x0, own_gains, kind, ver)
+    ctx["masks"] = rules.masks(ver.name.split(".")[0])
     env = environment(TEMPLATES)
     files["sloshgen_fmu.h"] = preamble(m, "sloshgen_fmu.h", f"FMU core, scenario {name}") + env.get_template(
         "fmu_core.c.j2").render(ctx)
@@ -259,6 +262,8 @@ def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
         "tank_l": _c_list([ou[f"l_{t.name}"] for t in tanks], str),
         "tank_n": ", ".join("{" + _c_list(t.rest_direction) + "}" for t in tanks),
         "tank_names": _c_list([t.name for t in tanks], c_string),
+        "states": rules.state_enum(), "checks": rules.c_records(rules.checks(names)),
+        "n_checks": len(rules.checks(names)),
         **_initial_bobs(m, sc, ou),
         "duration": repr(sc.duration), "output_step": repr(sc.output_step), "method": method,
         "project": int(sc.drift.project), "frame": m.vehicle.frame, "inertial": int(m.vehicle.frame != "body"),
