@@ -53,3 +53,55 @@ def test_a_signal_inside_ipopt_publishes_nothing(tmp_path, stage, sig, k):
     assert err.strip().splitlines()[-1] in ("sloshgen: interrupted", "sloshgen: terminated")
     assert not out.exists(), sorted(p.name for p in out.iterdir())
     assert [p.name for p in tmp_path.iterdir()] == []  # no staging left beside it either
+
+
+def _children_of(pid: int) -> list[int]:
+    try:
+        out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
+    except FileNotFoundError:
+        return []
+    return [int(a) for a in out.split()]
+
+
+@pytest.mark.parametrize("sig, delay", [(signal.SIGTERM, 0.3), (signal.SIGTERM, 0.9), (signal.SIGTERM, 1.5),
+                                        (signal.SIGINT, 0.6)])
+def test_a_signal_while_the_dask_cluster_starts_is_one_line(tmp_path, sig, delay):
+    """Interrupted while LocalCluster starts its workers (the window where distributed's atexit
+    hook printed a 29-line traceback and once left a worker alive): one line, the exit status,
+    every worker gone."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.Popen([sys.executable, "-m", "sloshgen.cli", "montecarlo", "--runs", "40", "--workers", "2",
+                          "--out", str(tmp_path / "mc"), "--no-plots"], cwd=tmp_path, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stderr is not None
+    seen = []
+    for line in p.stderr:
+        seen.append(line)
+        if line.startswith("starting a local Dask cluster"):
+            break
+    time.sleep(delay)
+    kids = _children_of(p.pid)
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    err = "".join(seen) + err
+    assert p.returncode == (143 if sig == signal.SIGTERM else 130), err[-2000:]
+    lines = [ln for ln in err.replace("\r", "\n").splitlines() if ln.strip()]
+    after = lines[[k for k, ln in enumerate(lines) if ln.startswith("starting a local Dask")][0] + 1:]
+    assert "Traceback" not in err and after == ["sloshgen: terminated" if sig == signal.SIGTERM
+                                                 else "sloshgen: interrupted"], err[-3000:]
+    deadline = time.monotonic() + 20
+    while any(_alive(k) for k in kids) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [k for k in kids if _alive(k)], "a worker outlived the command"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is gone for our purposes
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False

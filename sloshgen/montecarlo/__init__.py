@@ -127,6 +127,31 @@ def _quiet_dask() -> None:
         logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
+@contextmanager
+def _signals_deferred():
+    """Ctrl-C and SIGTERM held back while the block runs, then delivered: distributed's LocalCluster
+    interrupted while its workers start leaves a cluster this process never got hold of, and
+    distributed's own atexit hook then fails on it with a traceback (and can leave a worker alive).
+    Delivered after the block, the signal finds the cluster assigned and closed by the caller. The
+    workers are new interpreters (spawned), so they do not inherit the deferral."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: pending.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for sig in dict.fromkeys(pending):
+            signal.raise_signal(sig)
+
+
 @dataclass(frozen=True)
 class Resources:
     """Where a study runs: a local Dask cluster of ``workers`` processes (0: serially in this
@@ -178,9 +203,10 @@ def _client(res: Resources, say):
             say(f"starting a local Dask cluster of {res.workers} worker(s)")
             # the workers share the terminal: on Ctrl-C their warnings about cancelled tasks
             # would bury the one line that matters; their errors still show
-            cluster = LocalCluster(n_workers=res.workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
-            client = Client(cluster)
+            with _signals_deferred():  # a cluster half started cannot be closed cleanly
+                cluster = LocalCluster(n_workers=res.workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=logging.ERROR)
+                client = Client(cluster)
         yield client
     except KeyboardInterrupt:
         _quiet_dask()
