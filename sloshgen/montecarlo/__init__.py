@@ -69,7 +69,7 @@ class MonteCarlo:
         """Write the results table, the summary and (when some run succeeded) the plots; plots of
         an earlier run of this study that this one does not make are removed."""
         try:
-            write_table(self.out / "results.parquet", self.outcome.rows)
+            write_table(self.out / "results.parquet", self.outcome.table)
             write_atomic(self.out / "summary.json", json_text(self.statistics))
             names = ["results.parquet", "summary.json", "study.json", "batches/"]
             made = []
@@ -202,10 +202,11 @@ def _client(res: Resources, say):
 
             say(f"starting a local Dask cluster of {res.workers} worker(s)")
             # the workers share the terminal: on Ctrl-C their warnings about cancelled tasks
-            # would bury the one line that matters; their errors still show
+            # would bury the one line that matters; their errors still show. The HTTP server on a
+            # free port (":0"): None means 8787, and a second study on the machine warned about it
             with _signals_deferred():  # a cluster half started cannot be closed cleanly
                 cluster = LocalCluster(n_workers=res.workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.ERROR)
+                                       dashboard_address=":0", silence_logs=logging.ERROR)
                 client = Client(cluster)
         yield client
     except KeyboardInterrupt:

@@ -19,11 +19,8 @@ PLOTS = ("histograms.png", "scatter.png")
 
 def terminal_errors(o: Outcome, v: Vehicle) -> dict[str, np.ndarray]:
     """Each run's terminal error against the nominal (undispersed) run."""
-    rows = [r for r in o.rows if r["status"] == "ok"]
     n = o.nominal
-
-    def col(key):
-        return np.array([r[key] for r in rows])
+    col = o.column
 
     att = np.sqrt(sum((col(f"{a}_deg") - n[f"{a}_deg"]) ** 2 for a in ("yaw", "pitch", "roll")))
     rate = np.sqrt(sum((col(f"omega_body_{j}_deg_s") - n[f"omega_body_{j}_deg_s"]) ** 2 for j in range(3)))
@@ -39,7 +36,7 @@ def terminal_errors(o: Outcome, v: Vehicle) -> dict[str, np.ndarray]:
 def statistics(o: Outcome, v: Vehicle) -> dict:
     """Counts, failures and percentiles of the terminal errors against the nominal run."""
     errs = terminal_errors(o, v)
-    failed = [r for r in o.rows if r["status"] != "ok"]
+    n_failed, failed = o.failures(20)
     stats = {}
     for k, a in errs.items():
         if a.size == 0:
@@ -48,8 +45,8 @@ def statistics(o: Outcome, v: Vehicle) -> dict:
                     "p5": float(np.percentile(a, 5)), "p50": float(np.percentile(a, 50)),
                     "p95": float(np.percentile(a, 95)), "p99": float(np.percentile(a, 99)),
                     "max": float(np.max(a))}
-    return {"runs": len(o.rows), "ok": len(o.rows) - len(failed), "failed": len(failed),
-            "failures": [{"run": r["run"], "error": r["error"]} for r in failed[:20]],
+    return {"runs": o.runs, "ok": o.runs - n_failed, "failed": n_failed,
+            "failures": [{"run": r["run"], "error": r["error"]} for r in failed],
             "terminal": stats, "computed_batches": len(o.computed_batches),
             "skipped_batches": len(o.skipped_batches),
             "damaged_batches_recomputed": len(o.damaged_batches),
@@ -96,12 +93,11 @@ def plot_study(out: Path, o: Outcome, v: Vehicle, study: MonteCarloStudy) -> lis
     fig.tight_layout()
     fig.savefig(out / "histograms.png", dpi=100)
     plt.close(fig)
-    ok = [r for r in o.rows if r["status"] == "ok"]
     targets = study.targets
     fig, ax = plt.subplots(len(targets), 2, figsize=(10, 2.6 * len(targets)), squeeze=False)
     tank0 = v.tanks[0].name
     for i, t in enumerate(targets):
-        xs = np.array([r[f"d:{t}"] for r in ok])
+        xs = o.column(f"d:{t}")
         ax[i, 0].scatter(xs, errs["pitch_error_deg"], s=4)
         ax[i, 0].set_ylabel("pitch error [deg]")
         ax[i, 1].scatter(xs, errs[f"peak_deflection_{tank0}_deg"], s=4, color="tab:orange")

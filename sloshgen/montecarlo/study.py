@@ -9,6 +9,7 @@ import json
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 from sloshgen.codegen.config import Vehicle
 from sloshgen.errors import os_problem
@@ -27,13 +28,13 @@ def batches(runs: int, size: int) -> list[list[int]]:
 PROVENANCE = b"sloshgen.batch"
 
 
-def write_table(path: Path, rows: list[dict], provenance: dict | None = None) -> None:
-    """Rows as a Parquet table at ``path``, written atomically (a batch, or the results), with
-    ``provenance`` in the file's metadata."""
+def write_table(path: Path, rows, provenance: dict | None = None) -> None:
+    """Rows (a list of dicts, or an Arrow table) as a Parquet table at ``path``, written
+    atomically (a batch, or the results), with ``provenance`` in the file's metadata."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.Table.from_pylist(rows)
+    table = rows if isinstance(rows, pa.Table) else pa.Table.from_pylist(rows)
     if provenance is not None:
         # the data's own digest beside where it came from: --resume takes a batch only if both hold
         signed = dict(provenance, data_sha256=rows_digest(table.to_pylist()))
@@ -57,6 +58,12 @@ def provenance(meta: dict, b: int, idx: list[int]) -> dict:
 
 
 def read_batch(path: Path) -> tuple[list[dict] | None, dict | None]:
+    """:func:`read_batch_table` with the rows as dicts."""
+    table, prov = read_batch_table(path)
+    return (None if table is None else table.to_pylist()), prov
+
+
+def read_batch_table(path: Path):
     """A batch file's rows and provenance; (None, None) when it cannot be read whole (truncated,
     not Parquet) or its rows are not those its digest was taken of (a flipped bit in a data page,
     a value rewritten with the metadata kept), provenance None when it carries none (a file of an
@@ -72,22 +79,49 @@ def read_batch(path: Path) -> tuple[list[dict] | None, dict | None]:
         prov = json.loads(raw) if raw else None
     except ValueError:
         prov = None
-    rows = table.to_pylist()
     if isinstance(prov, dict):
-        if prov.pop("data_sha256", None) != rows_digest(rows):
+        if prov.pop("data_sha256", None) != rows_digest(table.to_pylist()):
             return None, None
-    return rows, prov
+    return table, prov
 
 
 @dataclass
 class Outcome:
-    rows: list[dict]  # sorted by run index
+    """A study's runs as one Arrow table sorted by run index (columns, not a dict per run: the
+    client's memory stays that of the numbers, 10^5 runs in tens of MB), the nominal run, and
+    what was computed, resumed or recomputed."""
+
+    table: Any
     nominal: dict
     computed_batches: list[int]
     skipped_batches: list[int]
     wall_s: float
     damaged_batches: list[int] = field(default_factory=list)  # unreadable on disk: recomputed
     foreign_batches: list[int] = field(default_factory=list)  # of another study or seed: recomputed
+
+    @property
+    def rows(self) -> list[dict]:
+        """Every run as a dict (a copy: for small studies and tests)."""
+        return self.table.to_pylist()
+
+    @property
+    def runs(self) -> int:
+        return int(self.table.num_rows)
+
+    def column(self, key: str, ok_only: bool = True):
+        """Column ``key`` as a numpy array, of the successful runs only unless ``ok_only`` is off."""
+        import numpy as np
+        import pyarrow.compute as pc
+
+        t = self.table.filter(pc.equal(self.table["status"], "ok")) if ok_only else self.table
+        return np.asarray(t[key].to_numpy(zero_copy_only=False), dtype=float)
+
+    def failures(self, limit: int = 20) -> tuple[int, list[dict]]:
+        """How many runs failed, and the first ``limit`` of them (run, error)."""
+        import pyarrow.compute as pc
+
+        bad = self.table.filter(pc.not_equal(self.table["status"], "ok"))
+        return int(bad.num_rows), bad.select(["run", "error"]).slice(0, limit).to_pylist()
 
 
 @dataclass
@@ -201,15 +235,17 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
                 futures[new] = nxt
                 done.add(new)
             del fut, rows
-    rows = []
+    import pyarrow as pa
+
+    tables = []
     for b, idx in enumerate(pl.batches):
         path = bdir / f"batch-{b:05d}.parquet"
-        got, prov = read_batch(path)
+        got, prov = read_batch_table(path)
         if got is None or prov != provenance(pl.meta, b, idx):  # changed under the lock's nose
             raise MonteCarloError(f"--out: {path} is not this study's batch {b} any more; rerun with --resume")
-        rows += got
-    rows.sort(key=lambda r: r["run"])
-    return Outcome(rows, nominal, pl.todo, pl.skipped, time.perf_counter() - t0, pl.damaged, pl.foreign)
+        tables.append(got.replace_schema_metadata(None))
+    table = pa.concat_tables(tables, promote_options="permissive").sort_by("run")
+    return Outcome(table, nominal, pl.todo, pl.skipped, time.perf_counter() - t0, pl.damaged, pl.foreign)
 
 
 def owner(job: Job) -> Owner:
