@@ -24,7 +24,7 @@ import numpy as np
 from sloshgen import __version__
 from sloshgen.errors import BuildError
 from sloshgen.escape import c_comment, line_comment, xml_comment
-from sloshgen.staging import MARKER, Owner, Staging, claim, json_text
+from sloshgen.staging import MARKER, Owner, Staging, claim, json_text, private_tempdir
 from sloshgen.templating import environment
 
 from .config import Vehicle
@@ -275,19 +275,26 @@ _GUARD = 'trap "kill -KILL 0" TERM; "$@" & wait $!'
 
 
 def run_build(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    """Run a build command; Ctrl-C or the death of this process stops every process it started."""
-    proc = subprocess.Popen(["sh", "-c", _GUARD, "sloshgen-build", *cmd], cwd=cwd,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, preexec_fn=_die_with_parent)
+    """Run a build command; Ctrl-C or the death of this process stops every process it started.
+    The compiler's temporaries go to a private directory of this run (``$TMPDIR`` of the build),
+    removed after it, or by the next run when this one was killed."""
+    tmp = private_tempdir("build")
+    env = {**os.environ, "TMPDIR": str(tmp)}
     try:
-        out, err = proc.communicate()
-    except BaseException:
+        proc = subprocess.Popen(["sh", "-c", _GUARD, "sloshgen-build", *cmd], cwd=cwd, env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True, preexec_fn=_die_with_parent)
         try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        proc.wait()
-        raise
+            out, err = proc.communicate()
+        except BaseException:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            proc.wait()
+            raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
 
 

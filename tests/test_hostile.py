@@ -285,3 +285,31 @@ def test_the_cache_listing_names_fmu_entries(tmp_path):
     kinds = {e.path.name: e.kind for e in kernels.entries(tmp_path)}
     assert kinds == {"upper_stage-0123456789abcdef": "kernels", "upper_stage-fmu-0123456789abcdef": "fmu",
                      "upper_stage-engine-0123456789abcdef": "engine"}
+
+
+def test_private_temp_directories_of_a_killed_run_are_removed_by_the_next(tmp_path, monkeypatch):
+    """What a SIGKILL leaves in $TMPDIR (the C driver's tree, the compiler's temporaries, the
+    Monte Carlo worker's library) is removed by the next run: only this user's directories of dead
+    processes, never a live one's, never a symlink's target."""
+    import os
+    import tempfile
+
+    from sloshgen.staging import private_tempdir
+
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    monkeypatch.setattr(tempfile, "tempdir", None)
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    stale = tmp_path / f"sloshgen-build-{dead.pid}-abc"
+    stale.mkdir()
+    (stale / "ccXYZ.s").write_text("left by a killed gcc")
+    alive = tmp_path / f"sloshgen-build-{os.getpid() + 0}-live"  # this process: alive
+    alive.mkdir()
+    target = tmp_path / "not-ours"
+    target.mkdir()
+    (target / "keep").write_text("x")
+    link = tmp_path / f"sloshgen-build-{dead.pid}-link"
+    link.symlink_to(target)
+    d = private_tempdir("build")
+    assert d.parent == tmp_path and (d.stat().st_mode & 0o777) == 0o700
+    assert not stale.exists() and alive.exists() and (target / "keep").exists() and link.is_symlink()
