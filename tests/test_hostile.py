@@ -313,3 +313,35 @@ def test_private_temp_directories_of_a_killed_run_are_removed_by_the_next(tmp_pa
     d = private_tempdir("build")
     assert d.parent == tmp_path and (d.stat().st_mode & 0o777) == 0o700
     assert not stale.exists() and alive.exists() and (target / "keep").exists() and link.is_symlink()
+
+
+@pytest.mark.skipif(not HAVE_CC or shutil.which("nm") is None, reason="needs cc, make and nm")
+def test_names_that_are_legal_but_hostile_to_xml_give_exactly_the_documented_files(tmp_path):
+    """A scenario `a--b-` from a file `stage--v2-.toml`: `simulate --c-driver` writes the
+    documented outputs into runs/upper_stage-a--b-/ and nothing else anywhere; the published C
+    driver tree compiles to the engine's symbols and the driver's own, nothing of the names."""
+    work = tmp_path / "work"
+    work.mkdir()
+    cfg = _renamed(tmp_path, "a--b-", file="stage--v2-.toml")
+    p = run("simulate", "--config", str(cfg), "--scenario", "a--b-", "--c-driver", "--no-plots", "--quiet",
+            "--duration", "0.5", cwd=work, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    out = work / "runs" / "upper_stage-a--b-"
+    assert sorted(x.name for x in work.iterdir()) == ["runs"] and [x.name for x in (work / "runs").iterdir()] == [
+        out.name]
+    assert sorted(x.name for x in out.iterdir()) == sorted(["c_driver", "sloshgen-output.json", "summary.json",
+                                                            "trajectory.csv", "trajectory.npz", "trajectory_c.csv"])
+    # the same scenario under an ordinary name from an ordinary file: the same symbols, bit for bit
+    plain = _renamed(tmp_path, "plain", file="plain.toml")
+    p = run("simulate", "--config", str(plain), "--scenario", "plain", "--c-driver", "--no-plots", "--quiet",
+            "--duration", "0.5", "--out", "plain", cwd=tmp_path, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+
+    def symbols_of(tree):
+        build = tmp_path / f"build-{tree.parent.name}-{tree.name}"
+        shutil.copytree(tree / "c_driver", build)
+        subprocess.run(["make", "-s"], cwd=build, check=True, capture_output=True, timeout=600)
+        return {o.name: _symbols(o) for o in build.glob("*.o")}
+
+    hostile, ordinary = symbols_of(out), symbols_of(tmp_path / "plain")
+    assert hostile and hostile == ordinary
