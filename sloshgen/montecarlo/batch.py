@@ -142,6 +142,35 @@ def integrate_batch(job: Job, indices: list[int], lib: bytes) -> Batch:
     return b
 
 
+#: The studies this worker process was given (:class:`StudyPlugin`): name -> (job, library bytes).
+_STUDIES: dict[str, tuple[Job, bytes]] = {}
+
+
+class StudyPlugin:
+    """A Dask worker plugin that gives every worker of the cluster, a replacement or a late joiner
+    included, the study's job and engine library once. The tasks then carry only their run
+    indices (:func:`run_study_batch`): each task shipped the 130 kB library and the job before, and
+    the client grew by ~190 kB per batch for the whole study."""
+
+    def __init__(self, job: Job, lib: bytes):
+        self.job, self.lib = job, lib
+        self.name = f"sloshgen-mc-{job.digest[:16]}-{job.seed}"
+
+    def setup(self, worker=None) -> None:
+        _STUDIES[self.name] = (self.job, self.lib)
+
+    def teardown(self, worker=None) -> None:
+        _STUDIES.pop(self.name, None)
+
+
+def run_study_batch(name: str, indices: list[int]) -> list[dict]:
+    """:func:`run_batch` of the study plugin ``name`` installed on this worker."""
+    if name not in _STUDIES:
+        raise RuntimeError(f"this worker has no study {name} (its plugin did not reach it)")
+    job, lib = _STUDIES[name]
+    return run_batch(job, indices, lib)
+
+
 def run_batch(job: Job, indices: list[int], lib: bytes) -> list[dict]:
     """The rows of runs ``indices`` (run -1: the nominal), computed in this process (a Dask task):
     :func:`integrate_batch`, then every run's outputs evaluated in C in one call as well. A failed

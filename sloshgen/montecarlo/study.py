@@ -16,7 +16,7 @@ from sloshgen.errors import os_problem
 from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy
 from sloshgen.staging import Owner, contents, inputs_digest, json_text, mark, write_atomic
 
-from .batch import Job, run_batch
+from .batch import Job, run_batch, run_study_batch
 
 
 def batches(runs: int, size: int) -> list[list[int]]:
@@ -209,32 +209,42 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
     else:
         from distributed import as_completed
 
-        # the library (~130 kB) travels with every task, not scattered once: a worker that dies
-        # and is replaced, or one that joins late, gets it with its next batch (a scattered copy
-        # dies with the only worker that held it and cancels every task)
+        from .plugin import DaskStudyPlugin
+
+        # the job and the library reach every worker once, by a worker plugin (a worker that dies
+        # and is replaced, or one that joins late, gets it too; a scattered copy died with the only
+        # worker that held it); the tasks carry only their runs
+        plugin = DaskStudyPlugin(job, lib)
+        client.register_plugin(plugin, name=plugin.name)
+
         def submit(b: int):
-            return client.submit(run_batch, job, pl.batches[b], lib,
+            return client.submit(run_study_batch, plugin.name, pl.batches[b],
                                  key=f"sloshgen-mc-{job.digest[:8]}-{job.seed}-{b}", pure=False, retries=3)
 
         # a bounded window of batches in flight, each future released once its file is written:
-        # the client's memory stays flat in the number of runs (every submitted task holds its
-        # arguments, the library included, until its future goes)
-        waiting = iter(pl.todo)
-        window = max(4, 4 * len(client.scheduler_info().get("workers", {})))
-        futures = {submit(b): b for b in itertools.islice(waiting, window)}
-        done = as_completed(list(futures))
-        for fut in done:
-            b = futures.pop(fut)
-            rows = fut.result()
-            fut.release()
-            write_table(bdir / f"batch-{b:05d}.parquet", rows, provenance(pl.meta, b, pl.batches[b]))
-            tick(len(rows))
-            nxt = next(waiting, None)
-            if nxt is not None:
-                new = submit(nxt)
-                futures[new] = nxt
-                done.add(new)
-            del fut, rows
+        # the client's memory stays flat in the number of runs
+        try:
+            waiting = iter(pl.todo)
+            window = max(4, 4 * len(client.scheduler_info().get("workers", {})))
+            futures = {submit(b): b for b in itertools.islice(waiting, window)}
+            done = as_completed(list(futures))
+            for fut in done:
+                b = futures.pop(fut)
+                rows = fut.result()
+                fut.release()
+                write_table(bdir / f"batch-{b:05d}.parquet", rows, provenance(pl.meta, b, pl.batches[b]))
+                tick(len(rows))
+                nxt = next(waiting, None)
+                if nxt is not None:
+                    new = submit(nxt)
+                    futures[new] = nxt
+                    done.add(new)
+                del fut, rows
+        finally:
+            try:  # a scheduler that outlives the study does not keep its plugin
+                client.unregister_worker_plugin(plugin.name)
+            except Exception:  # interrupted, or the cluster already gone: nothing to tidy
+                pass
     import pyarrow as pa
 
     tables = []
