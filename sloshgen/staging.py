@@ -15,6 +15,7 @@ import json
 import math
 import os
 import shutil
+import stat
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -22,7 +23,7 @@ from pathlib import Path
 from typing import Any, TypeGuard
 
 from . import __version__
-from .errors import InputError, check_terminated, os_problem
+from .errors import InputError, RunError, check_terminated, os_problem
 from .escape import path_component, shown
 
 #: Operating-system refusals that are the environment's, not a bug's: reported in one line.
@@ -284,15 +285,17 @@ def private_tempdir(what: str) -> Path:
         except OSError:
             continue
         head = p.name[len(prefix):].split("-")[0]
-        import stat as _stat
-
-        if (_stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and head.isdigit()
+        if (stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and head.isdigit()
                 and int(head) != os.getpid() and not process_alive(int(head))):
             shutil.rmtree(p, ignore_errors=True)
-    d = Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}-"))
-    st = os.lstat(d)
+    try:
+        d = Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}-"))
+        st = os.lstat(d)
+    except OSError as exc:
+        raise os_problem(base, exc, "cannot create a temporary directory") from None
     if st.st_uid != os.getuid() or st.st_mode & 0o077:  # what mkdtemp promises, checked
-        raise OSError(f"{d}: not a private directory")
+        shutil.rmtree(d, ignore_errors=True)
+        raise RunError(f"{d}: not a private directory (owner or mode changed under us); not used")
     return d
 
 
