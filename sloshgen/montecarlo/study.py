@@ -70,8 +70,9 @@ def read_batch_table(path: Path):
     older or foreign writer)."""
     import pyarrow.parquet as pq
 
-    try:
-        table = pq.read_table(path)
+    try:  # ParquetFile, not read_table: the datasets layer keeps ~7 kB per file read, for good
+        with pq.ParquetFile(path) as f:
+            table = f.read(use_threads=False)
     except (OSError, ValueError, EOFError):
         return None, None
     raw = (table.schema.metadata or {}).get(PROVENANCE)
@@ -113,8 +114,10 @@ class Outcome:
         import numpy as np
         import pyarrow.compute as pc
 
-        t = self.table.filter(pc.equal(self.table["status"], "ok")) if ok_only else self.table
-        return np.asarray(t[key].to_numpy(zero_copy_only=False), dtype=float)
+        col = self.table[key]
+        if ok_only:  # only this column filtered: the table itself is never copied
+            col = pc.filter(col, pc.equal(self.table["status"], "ok"))
+        return np.asarray(col.to_numpy(zero_copy_only=False), dtype=float)
 
     def failures(self, limit: int = 20) -> tuple[int, list[dict]]:
         """How many runs failed, and the first ``limit`` of them (run, error)."""
@@ -254,7 +257,16 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
         if got is None or prov != provenance(pl.meta, b, idx):  # changed under the lock's nose
             raise MonteCarloError(f"--out: {path} is not this study's batch {b} any more; rerun with --resume")
         tables.append(got.replace_schema_metadata(None))
-    table = pa.concat_tables(tables, promote_options="permissive").sort_by("run")
+        if len(tables) >= 100:  # small tables cost far more than their numbers: merged as they come
+            tables = [pa.concat_tables(tables, promote_options="permissive").combine_chunks()]
+    table = pa.concat_tables(tables, promote_options="permissive").combine_chunks()
+    del tables
+    pa.default_memory_pool().release_unused()  # what the reads left in the allocator's caches
+    import pyarrow.compute as pc
+
+    runs = table["run"]
+    if len(runs) > 1 and not pc.all(pc.greater(runs.slice(1), runs.slice(0, len(runs) - 1))).as_py():
+        table = table.sort_by("run")  # batches are contiguous and in order: sorted already, as a rule
     return Outcome(table, nominal, pl.todo, pl.skipped, time.perf_counter() - t0, pl.damaged, pl.foreign)
 
 
