@@ -276,3 +276,35 @@ def test_a_scheduler_without_workers_is_refused_in_one_line(tmp_path):
     assert "no worker is attached" in p.stderr and "Traceback" not in p.stderr
     assert p.stderr.strip().count("\n") == 0, p.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_the_attitude_error_is_the_angle_of_a_rotation():
+    """Checked against scipy's rotations (another implementation): random attitudes, and 3-2-1
+    angles that wrap (yaw 179 deg against -179 deg: 2 deg, where the norm of the angle
+    differences said 358)."""
+    import pyarrow as pa
+    from scipy.spatial.transform import Rotation
+
+    from sloshgen.dynamics.attitude import dcm_from_euler_321_stack, rotation_angle
+
+    rng = np.random.default_rng(3)
+    a = rng.uniform([-np.pi, -1.5, -np.pi], [np.pi, 1.5, np.pi], size=(200, 3))
+    b = rng.uniform([-np.pi, -1.5, -np.pi], [np.pi, 1.5, np.pi], size=(200, 3))
+    ra, rb = Rotation.from_euler("ZYX", a), Rotation.from_euler("ZYX", b)
+    assert np.allclose(dcm_from_euler_321_stack(a), ra.as_matrix(), atol=1e-14)
+    want = (ra.inv() * rb).magnitude()
+    assert np.allclose(rotation_angle(ra.as_matrix(), rb.as_matrix()), want, atol=1e-12)
+    tiny = Rotation.from_rotvec([1e-9, 0, 0])
+    assert abs(rotation_angle(ra.as_matrix()[0], (ra[0] * tiny).as_matrix()) - 1e-9) < 1e-15
+    v, _, _ = load()
+    cols = {"run": [0, 1], "status": ["ok", "ok"], "yaw_deg": [-179.0, 10.0], "pitch_deg": [0.0, 0.0],
+            "roll_deg": [0.0, 0.0]}
+    nominal = {"yaw_deg": 179.0, "pitch_deg": 0.0, "roll_deg": 0.0}
+    for j in range(3):
+        for k in (f"omega_body_{j}_deg_s", f"v_op_{j}_m_s", f"r_op_{j}_m"):
+            cols[k], nominal[k] = [0.0, 0.0], 0.0
+    for tk in v.tanks:
+        cols[f"peak_deflection_{tk.name}_deg"] = [0.0, 0.0]
+    o = mc.study.Outcome(pa.table(cols), nominal, [], [], 0.0)
+    att = mc.report.terminal_errors(o, v)["attitude_error_deg"]
+    assert np.allclose(att, [2.0, 169.0])

@@ -26,6 +26,27 @@ def dcm_from_euler_321(yaw, pitch, roll) -> np.ndarray:
     return Rz @ Ry @ Rx
 
 
+def dcm_from_euler_321_stack(angles) -> np.ndarray:
+    """:func:`dcm_from_euler_321` of each row (yaw, pitch, roll) [rad] of ``angles`` (n, 3): (n, 3, 3)."""
+    a = np.atleast_2d(np.asarray(angles, dtype=float))
+    cy, sy, cp, sp, cr, sr = (np.cos(a[:, 0]), np.sin(a[:, 0]), np.cos(a[:, 1]), np.sin(a[:, 1]),
+                              np.cos(a[:, 2]), np.sin(a[:, 2]))
+    C = np.empty((a.shape[0], 3, 3))
+    C[:, 0, 0], C[:, 0, 1], C[:, 0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    C[:, 1, 0], C[:, 1, 1], C[:, 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    C[:, 2, 0], C[:, 2, 1], C[:, 2, 2] = -sp, cp * sr, cp * cr
+    return C
+
+
+def rotation_angle(Ca: np.ndarray, Cb: np.ndarray) -> np.ndarray:
+    """The angle [rad, 0..pi] of the rotation between attitudes ``Ca`` and ``Cb`` (direction
+    cosines, (3, 3) or stacks (n, 3, 3)): the attitude error of every report. From R = Ca^T Cb as
+    atan2(|vee(R - R^T)| / 2, (tr R - 1) / 2), accurate at small angles and near pi alike."""
+    R = np.einsum("...ji,...jk->...ik", np.asarray(Ca, dtype=float), np.asarray(Cb, dtype=float))
+    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    return np.arctan2(np.linalg.norm(v, axis=-1) / 2, (np.trace(R, axis1=-2, axis2=-1) - 1) / 2)
+
+
 def euler_321_from_dcm(C: np.ndarray) -> np.ndarray:
     """(yaw, pitch, roll) in rad of direction cosines ``C``: one (3, 3) matrix or a stack
     (n, 3, 3) of them (then (n, 3) angles)."""

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from sloshgen.codegen.config import Vehicle
+from sloshgen.dynamics.attitude import dcm_from_euler_321_stack, rotation_angle
 from sloshgen.mission.dispersions import MonteCarloStudy
 
 from .study import Outcome
@@ -22,7 +23,11 @@ def terminal_errors(o: Outcome, v: Vehicle) -> dict[str, np.ndarray]:
     n = o.nominal
     col = o.column
 
-    att = np.sqrt(sum((col(f"{a}_deg") - n[f"{a}_deg"]) ** 2 for a in ("yaw", "pitch", "roll")))
+    # the angle of the rotation from the nominal's terminal attitude to the run's (not a norm of
+    # 3-2-1 angle differences: those wrap and mix axes; 503 deg was reported for an 8.6 deg error)
+    angles = np.radians(np.column_stack([col(f"{a}_deg") for a in ("yaw", "pitch", "roll")]))
+    nominal = dcm_from_euler_321_stack(np.radians([[n[f"{a}_deg"] for a in ("yaw", "pitch", "roll")]]))
+    att = np.degrees(rotation_angle(nominal, dcm_from_euler_321_stack(angles))) if len(angles) else np.zeros(0)
     rate = np.sqrt(sum((col(f"omega_body_{j}_deg_s") - n[f"omega_body_{j}_deg_s"]) ** 2 for j in range(3)))
     vel = np.sqrt(sum((col(f"v_op_{j}_m_s") - n[f"v_op_{j}_m_s"]) ** 2 for j in range(3)))
     pos = np.sqrt(sum((col(f"r_op_{j}_m") - n[f"r_op_{j}_m"]) ** 2 for j in range(3)))
