@@ -395,6 +395,27 @@ class Staging:
                 target.unlink()
 
 
+def check_not_in_use(out: Path, where: str = "--out") -> None:
+    """Refuse (one line) a directory whose lock another live run holds, creating nothing: what a
+    second start must hear first, before any other judgement of the directory's contents."""
+    import fcntl
+
+    try:
+        fd = os.open(Path(out) / LOCK, os.O_RDONLY)
+    except OSError:
+        return  # no lock file: nobody holds it
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            raise InputError(f"{where}: {out} is in use by another sloshgen run (pid {holder}); "
+                             "wait for it to finish or choose another directory") from None
+        fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
+
+
 class DirectoryLock:
     """An exclusive lock on an output directory for the whole of a run (``flock``: released by
     the kernel when the process dies, so a killed run never leaves the directory locked). A

@@ -62,6 +62,13 @@ def test_a_second_monte_carlo_run_into_a_busy_directory_is_refused(tmp_path):
         p = run("montecarlo", "--runs", "2", "--workers", "0", "--quiet", "--out", "mc", cwd=tmp_path)
         one_line(p, 2, "--out", "in use by another sloshgen run", f"pid {holder.pid}")
         assert listing(out) == [".sloshgen.lock"]
+        # the running study has written batches: a second start still hears that it is in use
+        (out / "batches").mkdir()
+        (out / "batches" / "batch-00000.parquet").write_bytes(b"PAR1")
+        (out / "study.json").write_text("{}")
+        for extra in ([], ["--resume"]):
+            p = run("montecarlo", "--runs", "2", "--workers", "0", "--quiet", "--out", "mc", *extra, cwd=tmp_path)
+            one_line(p, 2, "--out", "in use by another sloshgen run", f"pid {holder.pid}")
     finally:
         holder.kill()
         holder.wait()

@@ -36,7 +36,7 @@ from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy, sampl
 from sloshgen.mission.scenario import param_sizes
 from sloshgen.mission.scenario import parse as parse_scenario
 from sloshgen.simulation import engine as c_engine
-from sloshgen.staging import DirectoryLock, Owner, json_text, mark, write_atomic
+from sloshgen.staging import DirectoryLock, Owner, check_not_in_use, json_text, mark, write_atomic
 
 from .batch import Batch, Job, Worker, integrate_batch, run_batch, worker
 from .report import PLOTS, plot_study, statistics, statistics_text, terminal_errors
@@ -238,6 +238,7 @@ def monte_carlo(mission, out: Path, runs: int = 100, seed: int = 0, resources: R
     v = mission.vehicle
     study = mission.dispersions()
     base = mission.nominal_table(study)
+    check_not_in_use(out)  # a study running there is what a second start hears first
     plan(v, study, seed, runs, out, resume=resume)  # refuse before taking the directory
     lock = DirectoryLock(out).acquire()
     try:
