@@ -122,11 +122,28 @@ def test_resume_skips_finished_batches(lib, serial, tmp_path):
     again = mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0], resume=True)
     assert again.computed_batches == [2] and len(again.skipped_batches) == 5
     assert strip(again.rows) == strip(first.rows) == strip(serial.rows)
-    with pytest.raises(mc.MonteCarloError, match="different seed"):
-        mc.execute(mc.Job(v, base, study, 8, lib[1]), 24, tmp_path, lib[0], resume=True)
-    with pytest.raises(mc.MonteCarloError, match="--resume"):
-        mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0])
+    for resume in (True, False):  # another seed is another study: refused, resumed or not
+        with pytest.raises(mc.MonteCarloError, match="another study .a different seed"):
+            mc.execute(mc.Job(v, base, study, 8, lib[1]), 24, tmp_path, lib[0], resume=resume)
+    # the same study again, without --resume: it replaces the batches, every one computed
+    again = mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0])
+    assert len(again.computed_batches) == 6 and strip(again.rows) == strip(serial.rows)
     shutil.rmtree(tmp_path / "batches")
+
+
+def test_resume_extends_a_study_to_more_runs_and_a_rerun_to_fewer_replaces(lib, serial, tmp_path):
+    """Run i depends on (seed, i) only: 10 runs resumed to 24 (batches of 4: the partial last
+    batch recomputed) are the rows of a fresh 24-run study; then 8 runs without --resume
+    replace them, and the batches of the larger count are gone."""
+    v, study, base = load()
+    small = mc.execute(mc.Job(v, base, study, 7, lib[1]), 10, tmp_path, lib[0])
+    assert strip(small.rows) == strip(serial.rows)[:10]
+    more = mc.execute(mc.Job(v, base, study, 7, lib[1]), 24, tmp_path, lib[0], resume=True)
+    assert strip(more.rows) == strip(serial.rows)
+    assert more.skipped_batches == [0, 1] and more.computed_batches == [2, 3, 4, 5]
+    fewer = mc.execute(mc.Job(v, base, study, 7, lib[1]), 8, tmp_path, lib[0])
+    assert strip(fewer.rows) == strip(serial.rows)[:8]
+    assert sorted(p.name for p in (tmp_path / "batches").iterdir()) == ["batch-00000.parquet", "batch-00001.parquet"]
 
 
 def _rewritten_keeping_metadata(path):

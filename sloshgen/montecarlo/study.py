@@ -143,12 +143,14 @@ class Plan:
 def plan(v: Vehicle, study: MonteCarloStudy, seed: int, runs: int, out: Path, resume: bool = False) -> Plan:
     """Check ``out`` against the study and list the batches to compute, before any work.
 
-    ``out`` must be absent, empty or a directory of this very study (same seed, runs, batch size,
-    dispersions, vehicle): a directory of another command (a ``simulate`` run) or of another
-    study is refused. With ``resume`` the batches on disk are read now; one that cannot be read
-    whole (a truncated file) is recomputed, which gives the same rows as the lost ones, since run
-    i depends on (seed, i) only; so is one whose provenance (inputs, seed, runs: its metadata) is
-    not this study's (a file copied in, a run with another seed), which is never published.
+    ``out`` must be absent, empty or a directory of this very study (same seed, batch size,
+    dispersions, vehicle: its ``study.json``): a directory of another command (a ``simulate``
+    run) or of another study is refused, naming what differs. The same study again replaces the
+    batches on disk; with ``resume`` they are kept and read now, whatever the run count was (run
+    i depends on (seed, i) only: a study resumed to more runs has the rows of a fresh study of
+    that count). A batch that cannot be read whole (a truncated file, a changed value) is
+    recomputed, which gives the same rows as the lost ones; so is one whose provenance (inputs,
+    seed, runs: its metadata) is not this study's (a file copied in), which is never published.
     """
     meta = {"seed": seed, "runs": runs, "batch": study.batch, "study": study.digest(),
             "vehicle": v.name, "inputs": inputs_digest(replace(v, source=""), study)}
@@ -160,17 +162,16 @@ def plan(v: Vehicle, study: MonteCarloStudy, seed: int, runs: int, out: Path, re
                               f"{', '.join(names[:3])}{', ...' if len(names) > 3 else ''}); "
                               "choose another directory")
     if bdir.exists() and any(bdir.iterdir()):
-        if not resume:
-            raise MonteCarloError(f"--out: {out} holds batches of an earlier study; use --resume "
-                                  "or another directory")
         try:
             old = json.loads(meta_path.read_text())
+            if not isinstance(old, dict):
+                raise ValueError
         except (OSError, ValueError):
-            raise MonteCarloError(f"--resume: {meta_path} cannot be read; cannot resume") from None
-        if old != meta:
-            diff = sorted(k for k in meta if old.get(k) != meta[k])
-            raise MonteCarloError(f"--resume: {out} was written with a different "
-                                  f"{', '.join(diff) or 'study'}; cannot resume")
+            raise MonteCarloError(f"--out: {meta_path} cannot be read; choose another directory") from None
+        diff = sorted(k for k in meta if k != "runs" and old.get(k) != meta[k])
+        if diff:
+            raise MonteCarloError(f"--out: {out} holds the batches of another study (a different "
+                                  f"{', '.join(diff)}); choose another directory")
     groups = batches(runs, study.batch)
     todo, skipped, damaged, foreign = [], [], [], []
     for b, idx in enumerate(groups):
@@ -259,6 +260,10 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
         tables.append(got.replace_schema_metadata(None))
         if len(tables) >= 100:  # small tables cost far more than their numbers: merged as they come
             tables = [pa.concat_tables(tables, promote_options="permissive").combine_chunks()]
+    for extra in sorted(bdir.glob("batch-*.parquet")):  # of a larger count before: not this study's runs
+        tail = extra.stem.split("-")[-1]
+        if tail.isdigit() and int(tail) >= len(pl.batches):
+            extra.unlink()
     table = pa.concat_tables(tables, promote_options="permissive").combine_chunks()
     del tables
     pa.default_memory_pool().release_unused()  # what the reads left in the allocator's caches
