@@ -105,3 +105,30 @@ def _alive(pid: int) -> bool:
             return fh.read().split(")")[-1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def test_ctrl_c_at_a_terminal_reaches_the_workers_too_and_is_still_one_line(tmp_path):
+    """A terminal's Ctrl-C is SIGINT to the whole process group, the Dask workers included: each
+    worker printed a KeyboardInterrupt traceback (64 lines in all). The workers ignore SIGINT
+    (sloshgen/montecarlo/quiet_worker.py); the command stops them and says one line."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = tmp_path / "mc"
+    p = subprocess.Popen([sys.executable, "-m", "sloshgen.cli", "montecarlo", "--runs", "4000", "--workers", "2",
+                          "--out", str(out), "--no-plots"], cwd=tmp_path, env=env, start_new_session=True,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    bdir = out / "batches"
+    while p.poll() is None and time.monotonic() < deadline and not (bdir.is_dir() and any(bdir.iterdir())):
+        time.sleep(0.2)  # until the first batch is on disk: the workers are busy
+    kids = _children_of(p.pid)
+    os.killpg(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err[-2000:]
+    lines = [ln.strip() for ln in err.replace("\r", "\n").splitlines() if ln.strip() and "runs:" not in ln]
+    assert "Traceback" not in err and lines[-1] == "sloshgen: interrupted", err[-3000:]
+    assert lines[:-1] == ["starting a local Dask cluster of 2 worker(s)"] or all(
+        ln.startswith(("compiling", "starting")) for ln in lines[:-1]), lines
+    deadline = time.monotonic() + 20
+    while any(_alive(k) for k in kids) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [k for k in kids if _alive(k)], "a worker outlived the command"

@@ -206,7 +206,8 @@ def _client(res: Resources, say):
             # free port (":0"): None means 8787, and a second study on the machine warned about it
             with _signals_deferred():  # a cluster half started cannot be closed cleanly
                 cluster = LocalCluster(n_workers=res.workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0", silence_logs=logging.ERROR)
+                                       dashboard_address=":0", silence_logs=logging.ERROR,
+                                       preload=["sloshgen.montecarlo.quiet_worker"])
                 client = Client(cluster)
         yield client
     except KeyboardInterrupt:
