@@ -22,12 +22,15 @@ from .staging import (
     preflight_dir,
     preflight_file,
     run_dir,
+    vehicle_id,
     write_atomic,
 )
 
 __all__ = ["main", "build_parser", "write_atomic"]
 
 QUIET = "no progress on stderr and no summary on stdout: only the line naming what was written"
+REPLACE = ("overwrite the outputs of the same subject from another vehicle or another mission file in --out "
+           "(refused without it)")
 DESCRIPTION = ("Derive, verify and generate C for the equations of motion of a spacecraft with "
                "propellant slosh (Kibzun & Miroshkin 2009), and simulate, optimise, disperse and "
                "linearise them with the compiled kernels.")
@@ -118,7 +121,7 @@ def cmd_simulate(args) -> int:
     m = mission.load(args.config).with_frame(args.frame)
     sc = m.scenario(args.scenario, duration=args.duration, integrator=args.integrator)
     out = preflight_dir(args.out or run_dir(m.vehicle.name, sc.name), "--out")
-    claim(out, "simulate", simulation.command.subject(sc))
+    claim(out, "simulate", simulation.command.subject(sc), vehicle=vehicle_id(m.vehicle), replace=args.replace)
     bar = _bar(args, sc.n_output, f"{sc.name} ({sc.integrator})", "out")
     try:
         result = simulation.simulate(m, sc, c_driver=args.c_driver, engine=args.engine, say=_say(args),
@@ -142,7 +145,7 @@ def cmd_optimize(args) -> int:
     m = mission.load(args.config)
     st = m.study(args.study)
     out = preflight_dir(args.out or run_dir(m.vehicle.name, "optimize", st.name), "--out")
-    claim(out, "optimize", f"study {st.name}")
+    claim(out, "optimize", f"study {st.name}", vehicle=vehicle_id(m.vehicle), replace=args.replace)
     result = optimize.optimize(m, st, kernel=args.kernel, say=_say(args))
     names = result.write(out, plots=not args.no_plots)
     _report(args, out, names, result.text)
@@ -173,7 +176,7 @@ def cmd_linearize(args) -> int:
     m = mission.load(args.config)
     cond = m.condition(args.condition)
     out = preflight_dir(args.out or run_dir(m.vehicle.name, "linearize", cond.name), "--out")
-    claim(out, "linearize", f"condition {cond.name}")
+    claim(out, "linearize", f"condition {cond.name}", vehicle=vehicle_id(m.vehicle), replace=args.replace)
     result = linearize.linearize(m, cond, say=_say(args))
     names = result.write(out, plots=not args.no_plots)
     _report(args, out, names, result.text)
@@ -187,7 +190,7 @@ def cmd_fmu(args) -> int:
     name = args.scenario or m.default_scenario
     m.scenario(name)  # an unknown name is refused before the directory is claimed
     out = preflight_dir(args.out or run_dir(m.vehicle.name, "fmu", name), "--out")
-    claim(out, "fmu", f"scenario {name}")
+    claim(out, "fmu", fmu.subject(name, args.fmi), vehicle=vehicle_id(m.vehicle), replace=args.replace)
     result = fmu.build(m, name, fmi=args.fmi, kind=args.kind, say=_say(args))
     names = result.write(out)
     _report(args, out, names, result.text)
@@ -310,6 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--keep-violated", action="store_true",
                    help="write the outputs of a run whose rod or attitude constraints drifted past the "
                         "limit (it still exits 1), for diagnosis")
+    s.add_argument("--replace", action="store_true", help=REPLACE)
     s.add_argument("--quiet", action="store_true", help=QUIET)
     s.set_defaults(func=cmd_simulate)
     o = command("optimize", "optimal-control study (IPOPT) on the compiled kernels")
@@ -323,6 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "compiled ODE kernel (casadi.external) in an MX graph, SX expressions, or MX calling SX")
     o.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-optimize-<study>)")
     o.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    o.add_argument("--replace", action="store_true", help=REPLACE)
     o.add_argument("--quiet", action="store_true", help=QUIET)
     o.set_defaults(func=cmd_optimize)
     c = command("montecarlo", "Monte Carlo dispersion study of a scenario on Dask")
@@ -344,6 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
     li.add_argument("--condition", metavar="NAME", help="which [condition.NAME] (default: the first)")
     li.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-linearize-<condition>)")
     li.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    li.add_argument("--replace", action="store_true", help=REPLACE)
     li.add_argument("--quiet", action="store_true", help=QUIET)
     li.set_defaults(func=cmd_linearize)
     f = command("fmu", "export the model and a scenario as an FMU for any FMI importer (FMI 2.0 or 3.0, ModelExchange "
@@ -354,6 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--kind", default="both", metavar="me|cs|both",
                    help="Model Exchange, Co-Simulation or both in one FMU (default: both)")
     f.add_argument("--out", metavar="DIR", help="output directory (default: runs/<model>-fmu-<scenario>)")
+    f.add_argument("--replace", action="store_true", help=REPLACE)
     f.add_argument("--quiet", action="store_true", help=QUIET)
     f.set_defaults(func=cmd_fmu)
     b = command("bench", "benchmark the kernels against Pinocchio, MuJoCo and PyDy")

@@ -43,7 +43,7 @@ from .errors import RunError
 from .mission import Mission
 from .mission.conditions import Condition, ConditionError
 from .mission.scenario import nominal_orbit
-from .staging import Owner, Staging, inputs_digest, json_text
+from .staging import Owner, Staging, inputs_digest, json_text, vehicle_id
 
 #: Residual rates of a condition (rad/s^2, 1/s^2 and rad/s), over its specific force (at least 1
 #: m/s^2), above which it is not an equilibrium. The bobs are trimmed along the local specific
@@ -113,7 +113,8 @@ class Linearization:
                   "states": np.array(self.states), "inputs": np.array(self.inputs),
                   "outputs": np.array(self.outputs)}
         owner = Owner("linearize", f"condition {self.condition.name}",
-                      inputs_digest(replace(self.model.vehicle, source=""), self.condition))
+                      inputs_digest(replace(self.model.vehicle, source=""), self.condition),
+                      vehicle=vehicle_id(self.model.vehicle))
         staged = Staging(out, owner)
         with staged as stage:
             np.savez(str(stage / "linear.npz"), A=self.A, B=self.B, C=self.C, D=self.D,

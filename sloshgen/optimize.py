@@ -22,7 +22,7 @@ from .mission.dispersions import MonteCarloStudy
 from .mission.studies import Study
 from .montecarlo import Job, engine_library, integrate_batch
 from .simulation.results import write_json
-from .staging import Owner, Staging, inputs_digest
+from .staging import Owner, Staging, inputs_digest, vehicle_id
 
 #: Iterations allowed to a robust study's stepping stones (the exact-target and the nominal
 #: problems): the built-in ones take 23 and 18; where one stalls (measured: 3000 iterations, 2 min
@@ -45,7 +45,7 @@ class StudyResult:
         """``solution.json``, ``solution.npz`` and the plots into ``out``, all or nothing."""
         st, v = self.setup.study, self.setup.vehicle
         owner = Owner("optimize", f"study {st.name}", inputs_digest(replace(v, source=""), st),
-                      {"kernel": self.summary.get("kernel"), "transcription": st.transcription})
+                      {"kernel": self.summary.get("kernel"), "transcription": st.transcription}, vehicle_id(v))
         staged = Staging(out, owner)
         with staged as stage:
             write_json(stage / "solution.json", self.summary)

@@ -197,11 +197,24 @@ class Owner:
     subject: str
     inputs: str = ""
     settings: dict[str, Any] = field(default_factory=dict)
+    vehicle: str = ""  # :func:`vehicle_id`: whose outputs they are
 
     def record(self, files: list[str]) -> dict[str, Any]:
-        return {"generator": f"sloshgen {__version__}; do not edit: it marks the directory as this command's",
-                "command": self.command, "subject": self.subject, "inputs_sha256": self.inputs,
-                "settings": self.settings, "files": files}
+        rec = {"generator": f"sloshgen {__version__}; do not edit: it marks the directory as this command's",
+               "command": self.command, "subject": self.subject, "inputs_sha256": self.inputs,
+               "settings": self.settings, "files": files}
+        if self.vehicle:
+            rec["vehicle"] = self.vehicle
+        return rec
+
+
+def vehicle_id(v) -> str:
+    """A vehicle as an output directory's marker names it: its name and a digest of all its
+    numbers (not of the file it was read from), so another vehicle of the same name, or the same
+    vehicle from another mission, is told apart."""
+    from dataclasses import replace
+
+    return f"{v.name} (sha256 {inputs_digest(replace(v, source=''))[:12]})"
 
 
 def inputs_digest(*parts) -> str:
@@ -213,10 +226,13 @@ def inputs_digest(*parts) -> str:
     return h.hexdigest()
 
 
-def claim(out: Path, command: str, subject: str, where: str = "--out") -> dict | None:
+def claim(out: Path, command: str, subject: str, where: str = "--out", vehicle: str = "",
+          replace: bool = False) -> dict | None:
     """Refuse (one line, exit 2) to publish into ``out`` unless it is absent, empty, or marked as
-    ``command``'s outputs of ``subject``: a directory of another command, of another scenario or
-    study, or of files sloshgen did not write stays untouched. The earlier marker, if any."""
+    ``command``'s outputs of ``subject`` (of ``vehicle``, when given: another vehicle's or another
+    mission's outputs of the same subject are replaced only with ``replace``, ``--replace``): a
+    directory of another command, of another scenario or study, or of files sloshgen did not write
+    stays untouched. The earlier marker, if any."""
     entries = contents(out)
     if not entries:
         return None
@@ -235,6 +251,11 @@ def claim(out: Path, command: str, subject: str, where: str = "--out") -> dict |
                          "choose another directory")
     if what != subject:
         raise InputError(f"{where}: {out} holds the {command} outputs of {what}, not of {subject}; "
+                         "choose another directory")
+    theirs_v = old.get("vehicle") if isinstance(old, dict) else None
+    if vehicle and isinstance(theirs_v, str) and theirs_v != vehicle and not replace:
+        raise InputError(f"{where}: {out} holds the {command} outputs of {what} for vehicle {theirs_v}, not "
+                         f"{vehicle} (another vehicle, or the mission changed); --replace overwrites them, or "
                          "choose another directory")
     return old
 

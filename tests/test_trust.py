@@ -517,3 +517,25 @@ def test_a_damaged_object_in_the_cache_is_never_linked(tmp_path, damage):
     damage(engine / "sloshgen_engine.o")
     next(engine.glob("*.so")).unlink()
     assert simulate("third") == clean
+
+
+def test_another_vehicles_outputs_of_the_same_scenario_are_not_replaced_without_asking(tmp_path):
+    """The same scenario name of another vehicle (here the built-in with another gravity
+    parameter: another mission) into one directory is refused in one line, and replaces it only
+    with --replace; an FMI 3 archive never replaces an FMI 2 one."""
+    ours = config_with(tmp_path, name="ours.toml", extra=COAST)
+    theirs = config_with(tmp_path, ("mu = 3.986004418e14", "mu = 4.9048695e12"), name="theirs.toml", extra=COAST)
+    args = ("--scenario", "quick", "--no-plots", "--quiet", "--out", "d")
+    assert run("simulate", "--config", str(ours), *args, cwd=tmp_path).returncode == 0
+    before = (tmp_path / "d" / "summary.json").read_bytes()
+    one_line(run("simulate", "--config", str(theirs), *args, cwd=tmp_path), 2, "--out", "for vehicle upper_stage",
+             "--replace")
+    assert (tmp_path / "d" / "summary.json").read_bytes() == before
+    assert run("simulate", "--config", str(ours), *args, cwd=tmp_path).returncode == 0  # the same mission: a rerun
+    p = run("simulate", "--config", str(theirs), *args, "--replace", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "d" / "summary.json").read_bytes() != before
+    f2 = run("fmu", "--scenario", "coast", "--fmi", "2", "--quiet", "--out", "f", cwd=tmp_path)
+    assert f2.returncode == 0, f2.stderr
+    one_line(run("fmu", "--scenario", "coast", "--fmi", "3", "--quiet", "--out", "f", cwd=tmp_path), 2,
+             "holds the fmu outputs of scenario coast, FMI 2, not of scenario coast, FMI 3")

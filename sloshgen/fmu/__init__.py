@@ -2,6 +2,6 @@
 and Co-Simulation), for Simulink, Dymola, OpenModelica, FMPy and any other FMI importer; see
 :mod:`sloshgen.fmu.build` and docs/fmu.md."""
 
-from .build import FMI_VERSIONS, KINDS, ME_GAINS, ROD_TOL, VERSIONS, Fmu, Version, build
+from .build import FMI_VERSIONS, KINDS, ME_GAINS, ROD_TOL, VERSIONS, Fmu, Version, build, subject
 
-__all__ = ["FMI_VERSIONS", "KINDS", "ME_GAINS", "ROD_TOL", "VERSIONS", "Fmu", "Version", "build"]
+__all__ = ["FMI_VERSIONS", "KINDS", "ME_GAINS", "ROD_TOL", "VERSIONS", "Fmu", "Version", "build", "subject"]

@@ -44,7 +44,7 @@ from sloshgen.kernels import prepare as kernels_prepare
 from sloshgen.mission.scenario import param_sizes
 from sloshgen.mission.scenario import parse as parse_scenario
 from sloshgen.simulation import engine
-from sloshgen.staging import Owner, Staging, inputs_digest
+from sloshgen.staging import Owner, Staging, inputs_digest, vehicle_id
 from sloshgen.templating import environment
 
 from . import rules
@@ -122,6 +122,12 @@ class Fmu:
         kinds = {"me": "Model Exchange", "cs": "Co-Simulation", "both": "Model Exchange and Co-Simulation"}
         return (f"FMU {self.name}.fmu (FMI {self.version}, {kinds[self.kind]}), scenario {self.scenario}: "
                 + ", ".join(f"{n} {c}" for c, n in counts.items()) + f"; {len(self.data) / 1024:.0f} kB")
+
+
+def subject(scenario: str, fmi: str) -> str:
+    """What an FMU's output directory holds: the FMU of one scenario in one FMI version (an FMI 3
+    archive never replaces an FMI 2 one)."""
+    return f"scenario {scenario}, FMI {fmi}"
 
 
 def fmu_scenario(mission, name: str) -> tuple[dict, tuple[float, float] | None]:
@@ -215,8 +221,8 @@ def build(mission, scenario: str | None = None, fmi: str = "2", kind: str = "bot
     d = cache_root() / f"{m.name}-fmu-{g[:16]}"
     ensure(d, files, [lib], say=say, what=f"the {m.name} FMU binary", objects=(k.directory / f"{m.name}.o",))
     data = _zip(xml, files, (d / lib).read_bytes(), m.name, ver.platform)
-    owner = Owner("fmu", f"scenario {name}", inputs_digest(m.name, g),
-                  {"fmi": fmi, "kind": kind})
+    owner = Owner("fmu", subject(name, fmi), inputs_digest(m.name, g), {"fmi": fmi, "kind": kind},
+                  vehicle_id(v))
     return Fmu(m.name, data, ctx["causalities"], name, kind, owner, ver.name)
 
 

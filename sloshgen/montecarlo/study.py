@@ -269,8 +269,8 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
     pa.default_memory_pool().release_unused()  # what the reads left in the allocator's caches
     import pyarrow.compute as pc
 
-    runs = table["run"]
-    if len(runs) > 1 and not pc.all(pc.greater(runs.slice(1), runs.slice(0, len(runs) - 1))).as_py():
+    order = table["run"]
+    if len(order) > 1 and not pc.all(pc.greater(order.slice(1), order.slice(0, len(order) - 1))).as_py():
         table = table.sort_by("run")  # batches are contiguous and in order: sorted already, as a rule
     return Outcome(table, nominal, pl.todo, pl.skipped, time.perf_counter() - t0, pl.damaged, pl.foreign)
 

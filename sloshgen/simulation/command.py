@@ -23,7 +23,7 @@ from sloshgen import kernels as kern
 from sloshgen.errors import InputError
 from sloshgen.mission import Mission
 from sloshgen.mission.scenario import Scenario
-from sloshgen.staging import Owner, Staging, inputs_digest, private_tempdir
+from sloshgen.staging import Owner, Staging, inputs_digest, private_tempdir, vehicle_id
 
 from . import engine as c_engine
 from . import results
@@ -51,7 +51,7 @@ class Simulation:
         v, sc = self.run.model.vehicle, self.scenario
         return Owner("simulate", subject(sc), inputs_digest(replace(v, source=""), sc),
                      {"frame": v.frame, "integrator": sc.integrator, "duration_s": sc.duration,
-                      "c_driver": self.c_driver_files is not None})
+                      "c_driver": self.c_driver_files is not None}, vehicle_id(v))
 
     @property
     def failure(self) -> str | None:
