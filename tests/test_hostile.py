@@ -345,3 +345,33 @@ def test_names_that_are_legal_but_hostile_to_xml_give_exactly_the_documented_fil
 
     hostile, ordinary = symbols_of(out), symbols_of(tmp_path / "plain")
     assert hostile and hostile == ordinary
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ("exhaust_velocity = ", None, "an Isp in seconds? (321 s x g0 = 3148 m/s)"),
+    ("omega = [0.0, 0.0, 0.0]", "omega = [0.0, 5.0, 0.0]", "omega is in rad/s (deg/s given?)"),
+])
+def test_a_number_in_the_wrong_unit_gives_a_warning_and_the_run_goes_on(tmp_path, old, new, words):
+    import re
+
+    if new is None:  # the burn's exhaust velocity typed as an Isp
+        text = re.sub(r"exhaust_velocity = [0-9.e+]+", "exhaust_velocity = 321.0", CONFIG, count=1)
+    else:
+        assert old in CONFIG
+        text = CONFIG.replace(old, new, 1)
+    cfg = tmp_path / "v.toml"
+    cfg.write_text(text, encoding="utf-8")
+    p = run("simulate", "--config", str(cfg), "--duration", "0.2", "--no-plots", "--out", "o", cwd=tmp_path,
+            timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    warned = [ln for ln in p.stderr.splitlines() if ln.startswith("warning: ")]
+    assert len(warned) == 1 and words in warned[0], p.stderr
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert len(summary["warnings"]) == 1 and words in summary["warnings"][0]
+
+
+def test_the_built_in_mission_gives_no_warning():
+    from sloshgen import mission
+
+    m = mission.load()
+    assert all(not sc.warnings for sc in m.scenarios.values())

@@ -78,6 +78,6 @@ def shape_key(sc: Scenario) -> str:
     which inputs and programs (with their lengths and interpolation), parameters, burn, drift."""
     skeleton = map_numbers(sc, lambda name, value: 0.0)
     skeleton = replace(skeleton, name="", description="", duration=0.0, output_step=0.0,
-                       integrator="", rtol=0.0, atol=0.0, step=0.0, initial={}, sources={})
+                       integrator="", rtol=0.0, atol=0.0, step=0.0, initial={}, sources={}, warnings=())
     return repr(skeleton)
 

@@ -252,6 +252,7 @@ class Scenario:
     burn: Burn | None = None
     sources: dict = field(default_factory=dict)
     rod_length: dict[str, float] = field(default_factory=dict)  # tank -> constant l [m]
+    warnings: tuple[str, ...] = ()  # numbers that look like another unit (:func:`plausibility`)
 
     @property
     def n_output(self) -> int:
@@ -375,7 +376,34 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     return Scenario(name=name, description=desc, duration=duration, output_step=output_step,
                     integrator=integrator, rtol=rtol, atol=atol, step=step, initial=initial,
                     inputs=inputs, parameters=parameters, drift=drift, burn=burn,
-                    rod_length=rod_length)
+                    rod_length=rod_length, warnings=plausibility(w, initial, burn))
+
+
+#: Standard gravity [m/s^2]: an Isp in seconds times it is an exhaust velocity.
+G0 = 9.80665
+
+
+def plausibility(w: str, initial: dict, burn: Burn | None) -> tuple[str, ...]:
+    """One line per number that is valid but looks like another unit: the run goes on, the
+    lines are shown and listed in summary.json. An exhaust velocity below 1000 m/s (an Isp in
+    seconds?), a body rate above 1 rad/s (deg/s?), deflections all between 0.1 and 1 deg
+    (radians?)."""
+    out = []
+    if burn is not None and burn.exhaust_velocity < 1000.0:
+        ve = burn.exhaust_velocity
+        out.append(f"{w}.burn.exhaust_velocity: {ve:g} m/s is low for a rocket engine; an Isp in seconds? "
+                   f"({ve:g} s x g0 = {ve * G0:.0f} m/s)")
+    om = initial.get("omega")
+    if om is not None and math.hypot(*om) > 1.0:
+        r = math.hypot(*om)
+        out.append(f"{w}.initial.omega: |omega| = {r:.3g} rad/s ({math.degrees(r):.0f} deg/s) is fast for a "
+                   "spacecraft; omega is in rad/s (deg/s given?)")
+    defl = [th for th, _ in initial.get("deflection_deg", {}).values()]
+    if defl and all(0.1 <= th < 1.0 for th in defl):
+        big = max(defl)
+        out.append(f"{w}.initial.deflection_deg: every deflection is under 1 deg (largest {big:g} deg); "
+                   f"radians given? ({big:g} rad = {math.degrees(big):.0f} deg)")
+    return tuple(out)
 
 
 def _grid(data: dict, w: str) -> tuple[float, float, str, float, float, float]:

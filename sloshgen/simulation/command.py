@@ -101,6 +101,8 @@ def simulate(mission: Mission, scenario: str | Scenario | None = None, *, durati
     build and run the scenario as a standalone C program and compare."""
     sc = (scenario if isinstance(scenario, Scenario)
           else mission.scenario(scenario, duration=duration, integrator=integrator))
+    for warning in sc.warnings:  # plausible, valid, but perhaps in another unit: the run goes on
+        say(f"warning: {warning}")
     if c_driver and sc.integrator == "cvodes":
         raise InputError("--c-driver: the C engine integrates with rk4 or dop853, not cvodes "
                          "(choose one with --integrator)")

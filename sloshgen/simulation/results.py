@@ -275,7 +275,7 @@ def summary(m: Model, sc: Scenario, tr: Trajectory, d: Derived, wall: float, ker
                           "bob_mass_initial": float(d.get(f"m_{tk.name}")[0]),
                           "bob_mass_final": float(d.get(f"m_{tk.name}")[-1])}
     out = {
-        "scenario": sc.name, "description": " ".join(sc.description.split()),
+        "scenario": sc.name, "description": " ".join(sc.description.split()), "warnings": list(sc.warnings),
         "vehicle": v.name, "config": v.source, "frame": v.frame, "attitude": v.attitude,
         "gravity": v.gravity, "pendulums": v.n, "kernel": kernel,
         "duration_s": sc.duration, "output_step_s": sc.output_step, "integrator": sc.integrator,
@@ -322,11 +322,12 @@ def _num(x) -> str:
 
 def summary_text(s: dict) -> str:
     """The simulation summary as the terminal shows it."""
-    lines = [f"scenario {s['scenario']}: {s['description']}",
-             f"  {s['vehicle']} ({s['frame']} axes, {s['pendulums']} pendulums), {s['kernel']}, "
-             f"{s['integrator']}"
-             + (f" rtol {s['rtol']:g} atol {s['atol']:g}" if s["rtol"] else f" h = {s['rk4_step_s']:g} s")
-             + f", {s['duration_s']:g} s simulated in {s['wall_time_s']:.2f} s"]
+    lines = [f"scenario {s['scenario']}: {s['description']}"]
+    lines += [f"  warning: {w}" for w in s.get("warnings", [])]
+    lines.append(f"  {s['vehicle']} ({s['frame']} axes, {s['pendulums']} pendulums), {s['kernel']}, "
+                 f"{s['integrator']}"
+                 + (f" rtol {s['rtol']:g} atol {s['atol']:g}" if s["rtol"] else f" h = {s['rk4_step_s']:g} s")
+                 + f", {s['duration_s']:g} s simulated in {s['wall_time_s']:.2f} s")
     if "body_mass_kg" in s:
         lines.append(f"  body mass {s['body_mass_kg']['initial']:.1f} -> {s['body_mass_kg']['final']:.1f} kg")
     for name, t in s["tanks"].items():
