@@ -162,6 +162,24 @@ def write_atomic(path: str | Path, data: str | bytes) -> None:
     write_all({Path(path): data})
 
 
+def write_atomic_with(path: str | Path, write) -> None:
+    """:func:`write_atomic` for a writer that wants a path (``write(tmp)``, a Parquet writer): the
+    file complete or absent, umask honoured, no copy of its bytes in memory."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=_parent(path), prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.chmod(tmp, file_mode())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        if _environmental(exc):
+            raise os_problem(path, exc) from None
+        raise
+
+
 def write_all(files: dict[Path, str | bytes]) -> None:
     """Write several files so that either all are replaced or none is: every temporary file is
     complete before the first rename."""

@@ -14,7 +14,7 @@ from typing import Any
 from sloshgen.codegen.config import Vehicle
 from sloshgen.errors import os_problem
 from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy
-from sloshgen.staging import Owner, contents, inputs_digest, json_text, mark, write_atomic
+from sloshgen.staging import Owner, contents, inputs_digest, json_text, mark, write_atomic, write_atomic_with
 
 from .batch import Job, run_batch, run_study_batch
 
@@ -39,9 +39,7 @@ def write_table(path: Path, rows, provenance: dict | None = None) -> None:
         # the data's own digest beside where it came from: --resume takes a batch only if both hold
         signed = dict(provenance, data_sha256=rows_digest(table.to_pylist()))
         table = table.replace_schema_metadata({PROVENANCE: json.dumps(signed, sort_keys=True).encode()})
-    sink = pa.BufferOutputStream()
-    pq.write_table(table, sink)
-    write_atomic(path, sink.getvalue().to_pybytes())
+    write_atomic_with(path, lambda tmp: pq.write_table(table, tmp))
 
 
 def rows_digest(rows: list[dict]) -> str:
@@ -264,7 +262,7 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
         tail = extra.stem.split("-")[-1]
         if tail.isdigit() and int(tail) >= len(pl.batches):
             extra.unlink()
-    table = pa.concat_tables(tables, promote_options="permissive").combine_chunks()
+    table = pa.concat_tables(tables, promote_options="permissive")  # chunks of 100 batches: no copy
     del tables
     pa.default_memory_pool().release_unused()  # what the reads left in the allocator's caches
     import pyarrow.compute as pc
