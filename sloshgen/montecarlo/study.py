@@ -249,15 +249,18 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
                 pass
     import pyarrow as pa
 
-    tables = []
+    tables, pending = [], []
     for b, idx in enumerate(pl.batches):
         path = bdir / f"batch-{b:05d}.parquet"
         got, prov = read_batch_table(path)
         if got is None or prov != provenance(pl.meta, b, idx):  # changed under the lock's nose
             raise MonteCarloError(f"--out: {path} is not this study's batch {b} any more; rerun with --resume")
-        tables.append(got.replace_schema_metadata(None))
-        if len(tables) >= 100:  # small tables cost far more than their numbers: merged as they come
-            tables = [pa.concat_tables(tables, promote_options="permissive").combine_chunks()]
+        pending.append(got.replace_schema_metadata(None))
+        if len(pending) >= 100:  # small tables cost far more than their numbers: merged as they come
+            tables.append(pa.concat_tables(pending, promote_options="permissive").combine_chunks())
+            pending = []
+            pa.default_memory_pool().release_unused()  # the reads' buffers, held by the allocator otherwise
+    tables += pending
     for extra in sorted(bdir.glob("batch-*.parquet")):  # of a larger count before: not this study's runs
         tail = extra.stem.split("-")[-1]
         if tail.isdigit() and int(tail) >= len(pl.batches):
