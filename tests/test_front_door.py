@@ -448,7 +448,7 @@ def test_resume_with_other_settings_is_refused_before_compiling(tmp_path):
     env = fake_cc(tmp_path, "echo 'x.c:1:1: error: must not be reached' >&2; exit 1")
     p = run("montecarlo", "--config", str(cfg), "--runs", "4", "--workers", "0", "--resume",
             "--quiet", "--out", "mc", cwd=tmp_path, env={**env, "SLOSHGEN_CACHE": str(tmp_path / "c")})
-    one_line(p, 2, "--resume", "different")
+    one_line(p, 2, "--out", "holds the batches of another study", "a different batch, inputs, seed")
 
 
 def test_montecarlo_refuses_a_simulate_directory(tmp_path):
