@@ -12,6 +12,7 @@ FMU at the end of initialisation, with a log line naming the parameter; a change
 mission file takes, the FMU takes too.
 """
 
+import contextlib
 import shutil
 import zipfile
 from pathlib import Path
@@ -121,6 +122,16 @@ class Driver:
         return self.fmu.setReal(refs, values) if self.fmi == "2" else self.fmu.setFloat64(refs, values)
 
 
+@contextlib.contextmanager
+def driven(fmus, fmi: str, kind: str):
+    """A fresh :class:`Driver`, freed whatever the test does with it."""
+    d = Driver(fmus, fmi, kind)
+    try:
+        yield d
+    finally:
+        d.free()
+
+
 # probe -> the states the standard allows it in (transcribed from the standard's tables)
 PROBES_2 = {
     "setupExperiment": {"instantiated"},
@@ -201,8 +212,7 @@ def test_every_probe_in_every_state_follows_the_standard(fmus, fmi, kind):
         for probe, allowed in probes.items():
             if (kind == "cs" and probe in ME_ONLY) or (kind == "me" and probe in CS_ONLY):
                 continue
-            d = Driver(fmus, fmi, kind)
-            try:
+            with driven(fmus, fmi, kind) as d:
                 d.to(state)
                 d.lines.clear()
                 try:
@@ -215,8 +225,6 @@ def test_every_probe_in_every_state_follows_the_standard(fmus, fmi, kind):
                     wrong.append(f"{probe} in {state}: {'accepted' if ok else 'refused'} ({d.lines[-1:]})")
                 elif not ok and not any("not allowed in the " + state in ln for ln in d.lines):
                     wrong.append(f"{probe} in {state}: refused without the log line ({d.lines})")
-            finally:
-                d.free()
     assert not wrong, "\n".join(wrong)
 
 
@@ -224,15 +232,11 @@ def test_every_probe_in_every_state_follows_the_standard(fmus, fmi, kind):
 def test_out_of_order_calls_from_the_probe_are_errors_with_a_log_line(fmus, fmi):
     """The cases reported: exitInitializationMode without enter, doStep after terminate,
     setTime(-100), an unknown value reference."""
-    d = Driver(fmus, fmi, "cs")
-    try:
+    with driven(fmus, fmi, "cs") as d:
         with pytest.raises(Exception):
             d.fmu.exitInitializationMode()
         assert any("ExitInitializationMode: not allowed in the instantiated state" in ln for ln in d.lines), d.lines
-    finally:
-        d.free()
-    d = Driver(fmus, fmi, "cs")
-    try:
+    with driven(fmus, fmi, "cs") as d:
         d.to("terminated")
         with pytest.raises(Exception):
             d.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=float(d.dt))
@@ -240,24 +244,16 @@ def test_out_of_order_calls_from_the_probe_are_errors_with_a_log_line(fmus, fmi)
         d.fmu.reset()  # reset is allowed anywhere, and starts over
         d.to("step")
         d.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=float(d.dt))
-    finally:
-        d.free()
-    d = Driver(fmus, fmi, "me")
-    try:
+    with driven(fmus, fmi, "me") as d:
         d.to("continuous")
         with pytest.raises(Exception):
             d.fmu.setTime(-100.0)
         assert any("the time must be finite and not before the start" in ln for ln in d.lines), d.lines
-    finally:
-        d.free()
-    d = Driver(fmus, fmi, "cs")
-    try:
+    with driven(fmus, fmi, "cs") as d:
         d.to("step")
         with pytest.raises(Exception):
             d.get([10 ** 6])
         assert any("unknown value reference 1000000" in ln for ln in d.lines), d.lines
-    finally:
-        d.free()
 
 
 def test_fmi3_co_simulation_refuses_event_mode_it_does_not_offer(fmus):

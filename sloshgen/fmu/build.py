@@ -249,6 +249,7 @@ def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
     op = {k: o for k, (o, _) in offsets(m.layout_p).items()}
     ou = {k: o for k, (o, _) in offsets(m.layout_u).items()}
     units = _units(m)
+    checks = rules.checks(names)
     method = engine.METHODS[sc.integrator]
     st = engine.settings(sc)
     ctx = {
@@ -268,8 +269,7 @@ def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
         "tank_l": _c_list([ou[f"l_{t.name}"] for t in tanks], str),
         "tank_n": ", ".join("{" + _c_list(t.rest_direction) + "}" for t in tanks),
         "tank_names": _c_list([t.name for t in tanks], c_string),
-        "states": rules.state_enum(), "checks": rules.c_records(rules.checks(names)),
-        "n_checks": len(rules.checks(names)),
+        "states": rules.state_enum(), "checks": rules.c_records(checks), "n_checks": len(checks),
         **_initial_bobs(m, sc, ou),
         "duration": repr(sc.duration), "output_step": repr(sc.output_step), "method": method,
         "project": int(sc.drift.project), "frame": m.vehicle.frame, "inertial": int(m.vehicle.frame != "body"),
