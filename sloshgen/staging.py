@@ -293,14 +293,20 @@ def process_alive(pid: int) -> bool:
     return True
 
 
-def remove_stale(parent: Path, prefix: str) -> list[Path]:
+def remove_stale(parent: Path, prefix: str, shared: bool = False) -> list[Path]:
     """Remove ``parent/<prefix><pid>-*`` staging of processes that died (killed, SIGKILL, a power
-    cut): what a run could not clean up itself is cleaned up by the next one."""
+    cut): what a run could not clean up itself is cleaned up by the next one. In a ``shared``
+    parent (the system's temporary directory) only this user's directories with a pid in their
+    name, judged without following links."""
     removed = []
     for p in parent.glob(f"{prefix}*"):
         head = p.name[len(prefix):].split("-")[0]
         pid = int(head) if head.isdigit() else None
         try:
+            if shared:
+                st = os.lstat(p)
+                if pid is None or not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid():
+                    continue
             stale = (not process_alive(pid)) if pid is not None else (
                 time.time() - p.stat().st_mtime > STALE_AFTER_S)
         except OSError:
@@ -318,15 +324,7 @@ def private_tempdir(what: str) -> Path:
     it can (only directories of this user, checked without following links)."""
     base = Path(tempfile.gettempdir())
     prefix = f"sloshgen-{what}-"
-    for p in base.glob(f"{prefix}*"):
-        try:
-            st = os.lstat(p)
-        except OSError:
-            continue
-        head = p.name[len(prefix):].split("-")[0]
-        if (stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and head.isdigit()
-                and int(head) != os.getpid() and not process_alive(int(head))):
-            shutil.rmtree(p, ignore_errors=True)
+    remove_stale(base, prefix, shared=True)
     try:
         d = Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}-"))
         st = os.lstat(d)
