@@ -76,6 +76,16 @@ class Vehicle:
     bake: tuple[str, ...] = field(default=())
     source: str = "built-in default"
     damping: bool = False  # slosh damping on the bobs (c_<tank> parameters): beyond the paper
+    orbit_radius: float | None = None  # the nominal circular orbit (central gravity), m
+
+    def nominal_orbit(self) -> tuple[list[float], list[float]]:
+        """Inertial position and velocity of p where a scenario that gives none starts: on the
+        circular orbit of ``orbit_radius`` (p on the inertial z axis, moving along x) about a
+        central body; at rest at the origin under uniform gravity or none."""
+        if self.gravity != "central" or self.orbit_radius is None:
+            return [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        r = self.orbit_radius
+        return [0.0, 0.0, r], [math.sqrt(self.mu / r), 0.0, 0.0]
 
     @property
     def n(self) -> int:
@@ -100,6 +110,9 @@ GRAVITY = Table("[gravity]", "the gravity model's constants", (
         "3.986004418e14 (Earth)", "> 0, at most 1e22"),
     Key("g", "3 numbers", "the uniform gravity vector in inertial axes (gravity = uniform)", "m/s^2",
         "[0, 0, -9.80665]"),
+    Key("orbit_radius", "number", "the radius of the nominal circular orbit about the central body, where a "
+        "scenario without initial.position starts (gravity = central)", "m", "none (gravity = central needs it)",
+        limits="required with gravity = central; 1 .. 1e13"),
 ))
 BODY = Table("[body]", "the rigid body without its sloshing liquid (the bobs), about its point p", (
     Key("mass", "number", "the body's mass", "kg", required=True, limits="1e-6 .. 1e9"),
@@ -150,6 +163,13 @@ def parse(data: dict, source: str) -> Vehicle:
     mu = number(grav.get("mu", 3.986004418e14), "gravity.mu", positive=True)
     within(mu, "gravity.mu", 0.0, 1e22, "m^3/s^2")  # Jupiter's is 1.3e17
     g = vector(grav.get("g", [0.0, 0.0, -9.80665]), "gravity.g")
+    orbit = None
+    if gravity == "central" and "orbit_radius" not in grav:
+        raise ConfigError("gravity.orbit_radius: required with model.gravity = \"central\" (the radius "
+                          "of the nominal circular orbit, m, where a scenario without initial.position starts)")
+    if "orbit_radius" in grav:  # like mu, kept but unused by the other gravity models
+        orbit = within(number(grav["orbit_radius"], "gravity.orbit_radius", positive=True),
+                       "gravity.orbit_radius", 1.0, 1e13, "m")
     body = data["body"]
     BODY.check(body, "body")
     mass = within(number(body["mass"], "body.mass", positive=True), "body.mass", MIN_MASS, MAX_MASS, "kg")
@@ -185,7 +205,8 @@ def parse(data: dict, source: str) -> Vehicle:
                               f"(one of {', '.join(sorted(PARAM_NAMES))})")
     return Vehicle(name=name, frame=frame, attitude=attitude, gravity=gravity, mu=mu, g=g,
                    body_mass=mass, body_com=com, body_inertia=J, tanks=tuple(tanks),
-                   bake=tuple(sorted(set(bake))), source=source, damping=damping)
+                   bake=tuple(sorted(set(bake))), source=source, damping=damping,
+                   orbit_radius=orbit)
 
 
 def distance(v: tuple[float, float, float], where: str) -> tuple[float, float, float]:

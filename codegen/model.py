@@ -30,6 +30,7 @@ import casadi as ca
 
 from sloshgen.derivation.blocks import NO_TERMS, Concrete, Pend, blocks, rank_one
 
+from . import slosh
 from .config import ConfigError, Vehicle
 
 # ----------------------------------------------------------------------------------------------
@@ -241,15 +242,22 @@ def layouts(v: Vehicle) -> tuple[Layout, Layout, Layout]:
 
 
 def default_values(v: Vehicle) -> dict[str, dict[str, list[float]]]:
-    """Nominal x, u, p for the vehicle: at rest in its frame, bobs hanging, thrust on."""
+    """Nominal x, u, p of the vehicle, the test point of the generated kernels: at rest in its frame
+    on its nominal orbit (:meth:`Vehicle.nominal_orbit`), the bobs hanging at their rest
+    directions, and a thrust R that gives the vehicle a specific force of 1 m/s^2 against the
+    first tank's rest direction (a thrust of the vehicle's own scale, so every term of the kernels
+    is exercised); each damping rate is its tank's damping ratio at that specific force."""
     import math
 
-    r = 6.778137e6
-    vc = math.sqrt(v.mu / r)
-    x = {"r_op": [0.0, 0.0, r], "rho_op": [0.0, 0.0, r], "v_op": [vc, 0.0, 0.0],
+    r, vel = v.nominal_orbit()
+    x = {"r_op": list(r), "rho_op": list(r), "v_op": list(vel),
          "q": [1.0, 0.0, 0.0, 0.0], "C": [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
          "E": [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], "omega": [0.0, 0.0, 0.0]}
-    u = {"F_e": [0.0] * 3, "T_e": [0.0] * 3, "R": [2.0e4, 0.0, 0.0], "T_R": [0.0] * 3}
+    total = v.body_mass + sum(k.bob_mass for k in v.tanks)
+    up = [-a for a in v.tanks[0].rest_direction]
+    n = math.sqrt(sum(a * a for a in up))
+    u = {"F_e": [0.0] * 3, "T_e": [0.0] * 3, "R": [total * NOMINAL_SPECIFIC_FORCE * a / n + 0.0 for a in up],
+         "T_R": [0.0] * 3}
     J = v.body_inertia
     p = {"m_e": [v.body_mass], "rho_pe": list(v.body_com),
          "J_com": [J[0][0], J[1][1], J[2][2], J[0][1], J[0][2], J[1][2]], "g": list(v.g), "mu": [v.mu]}
@@ -259,18 +267,22 @@ def default_values(v: Vehicle) -> dict[str, dict[str, list[float]]]:
         u.update({f"l_{t.name}": [t.length], f"dl_{t.name}": [0.0], f"ddl_{t.name}": [0.0],
                   f"vd_{t.name}": [0.0] * 3, f"ad_{t.name}": [0.0] * 3})
         p.update({f"m_{t.name}": [t.bob_mass], f"rho_pd_{t.name}": list(t.suspension)})
-        p[f"c_{t.name}"] = [damping_rate(v, t, math.sqrt(sum(a * a for a in u["R"])))]
+        p[f"c_{t.name}"] = [damping_rate(t, NOMINAL_SPECIFIC_FORCE)]
     return {"x": x, "u": u, "p": p}
 
 
-def damping_rate(v: Vehicle, t, thrust: float) -> float:
+#: The specific force of the kernels' test point [m/s^2] (:func:`default_values`); a scenario's own
+#: forces decide its damping (sloshgen.dynamics.functions).
+NOMINAL_SPECIFIC_FORCE = 1.0
+
+
+def damping_rate(t, a: float) -> float:
     """c = 2 zeta omega of tank ``t``: its damping ratio at the pendulum's small-oscillation
-    frequency omega = sqrt(a / l) under the specific force a = thrust / total mass (the
-    heavy-body frequency; SP-106's omega^2 = (a xi / R) tanh(xi h / R) for the same analog)."""
+    frequency omega = sqrt(a / l) under the specific force ``a`` [m/s^2] (the heavy-body frequency;
+    SP-106's omega^2 = (a xi / R) tanh(xi h / R) for the same analog)."""
     import math
 
-    total = v.body_mass + sum(k.bob_mass for k in v.tanks)
-    return 2.0 * t.damping_ratio * math.sqrt(thrust / total / t.length)
+    return 2.0 * t.damping_ratio * math.sqrt(a / t.length)
 
 
 def pack(layout: Layout, values: dict) -> list[float]:
@@ -505,9 +517,7 @@ class Bob:
             # the bob, -D on the tank wall at the bob. The pair is internal and has no moment, so
             # F and T keep only gravity; the bob's applied force per unit mass becomes g + D/m,
             # and the blocks' body rows receive -D through Q (g + D/m) (Q D = -D across the rod).
-            r_da, rd_da = self.r_pa - self.r_pd, self.rd_pa - self.rd_pd
-            across = rd_da - ca.dot(r_da, rd_da) / ca.dot(r_da, r_da) * r_da
-            g_bob = g_a - self.c * across
+            g_bob = g_a - self.c * slosh.across(self.r_pa - self.r_pd, self.rd_pa - self.rd_pd)
         return Pend(m=Mx(self.m), r_pa=Mx(self.r_pa), rd_pa=Mx(self.rd_pa),
                     r_da=Mx(self.r_pa - self.r_pd), rd_da=Mx(self.rd_pa - self.rd_pd),
                     rdd_pd=Mx(self.rdd_pd), l=Mx(self.l), dl=Mx(self.dl), ddl=Mx(self.ddl),

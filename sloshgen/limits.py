@@ -44,6 +44,7 @@ MIN_MASS, MAX_MASS = 1e-6, 1e9  # kg: a bob, a body
 MAX_INERTIA = 1e18  # kg m^2: room for the heavy-body limits the tests take (1e15)
 MIN_LENGTH, MAX_LENGTH = 1e-3, 1e3  # m: a pendulum's rod
 MAX_DISTANCE = 1e9  # m: suspension points, centres of mass, positions
+MAX_FORCE = 1e9  # N: a settling force (a launcher's first stage gives 1e7)
 MAX_DAMPING = 1e3  # 1/s: a slosh damping rate c = 2 zeta omega
 #: rad/s: an initial body rate or a bob's rate across its rod. 100 rad/s (955 rpm) is beyond any
 #: spacecraft's spin; above it an adaptive integrator's steps shrink without bound (1e6 rad/s ran

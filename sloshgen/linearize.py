@@ -7,7 +7,8 @@ eigenvalues that are not motions. Here the state is parametrised exactly on the 
 
     x = phi(z),  z = (dtheta (3), domega (3), dv (3), per tank (alpha, beta, alpha-dot, beta-dot)),
 
-with the attitude C = C* R(dtheta) (a body-fixed rotation, R from the quaternion (1, dtheta/2)),
+with the attitude C = C* R(dtheta) (a body-fixed rotation, R from the quaternion (1, dtheta/2);
+C* the condition's attitude),
 omega = domega and v'_op = dv in body axes, and each bob on its sphere,
 r_da = l (n + alpha e1 + beta e2) / sqrt(1 + alpha^2 + beta^2), r-dot_da its time derivative,
 n the direction the bob hangs in (against the specific force of the thrust; the tank's rest
@@ -17,7 +18,9 @@ their Jacobians at z = 0 by CasADi's algorithmic differentiation of the model's 
 
 Simplifications, stated: a condition freezes its scenario at one time (mass properties, lengths,
 suspension points, thrust, damping at that time; l-dot = l-ddot = 0); the position of p is not a
-coordinate (held at the nominal orbit, so gravity gradients of a displaced vehicle are left out),
+coordinate (held where the condition is: its own ``position`` and ``attitude_deg``, else its
+scenario's initial ones, else the vehicle's nominal orbit; gravity and its gradient are taken
+there, so gravity gradients of a displaced vehicle are left out),
 and the nominal v'_op is zero (the motion does not depend on it: Galilean invariance); the model is
 linearised in body axes (system (2)) whatever the vehicle's frame.
 
@@ -29,20 +32,20 @@ Bode plots from the gimbal pitch angle to the pitch rate and to each tank's defl
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from sloshgen.codegen.model import Model, quat_to_dcm
+from sloshgen.codegen.model import Model, quat_mul, quat_to_dcm
 
 from . import kernels as kern
 from .dynamics import offsets, program_sx, scenario_functions, thrust_body
+from .dynamics.attitude import dcm_from_euler_321, quat_from_dcm
 from .errors import RunError
 from .mission import Mission
 from .mission.conditions import Condition, ConditionError
-from .mission.scenario import nominal_orbit
 from .staging import Owner, Staging, inputs_digest, json_text, vehicle_id
 
 #: Residual rates of a condition (rad/s^2, 1/s^2 and rad/s), over its specific force (at least 1
@@ -74,6 +77,8 @@ class Linearization:
     p0: np.ndarray
     model: Model
     trim_residual: float = 0.0  # the condition's residual rates over the specific force (the trim's)
+    attitude: np.ndarray = field(default_factory=lambda: np.eye(3))  # C* (body -> inertial) at the condition
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))  # of p, inertial axes, m
 
     def state_space(self):
         """The model as a python-control ``StateSpace`` with named signals."""
@@ -190,12 +195,13 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
     k = kern.prepare(v, say=say)
     m = k.model
     u0, p0, a_s = _frozen_inputs(m, sc, cond)
+    Cs, r_op = placement(v, sc, cond)
     nz = 9 + 4 * v.n
     z = ca.SX.sym("z", nz)
     inputs = (["gimbal_pitch", "gimbal_yaw"] if sc.burn is not None else []) + [
         "T_e_x", "T_e_y", "T_e_z", "F_e_x", "F_e_y", "F_e_z"]
     w = ca.SX.sym("w", len(inputs))
-    x, states = _on_manifold(m, z, u0, p0, a_s)
+    x, states = _on_manifold(m, z, u0, p0, a_s, Cs, r_op)
     u = _perturbed_inputs(m, sc, cond, u0, w)
     f = ca.substitute(m.xdot, ca.vertcat(m.x, m.u, m.p), ca.vertcat(x, u, ca.DM(p0)))
     T = ca.jacobian(x, z)
@@ -208,7 +214,8 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
     trim = _check_equilibrium(cond, zd0.ravel(), states, a_s, _moment_about_com(m, u0, p0))
     Cm, outputs = _outputs(v, nz)
     D = np.zeros((Cm.shape[0], len(inputs)))
-    lin = Linearization(cond, A, B, Cm, D, states, inputs, outputs, a_s, [], T0, x0.ravel(), u0, p0, m, trim)
+    lin = Linearization(cond, A, B, Cm, D, states, inputs, outputs, a_s, [], T0, x0.ravel(), u0, p0, m, trim,
+                        Cs, r_op)
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         raise RunError(f"condition.{cond.name}: the linear model is not finite at the condition (overflow: "
                        "check the magnitudes of the vehicle and the scenario)")
@@ -254,54 +261,71 @@ def _masses(m: Model, u0: np.ndarray, p0: np.ndarray) -> tuple[float, np.ndarray
     return m_e, r_pe, bobs
 
 
-def hang_directions(m: Model, u0: np.ndarray, p0: np.ndarray, a_s: np.ndarray) -> dict[str, np.ndarray]:
+def placement(v, sc, cond: Condition) -> tuple[np.ndarray, np.ndarray]:
+    """Where the condition is: the attitude C* (body -> inertial) and the inertial position of p,
+    the condition's own ``attitude_deg`` and ``position`` or else its scenario's initial ones (the
+    vehicle's nominal orbit where the scenario gives none)."""
+    att = cond.attitude_deg if cond.attitude_deg is not None else sc.initial.get("attitude_deg", (0.0, 0.0, 0.0))
+    C = dcm_from_euler_321(*(math.radians(a) for a in att))
+    r = cond.position if cond.position is not None else sc.initial.get("position", v.nominal_orbit()[0])
+    return np.asarray(C, dtype=float), np.asarray(r, dtype=float)
+
+
+def hang_directions(m: Model, u0: np.ndarray, p0: np.ndarray, a_s: np.ndarray, attitude=None,
+                    position=None) -> dict[str, np.ndarray]:
     """Where each bob hangs at the condition (the trim): along the specific force it feels in the
     body's frame, g(r_bob) - a_p, with a_p the body's acceleration (the applied force and every
     mass's gravity over the total mass). With central gravity the bobs off the axis feel the
     gravity gradient (10^-6 of a 0.5 m/s^2 thrust in low orbit): the fixed point, two iterations
-    from the thrust's direction. Without a specific force, the tanks' rest directions."""
+    from the thrust's direction. Without a specific force (a coast) the gravity gradient alone holds
+    the bobs (10^-6 m/s^2 in low orbit), from the tanks' rest directions; with none at all (uniform
+    gravity or none), the rest directions."""
     v = m.vehicle
     op = offsets(m.layout_p)
-    if np.linalg.norm(a_s) <= 1e-12:
-        return {tk.name: np.array(tk.rest_direction) for tk in v.tanks}
-    r_op, _ = nominal_orbit(v)  # the condition's attitude is the identity: body = inertial axes
+    coast = np.linalg.norm(a_s) <= 1e-12
+    Cs = np.eye(3) if attitude is None else np.asarray(attitude, dtype=float)
+    r_op = np.asarray(v.nominal_orbit()[0] if position is None else position, dtype=float)
     mu = p0[op["mu"][0]] if "mu" in op else v.mu
     g_uniform = p0[op["g"][0]:op["g"][0] + 3] if "g" in op else np.array(v.g)
 
     def g(r_from_p: np.ndarray) -> np.ndarray:
+        """Gravity at a point given from p in body axes, in body axes."""
         if v.gravity == "none":
             return np.zeros(3)
         if v.gravity == "uniform":
-            return np.asarray(g_uniform, dtype=float)
-        r = np.asarray(r_op) + r_from_p
-        return -mu * r / np.linalg.norm(r) ** 3
+            return Cs.T @ np.asarray(g_uniform, dtype=float)
+        r = r_op + Cs @ r_from_p
+        return Cs.T @ (-mu * r / np.linalg.norm(r) ** 3)
 
     m_e, r_pe, bobs = _masses(m, u0, p0)
     M = m_e + sum(mb for _, mb, _, _ in bobs)
-    n = {name: -a_s / np.linalg.norm(a_s) for name, _, _, _ in bobs}
-    for _ in range(2):
+    n = {tk.name: np.array(tk.rest_direction, dtype=float) / np.linalg.norm(tk.rest_direction) if coast
+         else -a_s / np.linalg.norm(a_s) for tk in v.tanks}
+    for _ in range(2 if not coast else 4):  # a coast's tidal field is not along the rest direction
         a_p = a_s + (m_e * g(r_pe) + sum(mb * g(pd + l * n[name]) for name, mb, pd, l in bobs)) / M
         for name, mb, pd, l in bobs:
             e = g(pd + l * n[name]) - a_p
-            n[name] = e / np.linalg.norm(e)
+            if np.linalg.norm(e) > 1e-300:
+                n[name] = e / np.linalg.norm(e)
     return n
 
 
-def _on_manifold(m: Model, z, u0: np.ndarray, p0: np.ndarray, a_s: np.ndarray) -> tuple[ca.SX, list[str]]:
-    """x = phi(z) (the module docstring) and the names of z."""
+def _on_manifold(m: Model, z, u0: np.ndarray, p0: np.ndarray, a_s: np.ndarray, Cs: np.ndarray,
+                 r_op: np.ndarray) -> tuple[ca.SX, list[str]]:
+    """x = phi(z) (the module docstring) about the attitude ``Cs`` and position ``r_op`` of the
+    condition (:func:`placement`), and the names of z."""
     v = m.vehicle
     ox, ou, op = offsets(m.layout_x), offsets(m.layout_u), offsets(m.layout_p)
-    r_op, _ = nominal_orbit(v)
-    hang = hang_directions(m, u0, p0, a_s)
+    hang = hang_directions(m, u0, p0, a_s, Cs, r_op)
     dth, dom, dv = z[0:3], z[3:6], z[6:9]
     dq = ca.vertcat(1, dth / 2) / ca.sqrt(1 + ca.dot(dth, dth) / 4)
-    Cb = quat_to_dcm(dq)  # C = C* R(dtheta), C* = I
+    C = ca.mtimes(ca.DM(Cs), quat_to_dcm(dq))  # C = C* R(dtheta): dtheta in body axes
     x = ca.SX.zeros(m.layout_x.size)
     if "q" in ox:
-        x[ox["q"][0]:ox["q"][0] + 4] = dq
+        x[ox["q"][0]:ox["q"][0] + 4] = quat_mul(ca.DM(quat_from_dcm(Cs)), dq)
     else:
-        x[ox["E"][0]:ox["E"][0] + 9] = ca.reshape(Cb.T, 9, 1)
-    x[ox["rho_op"][0]:ox["rho_op"][0] + 3] = ca.mtimes(Cb.T, ca.DM(r_op))
+        x[ox["E"][0]:ox["E"][0] + 9] = ca.reshape(C.T, 9, 1)
+    x[ox["rho_op"][0]:ox["rho_op"][0] + 3] = ca.mtimes(C.T, ca.DM(r_op))
     x[ox["v_op"][0]:ox["v_op"][0] + 3] = dv
     x[ox["omega"][0]:ox["omega"][0] + 3] = dom
     states = ["theta_x", "theta_y", "theta_z", "omega_x", "omega_y", "omega_z", "v_x", "v_y", "v_z"]

@@ -208,6 +208,7 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None) -> dict:
                            "check": {k: {a: b for a, b in c.items() if a != "values"}
                                      for k, c in robust.get("check", {}).items()}}
     rates = control_rates(st, opt)
+    coast = coast_report(s, replays["optimum"].metrics)
     return {
         "study": st.name, "description": st.description, "vehicle": s.vehicle.name,
         "kernel": kernel, "transcription": transcription_text(st), "hessian": st.hessian,
@@ -228,9 +229,33 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None) -> dict:
         "path": {"slosh_max_deg": st.slosh_max_deg, "max_control_rate": np.max(rates, axis=0).tolist(),
                  "max_deflection_deg_during": {tk.name: replays["optimum"].metrics[
                      f"max_deflection_deg_during_{tk.name}"] for tk in s.vehicle.tanks}},
+        "coast": coast,
+        "warnings": coast["warnings"],
         **extra,
         "wall_s": round(wall, 2),
     }
+
+
+#: Above this body rate [deg/s] over the coast after T the optimum is not at rest for good.
+REST_RATE_DEG_S = 0.05
+
+
+def coast_report(s, m: dict) -> dict:
+    """The state over the replay's coast after the manoeuvre (``coast_after`` seconds): the largest
+    body rate and slosh, and a warning when the optimum is at rest at T only (what keeps turning
+    it: a moment the flight condition leaves, e.g. a settling force off the centre of mass)."""
+    st = s.study
+    out = {"after_s": st.coast_after, "max_rate_deg_s": m["max_rate_deg_s_after"],
+           "max_deflection_deg": {tk.name: m[f"max_deflection_deg_after_{tk.name}"] for tk in s.vehicle.tanks},
+           "warnings": []}
+    if st.coast_after > 0 and m["max_rate_deg_s_after"] > max(REST_RATE_DEG_S, 10 * m["rate_deg_s_at_end"]):
+        worst = max(out["max_deflection_deg"], key=out["max_deflection_deg"].get)
+        out["warnings"].append(
+            f"the optimum is at rest at T only: over the {st.coast_after:g} s coast after it the body turns at up "
+            f"to {m['max_rate_deg_s_after']:.3g} deg/s and {worst} sloshes to "
+            f"{out['max_deflection_deg'][worst]:.3g} deg (a moment the flight condition leaves: the settling "
+            "force's line off the centre of mass, gravity?)")
+    return out
 
 
 def control_names(st: Study) -> list[str]:
@@ -298,6 +323,12 @@ def summary_text(sm: dict) -> str:
             worst = ", ".join(f"{k} p95 {v['p95']:.3g} (<= {v['bound']:g})" for k, v in c["measures"].items())
             lines.append(f"    {label} programme on {c['runs']} dispersed vehicles: "
                          f"{100 * c['within_all_bounds']:.1f} % within every bound; {worst}")
+    co = sm["coast"]
+    if co["after_s"] > 0:
+        lines.append(f"  coast: over the {co['after_s']:g} s after T the body turns at up to "
+                     f"{co['max_rate_deg_s']:.3g} deg/s; slosh up to "
+                     + ", ".join(f"{t} {d:.3g}" for t, d in co["max_deflection_deg"].items()) + " deg")
+    lines += [f"  warning: {w}" for w in sm["warnings"]]
     return "\n".join(lines)
 
 

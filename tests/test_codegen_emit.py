@@ -107,8 +107,11 @@ def test_loader_packs_and_evaluates(built):
     nominal = loader.LAYOUT["nominal"]
     xdot = np.array(funs["upper_stage_ode"](nominal["x"], nominal["u"], nominal["p"])).ravel()
     state = loader.unpack("x", xdot)
-    # thrust / total mass, up to the ~3e-6 m/s^2 tidal pull along x of the offset masses
-    assert state["v_op"][0] == pytest.approx(2.0e4 / 6214.0, rel=1e-5)
+    # thrust / total mass (the nominal thrust is the layout's, stated as 1 m/s^2 of specific force),
+    # up to the ~3e-6 m/s^2 tidal pull along x of the offset masses
+    R = nominal["u"][6:9]
+    assert R[0] == pytest.approx(6214.0) and R[1] == R[2] == 0.0  # 4083 + 1550 + 581 kg
+    assert state["v_op"][0] == pytest.approx(R[0] / 6214.0, rel=1e-5)
     with pytest.raises(ValueError, match="x.v_op"):
         loader.pack("x", {**loader.unpack("x", nominal["x"]), "v_op": [1.0]})
 

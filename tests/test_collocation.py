@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from sloshgen import mission, ocp
-from sloshgen.mission.studies import study_from_config
 from sloshgen.ocp import collocation, interval
 
 # Radau IIA's stability functions, the (d-1, d) Pade approximants of exp(z) (Hairer and Wanner,
@@ -39,7 +38,7 @@ def test_collocation_equations_are_the_radau_iia_method(degree):
 @pytest.fixture(scope="module")
 def slew_setup():
     m = mission.load()
-    st = replace(study_from_config("slew", m.tables), intervals=20, transcription="radau", hessian="exact")
+    st = replace(m.study("slew"), intervals=20, transcription="radau", hessian="exact")
     return ocp.setup(m.vehicle, st)
 
 
@@ -72,10 +71,15 @@ def test_compiled_point_function_and_its_derivatives_equal_ad(slew_setup):
 def test_exact_hessian_needs_collocation_and_a_robust_study_shooting():
     from sloshgen.validate import ConfigError
 
-    data = mission.load().tables
+    m = mission.load()
+
+    def study(name, **table):
+        tables = dict(m.tables, study={**m.tables["study"], name: {**m.tables["study"].get(name, {}), **table}})
+        return replace(m, tables=tables).study(name)
+
     with pytest.raises(ConfigError, match=r"study\.slew\.hessian: .*radau"):
-        study_from_config("slew", {**data, "study": {"slew": {"hessian": "exact"}}})
+        study("slew", hessian="exact")
     with pytest.raises(ConfigError, match=r"study\.slew\.transcription: expected one of shooting, radau"):
-        study_from_config("slew", {**data, "study": {"slew": {"transcription": "trapezoid"}}})
+        study("slew", transcription="trapezoid")
     with pytest.raises(ConfigError, match=r"study\.slew_robust\.transcription"):
-        study_from_config("slew_robust", {**data, "study": {"slew_robust": {"transcription": "radau"}}})
+        study("slew_robust", transcription="radau")

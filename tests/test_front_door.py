@@ -18,6 +18,7 @@ import uuid
 from pathlib import Path
 
 import pytest
+from tables import merged
 
 from sloshgen.mission import builtin_text
 
@@ -498,7 +499,7 @@ def test_infeasible_optimisation_writes_nothing(tmp_path):
     # 60 deg with 1 N m of torque in at most 2 s: no programme reaches the target
     cfg = tmp_path / "v.toml"
     # (8 intervals: IPOPT proves the infeasibility in 65 iterations; on 16 it takes 1442)
-    cfg.write_text(CONFIG + "\n[study.slew]\nbound = 1.0\nhorizon = 2.0\nintervals = 8\n")
+    cfg.write_text(merged(CONFIG, "[study.slew]\nbound = 1.0\nhorizon = 2.0\nintervals = 8\n"))
     p = run("optimize", "slew", "--config", str(cfg), "--no-plots", "--quiet", "--out", "opt",
             cwd=tmp_path)
     one_line(p, 1, "the bounds cannot all be met", "Infeasible_Problem_Detected",

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from sloshgen import mission, ocp
-from sloshgen.mission.studies import study_from_config
 
 
 def _point(s, rng):
@@ -20,7 +19,7 @@ def _point(s, rng):
 @pytest.mark.parametrize("name, substeps", [("slew", 1), ("switch", 2)])  # switch: the OCP test's build
 def test_compiled_interval_and_its_jacobian_equal_ad_of_rk4(name, substeps):
     m = mission.load()
-    st = replace(study_from_config(name, m.tables), substeps=substeps)
+    st = replace(m.study(name), substeps=substeps)
     s = ocp.setup(m.vehicle, st, "compiled")
     compiled = ocp.interval_function(s)
     assert compiled.is_a("External")

@@ -250,6 +250,89 @@ def test_a_tank_off_the_axis_in_orbit_is_trimmed_in_the_gravity_gradient(tmp_pat
     assert 0 < tilt < 1e-3  # the gradient tilts it, slightly
     # hung along the thrust alone, as before the trim: the gradient's 5e-6 is refused
     monkeypatch.setattr(linearize, "hang_directions",
-                        lambda mm, u0, p0, a: {tk.name: -a / np.linalg.norm(a) for tk in mm.vehicle.tanks})
+                        lambda mm, u0, p0, a, *where: {tk.name: -a / np.linalg.norm(a) for tk in mm.vehicle.tanks})
     with pytest.raises(ConditionError, match=r"d/dt aux_rate_z = 5\.\d+e-06"):
         linearize.linearize(m, "orbit")
+
+
+def test_input_and_output_matrices_equal_finite_differences_of_the_scenario_and_the_deflection():
+    """B: each input's column by finite differences of the compiled kernel, the gimbal's through
+    the burn scenario itself flown with a constant gimbal angle of +-eps (the scenario's thrust and
+    moment, not linearize's input map), the moment's and force's on u; C: each output by finite
+    differences of the nonlinear quantity on phi(z) (the deflection by the one definition of
+    sloshgen.codegen.slosh, its components along e1 and e2); D = 0 (the outputs are the state's)."""
+    from sloshgen.codegen import slosh
+    from sloshgen.dynamics import offsets, scenario_functions
+    from sloshgen.mission.scenario import param_sizes, parse
+
+    m = mission.load()
+    lin = linearize.linearize(m, "ignition")
+    k = kernels.prepare(m.vehicle)
+    ode = k.external("ode")
+    ox, ou = offsets(k.model.layout_x), offsets(k.model.layout_u)
+    keep = [i for i in range(lin.T.shape[0]) if not ox["rho_op"][0] <= i < ox["rho_op"][0] + 3]
+    Ts = lin.T[keep]
+
+    def column(fp, fm, eps):
+        return np.linalg.lstsq(Ts, ((np.array(fp).ravel() - np.array(fm).ravel()) / (2 * eps))[keep], rcond=None)[0]
+
+    def gimballed(deg):
+        raw = m.scenario_table("burn")
+        raw["burn"]["gimbal_deg"] = [deg[0], deg[1]]
+        sc = parse("probe", raw, m.vehicle, param_sizes(m.vehicle))
+        u, p = (np.array(a).ravel() for a in scenario_functions(k.model, sc).inputs(0.0, lin.x0, 0.0))
+        for tk in m.vehicle.tanks:  # the condition stops the drain
+            for name in (f"dl_{tk.name}", f"ddl_{tk.name}", f"vd_{tk.name}", f"ad_{tk.name}"):
+                o, n = ou[name]
+                u[o:o + n] = 0.0
+        return u, p
+
+    B = np.zeros_like(lin.B)
+    eps_deg = 1e-4
+    for j in range(2):
+        d = np.zeros(2)
+        d[j] = eps_deg
+        (up, pp), (um, pm) = gimballed(d), gimballed(-d)
+        assert np.array_equal(pp, lin.p0) and np.array_equal(pm, lin.p0)
+        B[:, j] = column(ode(lin.x0, up, pp), ode(lin.x0, um, pm), math.radians(eps_deg))
+    for j, (name, i) in enumerate([("T_e", 0), ("T_e", 1), ("T_e", 2), ("F_e", 0), ("F_e", 1), ("F_e", 2)]):
+        eps = 1e-2  # N m, N: the model is affine in them
+        e = np.zeros_like(lin.u0)
+        e[ou[name][0] + i] = eps
+        B[:, 2 + j] = column(ode(lin.x0, lin.u0 + e, lin.p0), ode(lin.x0, lin.u0 - e, lin.p0), eps)
+    assert lin.inputs[:2] == ["gimbal_pitch", "gimbal_yaw"]
+    assert np.max(np.abs(B - lin.B)) < 1e-6 * np.abs(lin.B).max(), np.abs(B - lin.B).max()
+
+    def outputs(x):
+        """The outputs of the nonlinear state x, by their own definitions."""
+        C = np.array(x[ox["E"][0]:ox["E"][0] + 9]).reshape(3, 3, order="F").T  # body -> inertial
+        R = lin.attitude.T @ C  # the rotation from the condition's attitude, body axes
+        ang = math.acos(max(-1.0, min(1.0, (np.trace(R) - 1) / 2)))
+        vec = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        rot = vec * (ang / (2 * math.sin(ang)) if ang > 1e-12 else 0.5)
+        y = list(np.degrees(rot)) + list(np.degrees(x[ox["omega"][0]:ox["omega"][0] + 3]))
+        y += list(x[ox["v_op"][0]:ox["v_op"][0] + 3])
+        op = offsets(k.model.layout_p)
+        for tk in m.vehicle.tanks:
+            pd = lin.p0[op[f"rho_pd_{tk.name}"][0]:op[f"rho_pd_{tk.name}"][0] + 3]
+            r_da = x[ox[f"r_{tk.name}"][0]:ox[f"r_{tk.name}"][0] + 3] - pd
+            lat = slosh.lateral(r_da[None, :], np.array(tk.rest_direction))[0]
+            th = slosh.deflection(r_da[None, :], np.array(tk.rest_direction))[0]
+            # the deflection's components along body y and z (e1, e2 of n = -x)
+            y += list(np.degrees(th * lat[1:] / max(np.linalg.norm(lat), 1e-300)))
+        return np.array(y)
+
+    Cfd = np.zeros_like(lin.C)
+    for j in range(lin.C.shape[1]):
+        eps = 1e-7
+        xp = np.array(linearize_phi(lin, j, eps))
+        xm = np.array(linearize_phi(lin, j, -eps))
+        Cfd[:, j] = (outputs(xp) - outputs(xm)) / (2 * eps)
+    assert np.max(np.abs(Cfd - lin.C)) < 1e-5 * np.abs(lin.C).max(), np.abs(Cfd - lin.C).max()
+    assert not np.any(lin.D)
+
+
+def linearize_phi(lin, j, eps):
+    """phi(eps e_j) to second order: x0 + T (eps e_j) leaves the manifold by O(eps^2), which the
+    outputs' central differences cancel."""
+    return lin.x0 + eps * lin.T[:, j]

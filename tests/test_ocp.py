@@ -6,22 +6,22 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+from tables import SLEW, merged
 
 from sloshgen import mission, ocp, optimize
 from sloshgen.mission import studies as ocp_studies
-from sloshgen.mission.studies import study_from_config
 
 
 @pytest.fixture(scope="module")
 def vehicle_data():
     m = mission.load()
-    return m.vehicle, m.tables
+    return m.vehicle, m
 
 
 @pytest.fixture(scope="module")
 def slew(vehicle_data):
     v, data = vehicle_data
-    st = replace(study_from_config("slew", data), intervals=20)
+    st = replace(data.study("slew"), intervals=20)
     return optimize.run(v, st)  # the default kernel: compiled intervals
 
 
@@ -89,7 +89,7 @@ def test_radau_optimum_is_the_shooting_optimum_to_the_transcriptions_error(slew)
 
 def test_switch_study_beats_the_abrupt_switch(vehicle_data):
     v, data = vehicle_data
-    st = study_from_config("switch", data)
+    st = data.study("switch")
     res = optimize.run(v, st)
     assert res.optimum.stats["success"]
     opt = res.replays["optimum"].metrics
@@ -111,7 +111,7 @@ def test_rigid_bang_bang_time_is_the_analytic_one(vehicle_data):
     from sloshgen.codegen.model import default_values
 
     v, data = vehicle_data
-    st = study_from_config("slew", data)
+    st = data.study("slew")
     s = ocp.setup(v, st)
     d = default_values(v)
     p, u = d["p"], d["u"]
@@ -199,7 +199,7 @@ def test_bad_study_table_is_refused_in_one_line(tmp_path, table, fragment):
 
     root = Path(__file__).resolve().parents[1]
     cfg = tmp_path / "c.toml"
-    cfg.write_text(mission.builtin_text() + "\n" + table + "\n")
+    cfg.write_text(merged(mission.builtin_text(), table))
     out = tmp_path / "o"
     name = "slew_robust" if "slew_robust" in table else "slew"
     p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", name, "--config", str(cfg),
@@ -220,8 +220,8 @@ def test_optimize_cli_writes_solution_and_plots(tmp_path):
     cfg = tmp_path / "c.toml"
     # the second transcription through the CLI: a study table's override, solved after the
     # shooting optimum it starts from (the default transcription's CLI path: the front-door tests)
-    cfg.write_text(mission.builtin_text() + "\n[study.slew]\nintervals = 20\nangle_deg = 45.0\n"
-                   "transcription = \"radau\"\n")
+    cfg.write_text(merged(mission.builtin_text(), "[study.slew]\nintervals = 20\nangle_deg = 45.0\n"
+                          "transcription = \"radau\"\n"))
     out = tmp_path / "o"
     p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", "slew", "--config", str(cfg),
                         "--out", str(out)], capture_output=True, text=True,
@@ -245,7 +245,7 @@ def test_a_robust_study_on_another_vehicle_disperses_its_own_tanks(tmp_path):
 
     text = config.DEFAULT_CONFIG.read_text() + (
         '\n[[tank]]\nname = "aux"\nbob_mass = 30.0\nsuspension = [1.0, 0.5, 0.3]\nlength = 0.15\n'
-        '\n[scenario.coast]\nduration = 1.0\n[scenario.coast.parameters]\nmu = 0.0\n')
+        '\n[scenario.coast]\nduration = 1.0\n[scenario.coast.parameters]\nmu = 0.0\n[study.slew]\n' + SLEW)
     cfg = tmp_path / "three.toml"
     cfg.write_text(text)
     st = mission.load(cfg).study("slew_robust")
@@ -264,7 +264,7 @@ def _three_tank(tmp_path, extra_tanks):
     from sloshgen.codegen import config
 
     text = config.DEFAULT_CONFIG.read_text() + extra_tanks + (
-        '\n[scenario.coast]\nduration = 1.0\n[scenario.coast.parameters]\nmu = 0.0\n')
+        '\n[scenario.coast]\nduration = 1.0\n[scenario.coast.parameters]\nmu = 0.0\n[study.slew]\n' + SLEW)
     cfg = tmp_path / "v.toml"
     cfg.write_text(text)
     return cfg
@@ -280,7 +280,7 @@ def test_a_study_out_of_its_controls_reach_is_refused_in_seconds(tmp_path):
 
     cfg = _three_tank(tmp_path, '\n[[tank]]\nname = "aux"\nbob_mass = 30.0\nsuspension = [1.0, 0.5, 0.3]\n'
                                 'length = 0.15\n')
-    cfg.write_text(cfg.read_text() + '\n[study.slew]\naxes = "y"\n')  # the pitch torque alone, by choice
+    cfg.write_text(merged(cfg.read_text(), '[study.slew]\naxes = "y"\n'))  # the pitch torque alone, by choice
     t0 = time.perf_counter()
     root = Path(__file__).resolve().parents[1]
     p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "optimize", "slew", "--config", str(cfg), "--quiet",

@@ -10,6 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from tables import SLEW, merged
 
 from sloshgen import mission, ocp, optimize
 from sloshgen.codegen import config
@@ -21,7 +22,8 @@ AUX = '\n[[tank]]\nname = "aux"\nbob_mass = 30.0\nsuspension = [1.0, 0.5, 0.3]\n
 
 def _mission(tmp_path, extra="", study=""):
     text = (config.DEFAULT_CONFIG.read_text() + extra
-            + '\n[scenario.coast]\nduration = 1.0\n[scenario.coast.parameters]\nmu = 0.0\n' + study)
+            + '\n[scenario.coast]\nduration = 1.0\n[scenario.coast.parameters]\nmu = 0.0\n[study.slew]\n' + SLEW)
+    text = merged(text, study) if study else text
     cfg = tmp_path / "v.toml"
     cfg.write_text(text)
     return mission.load(cfg)
@@ -92,7 +94,7 @@ def test_bad_rotation_targets_and_axes_are_refused(tmp_path, table, fragment):
 
 def _write(tmp_path, m, extra):
     cfg = tmp_path / "w.toml"
-    cfg.write_text((tmp_path / "v.toml").read_text() + extra)
+    cfg.write_text(merged((tmp_path / "v.toml").read_text(), extra))
     return cfg
 
 

@@ -160,8 +160,11 @@ def _inputs(m: Model, sc: Scenario, t, x, tm, th) -> tuple[ca.Function, ca.SX]:
     body_force = {k: program_sx(prog, t, tm) for k, prog in sc.inputs.items()}
     for k, val in sc.rod_length.items():  # a constant rod: l-dot and l-ddot stay zero
         uv[f"l_{k}"] = ca.SX(val)
+    zeta = {tk.name: tk.damping_ratio for tk in v.tanks}
     if sc.burn is not None:
-        _burn(m, sc, t, tm, uv, pv, body_force)
+        zeta = _burn(m, sc, t, tm, uv, pv, body_force)
+    if v.damping:
+        _damping(m, sc, uv, pv, body_force, zeta)
     for inp, val in body_force.items():
         uv[inp] = to_model(val)
     u = ca.vertcat(*[ca.reshape(uv[e.name], e.size, 1) for e in m.layout_u.entries])
@@ -175,10 +178,11 @@ def _inputs(m: Model, sc: Scenario, t, x, tm, th) -> tuple[ca.Function, ca.SX]:
     return inputs, up
 
 
-def _burn(m: Model, sc: Scenario, t, tm, uv: dict, pv: dict, body_force: dict) -> None:
+def _burn(m: Model, sc: Scenario, t, tm, uv: dict, pv: dict, body_force: dict) -> dict:
     """A burn's inputs into ``uv``, ``pv`` and ``body_force``: the fill model's mass properties,
     rod lengths and suspension points with their exact time derivatives, the thrust with its
-    gimbal programme and moment, the slosh damping at each fill level."""
+    gimbal programme and moment; returns each tank's damping ratio at each fill level (the rate
+    itself: :func:`_damping`)."""
     v = m.vehicle
     b = sc.burn
     assert b is not None
@@ -208,19 +212,54 @@ def _burn(m: Model, sc: Scenario, t, tm, uv: dict, pv: dict, body_force: dict) -
         uv[f"ad_{tk.name}"] = ca.jacobian(vd, t)
     g = program_sx(b.gimbal_deg, t, tm) * (math.pi / 180)
     Rb = thrust_body(b, g[0], g[1])
-    if v.damping:  # c = 2 zeta omega at the fill level, omega^2 = a / l (heavy-body frequency)
-        a = ca.norm_2(Rb) / (pv["m_e"] + sum(pv[f"m_{tk.name}"] for tk in v.tanks))
-        for tk in v.tanks:
-            k, j = modes[tk.name]
-            tf = b.tanks[k]
-            h = fill.fill_height(tf, t)
-            # SP-106's viscous damping is the first mode's; a higher mode keeps its tank's ratio
-            zeta = (fill.damping_ratio_sp106(tf, h, a) if tf.viscosity is not None and j == 1
-                    else tf.damping_ratio if tf.damping_ratio is not None else tk.damping_ratio)
-            pv[f"c_{tk.name}"] = 2 * zeta * ca.sqrt(a / uv[f"l_{tk.name}"])
+    zeta = {}
+    for tk in v.tanks:
+        k, j = modes[tk.name]
+        tf = b.tanks[k]
+        # SP-106's viscous damping is the first mode's; a higher mode keeps its tank's ratio
+        zeta[tk.name] = (fill.damping_ratio_sp106(tf, fill.fill_height(tf, t),
+                                                   _specific_force(Rb + body_force.get("F_e", 0), pv, v))
+                         if tf.viscosity is not None and j == 1
+                         else tf.damping_ratio if tf.damping_ratio is not None else tk.damping_ratio)
     body_force["R"] = Rb
     body_force["T_R"] = ca.cross(ca.vertcat(*b.gimbal_point), Rb) + body_force.get(
         "T_R", ca.SX.zeros(3, 1))
+    return zeta
+
+
+#: The specific force below which a bob is taken to feel none [m/s^2]: it keeps the damping rate's
+#: derivative finite at zero force (sqrt(|a|) has none there) and moves c by a part in 10^9 at 1 mm/s^2.
+A_FLOOR = 1e-18
+
+
+def _specific_force(force, pv: dict, v):
+    """|a| = |F_e + R| / total mass: the specific force of the non-gravitational forces, which is
+    what a bob feels relative to a body in free fall (gravity accelerates both alike)."""
+    total = pv["m_e"] + sum(pv[f"m_{tk.name}"] for tk in v.tanks)
+    return ca.norm_2(force) / total
+
+
+def _damping(m: Model, sc: Scenario, uv: dict, pv: dict, body_force: dict, zeta: dict) -> None:
+    """Each bob's damping rate c = 2 zeta omega with omega = sqrt(|a| / l), the pendulum's
+    frequency under the specific force |a| it feels at that instant (the thrust or settling force
+    and any external force, :func:`_specific_force`), so the ratio ``zeta`` the mission file states
+    holds at every thrust level and at every fill level. Without a specific force there is no
+    restoring force and no oscillation to damp: c = 0. A rate ``c_TANK`` the scenario sets is
+    taken as given."""
+    v = m.vehicle
+    force = body_force.get("R", ca.SX.zeros(3, 1)) + body_force.get("F_e", ca.SX.zeros(3, 1))
+    total = pv["m_e"] + sum(pv[f"m_{tk.name}"] for tk in v.tanks)
+    a2 = ca.dot(force, force) / (total * total)  # not |F|^2: its derivative at F = 0 is 0/0
+    for tk in v.tanks:
+        if f"c_{tk.name}" in sc.parameters:
+            continue
+        z = zeta[tk.name]
+        if isinstance(z, (int, float)) and z == 0.0:
+            pv[f"c_{tk.name}"] = ca.SX(0.0)
+            continue
+        l = uv[f"l_{tk.name}"]
+        # (a^2 + floor^2)^(1/4) - sqrt(floor): exactly 0 and smooth at a = 0
+        pv[f"c_{tk.name}"] = 2 * z * (ca.sqrt(ca.sqrt(a2 + A_FLOOR ** 2) / l) - ca.sqrt(A_FLOOR / l))
 
 
 def _stabilise(m: Model, sc: Scenario, x, us, ps, th) -> ca.Function:

@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from sloshgen.codegen.model import Model
-from sloshgen.mission.scenario import Scenario, nominal_orbit
+from sloshgen.mission.scenario import Scenario
 
 from .attitude import dcm_from_euler_321, quat_from_dcm
 from .functions import ScenarioFunctions, offsets
@@ -46,7 +46,7 @@ def initial_state(m: Model, sc: Scenario, fns: ScenarioFunctions) -> np.ndarray:
     v = m.vehicle
     ini = sc.initial
     C = initial_attitude(sc)
-    r_nominal, v_nominal = nominal_orbit(v)
+    r_nominal, v_nominal = v.nominal_orbit()
     r = np.array(ini.get("position", r_nominal))
     vel = np.array(ini.get("velocity", v_nominal))
     w_b = np.array(ini.get("omega", (0.0, 0.0, 0.0)))

@@ -81,7 +81,7 @@ class Mission:
 
     def study(self, name: str) -> studies.Study:
         """The optimal-control study ``name`` with this mission's ``[study.<name>]`` overrides."""
-        return studies.study_from_config(name, self.tables, default_values(self.vehicle))
+        return studies.study_from_config(name, self.tables, default_values(self.vehicle), _gravity(self.vehicle))
 
     def condition(self, name: str | None = None) -> conditions.Condition:
         """The condition of flight ``name`` (default: the first) for ``sloshgen linearize``."""
@@ -110,6 +110,11 @@ class Mission:
         return _validated(config.with_overrides(self.vehicle, frame=frame), self.tables, self.source)
 
 
+def _gravity(v: Vehicle) -> tuple[str, set[str]]:
+    """The vehicle's gravity model and its kernel parameters: what a study's gravity switch needs."""
+    return v.gravity, set(param_sizes(v))
+
+
 def _validated(v: Vehicle, tables: dict, source: str) -> Mission:
     raw = tables.get("scenario", {})
     if not isinstance(raw, dict) or any(not isinstance(t, dict) for t in raw.values()):
@@ -121,7 +126,7 @@ def _validated(v: Vehicle, tables: dict, source: str) -> Mission:
     named = tables.get("study", {})
     keys(named, "study", set(studies.STUDIES))
     for name in named:
-        studies.study_from_config(name, tables, default_values(v))
+        studies.study_from_config(name, tables, default_values(v), _gravity(v))
     m = Mission(v, scenarios, tables, source)
     named = tables.get("condition", {})
     if not isinstance(named, dict):

@@ -48,14 +48,6 @@ from .fill import pendulums as fill_pendulums
 
 INTEGRATORS = ("dop853", "cvodes", "rk4")
 
-#: Where a scenario without ``initial.position``/``initial.velocity`` flies: a circular orbit of
-#: radius 6778.137 km (400 km altitude), p on the inertial z axis moving along x.
-NOMINAL_ORBIT_RADIUS = 6.778137e6
-
-
-def nominal_orbit(v: Vehicle) -> tuple[list[float], list[float]]:
-    """Inertial position and velocity of p on the nominal circular orbit of the vehicle's mu."""
-    return [0.0, 0.0, NOMINAL_ORBIT_RADIUS], [math.sqrt(v.mu / NOMINAL_ORBIT_RADIUS), 0.0, 0.0]
 FORCE_INPUTS = ("F_e", "T_e", "R", "T_R")
 
 
@@ -97,8 +89,9 @@ SCENARIO = Table("[scenario.NAME]", "what happens to the vehicle: one simulation
         "[scenario.NAME.rod_length]"),
 ))
 INITIAL = Table("[scenario.NAME.initial]", "the initial state, placed on the rod constraints", (
-    Key("position", "3 numbers", "the position of p, inertial axes", "m", "a circular orbit of 6778.137 km"),
-    Key("velocity", "3 numbers", "the velocity of p, inertial axes", "m/s", "that orbit's"),
+    Key("position", "3 numbers", "the position of p, inertial axes", "m",
+        "the circular orbit of gravity.orbit_radius (central gravity), else the origin"),
+    Key("velocity", "3 numbers", "the velocity of p, inertial axes", "m/s", "that orbit's (else 0)"),
     Key("attitude_deg", "3 numbers", "3-2-1 angles (yaw, pitch, roll) of the body axes", "deg", "[0, 0, 0]"),
     Key("omega", "3 numbers", "the body rates, body axes", "rad/s", "[0, 0, 0]", limits="|omega| <= 100 rad/s"),
     Key("deflection_deg", "table of tank = [angle, azimuth]", "each bob's deflection from its rest "
@@ -125,7 +118,8 @@ PARAMETERS = Table("[scenario.NAME.parameters]", "kernel parameters for this sce
         "body.inertia", "a rigid body's (see body.inertia)"),
     Key("m_TANK", "number", "a bob's mass", "kg", "tank.bob_mass", "1e-6 .. 1e9"),
     Key("rho_pd_TANK", "3 numbers", "a suspension point", "m", "tank.suspension", "each within 1e9"),
-    Key("c_TANK", "number", "a bob's damping rate c = 2 zeta omega (model.damping = true)", "1/s", "0",
+    Key("c_TANK", "number", "a bob's damping rate c = 2 zeta omega, taken as given (model.damping = true)", "1/s",
+        "the tank's damping_ratio at the specific force of each instant",
         "0 .. 1e3"),
     Key("mu", "number", "the gravitational parameter (gravity = central)", "m^3/s^2", "gravity.mu", ">= 0"),
     Key("g", "3 numbers", "uniform gravity (gravity = uniform)", "m/s^2", "gravity.g"),

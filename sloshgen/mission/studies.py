@@ -15,7 +15,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field, replace
 
-from sloshgen.validate import ConfigError, Key, Table, choice, keys, number, vector
+from sloshgen.limits import MAX_DISTANCE, MAX_FORCE
+from sloshgen.validate import ConfigError, Key, Table, choice, keys, number, vector, within
 
 from .dispersions import Dispersion, copy_table, parse_dispersions
 
@@ -27,7 +28,8 @@ class Study:
     name: str
     description: str
     control: str  # "torque": T_e in body axes [N m] (``axes``); "gimbal": thrust pitch angle [deg]
-    bound: float | tuple[float, float, float]  # one for every axis, or per body axis x, y, z
+    # the actuator's: from the mission file (required; the built-in mission states its stage's)
+    bound: float | tuple[float, float, float] | None  # one for every axis, or per body axis x, y, z
     rate_bound: float | tuple[float, float, float] | None  # control rate limit [N m/s or deg/s]
     angle_deg: float  # the rotation's angle about ``axis``
     intervals: int
@@ -60,6 +62,12 @@ class Study:
     axes: str = "auto"
     axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # the rotation's axis, body axes at the start
     quaternion: tuple[float, float, float, float] | None = None  # or the target attitude (w, x, y, z)
+    # the flight condition of a torque study: the force that settles the propellant [N, body axes]
+    # (required), its point of application [m from p, body axes] (None: the vehicle's centre of mass
+    # at the start, no moment) and whether gravity acts ("off": free fall, the gradient left out)
+    settling_force: tuple[float, float, float] | None = None
+    settling_point: tuple[float, float, float] | None = None
+    gravity: str = "off"
 
     @property
     def robust(self) -> bool:
@@ -109,26 +117,20 @@ class Study:
 
 
 SLEW = Study(
-    name="slew", description="60 deg pitch slew under a 2 kN settling thrust with 1.5 kN m of "
-    "torque (1.5 kN m/s): minimum time plus effort, ending at rest with the propellant at rest, "
-    "slosh within 5 deg throughout",
-    control="torque", bound=1500.0, rate_bound=1500.0, angle_deg=60.0, intervals=30, substeps=2,
-    free_time=True, horizon=30.0, start=0.0, effort_weight=0.1, slosh_deg=0.1,
-    slosh_rate_deg=0.1, terminal="hard", coast_after=20.0,
-    base={"duration": 1.0, "inputs": {"R": [2000.0, 0.0, 0.0]}, "parameters": {"mu": 0.0}},
+    name="slew", description="", control="torque", bound=None, rate_bound=None, angle_deg=60.0, intervals=30,
+    substeps=2, free_time=True, horizon=30.0, start=0.0, effort_weight=0.1, slosh_deg=0.1,
+    slosh_rate_deg=0.1, terminal="hard", coast_after=20.0, base={"duration": 1.0},
 )
 
 SWITCH = Study(
-    name="switch", description="thrust-direction program switch during the burn: a 10 deg pitch "
-    "change by gimballing (|delta| <= 2 deg, 4 deg/s) in 8 s, minimising the slosh left at the end "
-    "and the terminal attitude and rate error",
-    control="gimbal", bound=2.0, rate_bound=4.0, angle_deg=10.0, intervals=32, substeps=2,
-    free_time=False, horizon=8.0, start=10.0, effort_weight=1e-3, slosh_deg=0.1,
+    name="switch", description="", control="gimbal", bound=None, rate_bound=None, angle_deg=10.0, intervals=32,
+    substeps=2, free_time=False, horizon=8.0, start=10.0, effort_weight=1e-3, slosh_deg=0.1,
     slosh_rate_deg=0.1, terminal="soft", coast_after=15.0, base={},
 )
 
-#: The dispersed vehicles of the robust slew: thrust, rod lengths (the fill level), the fuel bob's
-#: mass and the dry body's centre of mass; each target's nominal is the vehicle's default value.
+#: The dispersed vehicles of the robust slew of the built-in vehicle: thrust, rod lengths (the fill
+#: level), the fuel bob's mass and the dry body's centre of mass; each target's nominal is the
+#: vehicle's default value. Another vehicle's come from its own numbers (:func:`default_dispersions`).
 ROBUST_DISPERSIONS = (
     Dispersion("inputs.R[0]", "normal", sigma=50.0),  # settling thrust, N (2.5 %)
     Dispersion("rod_length.oxidizer", "normal", sigma=0.015),  # m (2.6 %)
@@ -138,24 +140,55 @@ ROBUST_DISPERSIONS = (
 )
 
 SLEW_ROBUST = replace(
-    SLEW, name="slew_robust", description="the slew, robust: minimum time plus effort such that "
-    "every member of an ensemble of dispersed vehicles (thrust, rod lengths, fuel bob mass, centre "
-    "of mass at -+3 sigma) ends within 1 deg and 0.05 deg/s of the target with slosh below "
-    "0.5 deg and 0.5 deg/s", slosh_deg=0.5, slosh_rate_deg=0.5, dispersions=ROBUST_DISPERSIONS,
+    SLEW, name="slew_robust", slosh_deg=0.5, slosh_rate_deg=0.5, dispersions=ROBUST_DISPERSIONS,
     terminal="bounds", pointing_deg=1.0, pointing_rate_deg=0.05)
 # Why 1 deg of pointing: one open-loop torque programme cannot bring vehicles of different
 # inertia to the same attitude (the angle is the torque's double integral over J); the bob mass
 # and centre-of-mass dispersions spread J_yy by about 1 %, 0.6 deg of the 60 deg. The rate can be
 # held tight (zero net impulse stops every member), and the slosh is what the programme shapes.
 
+
+def describe(st: Study) -> str:
+    """The study in one line, from its own numbers."""
+    def amount(b, unit):
+        return (f"{b:g} {unit}" if not isinstance(b, tuple) else
+                "(" + ", ".join(f"{c:g}" for c in b) + f") {unit}")
+    axis, angle = st.rotation
+    turn = (f"{math.degrees(angle):.4g} deg about [{', '.join(f'{c:.3g}' for c in axis)}]")
+    if st.control == "gimbal":
+        return (f"thrust-direction program switch during the burn: a {st.angle_deg:g} deg pitch change by "
+                f"gimballing (|delta| <= {amount(st.bound, 'deg')}, {amount(st.rate_bound, 'deg/s')}) "
+                f"in {st.horizon:g} s, minimising the "
+                "slosh left at the end and the terminal attitude and rate error")
+    f = st.settling_force or (0.0, 0.0, 0.0)
+    force = math.sqrt(sum(c * c for c in f))
+    settle = (f"under a {force:g} N settling force" if force > 0 else "without a settling force")
+    text = (f"{turn} slew {settle}, gravity {st.gravity}, with {amount(st.bound, 'N m')} of torque "
+            f"({amount(st.rate_bound, 'N m/s')}): minimum time plus effort, ")
+    if st.robust:
+        return text + (f"such that every member of an ensemble of {len(st.dispersions)} dispersions at "
+                       f"-+{st.ensemble_sigma:g} sigma ends within {st.pointing_deg:g} deg and "
+                       f"{st.pointing_rate_deg:g} deg/s of the target with slosh below {st.slosh_deg:g} deg "
+                       f"and {st.slosh_rate_deg:g} deg/s")
+    return text + f"ending at rest with the propellant at rest, slosh within {st.slosh_max_deg:g} deg throughout"
+
+
 # A study's table, as the reference documents it (sloshgen.validate.Table): the keys that override
 # the built-in study of that name; the last five only for a robust study (slew_robust).
 STUDY_TABLE = Table("[study.NAME]", "overrides of a built-in optimal-control study (`sloshgen optimize NAME`: "
                     "slew, slew_robust, switch)", (
-    Key("bound", "number or list of 3", "the control's bound: the torque's about each body axis (one for all, "
-        "or x, y, z) or the gimbal's pitch (switch)", "N m | deg", "1500 | 2", "> 0"),
-    Key("rate_bound", "number or list of 3", "the control's rate bound (one for all axes, or x, y, z), between "
-        "intervals and from and to rest", "N m/s | deg/s", "1500 | 4", "> 0"),
+    Key("bound", "number or list of 3", "the actuator's bound: the torque's about each body axis (one for all, "
+        "or x, y, z) or the gimbal's pitch (switch)", "N m | deg", required=True, limits="> 0"),
+    Key("rate_bound", "number or list of 3", "the actuator's rate bound (one for all axes, or x, y, z), between "
+        "intervals and from and to rest", "N m/s | deg/s", required=True, limits="> 0"),
+    Key("settling_force", "list of 3", "the force that settles the propellant during the manoeuvre, body axes "
+        "(torque studies): the bobs' restoring force and damping come from it; slew_robust takes [study.slew]'s "
+        "bound, rate_bound and settling_force where it gives none", "N", required=True,
+        limits="[0, 0, 0] for none (the slosh then has no restoring force)"),
+    Key("settling_point", "list of 3", "where the settling force acts, from p in body axes (torque studies)", "m",
+        "the vehicle's centre of mass at the start (no moment)", "each within 1e9"),
+    Key("gravity", "string", "the vehicle's gravity during the manoeuvre: off (free fall, the gradient left out) "
+        "or on (the vehicle's gravity model at its nominal orbit; torque studies)", "", "off", "off | on"),
     Key("axes", "string", "the torque's axes: pitch only, the full torque, or auto: y for a pitch rotation of a "
         "vehicle symmetric about its x-z plane, else xyz (torque studies)", "", "auto", "auto | y | xyz"),
     Key("angle_deg", "number", "the rotation to reach, about `axis`", "deg", "60 | 10", "0 < |angle| < 180"),
@@ -194,6 +227,7 @@ intervals = 40
 transcription = "radau"
 """)
 ROBUST_ONLY = {"dispersion", "ensemble_sigma", "pointing_deg", "pointing_rate_deg", "mc_runs"}
+TORQUE_ONLY = {"settling_force", "settling_point", "gravity", "axes"}
 
 
 STUDIES = {"slew": SLEW, "slew_robust": SLEW_ROBUST, "switch": SWITCH}
@@ -205,10 +239,12 @@ HESSIANS = ("limited-memory", "exact")
 _FILLED = ("inputs.", "parameters.", "rod_length.")
 
 
-def study_from_config(name: str, data: dict, defaults: dict | None = None) -> Study:
+def study_from_config(name: str, data: dict, defaults: dict, gravity: tuple[str, set[str]]) -> Study:
     """The built-in study, with overrides from a ``[study.<name>]`` table of the configuration
     (``data``: the mission file's tables); ``defaults`` (the vehicle's default values) fill the
-    entries a robust study disperses (:func:`filled_base`)."""
+    entries a robust study disperses (:func:`filled_base`) and place the settling force;
+    ``gravity`` is the vehicle's gravity model and its kernel parameters (what ``gravity = "off"``
+    sets to zero)."""
     if name not in STUDIES:
         raise ConfigError(f"study: unknown study {name!r} (one of {', '.join(STUDIES)})")
     st = STUDIES[name]
@@ -222,7 +258,8 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
     keys(studies, "study", set(STUDIES))
     table = studies.get(name, {})
     where = f"study.{name}"
-    keys(table, where, STUDY_TABLE.names() - (set() if st.robust else ROBUST_ONLY))
+    keys(table, where, STUDY_TABLE.names() - (set() if st.robust else ROBUST_ONLY)
+         - (set() if st.control == "torque" else TORQUE_ONLY - {"axes"}))
     kw: dict = {}
     for k, val in table.items():
         if k in ("transcription", "hessian"):
@@ -251,6 +288,13 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
             kw[k] = tuple(c / n for c in a)
         elif k == "quaternion":
             kw[k] = _quaternion(val, f"{where}.quaternion")
+        elif k in ("settling_force", "settling_point"):
+            kw[k] = vector(val, f"{where}.{k}")
+            for i, c in enumerate(kw[k]):
+                within(c, f"{where}.{k}[{i}]", -(MAX_FORCE if k == "settling_force" else MAX_DISTANCE),
+                       MAX_FORCE if k == "settling_force" else MAX_DISTANCE, "N" if k == "settling_force" else "m")
+        elif k == "gravity":
+            kw[k] = choice(val, f"{where}.gravity", ("off", "on"))
         elif k == "slosh_max_deg":
             kw[k] = number(val, f"{where}.{k}", positive=True)
             if kw[k] >= 90:
@@ -262,12 +306,22 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
         else:
             kw[k] = number(val, f"{where}.{k}", positive=k != "coast_after", nonneg=True)
     items = kw.pop("dispersion", None)
-    if kw:  # the built-in description states the built-in numbers: say which ones the table changed
-        changed = ", ".join(f"{k} = {list(v) if isinstance(v, tuple) else v}" for k, v in kw.items())
-        kw["description"] = f"{st.description}; as changed by [study.{name}]: {changed}"
+    # the actuator and the flight condition are the vehicle's: no built-in number stands in
+    needed = ("bound", "rate_bound") + (("settling_force",) if st.control == "torque" else ())
+    for k in needed:
+        if k not in kw and st.robust and k in studies.get("slew", {}):  # the robust slew is the slew's vehicle
+            kw[k] = _bound(studies["slew"][k], f"study.slew.{k}", "torque") if k != "settling_force" else vector(
+                studies["slew"][k], f"study.slew.{k}")
+        if k not in kw:
+            what = {"bound": "the actuator's bound (N m about each axis, or the gimbal's deg)",
+                    "rate_bound": "the actuator's rate bound (N m/s, or deg/s)",
+                    "settling_force": "the force settling the propellant, N in body axes ([0, 0, 0] for none)"}[k]
+            raise ConfigError(f"{where}.{k}: required for this vehicle: {what}")
     if "quaternion" in kw and ({"angle_deg", "axis"} & set(kw)):
         raise ConfigError(f"{where}.quaternion: give the target as a quaternion or as axis and angle_deg, not both")
     st = replace(st, **kw)
+    if st.control == "torque":
+        st = replace(st, base=flight_condition(st, defaults, gravity, where))
     if st.hessian == "exact" and st.transcription != "radau":
         raise ConfigError(f"{where}.hessian: \"exact\" needs transcription = \"radau\" (the compiled "
                           "shooting intervals carry first derivatives only)")
@@ -287,7 +341,43 @@ def study_from_config(name: str, data: dict, defaults: dict | None = None) -> St
         targets = [d.get("target") for d in items if isinstance(d, dict)]
         base = filled_base(st.base, [t for t in targets if isinstance(t, str)], defaults)
         st = replace(st, base=base, dispersions=parse_dispersions(items, f"{where}.dispersion", base))
-    return st
+    return replace(st, description=describe(st))
+
+
+def flight_condition(st: Study, defaults: dict | None, gravity: tuple[str, set[str]] | None, where: str) -> dict:
+    """A torque study's base scenario table from its flight condition: the settling force as the
+    reactive force R with its moment T_R about p (at ``settling_point``, by default the vehicle's
+    centre of mass with the bobs hanging: no moment), and gravity off (mu or g zero) or on."""
+    base = copy_table(st.base)
+    F = list(st.settling_force or (0.0, 0.0, 0.0))
+    point = st.settling_point
+    if point is None:
+        point = centre_of_mass(defaults) if defaults is not None else (0.0, 0.0, 0.0)
+    T = [point[1] * F[2] - point[2] * F[1], point[2] * F[0] - point[0] * F[2], point[0] * F[1] - point[1] * F[0]]
+    inputs = base.setdefault("inputs", {})
+    inputs["R"] = F
+    if any(T):
+        inputs["T_R"] = T
+    if st.gravity == "off" and gravity is not None and gravity[0] != "none":
+        key = "mu" if gravity[0] == "central" else "g"
+        if key not in gravity[1]:
+            raise ConfigError(f"{where}.gravity: \"off\" needs the kernel parameter {key} (remove gravity.{key} "
+                              "from codegen.bake), or give gravity = \"on\"")
+        base.setdefault("parameters", {})[key] = 0.0 if key == "mu" else [0.0, 0.0, 0.0]
+    return base
+
+
+def centre_of_mass(defaults: dict) -> tuple[float, float, float]:
+    """The vehicle's centre of mass from p (body axes) with the bobs hanging at their rest
+    positions, from its default values (:func:`sloshgen.codegen.model.default_values`)."""
+    p, x = defaults["p"], defaults["x"]
+    tanks = [k[2:] for k in defaults["u"] if k.startswith("l_")]
+    m_e = p["m_e"][0]
+    total = m_e + sum(p[f"m_{t}"][0] for t in tanks)
+    first = [m_e * c for c in p["rho_pe"]]
+    for t in tanks:
+        first = [a + p[f"m_{t}"][0] * b for a, b in zip(first, x[f"r_{t}"])]
+    return tuple(a / total for a in first)
 
 
 def _bound(val, where: str, control: str) -> float | tuple[float, float, float]:

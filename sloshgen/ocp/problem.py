@@ -18,6 +18,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from sloshgen.codegen import slosh
 from sloshgen.codegen.config import Vehicle
 from sloshgen.codegen.model import Model
 from sloshgen.dynamics import ScenarioFunctions, initial_state, offsets, scenario_functions, thrust_body
@@ -67,6 +68,9 @@ def pitch_symmetric(v: Vehicle, st: Study) -> list[str]:
         problems.append(f"the body's centre of mass is {com[1]:g} m off the pitch plane")
     if max(abs(jxy), abs(jyz)) > 1e-9 * big:
         problems.append("the body's inertia has xy or yz products")
+    # (by default the settling force acts at the centre of mass: off the plane only where a tank is)
+    if abs((st.settling_force or (0.0, 0.0, 0.0))[1]) > 0 or abs((st.settling_point or (0.0, 0.0, 0.0))[1]) > 0:
+        problems.append("the settling force has a part across the pitch plane or acts off it")
 
     def image(t, mirror: bool) -> tuple:
         given = par.get(f"m_{t.name}", t.bob_mass)  # a parameter override: a number or a list of one
@@ -290,8 +294,10 @@ def ensemble(s: Problem) -> list[Member]:
 
 
 def slosh_terms(s: Problem, x, t, theta=None, shape=None):
-    """Per tank: lateral offset of r_da from the rest direction (m) and r-dot_da (m/s), body axes,
-    rod length and bob mass, for the scenario numbers ``theta`` (default: the study's) of the
+    """Per tank: the lateral offset of r_da from the rest direction (m) and r-dot_da across the rod
+    (m/s), body axes (:mod:`sloshgen.codegen.slosh`: |lateral| = l sin(deflection), |across| = l
+    times the deflection rate; across the rod by the rod's constraint, ``across_on_rod``), the rod
+    length and the bob mass, for the scenario numbers ``theta`` (default: the study's) of the
     scenario shape ``shape`` (default: the study's)."""
     m = s.model
     ox, ou, op = offsets(m.layout_x), offsets(m.layout_u), offsets(m.layout_p)
@@ -304,9 +310,9 @@ def slosh_terms(s: Problem, x, t, theta=None, shape=None):
         vd = u[ou[f"vd_{tk.name}"][0]: ou[f"vd_{tk.name}"][0] + 3]
         r_da = x[o:o + 3] - pd
         rd_da = x[ox[f"v_{tk.name}"][0]: ox[f"v_{tk.name}"][0] + 3] - vd
-        n = ca.DM(list(tk.rest_direction))
-        lateral = r_da - ca.dot(r_da, n) * n
+        n = ca.DM([a / math.sqrt(sum(b * b for b in tk.rest_direction)) for a in tk.rest_direction])
         l = u[ou[f"l_{tk.name}"][0]]
         m_b = p[op[f"m_{tk.name}"][0]]
-        out.append((tk, lateral, rd_da, l, m_b))
+        dl = u[ou[f"dl_{tk.name}"][0]]
+        out.append((tk, slosh.lateral(r_da, n), slosh.across_on_rod(r_da, rd_da, l, dl), l, m_b))
     return out

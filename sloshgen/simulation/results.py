@@ -23,6 +23,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from sloshgen.codegen import slosh
 from sloshgen.codegen.model import Model
 from sloshgen.dynamics import ScenarioFunctions, offsets
 from sloshgen.dynamics.attitude import euler_321_from_dcm
@@ -114,13 +115,9 @@ def derive(m: Model, tr: Trajectory, at: dict[str, Any]) -> Derived:
         vd = U[:, o:o + 3]
         r_da = to_body(f"r_{tk.name}") - pd
         rd_da = to_body(f"v_{tk.name}") - vd
-        nrm = np.linalg.norm(r_da, axis=1)
-        uhat = r_da / nrm[:, None]
-        rest = np.array(tk.rest_direction)
-        theta = np.degrees(np.arctan2(np.linalg.norm(np.cross(uhat, rest), axis=1), uhat @ rest))
-        trans = rd_da - np.sum(rd_da * uhat, axis=1)[:, None] * uhat
-        cols.append((f"deflection_{tk.name}", "deg", theta))
-        cols.append((f"deflection_rate_{tk.name}", "deg/s", np.degrees(np.linalg.norm(trans, axis=1) / nrm)))
+        rest = np.array(tk.rest_direction) / np.linalg.norm(tk.rest_direction)
+        cols.append((f"deflection_{tk.name}", "deg", np.degrees(slosh.deflection(r_da, rest))))
+        cols.append((f"deflection_rate_{tk.name}", "deg/s", np.degrees(slosh.deflection_rate(r_da, rd_da))))
         cols.append((f"l_{tk.name}", "m", U[:, ou[f"l_{tk.name}"][0]]))
         cols.append((f"m_{tk.name}", "kg", P[:, op[f"m_{tk.name}"][0]]))
     if "m_e" in op:
@@ -172,8 +169,6 @@ def conservation(m: Model, sc: Scenario) -> dict[str, str]:
 
 def damped(m: Model, sc: Scenario) -> bool:
     """Whether scenario ``sc`` damps the slosh (a damping ratio, a viscosity or a rate set)."""
-    from sloshgen.codegen.model import default_values
-
     v = m.vehicle
     if not v.damping:
         return False
@@ -181,8 +176,9 @@ def damped(m: Model, sc: Scenario) -> bool:
         return any((tf.viscosity or 0) > 0 or (tf.damping_ratio if tf.damping_ratio is not None
                                                else tk.damping_ratio) > 0
                    for tk, tf in ((tk, sc.burn.tanks[tk.name]) for tk in v.tanks))
-    p = default_values(v)["p"]
-    return any(sc.parameters.get(f"c_{tk.name}", p[f"c_{tk.name}"])[0] > 0 for tk in v.tanks)
+    forced = bool({"R", "F_e"} & set(sc.inputs))  # without a specific force the ratio damps nothing
+    return any(sc.parameters[f"c_{tk.name}"][0] > 0 if f"c_{tk.name}" in sc.parameters
+               else forced and tk.damping_ratio > 0 for tk in v.tanks)
 
 
 def invariant_tolerance(sc: Scenario) -> float:

@@ -1,0 +1,179 @@
+"""Results follow the mission file, not the built-in stage: tried on a lander whose every number
+differs from the built-in vehicle's (tests/missions/lander.toml: lunar orbit, three tanks, two of
+them off the axis at unequal fills, a full inertia tensor, quaternions), each against an
+independent formula."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sloshgen import kernels, mission
+from sloshgen.linearize import linearize
+from sloshgen.simulation import results
+from sloshgen.simulation import run as sim
+
+LANDER = Path(__file__).parent / "missions" / "lander.toml"
+HEAVY = 1e7  # kg: a body this heavy leaves each bob an isolated pendulum under the specific force
+
+
+def lander(tmp_path, extra: str = "", name: str = "lander.toml") -> mission.Mission:
+    path = tmp_path / name
+    path.write_text(LANDER.read_text() + extra)
+    return mission.load(path)
+
+
+def _heavy(name: str, force: float, duration: float, tank: str) -> str:
+    """A scenario of the lander on a body of HEAVY kg under a constant force along x (a specific
+    force of ``force`` / HEAVY), tank ``tank`` deflected by 1 deg."""
+    J = HEAVY * 10
+    # the body's centre of mass against the tanks' first moments: the force's line through the whole
+    # vehicle's centre of mass, so the vehicle is in trim (no turning moment)
+    y, z = -(260.0 * 0.55 - 170.0 * 0.55) / HEAVY, -(35.0 * 0.12) / HEAVY
+    return f"""
+[scenario.{name}]
+duration = {duration}
+output_step = 0.002
+rtol = 1e-11
+atol = 1e-11
+[scenario.{name}.inputs]
+R = [{force}, 0.0, 0.0]
+[scenario.{name}.parameters]
+m_e = {HEAVY}
+J_com = [{J}, {J}, {J}, 0.0, 0.0, 0.0]
+rho_pe = [0.74, {y!r}, {z!r}]
+[scenario.{name}.initial]
+deflection_deg = {{ {tank} = [1.0, 90.0] }}
+[condition.{name}]
+scenario = "{name}"
+"""
+
+
+def _decay(t: np.ndarray, th: np.ndarray) -> tuple[float, float]:
+    """The logarithmic decrement per period and the period of a deflection angle's decay (the
+    angle from the rest direction peaks twice a period)."""
+    peaks = [i for i in range(1, len(th) - 1) if th[i] > th[i - 1] and th[i] >= th[i + 1]]
+    assert len(peaks) > 8
+    cycles = (len(peaks) - 1) / 2
+    return math.log(th[peaks[0]] / th[peaks[-1]]) / cycles, (t[peaks[-1]] - t[peaks[0]]) / cycles
+
+
+@pytest.mark.parametrize("a", [0.4, 3.6])
+def test_the_damping_ratio_holds_at_the_specific_force_the_bob_feels(tmp_path, a):
+    """The pressurant tank's damping_ratio 0.05 measured by log decrement under a settling force
+    of 0.4 and of 3.6 m/s^2 (nine times more: the frequency moves as sqrt(a), three times): the
+    stated ratio at both, at the pendulum frequency sqrt(a / l); and linearize's mode of that
+    tank has the same frequency and damping ratio."""
+    total = HEAVY + 260.0 + 170.0 + 35.0
+    force = a * total
+    l, zeta = 0.12, 0.05
+    period = 2 * math.pi * math.sqrt(l / a)
+    m = lander(tmp_path, _heavy("settled", force, round(7 * period, 3), "pressurant"))
+    v = m.vehicle
+    sc = m.scenario("settled")
+    k = kernels.prepare(v)
+    r = sim.run(v, sc, kernels=k)
+    d = results.evaluate(r, k.external("invariants"))
+    decrement, measured = _decay(r.trajectory.t, d.get("deflection_pressurant"))
+    assert abs(decrement / (2 * math.pi * zeta / math.sqrt(1 - zeta ** 2)) - 1) < 0.02, decrement
+    assert abs(measured / (period / math.sqrt(1 - zeta ** 2)) - 1) < 2e-3, (measured, period)
+    lin = linearize(m, "settled")
+    mode = min((md for md in lin.modes if md["participation"]["pressurant"] > 0.9),
+               key=lambda md: abs(md["frequency_hz"] - 1 / period))
+    assert abs(mode["frequency_hz"] * period - 1) < 1e-3, mode
+    assert abs(mode["damping_ratio"] / zeta - 1) < 1e-3, mode
+
+
+def test_no_specific_force_no_damping_and_no_overdamped_mode(tmp_path):
+    """Coasting (no thrust, no external force): a bob feels no restoring force, so the stated
+    ratios damp nothing (c = 0). What holds the bobs is the Moon's gravity gradient: linearize's
+    spectrum is then that of a conservative system, every eigenvalue's mirror -lambda an
+    eigenvalue too (the tidal saddles come as +-lambda), none damped."""
+    m = lander(tmp_path)
+    lin = linearize(m, "coast")
+    ev = np.linalg.eigvals(lin.A)
+    scale = np.abs(ev).max()
+    assert 1e-4 < scale < 1e-2  # the tidal frequencies of a 100 km lunar orbit, not a thrust's
+    for lam in ev:
+        assert np.min(np.abs(ev + lam)) < 1e-6 * scale, lam
+    damped = [md for md in lin.modes if abs(md["eigenvalue"][1]) > 0 and md["damping_ratio"] > 1e-9]
+    assert not damped, damped
+    k = kernels.prepare(m.vehicle)
+    r = sim.run(m.vehicle, m.scenario("coast"), kernels=k)
+    d = results.evaluate(r, k.external("invariants"))
+    e = d.get("energy")
+    assert abs(e[-1] - e[0]) <= 1e-9 * abs(e[0]), "an undamped coast conserves energy"
+
+
+def _coast_at(tmp_path, name: str, position, attitude=(0.0, 0.0, 0.0)):
+    extra = f"""
+[condition.{name}]
+scenario = "coast"
+position = {[float(c) for c in position]}
+attitude_deg = {[float(c) for c in attitude]}
+"""
+    return linearize(lander(tmp_path, extra, f"{name}.toml"), name)
+
+
+def _same(a: np.ndarray, b: np.ndarray, rel: float) -> bool:
+    """Whether two spectra are one (each eigenvalue of either within rel of the largest of the other's)."""
+    tol = rel * np.abs(a).max()
+    return all(np.min(np.abs(b - x)) < tol for x in a) and all(np.min(np.abs(a - x)) < tol for x in b)
+
+
+def test_linearize_is_taken_where_the_condition_is(tmp_path):
+    """A coast is held by the gravity gradient alone, whose every rate scales as the orbital rate
+    sqrt(mu / r^3): the eigenvalues at 1837.4 km and at 4 x that radius differ by exactly 8 (the
+    nominal orbit 1837.4 km is the lander's, not the built-in 6778 km). Turning the vehicle and its
+    position together changes nothing; turning the vehicle alone does."""
+    r0 = 1.8374e6
+    near = np.linalg.eigvals(_coast_at(tmp_path, "near", [0.0, 0.0, r0]).A)
+    far = np.linalg.eigvals(_coast_at(tmp_path, "far", [0.0, 0.0, 4 * r0]).A)
+    assert np.abs(near).max() > 1e-4
+    assert _same(near, 8 * far, 2e-5), (near, far)  # to the higher tidal terms, (l / r) ~ 1e-6
+    assert _same(np.linalg.eigvals(linearize(lander(tmp_path), "coast").A), near, 1e-9)
+    # 3-2-1 angles (30, -20, 50) deg: the position rotated with the body
+    from sloshgen.dynamics.attitude import dcm_from_euler_321
+    att = (30.0, -20.0, 50.0)
+    C = np.asarray(dcm_from_euler_321(*np.radians(att)))
+    turned = _coast_at(tmp_path, "turned", C @ np.array([0.0, 0.0, r0]), att)
+    assert _same(np.linalg.eigvals(turned.A), near, 2e-5)
+    alone = _coast_at(tmp_path, "alone", [0.0, 0.0, r0], att)
+    assert not _same(np.linalg.eigvals(alone.A), near, 1e-3)
+
+
+def _swinging(t, l0=0.4, dl=-0.03, th0=0.2, dth=0.7, phi=0.6):
+    """An independent case in spherical coordinates: a rod of length l(t) = l0 + dl t at the angle
+    theta(t) = th0 + dth t from the rest direction n = -x, in the plane of azimuth phi."""
+    n, e = np.array([-1.0, 0.0, 0.0]), np.array([0.0, math.cos(phi), math.sin(phi)])
+    l, th = l0 + dl * t, th0 + dth * t
+    d = np.cos(th)[:, None] * n + np.sin(th)[:, None] * e
+    d_th = -np.sin(th)[:, None] * n + np.cos(th)[:, None] * e
+    return n, l[:, None] * d, dl * d + (l * dth)[:, None] * d_th, th
+
+
+def test_one_definition_of_the_deflection_and_its_rate_with_a_draining_tank():
+    """The deflection and its rate (sloshgen.codegen.slosh) on a rod that shortens while it swings
+    (l-dot = -0.03 m/s): the angle theta(t) and its rate theta-dot exactly, numpy and CasADi alike;
+    the rate is not |r-dot_da| / l there (what the optimal control once bounded)."""
+    import casadi as ca
+
+    from sloshgen.codegen import slosh
+
+    t = np.linspace(0.0, 1.5, 7)
+    n, r, rd, th = _swinging(t)
+    assert np.allclose(slosh.deflection(r, n), th, atol=1e-14)
+    assert np.allclose(slosh.deflection_rate(r, rd), 0.7, atol=1e-14)
+    assert np.allclose(np.linalg.norm(slosh.lateral(r, n), axis=1), np.linalg.norm(r, axis=1) * np.sin(th))
+    assert np.min(np.linalg.norm(rd, axis=1) / np.linalg.norm(r, axis=1) - 0.7) > 1e-3
+    l = np.linalg.norm(r, axis=1)
+    assert np.allclose(slosh.across_on_rod(r, rd, l, -0.03), slosh.across(r, rd), atol=1e-15)
+    rs, rds = ca.SX.sym("r", 3), ca.SX.sym("rd", 3)
+    f = ca.Function("f", [rs, rds], [slosh.deflection(rs, n), slosh.deflection_rate(rs, rds),
+                                     slosh.lateral(rs, ca.DM(n)), slosh.across(rs, rds)])
+    for k in range(t.size):
+        a, b, lat, acr = f(r[k], rd[k])
+        assert abs(float(a) - th[k]) < 1e-14 and abs(float(b) - 0.7) < 1e-14
+        assert np.allclose(np.array(lat).ravel(), slosh.lateral(r[k:k + 1], n)[0], atol=1e-15)
+        assert np.allclose(np.array(acr).ravel(), slosh.across(r[k:k + 1], rd[k:k + 1])[0], atol=1e-15)
