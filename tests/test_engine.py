@@ -165,3 +165,41 @@ def test_engine_settings_are_checked_in_c():
     x0 = dynamics.initial_state(k.model, sc, fns)
     with pytest.raises(SimulationError, match="invalid integration settings"):
         eng.run(replace(sc, step=-0.1), x0, fns.theta)
+
+
+def test_the_ctypes_mirrors_match_the_engine_header(tmp_path):
+    """sg_settings and sg_stats as the C compiler lays them out (sizeof, offsetof of every field,
+    from the rendered sloshgen_engine.h) equal their ctypes mirrors in sloshgen.simulation.engine:
+    a field added or reordered on one side only is caught here, not as garbage in a run."""
+    import ctypes
+    import subprocess
+
+    from sloshgen.dynamics import scenario_functions
+
+    m = mission.load()
+    k = kernels.prepare(m.vehicle)
+    files = engine.render(k.model, scenario_functions(k.model, m.scenario("coast")).shape, k.directory)
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    lines = []
+    for struct, mirror in (("sg_settings", engine.Settings), ("sg_stats", engine.Stats)):
+        lines.append(f'printf("{struct} size %zu\\n", sizeof({struct}));')
+        for field, _ in mirror._fields_:
+            lines.append(f'printf("{struct} {field} %zu\\n", offsetof({struct}, {field}));')
+    (tmp_path / "probe.c").write_text('#include <stddef.h>\n#include <stdio.h>\n#include "sloshgen_engine.h"\n'
+                                      "int main(void) {\n" + "\n".join(lines) + "\nreturn 0;\n}\n")
+    subprocess.run(["cc", "-I", str(tmp_path), "-o", str(tmp_path / "probe"), str(tmp_path / "probe.c")],
+                   check=True, capture_output=True)
+    got = dict(line.rsplit(" ", 1) for line in subprocess.run([str(tmp_path / "probe")], capture_output=True,
+                                                              text=True, check=True).stdout.splitlines())
+    for struct, mirror in (("sg_settings", engine.Settings), ("sg_stats", engine.Stats)):
+        assert int(got[f"{struct} size"]) == ctypes.sizeof(mirror), struct
+        for field, _ in mirror._fields_:
+            assert int(got[f"{struct} {field}"]) == getattr(mirror, field).offset, (struct, field)
+    # and the header names no field the mirror lacks: its struct bodies list exactly these
+    header = files["sloshgen_engine.h"]
+    for struct, mirror in (("sg_settings", engine.Settings), ("sg_stats", engine.Stats)):
+        body = header.split(f"}} {struct};")[0].rsplit("typedef struct {", 1)[1]
+        names = [part.split()[-1] for ln in body.splitlines() if ";" in ln
+                 for part in ln.split(";")[0].split(",")]  # "long k_first, k_last;" declares two
+        assert names == [f for f, _ in mirror._fields_], (struct, names)

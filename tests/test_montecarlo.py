@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 
 from sloshgen import mission
@@ -77,9 +78,18 @@ def test_local_cluster_gives_exactly_the_serial_results(lib, serial, tmp_path):
     assert len({r["pitch_deg"] for r in o.rows}) == 24  # the dispersions do disperse
 
 
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` still runs (a zombie has exited)."""
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
 def _killed_mid_study(lib, tmp_path, n_workers: int):
     """Run the study on a local cluster of ``n_workers``, killing one worker (the first by name)
-    once a batch is on disk; the outcome and whether a worker was killed."""
+    once a batch is on disk; the outcome and whether a worker was killed: its process gone (by its
+    pid) while batches were still to come (fewer on disk than the study has)."""
     from distributed import Client, LocalCluster
 
     v, study, base = load()
@@ -92,11 +102,17 @@ def _killed_mid_study(lib, tmp_path, n_workers: int):
             while time.time() < deadline:
                 if bdir.exists() and len(list(bdir.glob("*.parquet"))) >= 1:
                     victim = sorted(client.scheduler_info()["workers"])[0]
+                    pid = client.run(os.getpid, workers=[victim])[victim]
+                    on_disk = len(list(bdir.glob("*.parquet")))
                     try:
                         client.run(os._exit, 1, workers=[victim])
                     except Exception:
                         pass
-                    killed.append(victim)
+                    gone = time.time() + 10
+                    while _alive(pid) and time.time() < gone:
+                        time.sleep(0.05)
+                    if not _alive(pid) and on_disk < 6:  # 24 runs in batches of 4: work was left
+                        killed.append(victim)
                     return
                 time.sleep(0.05)
 
