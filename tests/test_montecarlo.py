@@ -282,6 +282,22 @@ def test_montecarlo_cli_on_an_existing_scheduler(tmp_path):
     assert s["runs"] == 8 and s["workers"].startswith("scheduler tcp://")
 
 
+def test_the_local_workers_keep_no_statistical_profile():
+    """distributed's profiler kept a call tree per second for 1000 s in every worker: the workers
+    grew per batch for a profile nobody reads. Off in the command's local cluster, a worker
+    restarted by its nanny included; the rest of the workers' configuration is distributed's."""
+    def profiled(dask_worker):
+        import dask
+
+        return ("profile" in dask_worker.periodic_callbacks, len(dask_worker.profile_history),
+                dask.config.get("distributed.admin.low-level-log-length"))
+
+    with mc._client(mc.Resources(workers=1), lambda msg: None) as client:
+        assert list(client.run(profiled).values()) == [(False, 0, 1000)]
+        client.restart()
+        assert list(client.run(profiled).values()) == [(False, 0, 1000)]
+
+
 def test_unreachable_scheduler_is_refused_in_one_line(tmp_path):
     p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "montecarlo", "--runs", "2", "--scheduler",
                         "tcp://127.0.0.1:9", "--quiet", "--out", str(tmp_path / "o")],

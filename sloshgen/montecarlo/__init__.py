@@ -169,6 +169,18 @@ class Resources:
             raise InputError(f"--threads: expected 1..{MAX_THREADS} threads per batch, got {self.threads}")
 
 
+#: The Dask configuration of the local cluster's workers (the Nanny hands it to each worker
+#: process, a restarted one included). distributed samples every worker's running task's stack
+#: every 10 ms and keeps one call tree per second for the last 1000 seconds (twice: all tasks, and
+#: per task prefix); a batch spends its time in many short Python calls (sampling, validation,
+#: scenario parsing), so each second's trees are tens of kB and a worker grew for its first 17
+#: minutes (2 to 5 kB per batch of 20 short runs), for a profile only the dashboard's Profile
+#: page shows (empty for these workers now).
+#: A dotted key: the Nanny merges this over its whole configuration one level deep only, and
+#: each worker process applies the result with dask.config.set, which takes dotted keys.
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
 @contextmanager
 def _client(res: Resources, say):
     """A Dask client on ``res`` (None for a serial study), closed with its local cluster after."""
@@ -203,11 +215,12 @@ def _client(res: Resources, say):
             say(f"starting a local Dask cluster of {res.workers} worker(s)")
             # the workers share the terminal: on Ctrl-C their warnings about cancelled tasks
             # would bury the one line that matters; their errors still show. The HTTP server on a
-            # free port (":0"): None means 8787, and a second study on the machine warned about it
+            # free port (":0"): None means 8787, and a second study on the machine warned about it.
+            # The workers' statistical profiler is off (WORKER_CONFIG): it is what grew them per batch
             with _signals_deferred():  # a cluster half started cannot be closed cleanly
                 cluster = LocalCluster(n_workers=res.workers, threads_per_worker=1, processes=True,
                                        dashboard_address=":0", silence_logs=logging.ERROR,
-                                       preload=["sloshgen.montecarlo.quiet_worker"])
+                                       preload=["sloshgen.montecarlo.quiet_worker"], config=WORKER_CONFIG)
                 client = Client(cluster)
         yield client
     except KeyboardInterrupt:
