@@ -357,3 +357,33 @@ def test_the_attitude_error_is_the_angle_of_a_rotation():
     o = mc.study.Outcome(pa.table(cols), nominal, [], [], 0.0)
     att = mc.report.terminal_errors(o, v)["attitude_error_deg"]
     assert np.allclose(att, [2.0, 169.0])
+
+
+def test_per_run_metrics_are_a_plain_simulate_of_the_sampled_scenario(serial):
+    """Each row's metrics against `simulate` of that run's own scenario (the dispersions sampled
+    for its index, applied to the nominal table, flown through sloshgen.simulation and measured
+    by results.derive): the batch's bookkeeping (which row, which sample, which end) is checked by
+    an unbatched run of the same scenario."""
+    from sloshgen import kernels
+    from sloshgen.mission.dispersions import add_offset, copy_table, sample
+    from sloshgen.mission.scenario import param_sizes, parse
+    from sloshgen.simulation import results
+    from sloshgen.simulation import run as sim
+
+    v, study, base = load()
+    for row in [serial.rows[i] for i in (0, 5, 23)]:
+        raw = copy_table(base)
+        offsets = sample(study, 7, row["run"])
+        assert {t: row[f"d:{t}"] for t in study.targets} == offsets
+        for t, val in offsets.items():
+            add_offset(raw, t, val)
+        sc = parse(study.scenario, raw, v, param_sizes(v), consistency=False)
+        r = sim.run(v, sc)
+        d = results.evaluate(r, kernels.prepare(v).external("invariants"))
+        assert abs(d.get("pitch")[-1] - row["pitch_deg"]) < 1e-9
+        for j in range(3):
+            assert abs(d.get(f"omega_body[{j}]")[-1] - row[f"omega_body_{j}_deg_s"]) < 1e-9
+            assert abs(d.get(f"r_op_inertial[{j}]")[-1] - row[f"r_op_{j}_m"]) < 1e-6
+        for tk in v.tanks:
+            assert abs(np.max(d.get(f"deflection_{tk.name}")) - row[f"peak_deflection_{tk.name}_deg"]) < 1e-9
+            assert abs(d.get(f"deflection_{tk.name}")[-1] - row[f"final_deflection_{tk.name}_deg"]) < 1e-9
