@@ -33,6 +33,16 @@ def built(tmp_path_factory):
     return m, made
 
 
+def _per_state_error(x, ref, rtol):
+    """The largest error of any state over that state's own scale: its excursion over the run, or
+    (a state that barely moves) what the integrator's tolerance allows on its magnitude, 1e3 rtol
+    |x|. Not relative to max(1, |x|), which lets 680 m through on a position of 6.8e6 m."""
+    scale = np.maximum(np.ptp(ref, axis=0), 1e3 * rtol * np.max(np.abs(ref), axis=0))
+    scale = np.where(scale > 0, scale, 1.0)  # a state that is zero throughout: absolute
+    err = np.max(np.abs(x - ref), axis=0) / scale
+    return float(err.max()), int(err.argmax())
+
+
 def _states(m, res):
     from sloshgen.kernels import prepare
 
@@ -88,8 +98,8 @@ def test_model_exchange_with_cvode_follows_and_keeps_the_rods(built, which):
     x = _states(m, res)
     t = res["time"]
     ref = np.array([np.interp(t, r.trajectory.t, r.trajectory.x[:, j]) for j in range(x.shape[1])]).T
-    scale = np.maximum(1.0, np.max(np.abs(r.trajectory.x), axis=0))
-    assert np.max(np.abs(x - ref) / scale) < 1e-5
+    err, worst = _per_state_error(x, ref, 1e-9)
+    assert err < 1e-4, (err, comps[worst])  # measured: 1.7e-5 (v_fuel[0])
     # rods: |r_pa - rho_pd| = l for every tank at every output
     for tk in m.vehicle.tanks:
         o = comps.index(f"r_{tk.name}[0]")
@@ -152,8 +162,8 @@ def test_model_exchange_of_a_burn_keeps_its_rods_as_they_shorten(built):
     r = run(m.vehicle, m.scenario("switch", duration=14.0))
     x = _states(m, res)
     ref = np.array([np.interp(res["time"], r.trajectory.t, r.trajectory.x[:, j]) for j in range(x.shape[1])]).T
-    scale = np.maximum(1.0, np.max(np.abs(r.trajectory.x), axis=0))
-    assert np.max(np.abs(x - ref) / scale) < 1e-4
+    err, worst = _per_state_error(x, ref, 1e-9)
+    assert err < 1e-4, (err, comps[worst])
 
 
 @pytest.mark.parametrize("frame,attitude", [("inertial", "quaternion"), ("body", "quaternion")])
