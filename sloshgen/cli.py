@@ -232,6 +232,11 @@ def cmd_init(args) -> int:
     return 0
 
 
+def cmd_tanks(args) -> int:
+    print(mission.tank_report(args.config).text())
+    return 0
+
+
 def cmd_cache(args) -> int:
     from . import kernels
 
@@ -281,6 +286,13 @@ def build_parser() -> argparse.ArgumentParser:
                                    "the same reference.")
     i.add_argument("--out", metavar="FILE.toml", help="write it to this new file (default: stdout)")
     i.set_defaults(func=cmd_init)
+    tk = command("tanks", "print each tank's pendulum analog, computed from its geometry or as given, and the body",
+                 description="Each [[tank]] as the model sees it: a tank given by its geometry (radius, fill, "
+                             "density, bottom) converted to SP-106's pendulum analog of its first lateral mode "
+                             "(bob mass, rod length, hinge) with the liquid that does not slosh, and the body "
+                             "(structure plus that liquid) they give.")
+    tk.add_argument("--config", metavar="FILE.toml", help="vehicle or mission file (default: built-in)")
+    tk.set_defaults(func=cmd_tanks)
     v = command("verify", "re-derive the paper's appendix and verify every printed formula")
     v.add_argument("--json", metavar="FILE", help="write the verdicts as JSON")
     v.add_argument("--report", metavar="FILE", help="write the Markdown report (e.g. docs/derivation.md)")

@@ -177,3 +177,77 @@ def test_one_definition_of_the_deflection_and_its_rate_with_a_draining_tank():
         assert abs(float(a) - th[k]) < 1e-14 and abs(float(b) - 0.7) < 1e-14
         assert np.allclose(np.array(lat).ravel(), slosh.lateral(r[k:k + 1], n)[0], atol=1e-15)
         assert np.allclose(np.array(acr).ravel(), slosh.across(r[k:k + 1], rd[k:k + 1])[0], atol=1e-15)
+
+
+GEOMETRY = """[model]
+name = "upper_stage"
+frame = "body"
+attitude = "dcm"
+gravity = "central"
+damping = true
+
+[gravity]
+mu = 3.986004418e14
+orbit_radius = 6.778137e6
+
+[body]
+mass = 1000.0
+com = [-0.365, 0.0, 0.0]
+inertia = [[1600.0, 0.0, 0.0], [0.0, 3000.0, 0.0], [0.0, 0.0, 3000.0]]
+
+[[tank]]
+name = "oxidizer"
+radius = 1.0
+fill = 1.0
+density = 1141.0
+bottom = 2.7886114
+
+[[tank]]
+name = "fuel"
+radius = 0.8
+fill = 1.0
+density = 810.0
+bottom = 0.7105352
+"""
+
+
+def test_the_built_in_vehicle_is_reproduced_from_its_tanks_geometry(tmp_path):
+    """The built-in stage written as its dry structure and two cylinders (the burns' geometry):
+    the analogs and the body the file states by hand (codegen/vehicles/upper_stage.toml, rounded to
+    its printed digits) come out of SP-106's formulas, evaluated here independently."""
+    from sloshgen.codegen import config
+
+    path = tmp_path / "geometry.toml"
+    path.write_text(GEOMETRY)
+    v, ref = mission.vehicle_of(path), config.load()
+    xi = 1.841
+    for t, r, (R, h, rho) in zip(v.tanks, ref.tanks, [(1.0, 1.0, 1141.0), (0.8, 1.0, 810.0)]):
+        m = rho * math.pi * R * R * h
+        th = math.tanh(xi * h / R)
+        assert t.length == pytest.approx(R / (xi * th), rel=1e-12)
+        assert t.bob_mass == pytest.approx(m * 2 * R * th / (xi * (xi * xi - 1) * h), rel=1e-12)
+        assert abs(t.length - r.length) < 5e-4 and abs(t.bob_mass - r.bob_mass) < 0.5
+        assert np.allclose(t.suspension, r.suspension, atol=5e-4) and t.rest_direction == (-1.0, 0.0, 0.0)
+    assert abs(v.body_mass - ref.body_mass) < 0.5
+    assert np.allclose(v.body_com, ref.body_com, atol=5e-4)
+    assert np.allclose(np.array(v.body_inertia), np.array(ref.body_inertia), atol=0.5)
+
+
+def test_tanks_prints_the_analogs_and_refuses_a_tank_given_twice(tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "geometry.toml"
+    path.write_text(GEOMETRY.replace('bottom = 0.7105352\n', 'bottom = 0.7105352\nlateral = [0.0, 0.4]\n'))
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "tanks", "--config", str(path)],
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "oxidizer" in p.stdout and "geometry" in p.stdout and "0.4000" in p.stdout
+    assert str(root)  # the command ran from the installed package
+    bad = tmp_path / "bad.toml"
+    bad.write_text(GEOMETRY.replace("radius = 0.8\n", "radius = 0.8\nbob_mass = 500.0\n"))
+    p = subprocess.run([sys.executable, "-m", "sloshgen.cli", "tanks", "--config", str(bad)],
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert p.returncode == 2 and "tank[1].bob_mass: give the tank's analog" in p.stderr
+    assert p.stderr.strip().count("\n") == 0

@@ -25,7 +25,7 @@ from sloshgen.codegen.model import default_values
 from sloshgen.escape import shown
 from sloshgen.validate import keys
 
-from . import conditions, dispersions, studies
+from . import conditions, dispersions, studies, tanks
 from .dispersions import MonteCarloStudy
 from .scenario import Scenario, ScenarioError, param_sizes, parse
 
@@ -153,6 +153,17 @@ def load(path: str | Path | None = None) -> Mission:
     return _validated(_vehicle(data, source), tables, source)
 
 
+def read_tables(path: str | Path | None = None) -> dict:
+    """The tables of a mission (or vehicle) file as read; ``None``: the built-in vehicle's."""
+    return config.read_toml(config.DEFAULT_CONFIG if path is None else path)
+
+
+def tank_report(path: str | Path | None = None) -> tanks.TankReport:
+    """``sloshgen tanks``: each tank of the file at ``path`` (default: the built-in vehicle) as the
+    model sees it, and the body (:func:`sloshgen.mission.tanks.report`)."""
+    return tanks.report(read_tables(path), vehicle_of(path))
+
+
 def vehicle_of(path: str | Path | None = None) -> Vehicle:
     """Only the vehicle of a mission (or vehicle) file: what ``generate`` needs."""
     if path is None:
@@ -163,6 +174,7 @@ def vehicle_of(path: str | Path | None = None) -> Vehicle:
 def _vehicle(data: dict, source: str) -> Vehicle:
     """The vehicle of a mission file's tables; a table neither layer knows is refused."""
     keys(data, "config", set(config.VEHICLE_TABLES) | set(MISSION_TABLES))
+    data, _ = tanks.converted(data)
     return config.parse({k: val for k, val in data.items() if k in config.VEHICLE_TABLES}, source)
 
 

@@ -15,11 +15,11 @@ from dataclasses import fields
 from sloshgen.codegen import config
 from sloshgen.validate import NAME_RULE, Key, Table
 
-from . import builtin_text, conditions, dispersions, scenario, studies
+from . import builtin_text, conditions, dispersions, scenario, studies, tanks
 
 #: Every table of a mission file, in the order the reference lists them.
-TABLES: tuple[Table, ...] = (*config.TABLES, *scenario.TABLES, studies.STUDY_TABLE, dispersions.MONTECARLO,
-                             dispersions.DISPERSION, dispersions.GROUP, conditions.CONDITION)
+TABLES: tuple[Table, ...] = (*config.TABLES, tanks.GEOMETRY_TANK, *scenario.TABLES, studies.STUDY_TABLE,
+                             dispersions.MONTECARLO, dispersions.DISPERSION, dispersions.GROUP, conditions.CONDITION)
 
 def _study_default(k: Key) -> str:
     """A study key's default: each built-in study's value (a study table overrides its study)."""
