@@ -251,3 +251,22 @@ def test_tanks_prints_the_analogs_and_refuses_a_tank_given_twice(tmp_path):
                        capture_output=True, text=True, cwd=tmp_path)
     assert p.returncode == 2 and "tank[1].bob_mass: give the tank's analog" in p.stderr
     assert p.stderr.strip().count("\n") == 0
+
+
+def test_a_fill_fraction_is_a_height_and_bad_fills_are_refused(tmp_path):
+    from sloshgen.validate import ConfigError
+
+    def vehicle(fuel_fill: str):
+        path = tmp_path / "f.toml"
+        path.write_text(GEOMETRY.replace("radius = 0.8\nfill = 1.0\n", "radius = 0.8\n" + fuel_fill))
+        return mission.vehicle_of(path)
+
+    a, b = vehicle("fill = 1.0\n"), vehicle("height = 2.5\nfill_fraction = 0.4\n")
+    assert a.tanks[1] == b.tanks[1] and a.body_inertia == b.body_inertia
+    for fill, fragment in [("height = 2.5\nfill_fraction = 1.2\n", "tank[1].fill_fraction: 1.2 is more than full"),
+                           ("fill_fraction = 0.5\n", "tank[1].fill_fraction: needs the tank's height"),
+                           ("height = 0.5\nfill = 1.0\n", "tank[1].fill: 1 m of liquid in a tank 0.5 m high"),
+                           ("height = 2.0\n", "tank[1].fill: required")]:
+        with pytest.raises(ConfigError, match=None) as e:
+            vehicle(fill)
+        assert fragment in str(e.value)

@@ -31,7 +31,12 @@ GEOMETRY_TANK = Table("[[tank]] by geometry", "a tank given as an upright cylind
                       "non-sloshing liquid added to [body] (then the dry structure); `sloshgen tanks` prints both", (
     Key("name", "string", "the tank's name", required=True, limits="a C identifier"),
     Key("radius", "number", "the cylinder's inner radius R", "m", required=True, limits="1e-3 .. 1e3"),
-    Key("fill", "number", "the liquid's height h above the tank bottom", "m", required=True, limits="1e-3 .. 1e3"),
+    Key("fill", "number", "the liquid's height h above the tank bottom", "m", "fill_fraction x height",
+        "1e-3 .. 1e3; or fill_fraction"),
+    Key("fill_fraction", "number", "the fraction of the cylinder's height the liquid fills (with height)", "",
+        "-", "(0, 1]; not with fill"),
+    Key("height", "number", "the cylinder's inner height (with fill_fraction; and fill at most it)", "m", "-",
+        "1e-3 .. 1e3"),
     Key("density", "number", "the liquid's density rho", "kg/m^3", required=True, limits="1 .. 25000"),
     Key("bottom", "number", "the body x station of the tank bottom, from p", "m", required=True,
         limits="within 1e9"),
@@ -44,7 +49,7 @@ fill = 1.0
 density = 1141.0
 bottom = 2.7886114
 """)
-GEOMETRY_KEYS = {"radius", "fill", "density", "bottom", "lateral"}
+GEOMETRY_KEYS = {"radius", "fill", "fill_fraction", "height", "density", "bottom", "lateral"}
 ANALOG_KEYS = {"bob_mass", "length", "suspension", "rest_direction"}
 
 
@@ -65,7 +70,23 @@ class TankAnalog:
 def _geometry(t: dict, where: str) -> SimpleNamespace:
     GEOMETRY_TANK.check(t, where)
     R = within(number(t["radius"], f"{where}.radius", positive=True), f"{where}.radius", MIN_LENGTH, MAX_LENGTH, "m")
-    h = within(number(t["fill"], f"{where}.fill", positive=True), f"{where}.fill", MIN_LENGTH, MAX_LENGTH, "m")
+    H = (within(number(t["height"], f"{where}.height", positive=True), f"{where}.height", MIN_LENGTH, MAX_LENGTH,
+                "m") if "height" in t else None)
+    if "fill" in t and "fill_fraction" in t:
+        raise ConfigError(f"{where}.fill_fraction: give the fill as a height (fill) or as a fraction, not both")
+    if "fill_fraction" in t:
+        if H is None:
+            raise ConfigError(f"{where}.fill_fraction: needs the tank's height (height, m)")
+        frac = number(t["fill_fraction"], f"{where}.fill_fraction", positive=True)
+        if frac > 1.0:
+            raise ConfigError(f"{where}.fill_fraction: {frac:g} is more than full (at most 1)")
+        h = within(frac * H, f"{where}.fill_fraction", MIN_LENGTH, MAX_LENGTH, "m")
+    elif "fill" in t:
+        h = within(number(t["fill"], f"{where}.fill", positive=True), f"{where}.fill", MIN_LENGTH, MAX_LENGTH, "m")
+        if H is not None and h > H:
+            raise ConfigError(f"{where}.fill: {h:g} m of liquid in a tank {H:g} m high")
+    else:
+        raise ConfigError(f"{where}.fill: required: the liquid's height (m), or fill_fraction with height")
     rho = within(number(t["density"], f"{where}.density", positive=True), f"{where}.density", 1.0, 25000.0,
                  "kg/m^3")
     bottom = within(number(t["bottom"], f"{where}.bottom"), f"{where}.bottom", -MAX_DISTANCE, MAX_DISTANCE, "m")
