@@ -270,3 +270,24 @@ def test_a_fill_fraction_is_a_height_and_bad_fills_are_refused(tmp_path):
         with pytest.raises(ConfigError, match=None) as e:
             vehicle(fill)
         assert fragment in str(e.value)
+
+
+def test_the_coast_after_the_manoeuvre_is_reported_and_a_drift_warned():
+    """An optimum at rest at T only (the body turning at 69 deg/s 20 s later, as a settling force
+    off the centre of mass leaves it) is said so in the summary; one that stays at rest is not."""
+    from types import SimpleNamespace
+
+    from sloshgen.optimize import coast_report
+
+    tanks = (SimpleNamespace(name="a"), SimpleNamespace(name="b"))
+    s = SimpleNamespace(study=SimpleNamespace(coast_after=20.0), vehicle=SimpleNamespace(tanks=tanks))
+
+    def metrics(after_rate, end_rate=1e-5):
+        return {"max_rate_deg_s_after": after_rate, "rate_deg_s_at_end": end_rate,
+                "max_deflection_deg_after_a": 59.0, "max_deflection_deg_after_b": 63.0}
+
+    drift = coast_report(s, metrics(69.0))
+    assert drift["max_rate_deg_s"] == 69.0 and drift["max_deflection_deg"] == {"a": 59.0, "b": 63.0}
+    assert len(drift["warnings"]) == 1 and "at rest at T only" in drift["warnings"][0]
+    assert "b sloshes to 63" in drift["warnings"][0]
+    assert coast_report(s, metrics(0.0098))["warnings"] == []
