@@ -247,3 +247,32 @@ def test_a_changed_fill_level_starts_the_bobs_on_their_new_rods(built):
     o = comps.index("r_fuel[0]")
     base = run(m.vehicle, m.scenario("switch", duration=4.0))
     assert np.max(np.abs(base.trajectory.x[0, o:o + 3] - x[0, o:o + 3])) > 1e-4  # the rod did move
+
+
+def test_the_lander_fmu_follows_its_own_numbers(tmp_path):
+    """The FMU of a vehicle whose every number differs from the built-in one (tests/missions/
+    lander.toml: the Moon, three tanks, quaternions, damping at its own thrust): FMPy validates it,
+    its Co-Simulation is `simulate`'s trajectory state by state, and its deflection outputs are the
+    simulator's, the one definition of sloshgen.codegen.slosh."""
+    from sloshgen.kernels import prepare
+    from sloshgen.simulation.results import evaluate
+    from sloshgen.simulation.run import run
+
+    m = mission.load(Path(__file__).parent / "missions" / "lander.toml")
+    f = fmu.build(m, "descent")
+    f.write(tmp_path / "o")
+    path = tmp_path / "o" / f"{f.name}.fmu"
+    assert validate_fmu(str(path)) == []
+    k = prepare(m.vehicle)
+    comps = k.model.layout_x.components()
+    defl = [f"deflection_{tk.name}" for tk in m.vehicle.tanks]
+    sc = m.scenario("descent", duration=2.0)
+    res = fmpy.simulate_fmu(str(path), fmi_type="CoSimulation", stop_time=2.0, output_interval=sc.output_step,
+                            output=comps + defl)
+    r = run(m.vehicle, sc)
+    err, worst = _per_state_error(_states(m, res), r.trajectory.x, 1e-12)
+    assert err < 1e-9, (err, comps[worst])
+    d = evaluate(r, k.external("invariants"))
+    for name in defl:
+        np.testing.assert_allclose(res[name], d.get(name), atol=1e-9)
+    assert np.max(res["deflection_ox_left"]) > 1.0  # it does slosh
