@@ -291,3 +291,43 @@ def test_the_coast_after_the_manoeuvre_is_reported_and_a_drift_warned():
     assert len(drift["warnings"]) == 1 and "at rest at T only" in drift["warnings"][0]
     assert "b sloshes to 63" in drift["warnings"][0]
     assert coast_report(s, metrics(0.0098))["warnings"] == []
+
+
+MONTECARLO = """
+[montecarlo]
+scenario = "descent"
+duration = 1.0
+batch = 4
+[[montecarlo.dispersion]]
+target = "inputs.R[0]"
+distribution = "normal"
+sigma = 40.0
+[[montecarlo.dispersion]]
+target = "parameters.m_ox_left[0]"
+distribution = "normal"
+sigma = 5.0
+"""
+
+
+def test_monte_carlo_on_the_lander_disperses_what_its_scenario_does_not_set(tmp_path):
+    """A dispersion of a kernel parameter the scenario leaves at the vehicle's value (the bob mass
+    of ox_left) offsets that value, and each row is a plain simulate of its sampled scenario."""
+    from sloshgen import montecarlo as mc
+    from sloshgen.mission.dispersions import add_offset, sample
+    from sloshgen.mission.scenario import param_sizes, parse
+
+    m = lander(tmp_path, MONTECARLO)
+    study = m.dispersions()
+    base = m.nominal_table(study)
+    assert base["parameters"]["m_ox_left"] == [260.0] and base["inputs"]["R"] == [1500.0, 0.0, 0.0]
+    lib, digest = mc.engine_library(m.vehicle, study, base)
+    o = mc.execute(mc.Job(m.vehicle, base, study, 3, digest), 8, tmp_path / "mc", lib)
+    assert all(r["status"] == "ok" for r in o.rows) and len({r["pitch_deg"] for r in o.rows}) == 8
+    row = o.rows[5]
+    raw = m.nominal_table(study)
+    for t, val in sample(study, 3, row["run"]).items():
+        add_offset(raw, t, val)
+    assert raw["parameters"]["m_ox_left"][0] != 260.0
+    r = sim.run(m.vehicle, parse("descent", raw, m.vehicle, param_sizes(m.vehicle), consistency=False))
+    d = results.evaluate(r, kernels.prepare(m.vehicle).external("invariants"))
+    assert abs(d.get("pitch")[-1] - row["pitch_deg"]) < 1e-9

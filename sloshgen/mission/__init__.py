@@ -97,11 +97,12 @@ class Mission:
 
     def dispersions(self) -> MonteCarloStudy:
         """The ``[montecarlo]`` study (refused in one line when the file has none)."""
-        return dispersions.parse(self.tables, self.tables.get("scenario", {}))
+        return dispersions.parse(self.tables, self.tables.get("scenario", {}), default_values(self.vehicle))
 
     def nominal_table(self, study: MonteCarloStudy) -> dict:
         """The raw scenario table a Monte Carlo study disperses: its scenario, its overrides."""
-        return dict(self.scenario_table(study.scenario), **study.overrides)
+        return dispersions.filled_base(dict(self.scenario_table(study.scenario), **study.overrides), study.targets,
+                                       default_values(self.vehicle))
 
     def with_frame(self, frame: str | None) -> Mission:
         """The mission with the vehicle's equations in ``frame`` (``--frame``), revalidated."""

@@ -140,8 +140,10 @@ def add_offset(table, path: str, offset: float) -> None:
     cur[parts[-1]] = float(cur[parts[-1]]) + float(offset)
 
 
-def parse(data: dict, scenarios: dict) -> MonteCarloStudy:
-    """Validate the ``[montecarlo]`` table against the scenario it disperses."""
+def parse(data: dict, scenarios: dict, defaults: dict | None = None) -> MonteCarloStudy:
+    """Validate the ``[montecarlo]`` table against the scenario it disperses; ``defaults`` (the
+    vehicle's default values) fill the kernel parameters, inputs and rod lengths a dispersion
+    targets that the scenario does not set (:func:`filled_base`)."""
     w = "montecarlo"
     mc = data.get(w)
     if mc is None:
@@ -158,6 +160,13 @@ def parse(data: dict, scenarios: dict) -> MonteCarloStudy:
         overrides = {k: mc[k] for k in ("duration", "integrator", "step", "output_step", "rtol", "atol")
                      if k in mc}
         base = dict(scenarios[name], **overrides)
+        if defaults is not None:
+            targets = [d.get("target") for d in mc.get("dispersion", []) if isinstance(d, dict)]
+            for g in mc.get("group", []):
+                listed = g.get("targets") if isinstance(g, dict) else None
+                targets += listed if isinstance(listed, list) else []
+            targets = [t for t in targets if isinstance(t, str)]
+            base = filled_base(base, targets, defaults)
         disp = list(parse_dispersions(mc.get("dispersion", []), f"{w}.dispersion", base))
         groups = []
         for k, g in enumerate(mc.get("group", [])):
@@ -277,4 +286,34 @@ def sample(study: MonteCarloStudy, seed: int, index: int) -> dict[str, float]:
         y = np.array(g.cholesky) @ z
         for t, s, val in zip(g.targets, g.sigma, y):
             out[t] = float(s * val)
+    return out
+
+
+#: Base-table entries a study (Monte Carlo, robust) may disperse without setting them: filled with the vehicle's
+#: default values by :func:`filled_base` before the targets are checked.
+_FILLED = ("inputs.", "parameters.", "rod_length.")
+
+
+def filled_base(base: dict, targets, defaults: dict) -> dict:
+    """``base`` with every ``inputs.*``, ``parameters.*`` and ``rod_length.*`` entry named in
+    ``targets`` present where the base does not set it, so a dispersion may offset it: a force or
+    moment at the scenario's own default (zero), a parameter or rod length at the vehicle's
+    (``defaults``: :func:`sloshgen.codegen.model.default_values`)."""
+    out = copy_table(base)
+    for t in targets:
+        if not t.startswith(_FILLED):
+            continue
+        group, rest = t.split(".", 1)
+        name = rest.split("[", 1)[0]
+        if group == "rod_length":
+            if f"l_{name}" in defaults["u"] and name not in out.get(group, {}):
+                out.setdefault(group, {})[name] = float(defaults["u"][f"l_{name}"][0])
+            continue
+        if group == "inputs":  # an unset force is zero (not the kernels' nominal test point)
+            if name in defaults["u"] and name not in out.get(group, {}):
+                out.setdefault(group, {})[name] = [0.0] * len(defaults["u"][name])
+            continue
+        pool = defaults["p"]
+        if name in pool and name not in out.get(group, {}):
+            out.setdefault(group, {})[name] = [float(a) for a in pool[name]]
     return out

@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field, replace
 from sloshgen.limits import MAX_DISTANCE, MAX_FORCE
 from sloshgen.validate import ConfigError, Key, Table, choice, keys, number, vector, within
 
-from .dispersions import Dispersion, copy_table, parse_dispersions
+from .dispersions import Dispersion, copy_table, filled_base, parse_dispersions
 
 
 @dataclass(frozen=True)
@@ -234,10 +234,6 @@ STUDIES = {"slew": SLEW, "slew_robust": SLEW_ROBUST, "switch": SWITCH}
 TRANSCRIPTIONS = ("shooting", "radau")
 HESSIANS = ("limited-memory", "exact")
 
-#: Base-table entries a robust study may disperse without setting them: filled with the vehicle's
-#: default values by :func:`filled_base` before the targets are checked.
-_FILLED = ("inputs.", "parameters.", "rod_length.")
-
 
 def study_from_config(name: str, data: dict, defaults: dict, gravity: tuple[str, set[str]]) -> Study:
     """The built-in study, with overrides from a ``[study.<name>]`` table of the configuration
@@ -428,24 +424,3 @@ def default_dispersions(st: Study, defaults: dict) -> tuple[Dispersion, ...]:
     if "rho_pe" in defaults["p"]:
         out.append(Dispersion("parameters.rho_pe[0]", "normal", sigma=0.02))
     return tuple(out)
-
-
-def filled_base(base: dict, targets, defaults: dict) -> dict:
-    """``base`` with every ``inputs.*``, ``parameters.*`` and ``rod_length.*`` entry named in
-    ``targets`` present, set to the vehicle's default (``defaults``:
-    :func:`sloshgen.codegen.model.default_values`) where the base does not set it, so a dispersion
-    may offset it."""
-    out = copy_table(base)
-    for t in targets:
-        if not t.startswith(_FILLED):
-            continue
-        group, rest = t.split(".", 1)
-        name = rest.split("[", 1)[0]
-        if group == "rod_length":
-            if f"l_{name}" in defaults["u"] and name not in out.get(group, {}):
-                out.setdefault(group, {})[name] = float(defaults["u"][f"l_{name}"][0])
-            continue
-        pool = defaults["u" if group == "inputs" else "p"]
-        if name in pool and name not in out.get(group, {}):
-            out.setdefault(group, {})[name] = [float(a) for a in pool[name]]
-    return out
