@@ -109,10 +109,25 @@ def _bar(args, total: int, desc: str, unit: str):
                 file=sys.stderr, leave=False)
 
 
+#: Whether a progress bar has drawn a line the final message must not continue (a bar into a file
+#: or a pipe is not cleared when an interruption closes it mid-line).
+_BAR_DRAWN = [False]
+
+
 def _tick(bar, n: int) -> None:
     """Progress, and the point where a swallowed SIGTERM is noticed mid-run."""
     check_terminated()
     bar.update(n)
+    if not bar.disable and getattr(bar, "last_print_t", 0.0) >= bar.start_t + bar.delay:
+        _BAR_DRAWN[0] = True
+
+
+def _last_line(text: str) -> None:
+    """The command's final line on stderr, on a line of its own."""
+    if _BAR_DRAWN[0] and not sys.stderr.isatty():
+        text = "\n" + text
+    _BAR_DRAWN[0] = False
+    print(text, file=sys.stderr)
 
 
 def cmd_simulate(args) -> int:
@@ -418,23 +433,23 @@ def main(argv: list[str] | None = None) -> int:
         check_terminated()  # a SIGTERM whose exception something swallowed
         return status
     except Terminated:
-        print("sloshgen: terminated", file=sys.stderr)
+        _last_line("sloshgen: terminated")
         return 143
     except BrokenPipeError:  # `sloshgen ... | head -1`: the reader has what it wanted
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
     except SloshgenError as exc:
-        print(f"sloshgen: error: {message(exc)}", file=sys.stderr)
+        _last_line(f"sloshgen: error: {message(exc)}")
         return exc.exit_status
     except OSError as exc:  # the operating system's refusal, not a bug of ours
         if exc.errno not in ENVIRONMENT_ERRNOS:
             raise
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"sloshgen: error: {message(f'{where}{exc.strerror}')}", file=sys.stderr)
+        _last_line(f"sloshgen: error: {message(f'{where}{exc.strerror}')}")
         return 1
     except KeyboardInterrupt:
-        print("sloshgen: interrupted", file=sys.stderr)
+        _last_line("sloshgen: interrupted")
         return 130
     finally:
         signal.signal(signal.SIGTERM, previous)

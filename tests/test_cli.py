@@ -72,3 +72,16 @@ def test_quiet_means_one_line_and_every_subcommand_says_what_it_does(tmp_path):
     for name, parser in sub.choices.items():
         assert parser.description and len(parser.description) > 20, name
         assert " ".join(parser.description.split()) in " ".join(parser.format_help().split()), name
+
+
+def test_the_final_line_starts_a_line_of_its_own_after_a_progress_bar(capsys):
+    """A progress bar drawn into a file or pipe (not cleared when an interruption closes it
+    mid-line) is not continued by the final message: `runs: 0%| ... 2/2000sloshgen: interrupted`
+    was seen once under load."""
+    from sloshgen import cli
+
+    cli._BAR_DRAWN[0] = True
+    assert cli.main(["simulate", "--scenario", "no_such_scenario", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("\nsloshgen: error: --scenario: no scenario")
+    assert cli._BAR_DRAWN[0] is False
