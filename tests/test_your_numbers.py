@@ -331,3 +331,11 @@ def test_monte_carlo_on_the_lander_disperses_what_its_scenario_does_not_set(tmp_
     r = sim.run(m.vehicle, parse("descent", raw, m.vehicle, param_sizes(m.vehicle), consistency=False))
     d = results.evaluate(r, kernels.prepare(m.vehicle).external("invariants"))
     assert abs(d.get("pitch")[-1] - row["pitch_deg"]) < 1e-9
+
+
+def test_an_unset_damping_rate_is_not_dispersed_about_a_number_of_nobody(tmp_path):
+    from sloshgen.validate import ConfigError
+
+    extra = MONTECARLO.replace('target = "parameters.m_ox_left[0]"', 'target = "parameters.c_ox_left[0]"')
+    with pytest.raises(ConfigError, match=r"parameters\.c_ox_left\[0\]: the scenario does not set this damping"):
+        lander(tmp_path, extra)

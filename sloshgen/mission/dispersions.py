@@ -314,6 +314,11 @@ def filled_base(base: dict, targets, defaults: dict) -> dict:
                 out.setdefault(group, {})[name] = [0.0] * len(defaults["u"][name])
             continue
         pool = defaults["p"]
+        if name.startswith("c_") and name in pool and name not in out.get(group, {}):
+            raise MonteCarloError(f"{t}: the scenario does not set this damping rate (it follows the tank's "
+                                  "damping_ratio at each instant's specific force); disperse the damping ratio "
+                                  f"(a burn's tank table), or set parameters.{name} in the scenario to disperse "
+                                  "a rate")
         if name in pool and name not in out.get(group, {}):
             out.setdefault(group, {})[name] = [float(a) for a in pool[name]]
     return out
