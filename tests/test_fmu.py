@@ -276,3 +276,24 @@ def test_the_lander_fmu_follows_its_own_numbers(tmp_path):
     for name in defl:
         np.testing.assert_allclose(res[name], d.get(name), atol=1e-9)
     assert np.max(res["deflection_ox_left"]) > 1.0  # it does slosh
+
+
+def test_the_fmu_deflection_of_a_draining_burn_is_the_simulators(built):
+    """The FMU's deflection outputs (its C core) during the switch burn, whose rods shorten with the
+    fill (l-dot != 0): the simulator's, the one definition of sloshgen.codegen.slosh."""
+    from sloshgen.kernels import prepare
+    from sloshgen.simulation.results import evaluate
+    from sloshgen.simulation.run import run
+
+    m, made = built
+    path, _ = made["switch"]
+    defl = [f"deflection_{tk.name}" for tk in m.vehicle.tanks]
+    sc = m.scenario("switch", duration=14.0)
+    res = fmpy.simulate_fmu(str(path), fmi_type="CoSimulation", stop_time=14.0, output_interval=sc.output_step,
+                            output=defl)
+    r = run(m.vehicle, sc)
+    d = evaluate(r, prepare(m.vehicle).external("invariants"))
+    assert np.max(np.abs(np.diff(d.get("l_oxidizer")))) > 0  # the rod does shorten
+    for name in defl:
+        np.testing.assert_allclose(res[name], d.get(name), atol=1e-9)
+    assert np.max(res[defl[0]]) > 0.5
