@@ -60,7 +60,8 @@ def across_on_rod(r_da, rd_da, l, dl):
 def deflection(r_da, n):
     """The rod's angle from the rest direction n [rad]."""
     if _symbolic(r_da):
-        return ca.atan2(ca.norm_2(ca.cross(ca.DM(list(n)) if not _symbolic(n) else n, r_da)), ca.dot(r_da, n))
+        nd = n if _symbolic(n) else ca.DM(list(n))
+        return ca.atan2(ca.norm_2(ca.cross(nd, r_da)), ca.dot(r_da, nd))
     r = np.asarray(r_da, dtype=float)
     nn = np.broadcast_to(np.asarray(n, dtype=float), r.shape)
     return np.arctan2(np.linalg.norm(np.cross(nn, r), axis=-1), np.sum(nn * r, axis=-1))

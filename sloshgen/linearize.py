@@ -41,7 +41,7 @@ import numpy as np
 from sloshgen.codegen.model import Model, quat_mul, quat_to_dcm
 
 from . import kernels as kern
-from .dynamics import offsets, program_sx, scenario_functions, thrust_body
+from .dynamics import initial_attitude, offsets, program_sx, scenario_functions, thrust_body
 from .dynamics.attitude import dcm_from_euler_321, quat_from_dcm
 from .errors import RunError
 from .mission import Mission
@@ -265,8 +265,8 @@ def placement(v, sc, cond: Condition) -> tuple[np.ndarray, np.ndarray]:
     """Where the condition is: the attitude C* (body -> inertial) and the inertial position of p,
     the condition's own ``attitude_deg`` and ``position`` or else its scenario's initial ones (the
     vehicle's nominal orbit where the scenario gives none)."""
-    att = cond.attitude_deg if cond.attitude_deg is not None else sc.initial.get("attitude_deg", (0.0, 0.0, 0.0))
-    C = dcm_from_euler_321(*(math.radians(a) for a in att))
+    C = (initial_attitude(sc) if cond.attitude_deg is None
+         else dcm_from_euler_321(*(math.radians(a) for a in cond.attitude_deg)))
     r = cond.position if cond.position is not None else sc.initial.get("position", v.nominal_orbit()[0])
     return np.asarray(C, dtype=float), np.asarray(r, dtype=float)
 

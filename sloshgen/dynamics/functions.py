@@ -232,11 +232,15 @@ def _burn(m: Model, sc: Scenario, t, tm, uv: dict, pv: dict, body_force: dict) -
 A_FLOOR = 1e-18
 
 
+def _total_mass(pv: dict, v):
+    """The vehicle's mass: the body's and every bob's, as the scenario's parameters set them."""
+    return pv["m_e"] + sum(pv[f"m_{tk.name}"] for tk in v.tanks)
+
+
 def _specific_force(force, pv: dict, v):
     """|a| = |F_e + R| / total mass: the specific force of the non-gravitational forces, which is
     what a bob feels relative to a body in free fall (gravity accelerates both alike)."""
-    total = pv["m_e"] + sum(pv[f"m_{tk.name}"] for tk in v.tanks)
-    return ca.norm_2(force) / total
+    return ca.norm_2(force) / _total_mass(pv, v)
 
 
 def _damping(m: Model, sc: Scenario, uv: dict, pv: dict, body_force: dict, zeta: dict) -> None:
@@ -248,7 +252,7 @@ def _damping(m: Model, sc: Scenario, uv: dict, pv: dict, body_force: dict, zeta:
     taken as given."""
     v = m.vehicle
     force = body_force.get("R", ca.SX.zeros(3, 1)) + body_force.get("F_e", ca.SX.zeros(3, 1))
-    total = pv["m_e"] + sum(pv[f"m_{tk.name}"] for tk in v.tanks)
+    total = _total_mass(pv, v)
     a2 = ca.dot(force, force) / (total * total)  # not |F|^2: its derivative at F = 0 is 0/0
     for tk in v.tanks:
         if f"c_{tk.name}" in sc.parameters:

@@ -256,6 +256,11 @@ def study_from_config(name: str, data: dict, defaults: dict, gravity: tuple[str,
     where = f"study.{name}"
     keys(table, where, STUDY_TABLE.names() - (set() if st.robust else ROBUST_ONLY)
          - (set() if st.control == "torque" else TORQUE_ONLY - {"axes"}))
+    # the actuator and the flight condition are the vehicle's: no built-in number stands in; the
+    # robust slew flies the slew's vehicle, so it takes [study.slew]'s where it gives none
+    needed = ("bound", "rate_bound") + (("settling_force",) if st.control == "torque" else ())
+    if st.robust:
+        table = {**{k: studies["slew"][k] for k in needed if k in studies.get("slew", {})}, **table}
     kw: dict = {}
     for k, val in table.items():
         if k in ("transcription", "hessian"):
@@ -302,12 +307,7 @@ def study_from_config(name: str, data: dict, defaults: dict, gravity: tuple[str,
         else:
             kw[k] = number(val, f"{where}.{k}", positive=k != "coast_after", nonneg=True)
     items = kw.pop("dispersion", None)
-    # the actuator and the flight condition are the vehicle's: no built-in number stands in
-    needed = ("bound", "rate_bound") + (("settling_force",) if st.control == "torque" else ())
     for k in needed:
-        if k not in kw and st.robust and k in studies.get("slew", {}):  # the robust slew is the slew's vehicle
-            kw[k] = _bound(studies["slew"][k], f"study.slew.{k}", "torque") if k != "settling_force" else vector(
-                studies["slew"][k], f"study.slew.{k}")
         if k not in kw:
             what = {"bound": "the actuator's bound (N m about each axis, or the gimbal's deg)",
                     "rate_bound": "the actuator's rate bound (N m/s, or deg/s)",
@@ -328,19 +328,16 @@ def study_from_config(name: str, data: dict, defaults: dict, gravity: tuple[str,
         if st.control != "torque":
             raise ConfigError(f"{where}: a robust study needs torque control")
         if items is None:
-            items = [asdict(d) for d in (default_dispersions(st, defaults) if defaults is not None
-                                         else st.dispersions)]
+            items = [asdict(d) for d in default_dispersions(st, defaults)]
         if not isinstance(items, list) or not items:
             raise ConfigError(f"{where}.dispersion: expected a non-empty list of tables")
-        if defaults is None:
-            raise ConfigError(f"{where}: a robust study needs the vehicle's default values")
         targets = [d.get("target") for d in items if isinstance(d, dict)]
         base = filled_base(st.base, [t for t in targets if isinstance(t, str)], defaults)
         st = replace(st, base=base, dispersions=parse_dispersions(items, f"{where}.dispersion", base))
     return replace(st, description=describe(st))
 
 
-def flight_condition(st: Study, defaults: dict | None, gravity: tuple[str, set[str]] | None, where: str) -> dict:
+def flight_condition(st: Study, defaults: dict, gravity: tuple[str, set[str]], where: str) -> dict:
     """A torque study's base scenario table from its flight condition: the settling force as the
     reactive force R with its moment T_R about p (at ``settling_point``, by default the vehicle's
     centre of mass with the bobs hanging: no moment), and gravity off (mu or g zero) or on."""
@@ -348,13 +345,13 @@ def flight_condition(st: Study, defaults: dict | None, gravity: tuple[str, set[s
     F = list(st.settling_force or (0.0, 0.0, 0.0))
     point = st.settling_point
     if point is None:
-        point = centre_of_mass(defaults) if defaults is not None else (0.0, 0.0, 0.0)
+        point = centre_of_mass(defaults)
     T = [point[1] * F[2] - point[2] * F[1], point[2] * F[0] - point[0] * F[2], point[0] * F[1] - point[1] * F[0]]
     inputs = base.setdefault("inputs", {})
     inputs["R"] = F
     if any(T):
         inputs["T_R"] = T
-    if st.gravity == "off" and gravity is not None and gravity[0] != "none":
+    if st.gravity == "off" and gravity[0] != "none":
         key = "mu" if gravity[0] == "central" else "g"
         if key not in gravity[1]:
             raise ConfigError(f"{where}.gravity: \"off\" needs the kernel parameter {key} (remove gravity.{key} "
