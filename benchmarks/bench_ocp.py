@@ -96,13 +96,14 @@ def rockit_solve(s: ocp.Problem, rigid: ocp.Solution, expand: bool = False, exac
     o.set_der(x, F(o.t, x, w, th))
     o.subject_to(o.at_t0(x) == ca.DM(s.x0))
     o.subject_to(-1 <= (w <= 1))
-    terminal, soft = ocp.end_conditions(s)
     xT, tT = o.at_tf(x), st.start + o.T
-    o.subject_to(terminal(xT, tT, th) == 0)
-    for expr, lo, hi in soft(xT, tT, th)[1]:
-        o.subject_to(ca.DM(lo) <= (expr <= ca.DM(hi)))
-    for expr, lo, hi in ocp.slosh_path(s)(x, o.t, th):
-        o.subject_to(expr <= hi, grid="integrator", include_first=False)
+    for c in ocp.study_constraints(s):  # the project's records; the rate bound below in rockit's terms
+        if c.where == "terminal" and c.equality:
+            o.subject_to(c.expr(xT, tT, th) == 0)
+        elif c.where == "terminal":
+            o.subject_to(ca.DM(list(c.lo)) <= (c.expr(xT, tT, th) <= ca.DM(list(c.hi))))
+        elif c.where == "path":
+            o.subject_to(c.expr(x, o.t, th) <= ca.DM(list(c.hi)), grid="integrator", include_first=False)
     if st.rate_bound is not None:
         r, b, dt = st.rate_bound, st.bound, o.T / N
         o.subject_to(-r <= ((o.next(w) - w) * b / dt <= r), include_last=False)

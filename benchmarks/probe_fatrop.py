@@ -55,8 +55,9 @@ def stagewise(intervals: int):
     cg = ocp.collocation_guess(s, Phi, nodes, shoot.w, Tg, mb, tau)
     scale = ocp.state_scale(s.model, nodes)
     sc = ca.DM(scale)
-    terminal, soft = ocp.end_conditions(s)
-    path = ocp.slosh_path(s)
+    records = ocp.study_constraints(s)
+    path = [c for c in records if c.where == "path"]
+    terminal = [c for c in records if c.where == "terminal"]
     X = [ca.MX.sym(f"x{k}", nx) for k in range(N + 1)]
     Tn = [ca.MX.sym(f"T{k}") for k in range(N + 1)]
     Wp = [ca.MX.sym(f"wp{k}") for k in range(N + 1)]
@@ -108,17 +109,15 @@ def stagewise(intervals: int):
         times = [st.start + (k + tau[j]) * hk for j in range(1, d + 1)]
         for j, defect in enumerate(ocp.collocation_defects(F, C, Xs, times, hk, W[k], th), start=1):
             add(defect / sc, 0.0, 0.0)
-            for e, lo, hi in path(Xs[j], times[j - 1], th):
-                add(e, lo, hi)
+            for c in path:
+                add(c.expr(Xs[j], times[j - 1], th), list(c.lo), list(c.hi))
         J = J + st.effort_weight * W[k] ** 2 * hk
     TN = Tn[N] * Tg
     xN = X[N] * sc
     add(-Wp[N] * st.bound / (TN / N), -st.rate_bound, st.rate_bound)
-    add(terminal(xN, st.start + TN, th), 0.0, 0.0)
-    cost, cons = soft(xN, st.start + TN, th)
-    for e, lo, hi in cons:
-        add(e, lo, hi)
-    nlp = {"x": ca.vertcat(*V), "f": J + cost + TN, "g": ca.vertcat(*g)}
+    for c in terminal:
+        add(c.expr(xN, st.start + TN, th), list(c.lo), list(c.hi))
+    nlp = {"x": ca.vertcat(*V), "f": J + TN, "g": ca.vertcat(*g)}
     return nlp, (x0, lbx, ubx, lbg, ubg), eq, Tg, shoot.T, nx
 
 

@@ -28,6 +28,21 @@ from .staging import Owner, Staging, inputs_digest, vehicle_id
 #: problems): the built-in ones take 23 and 18; where one stalls (measured: 3000 iterations, 2 min
 #: on a stage with a tank off the pitch plane) the answer comes in seconds instead.
 STEPPING_MAX_ITER = 500
+#: At most this many refinements of the mesh (each a re-solve from the last optimum) to certify it.
+MAX_REFINEMENTS = 4
+#: IPOPT's last iterate within this violation of every constraint: a feasible solution.
+FEASIBLE_VIOLATION = 1e-6
+
+
+def usable(sol: ocp.Solution) -> bool:
+    """Whether ``sol`` is an answer: IPOPT's optimum, or its last iterate where that meets every
+    constraint (a feasible solution, not proved optimal: :func:`optimality`)."""
+    return bool(sol.stats.get("success", False)) or sol.constraint_violation < FEASIBLE_VIOLATION
+
+
+def optimality(sol: ocp.Solution) -> str:
+    """"optimal" (IPOPT's optimality test passed) or "feasible": meets every bound, not proved optimal."""
+    return "optimal" if sol.stats.get("success", False) else "feasible"
 
 
 @dataclass
@@ -44,7 +59,7 @@ class StudyResult:
     def write(self, out, plots: bool = True) -> list[str]:
         """``solution.json``, ``solution.npz`` and the plots into ``out``, all or nothing."""
         st, v = self.setup.study, self.setup.vehicle
-        owner = Owner("optimize", f"study {st.name}", inputs_digest(replace(v, source=""), st),
+        owner = Owner("optimize", f"study {st.name}", inputs_digest(replace(v, source=""), replace(st, refinement=())),
                       {"kernel": self.summary.get("kernel"), "transcription": st.transcription}, vehicle_id(v))
         staged = Staging(out, owner)
         with staged as stage:
@@ -78,14 +93,15 @@ def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "", say=lambda m: No
     if not why.stats.get("success", False):  # from a diverged iterate: from the study's own start
         why = ocp.why_infeasible(s, None)
     found = why.violations if why.stats.get("success", False) else ()
-    return RunError(not_converged(s.study, sol.stats, stage, found))
+    return RunError(not_converged(s.study, sol.stats, stage, found, ocp.bounding_keys(s)))
 
 
-def not_converged(st: Study, stats: dict, stage: str = "", violations=()) -> str:
+def not_converged(st: Study, stats: dict, stage: str = "", violations=(), keys=()) -> str:
     """One line: why there is no solution, naming the constraints violated at IPOPT's last iterate
     (``violations``: :attr:`sloshgen.ocp.Solution.violations`) and the study keys that bound them,
     else the bounds to loosen; ``stage``: the solve that failed when it is not the study's last
-    (``nominal``, ``shooting``)."""
+    (``nominal``, ``shooting``); ``keys``: the study keys bounding its constraints
+    (:func:`sloshgen.ocp.bounding_keys`)."""
     status = stats.get("return_status", "unknown status")
     where = f"optimize {st.name}" + (f" ({stage})" if stage else "")
     if violations:
@@ -96,9 +112,7 @@ def not_converged(st: Study, stats: dict, stage: str = "", violations=()) -> str
         return (f"{where}: the bounds cannot all be met (IPOPT: {status}); with its bounds relaxed (a local "
                 f"solve), a solution needs {worst}{more}; no solution written")
     if "Infeasible" in status:
-        names = ["bound", "rate_bound", "slosh_max_deg", "slosh_deg", "slosh_rate_deg", "horizon"]
-        if st.robust:
-            names += ["pointing_deg", "pointing_rate_deg", "ensemble_sigma"]
+        names = list(keys) or ["bound", "horizon"]
         return (f"{where}: the bounds cannot all be met (IPOPT: {status}); loosen one of "
                 f"study.{st.name}.{{{', '.join(names)}}}; no solution written")
     return f"{where}: IPOPT did not converge ({status}); no solution written"
@@ -125,8 +139,8 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         exact, _ = ocp.solve(replace(s, study=replace(st, dispersions=(), terminal="hard")), rigid,
                              max_iter=STEPPING_MAX_ITER)
         nominal, _ = ocp.solve(replace(s, study=replace(st, dispersions=())), rigid, max_iter=STEPPING_MAX_ITER,
-                               warm=exact if exact.stats.get("success") else None)
-        if not nominal.stats.get("success", False):
+                               warm=exact if usable(exact) else None)
+        if not usable(nominal):
             raise _failed(replace(s, study=replace(st, dispersions=())), nominal, "nominal", say)
         say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
             f"{kernel} kernel (IPOPT)")
@@ -140,7 +154,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         say(f"multiple-shooting optimum with the {kernel} kernel (the collocation's warm start)")
         shoot, _ = ocp.solve(replace(s, study=replace(st, transcription="shooting", hessian="limited-memory")),
                              rigid)
-        if not shoot.stats.get("success", False):
+        if not usable(shoot):
             raise _failed(replace(s, study=replace(st, transcription="shooting", hessian="limited-memory")), shoot,
                           "shooting", say)
         say(f"Radau collocation optimum, degree {st.degree}, {st.hessian} Hessian (IPOPT)")
@@ -149,8 +163,10 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
     else:
         say(f"slosh-aware optimum with the {kernel} kernel (IPOPT)")
         opt, _ = ocp.solve(s, rigid)
-    if not opt.stats.get("success", False):
+    if not usable(opt):
         raise _failed(s, opt, say=say)
+    s, opt, cert, history = certified(s, opt, rigid, say)
+    st = s.study
     say("replaying through the simulator")
     replays = {"optimum": ocp.replay(s, opt, "dop853"), "optimum (rk4)": ocp.replay(s, opt, "rk4")}
     for label, sol in comps.items():
@@ -159,9 +175,42 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         say(f"both programmes on {st.mc_runs} dispersed vehicles (Monte Carlo engine)")
         robust["check"] = {label: dispersed_check(s, sol, st.mc_runs, say=say)
                            for label, sol in (("robust", opt), ("nominal", comps["nominal optimum"]))}
-    summ = summary(s, opt, comps, replays, kernel, time.perf_counter() - t0, robust)
+    summ = summary(s, opt, comps, replays, kernel, time.perf_counter() - t0, robust, (cert, history))
     values = {k: c["values"] for k, c in (robust or {}).get("check", {}).items()}
     return StudyResult(s, opt, comps, replays, summ, values)
+
+
+def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda m: None):
+    """Certify ``opt`` (:func:`sloshgen.ocp.certify`) and, while a constraint is exceeded on the
+    replay, refine the mesh where it is (:func:`sloshgen.ocp.refine`) and re-solve from the last
+    optimum, at most :data:`MAX_REFINEMENTS` times. Returns the problem on the final mesh, its
+    optimum, its certificate and the history (one entry per solve)."""
+    say("certifying the optimum on a dense replay (DOP853)")
+    cert = ocp.certify(s, opt)
+    history = [_round(s, opt, cert)]
+    while not cert.certified and s.study.transcription == "shooting" and len(history) <= MAX_REFINEMENTS:
+        factors = ocp.refine(s, opt, cert)
+        if factors is None:  # every interval at its finest: the transcription can do no better
+            break
+        worst = cert.violations[0]
+        grown = sum(a != b for a, b in zip(factors, s.study.refinement or (1,) * s.study.intervals))
+        say(f"certificate: {worst.text(s.study.name)}; {grown} intervals refined, re-solving")
+        finer = ocp.refined(s, factors)
+        new, _ = ocp.solve(finer, rigid, warm=opt)
+        if not usable(new):
+            history.append({"substeps": list(finer.study.interval_substeps), "ipopt": new.stats,
+                            "certified": None, "kept": "the previous mesh's optimum (this re-solve failed)"})
+            break
+        s, opt = finer, new
+        cert = ocp.certify(s, opt)
+        history.append(_round(s, opt, cert))
+    return s, opt, cert, history
+
+
+def _round(s: ocp.Problem, opt: ocp.Solution, cert: ocp.Certificate) -> dict:
+    bad = cert.violations
+    return {"substeps": list(s.study.interval_substeps), "T_s": opt.T, "ipopt": opt.stats,
+            "certified": cert.certified, "worst": bad[0].text(s.study.name) if bad else None}
 
 
 def dispersed_check(s: ocp.Problem, sol: ocp.Solution, runs: int, seed: int = 0, threads: int = 2,
@@ -196,11 +245,21 @@ def dispersed_check(s: ocp.Problem, sol: ocp.Solution, runs: int, seed: int = 0,
             "values": vals}
 
 
-def summary(s, opt, comps, replays, kernel, wall, robust=None) -> dict:
-    """``solution.json``'s content: the optimum, IPOPT's statistics, replays, comparisons, and for
-    a robust study its ensemble and the dispersed check of the robust and nominal programmes."""
+def summary(s, opt, comps, replays, kernel, wall, robust=None, certificate=None) -> dict:
+    """``solution.json``'s content: the optimum (optimal or only feasible), IPOPT's statistics,
+    its certificate with the mesh refinement history, replays, comparisons, and for a robust study
+    its ensemble and the dispersed check of the robust and nominal programmes."""
     st = s.study
-    extra = {}
+    extra: dict[str, Any] = {}
+    warnings = []
+    if optimality(opt) == "feasible":
+        warnings.append(f"IPOPT stopped ({opt.stats.get('return_status')}) at an iterate that meets every constraint "
+                        f"(violation {opt.constraint_violation:.1e}): a feasible solution, not proved optimal")
+    if certificate is not None:
+        cert, history = certificate
+        extra["certificate"] = dict(cert.to_json(), refinements=history)
+        if not cert.certified:
+            warnings.append("not certified: on the replay " + "; ".join(f.text(st.name) for f in cert.violations[:3]))
     if robust is not None:
         extra["robust"] = {"members": robust["members"], "ensemble_sigma": st.ensemble_sigma,
                            "bounds": {"pointing_deg": st.pointing_deg, "pointing_rate_deg_s": st.pointing_rate_deg,
@@ -218,7 +277,7 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None) -> dict:
                     "unit": "N m" if st.control == "torque" else "deg"},
         "target": {"axis": list(st.rotation[0]), "angle_deg": float(np.degrees(st.rotation[1])),
                    "quaternion": list(st.target)},
-        "optimum": {"T_s": opt.T, "objective": opt.objective, "ipopt": opt.stats,
+        "optimum": {"T_s": opt.T, "objective": opt.objective, "optimality": optimality(opt), "ipopt": opt.stats,
                     "solve_s": opt.solve_s, "max_constraint_violation": opt.constraint_violation,
                     "evaluations": opt.timings,
                     "controls": ocp.physical_controls(st, opt.w).tolist()},
@@ -230,7 +289,7 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None) -> dict:
                  "max_deflection_deg_during": {tk.name: replays["optimum"].metrics[
                      f"max_deflection_deg_during_{tk.name}"] for tk in s.vehicle.tanks}},
         "coast": coast,
-        "warnings": coast["warnings"],
+        "warnings": warnings + coast["warnings"],
         **extra,
         "wall_s": round(wall, 2),
     }
@@ -265,17 +324,9 @@ def control_names(st: Study) -> list[str]:
     return [f"T_e,{'xyz'[a]}" for a in st.control_axes]
 
 
-def control_jumps(st: Study, sol: ocp.Solution) -> np.ndarray:
-    """Jump / interval length of each control component, from rest, between intervals and back to
-    rest: (intervals + 1, components); the rate bound holds on its magnitude."""
-    c = ocp.physical_controls(st, sol.w)
-    z = np.zeros((1, c.shape[1]))
-    return np.diff(np.vstack([z, c, z]), axis=0) / (sol.T / st.intervals)
-
-
 def control_rates(st: Study, sol: ocp.Solution) -> np.ndarray:
     """|:func:`control_jumps`|: what the rate bound holds on."""
-    return np.abs(control_jumps(st, sol))
+    return np.abs(ocp.control_jumps(st, sol))
 
 
 def transcription_text(st: Study) -> str:
@@ -295,7 +346,14 @@ def summary_text(sm: dict) -> str:
              f"{o['solve_s']:.2f} s; T = {o['T_s']:.4f} s, objective {o['objective']:.6g}, "
              f"max constraint violation {o['max_constraint_violation']:.1e}",
              f"  replay: nodes vs simulator {sm['replay']['dop853'].get('max_node_difference', float('nan')):.1e} "
-             f"(DOP853), {sm['replay']['rk4'].get('max_node_difference', float('nan')):.1e} (RK4, same step)"]
+             f"(DOP853), {sm['replay']['rk4'].get('max_node_difference', float('nan')):.1e} (RK4, "
+             + ("same step)" if len(set(sm.get("certificate", {}).get("refinements", [{"substeps": [0]}])[-1]
+                                        ["substeps"])) == 1 else "the finest step)")]
+    if o.get("optimality") == "feasible":
+        lines[2] += " (feasible, not proved optimal)"
+    cert = sm.get("certificate")
+    if cert is not None:
+        lines.append("  " + certificate_text(cert))
     if "shooting optimum" in sm["comparisons"]:
         T_ms = sm["comparisons"]["shooting optimum"]["T_s"]
         lines.append(f"  against multiple shooting: T = {T_ms:.6f} s; collocation - shooting "
@@ -330,6 +388,25 @@ def summary_text(sm: dict) -> str:
                      + ", ".join(f"{t} {d:.3g}" for t, d in co["max_deflection_deg"].items()) + " deg")
     lines += [f"  warning: {w}" for w in sm["warnings"]]
     return "\n".join(lines)
+
+
+def certificate_text(cert: dict) -> str:
+    """The certificate in one line: its verdict, the largest use of the path and terminal bounds on
+    the replay, and the refinements it took."""
+    use = {w: max((f["usage"] for f in cert["findings"] if f["where"] == w and f["allowed"] > 1), default=None)
+           for w in ("rate", "path", "terminal")}
+    eq = max((f["usage"] for f in cert["findings"] if f["allowed"] < 1), default=None)
+    parts = [f"{w} bounds used up to {u:.4g}" for w, u in use.items() if u is not None]
+    if eq is not None:
+        parts.append(f"end conditions within {eq:.2g} of their pointing bounds")
+    n = len(cert["refinements"]) - 1
+    sub = cert["refinements"][-1]["substeps"]
+    mesh = (f"; {n} refinement{'s' if n != 1 else ''} (RK4 substeps per interval {min(sub)}..{max(sub)})"
+            if n else "")
+    verdict = "certified" if cert["certified"] else "NOT certified"
+    members = f", {cert['members']} members" if cert["members"] > 1 else ""
+    return (f"certificate ({cert['integrator']}, {cert['points_per_interval']} points per interval{members}): "
+            f"{verdict}; " + ", ".join(parts) + mesh)
 
 
 def _listed(v) -> str:
@@ -386,7 +463,7 @@ def _plot_controls(plt, res: StudyResult):
     for label, sol in series:
         tt = st.start + np.linspace(0, sol.T, st.intervals + 1)
         c = ocp.physical_controls(st, sol.w)
-        jumps = control_jumps(st, sol)  # the rate bound holds between intervals and from and to rest
+        jumps = ocp.control_jumps(st, sol)  # the rate bound holds between intervals and from and to rest
         for j in range(nc):
             axc[0, j].step(tt, np.append(c[:, j], c[-1, j]), where="post", label=label)
             axc[1, j].plot(tt, jumps[:, j], ".-", label=label)

@@ -30,13 +30,26 @@ def test_slew_converges_and_the_simulator_reproduces_it(slew):
     st = slew.setup.study
     assert o.stats["success"], o.stats
     assert o.constraint_violation < 1e-8
-    # the same scheme (RK4, same step) replays the nodes to round-off; DOP853 to RK4's error
-    assert slew.replays["optimum (rk4)"].metrics["max_node_difference"] < 1e-10
+    # the certificate refined the mesh where the path bound was exceeded between RK4 points: the
+    # simulator's RK4 (one step size) replays it at the finest step, to RK4's error on the rest
+    assert len(set(st.interval_substeps)) > 1
+    assert slew.replays["optimum (rk4)"].metrics["max_node_difference"] < 1e-4
     assert slew.replays["optimum"].metrics["max_node_difference"] < 1e-3
-    m = slew.replays["optimum (rk4)"].metrics
-    assert m["attitude_error_deg_at_end"] < 1e-6 and m["rate_deg_s_at_end"] < 1e-6
+    m = slew.replays["optimum"].metrics  # DOP853: within the certificate's tolerance
+    assert m["attitude_error_deg_at_end"] < 2e-3 * st.pointing_deg and m["rate_deg_s_at_end"] < 1e-4
     for tk in slew.setup.vehicle.tanks:
-        assert m[f"deflection_deg_at_end_{tk.name}"] <= st.slosh_deg * (1 + 1e-6)
+        assert m[f"deflection_deg_at_end_{tk.name}"] <= st.slosh_deg * (1 + 2e-3)
+    assert slew.summary["certificate"]["certified"]
+
+
+def test_the_same_scheme_replays_the_nodes_to_round_off(vehicle_data, slew):
+    """On the study's own mesh (no refinement) the simulator's RK4 at the transcription's step is
+    the transcription's scheme: it replays the nodes to round-off."""
+    v, _ = vehicle_data
+    s = replace(slew.setup, study=replace(slew.setup.study, refinement=()))
+    opt, _ = ocp.solve(s, slew.comparisons["rigid optimum"], warm=slew.optimum)
+    assert opt.stats["success"], opt.stats
+    assert ocp.replay(s, opt, "rk4").metrics["max_node_difference"] < 1e-10
 
 
 def test_rigid_programme_leaves_slosh_that_the_optimum_does_not(slew):

@@ -68,6 +68,9 @@ class Study:
     settling_force: tuple[float, float, float] | None = None
     settling_point: tuple[float, float, float] | None = None
     gravity: str = "off"
+    # not a mission key: the certificate's mesh refinement (sloshgen/ocp/certificate.py), per control
+    # interval the factor its RK4 substeps are multiplied by (empty: every interval ``substeps``)
+    refinement: tuple[int, ...] = ()
 
     @property
     def robust(self) -> bool:
@@ -82,6 +85,13 @@ class Study:
         if isinstance(b, tuple):
             return tuple(b[i] for i in self.control_axes)
         return (float(b),) * len(self.control_axes)
+
+    @property
+    def interval_substeps(self) -> tuple[int, ...]:
+        """The RK4 substeps of each control interval: ``substeps`` times its :attr:`refinement`."""
+        f = self.refinement or (1,) * self.intervals
+        assert len(f) == self.intervals
+        return tuple(self.substeps * a for a in f)
 
     @property
     def control_bounds(self) -> tuple[float, ...]:

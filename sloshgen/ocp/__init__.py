@@ -33,16 +33,28 @@ The package, one idea a module, each looking only at those above it in this list
 
 * :mod:`~sloshgen.ocp.problem`: the problem (:class:`Problem`, :func:`setup`), its members, the
   control's place in the inputs, the slosh quantities;
-* :mod:`~sloshgen.ocp.constraints`: path bound, end conditions, terminal measures;
+* :mod:`~sloshgen.ocp.constraints`: the constraints as declared records (rate, path, terminal),
+  the terminal cost and measures;
 * :mod:`~sloshgen.ocp.nlp`: the NLP on any transcription, solved by IPOPT (:class:`Solution`);
 * :mod:`~sloshgen.ocp.interval`: the compiled libraries (generated C) of both transcriptions;
 * :mod:`~sloshgen.ocp.shooting`, :mod:`~sloshgen.ocp.collocation`: the two transcriptions;
 * :mod:`~sloshgen.ocp.rigid`: the rigid-body optimum; :mod:`~sloshgen.ocp.solve`: the slosh-aware one;
-* :mod:`~sloshgen.ocp.replay`: an optimum flown by the simulator.
+* :mod:`~sloshgen.ocp.replay`: an optimum flown by the simulator;
+* :mod:`~sloshgen.ocp.certificate`: every constraint judged on a dense adaptive replay, and the mesh
+  refinement where one is exceeded.
 """
 
+from .certificate import Certificate, Finding, certify, control_jumps, refine, refined
 from .collocation import collocation_defects, collocation_function, collocation_guess, radau
-from .constraints import end_conditions, slosh_path, terminal_measures
+from .constraints import (
+    Constraint,
+    bounding_keys,
+    end_conditions,
+    slosh_path,
+    study_constraints,
+    terminal_cost,
+    terminal_measures,
+)
 from .nlp import Solution, ipopt_options
 from .problem import (
     KERNELS,
@@ -64,15 +76,16 @@ from .problem import (
 )
 from .replay import Replay, replay, replay_scenario, replay_table
 from .rigid import rigid_properties, rigid_torque, solve_rigid
-from .shooting import initial_guess_from, interval_function, rk4_interval, state_scale
+from .shooting import initial_guess_from, interval_function, interval_functions, rk4_interval, state_scale
 from .solve import solve, why_infeasible
 
 __all__ = [
-    "KERNELS", "Member", "Problem", "Replay", "Solution", "check_reachable", "collocation_defects",
-    "collocation_function", "collocation_guess", "control_inputs", "end_conditions", "ensemble",
-    "initial_guess_from", "interval_function", "ipopt_options", "model_rhs", "nominal_member", "physical_controls",
-    "pitch_symmetric", "quat_conj_mul", "radau", "resolve_axes", "replay", "replay_scenario", "replay_table",
-    "rigid_properties", "rigid_torque", "rk4_interval",
-    "setup", "slosh_path", "slosh_terms", "solve", "solve_rigid", "state_scale", "study_vehicle",
-    "target_quaternion", "terminal_measures", "why_infeasible",
+    "Certificate", "Constraint", "Finding", "KERNELS", "Member", "Problem", "Replay", "Solution",
+    "bounding_keys", "certify", "check_reachable", "collocation_defects", "collocation_function",
+    "collocation_guess", "control_inputs", "control_jumps", "end_conditions", "ensemble", "initial_guess_from",
+    "interval_function", "interval_functions", "ipopt_options", "model_rhs", "nominal_member",
+    "physical_controls", "pitch_symmetric", "quat_conj_mul", "radau", "refine", "refined", "replay",
+    "replay_scenario", "replay_table", "resolve_axes", "rigid_properties", "rigid_torque", "rk4_interval",
+    "setup", "slosh_path", "slosh_terms", "solve", "solve_rigid", "state_scale", "study_constraints",
+    "study_vehicle", "target_quaternion", "terminal_cost", "terminal_measures", "why_infeasible",
 ]

@@ -81,16 +81,16 @@ class Transcription(Protocol):
 
 @dataclass(frozen=True)
 class Conditions:
-    """``terminal(xN, tN, theta)``: equalities at the end; ``soft(xN, tN, theta)``: (cost,
-    [(expr, lo, hi)]) at the end, or None; ``path(x, t, theta)``: [(expr, lo, hi)] at every
-    point a transcription names, or None. A constraint may carry a fourth element, its name per
-    row (what, study key), which a failed solve reports; ``terminal_names`` names the rows of
-    ``terminal``."""
+    """The study's constraints, :class:`~sloshgen.ocp.constraints.Constraint` records placed by
+    where they hold (``rate``: between the intervals, from and to rest; ``path``: at every point a
+    transcription names; ``terminal``: at the end, per member), and the terminal ``cost(xN, tN,
+    theta)`` (None: none)."""
 
-    terminal: Any
-    soft: Any = None
-    path: Any = None
-    terminal_names: Any = None
+    records: tuple = ()
+    cost: Any = None
+
+    def at(self, where: str) -> list:
+        return [c for c in self.records if c.where == where]
 
 
 @dataclass(frozen=True)
@@ -122,8 +122,8 @@ INTERRUPTED = ("NonIpopt_Exception_Thrown", "User_Requested_Stop", "Unrecoverabl
 def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions, T_guess: float,
           scale: np.ndarray, warm: Start | None = None, opts: Options = Options()) -> Solution:
     """The study's NLP on transcription ``tr`` for ``members`` (controls shared), solved by IPOPT.
-    The control's rate bound holds between neighbouring intervals and from and to rest (zero) at
-    the ends of the manoeuvre."""
+    A ``rate`` record holds between neighbouring intervals and from and to rest (zero) at the
+    ends of the manoeuvre."""
     N = st.intervals
     nx, nm, nc, nw = scale.size, len(members), tr.free, len(st.control_axes)
     var = _Variables(
@@ -252,15 +252,16 @@ def _assemble(st: Study, tr: Transcription, members: list[Member], cond: Conditi
         # (what, key[, power]): power 2 where the row bounds a squared ratio
         names.extend((prefix + r[0], r[1], r[2] if len(r) > 2 else 1) for r in rows)
 
+    def place(c, expr):
+        add(expr, list(c.lo), list(c.hi), c.row_names())
+
     J: Any = 0
-    rates = st.control_rate_bounds
-    if rates is not None:  # rate from rest, between intervals, back to rest
-        rest = ca.DM.zeros(len(st.control_axes))
-        ext = [rest] + var.W + [rest]
-        b = ca.DM(list(st.control_bounds))
+    rest = ca.DM.zeros(len(st.control_axes))
+    ext = [rest] + var.W + [rest]
+    b = ca.DM(list(st.control_bounds))
+    for c in cond.at("rate"):  # the rate from rest, between intervals, back to rest
         for k in range(N + 1):
-            add((ext[k + 1] - ext[k]) * b / (T / N), [-r for r in rates], list(rates),
-                ("the control's rate", "rate_bound"))
+            place(c, c.expr((ext[k + 1] - ext[k]) * b / (T / N)))
     for i, mb in enumerate(members):
         prefix = f"member {mb.label}: " if len(members) > 1 else ""
         th = ca.DM(mb.theta)
@@ -270,18 +271,14 @@ def _assemble(st: Study, tr: Transcription, members: list[Member], cond: Conditi
             defects, points = interval(k, Z[k] * sc, [z * sc for z in var.Zc[i][k]], Z[k + 1] * sc, var.W[k], th)
             for defect in defects:
                 add(defect / sc, 0.0, 0.0, ("the dynamics (continuity of the states)", ""))
-            if cond.path is not None:
+            for c in cond.at("path"):
                 for xp, tp in points:
-                    for c in cond.path(xp, tp, th):
-                        add(*c)
-        xN = Z[N] * sc
-        end = cond.terminal(xN, st.start + T, th)
-        add(end, 0.0, 0.0, cond.terminal_names or ("the end conditions", ""))
-        if cond.soft is not None:
-            cost, cons = cond.soft(xN, st.start + T, th)
-            J = J + cost
-            for c in cons:
-                add(*c)
+                    place(c, c.expr(xp, tp, th))
+        xN, tN = Z[N] * sc, st.start + T
+        for c in cond.at("terminal"):
+            place(c, c.expr(xN, tN, th))
+        if cond.cost is not None:
+            J = J + cond.cost(xN, tN, th)
     effort = sum(ca.sumsqr(var.W[k]) * (T / N) for k in range(N))
     J = J + st.effort_weight * effort
     if st.free_time:

@@ -257,11 +257,13 @@ def model_rhs(s: Problem, ctrl: ca.Function, ode_call, t, x, w, theta):
 
 @dataclass(frozen=True)
 class Member:
-    """One vehicle of the transcription: its label, scenario numbers theta and initial state."""
+    """One vehicle of the transcription: its label, scenario numbers theta, initial state and
+    scenario table (None: the study's base)."""
 
     label: str
     theta: np.ndarray
     x0: np.ndarray
+    raw: dict | None = None
 
 
 def nominal_member(s: Problem) -> Member:
@@ -289,7 +291,7 @@ def ensemble(s: Problem) -> list[Member]:
             fns = scenario_functions(s.model, sc)
             if fns.shape is not s.functions.shape:
                 raise ConfigError(f"study.{st.name}.dispersion: {d.target} changes the scenario's shape")
-            out.append(Member(f"{d.target} {off:+g}", fns.theta, initial_state(s.model, sc, fns)))
+            out.append(Member(f"{d.target} {off:+g}", fns.theta, initial_state(s.model, sc, fns), raw))
     return out
 
 

@@ -28,10 +28,12 @@ def replay_scenario(s: Problem, sol: Solution, integrator: str):
     return parse_scenario(name, raw, s.vehicle, param_sizes(s.vehicle))
 
 
-def replay_table(s: Problem, sol: Solution, integrator: str) -> tuple[str, dict]:
-    """The raw scenario table of :func:`replay_scenario` and its name."""
+def replay_table(s: Problem, sol: Solution, integrator: str, base: dict | None = None) -> tuple[str, dict]:
+    """The raw scenario table of :func:`replay_scenario` and its name; ``base``: the scenario table
+    it flies in (default the study's; a robust member's own). RK4 steps at the transcription's
+    finest step (its own, on a mesh the certificate did not refine)."""
     st = s.study
-    N, Msub = st.intervals, st.substeps
+    N, Msub = st.intervals, max(st.interval_substeps)
     h = sol.T / (N * Msub)
     n_start = st.start / h
     aligned = abs(n_start - round(n_start)) <= 1e-9 * max(1.0, n_start)
@@ -45,7 +47,7 @@ def replay_table(s: Problem, sol: Solution, integrator: str) -> tuple[str, dict]
         out = 0.005  # restarts at every switch)
         n_total = int(math.ceil((st.start + sol.T + st.coast_after) / out - 1e-9))
     times = [0.0] + [st.start + k * sol.T / N for k in range(N + 1)]
-    raw = dict(st.base)
+    raw = dict(st.base if base is None else base)
     raw.update({"duration": n_total * out, "output_step": out, "step": h if aligned else out,
                 "integrator": integrator, "rtol": 1e-11, "atol": 1e-11})
     ctrl = physical_controls(st, sol.w)

@@ -16,6 +16,7 @@ from sloshgen.dynamics import offsets, thrust_body
 from sloshgen.rk4 import rk4_step
 
 from . import nlp
+from .constraints import Constraint, rate_bound
 from .problem import Member, Problem, quat_conj_mul, target_quaternion
 from .shooting import Shooting
 
@@ -87,7 +88,9 @@ def solve_rigid(s: Problem, abrupt: bool = False) -> nlp.Solution:
     x0 = np.array([1.0, 0, 0, 0, 0, 0, 0])
     qT = target_quaternion(st)
     T_guess = st.horizon if not st.free_time else min(st.horizon, _rigid_time_guess(s))
-    end = nlp.Conditions(lambda xN, tN, th: ca.vertcat(quat_conj_mul(ca.DM(qT), xN[0:4])[1:4], xN[4:7]))
+    end = nlp.Conditions((*rate_bound(s), Constraint(
+        "the end attitude and rate", "", "terminal",
+        lambda xN, tN, th: ca.vertcat(quat_conj_mul(ca.DM(qT), xN[0:4])[1:4], xN[4:7]), (0.0,) * 6, (0.0,) * 6)))
     return nlp.solve(st, Shooting(Phi, Msub), [Member("nominal", np.zeros(0), x0)], end, T_guess, np.ones(7),
                      opts=nlp.Options(exact_hessian=True))
 

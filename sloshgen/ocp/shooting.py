@@ -10,7 +10,7 @@ of RK4 steps on the ODE in that form (:func:`rk4_interval`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import casadi as ca
@@ -47,36 +47,50 @@ def rk4_interval(s: Problem, ode_call) -> ca.Function:
     return ca.Function("Phi", [t0, h, X, W, TH], [x, inner], ["t0", "h", "x", "w", "theta"], ["xf", "inner"])
 
 
-def interval_function(s: Problem) -> ca.Function:
-    """Phi of the NLP in the problem's kernel form: the compiled interval with its generated
-    Jacobian (``compiled``, built and cached on first use), else :func:`rk4_interval`."""
+def interval_function(s: Problem, substeps: int | None = None) -> ca.Function:
+    """Phi of the NLP in the problem's kernel form, of ``substeps`` RK4 steps (default the study's):
+    the compiled interval with its generated Jacobian (``compiled``, built and cached on first
+    use), else :func:`rk4_interval`."""
+    M = s.study.substeps if substeps is None else substeps
+    if M != s.study.substeps:
+        s = replace(s, study=replace(s.study, substeps=M, refinement=()))
+
     def make():
         if s.kernel != "compiled":
             return rk4_interval(s, s.ode)
         m = s.model
         Phi, jac = interval.functions(s.ode, control_inputs(s), s.functions.shape.stabilise,
-                                      m.layout_x.size, s.functions.theta.size, s.study.substeps)
+                                      m.layout_x.size, s.functions.theta.size, M)
         return interval.prepare(m, Phi, jac, say=s.say)
-    return s.built.get(("interval", s.study.substeps, *control_key(s)), make)
+    return s.built.get(("interval", M, *control_key(s)), make)
+
+
+def interval_functions(s: Problem) -> list[ca.Function]:
+    """Phi of each control interval, of its own RK4 substeps (:attr:`Study.interval_substeps`: the
+    study's ``substeps`` where the certificate refined nothing)."""
+    return [interval_function(s, M) for M in s.study.interval_substeps]
 
 
 @dataclass(frozen=True)
 class Shooting:
-    """The shooting transcription (:class:`sloshgen.ocp.nlp.Transcription`) with interval ``Phi`` of
-    ``substeps`` RK4 steps: the defect is Phi's end state minus the next node; the path bound
-    holds at each inner RK4 step and at the next node."""
+    """The shooting transcription (:class:`sloshgen.ocp.nlp.Transcription`) with interval ``Phi``
+    of ``substeps`` RK4 steps, or per interval its own (``Phi`` and ``substeps`` as sequences: a
+    refined mesh): the defect is Phi's end state minus the next node; the path bound holds at each
+    inner RK4 step and at the next node."""
 
     Phi: Any
-    substeps: int
+    substeps: int | tuple[int, ...]
     free: int = 0
     solver_options: dict = field(default_factory=dict)
 
     def grid(self, st: Study, T, N: int):
-        Msub = self.substeps
-        h = T / (N * Msub)
+        Ms = self.substeps if isinstance(self.substeps, tuple) else (self.substeps,) * N
+        Phis = self.Phi if isinstance(self.Phi, (list, tuple)) else [self.Phi] * N
 
         def interval(k, xk, free, x_next, w, theta):
-            xn, inner = self.Phi(st.start + k * Msub * h, h, xk, w, theta)
+            Msub = Ms[k]
+            h = T / (N * Msub)
+            xn, inner = Phis[k](st.start + k * Msub * h, h, xk, w, theta)
             points = [(inner[:, j], st.start + (k * Msub + j + 1) * h) for j in range(inner.shape[1])]
             points.append((x_next, st.start + (k + 1) * Msub * h))
             return [xn - x_next], points
@@ -84,14 +98,18 @@ class Shooting:
 
 
 def initial_guess_from(s: Problem, Phi, w: np.ndarray, T: float, member: Member | None = None) -> np.ndarray:
-    """Nodes of the multiple-shooting NLP from integrating controls ``w`` over horizon ``T``."""
+    """Nodes of the multiple-shooting NLP from integrating controls ``w`` over horizon ``T`` with
+    ``Phi`` (one interval function of the study's ``substeps``, or one per interval of its
+    :attr:`~sloshgen.mission.studies.Study.interval_substeps`)."""
     st = s.study
-    N, Msub = st.intervals, st.substeps
+    N = st.intervals
+    per = isinstance(Phi, (list, tuple))
+    Ms = st.interval_substeps if per else (st.substeps,) * N
     mb = member or nominal_member(s)
-    h = T / (N * Msub)
     xs = [mb.x0]
     for k in range(N):
-        xs.append(np.array(Phi(st.start + k * Msub * h, h, xs[-1], w[k], mb.theta)[0]).ravel())
+        h = T / (N * Ms[k])
+        xs.append(np.array((Phi[k] if per else Phi)(st.start + k * Ms[k] * h, h, xs[-1], w[k], mb.theta)[0]).ravel())
     return np.array(xs)
 
 

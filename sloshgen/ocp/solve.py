@@ -14,11 +14,11 @@ from __future__ import annotations
 import numpy as np
 
 from . import collocation, nlp
-from .constraints import end_conditions, slosh_path, terminal_names
+from .constraints import study_constraints, terminal_cost
 from .nlp import Solution
 from .problem import Problem, ensemble, nominal_member
 from .rigid import gentle_start, solve_rigid
-from .shooting import Shooting, initial_guess_from, interval_function, state_scale
+from .shooting import Shooting, initial_guess_from, interval_function, interval_functions, state_scale
 
 
 def solve(s: Problem, rigid: Solution | None = None, max_iter: int = 3000,
@@ -34,19 +34,19 @@ def solve(s: Problem, rigid: Solution | None = None, max_iter: int = 3000,
     st = s.study
     rigid = rigid or solve_rigid(s)
     Phi = interval_function(s)
+    Phis = interval_functions(s)  # per interval: a refined mesh's own substeps (the certificate's)
     start = warm or gentle_start(s, rigid)
     T0 = start.T
     members = ensemble(s) if st.robust else [nominal_member(s)]
-    warm_x = np.array([initial_guess_from(s, Phi, start.w, T0, mb) for mb in members])
-    terminal, soft = end_conditions(s)
-    tr: nlp.Transcription = Shooting(Phi, st.substeps)
+    warm_x = np.array([initial_guess_from(s, Phis, start.w, T0, mb) for mb in members])
+    tr: nlp.Transcription = Shooting(tuple(Phis), st.interval_substeps)
     free = None
     if st.transcription == "radau":
         radau = collocation.transcription(s)
         free = np.array([collocation.collocation_guess(s, Phi, wx, start.w, T0, mb, radau.tau)
                          for wx, mb in zip(warm_x, members)])
         tr = radau
-    cond = nlp.Conditions(terminal, soft, slosh_path(s), terminal_names(s))
+    cond = nlp.Conditions(tuple(study_constraints(s)), terminal_cost(s))
     return nlp.solve(st, tr, members, cond, T0, state_scale(s.model, warm_x), nlp.Start(warm_x, start.w, T0, free),
                      nlp.Options(st.hessian == "exact", s.kernel == "sx", max_iter, elastic)), rigid
 

@@ -1,0 +1,161 @@
+"""The certificate of an optimum (sloshgen/ocp/certificate.py): every constraint judged on a dense
+adaptive replay, the mesh refined where one is exceeded, and a feasible iterate labelled as such.
+
+The references are independent of the certificate: scipy's DOP853 on the model's right-hand side
+(not the simulator's engine), deflections as the angle between r_da and the rest direction (not
+the slosh module's lateral offset)."""
+
+import math
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from sloshgen import mission, ocp, optimize
+from sloshgen.dynamics import offsets
+from sloshgen.ocp.certificate import TOLERANCE
+
+
+@pytest.fixture(scope="module")
+def coarse():
+    """The built-in slew on a grid too coarse for its path bound: 12 intervals of one RK4 step."""
+    m = mission.load()
+    st = replace(m.study("slew"), intervals=12, substeps=1)
+    return optimize.run(m.vehicle, st)
+
+
+def _rhs(s):
+    """f(t, x, w) of the study's model with the control w held, as plain numbers."""
+    ctrl = ocp.control_inputs(s)
+    t, x = ca.MX.sym("t"), ca.MX.sym("x", s.model.layout_x.size)
+    w = ca.MX.sym("w", len(s.study.control_axes))
+    th = ca.DM(s.functions.theta)
+    f = ca.Function("f", [t, x, w], [ocp.model_rhs(s, ctrl, s.ode, t, x, w, th)])
+    return lambda tt, xx, ww: np.array(f(tt, xx, ww)).ravel()
+
+
+def _independent_replay(s, sol, per_interval=60):
+    """scipy's DOP853 at rtol 1e-11, interval by interval with the control held: (t, x)."""
+    f = _rhs(s)
+    st = s.study
+    N = st.intervals
+    w = np.asarray(sol.w).reshape(N, -1)
+    x = np.asarray(s.x0, float)
+    ts, xs = [], []
+    for k in range(N):
+        a, b = st.start + k * sol.T / N, st.start + (k + 1) * sol.T / N
+        r = solve_ivp(lambda tt, xx: f(tt, xx, w[k]), (a, b), x, method="DOP853", rtol=1e-11, atol=1e-11,
+                      t_eval=np.linspace(a, b, per_interval + 1))
+        ts.append(r.t[1:])
+        xs.append(r.y.T[1:])
+        x = r.y[:, -1]
+    return np.concatenate(ts), np.vstack(xs)
+
+
+def _deflections_deg(s, x):
+    """Per tank: the angle between r_da and the tank's rest direction [deg], points along x."""
+    ox = offsets(s.model.layout_x)
+    out = {}
+    for tk in s.vehicle.tanks:
+        o = ox[f"r_{tk.name}"][0]
+        r = x[:, o:o + 3] - np.array(tk.suspension)
+        n = np.array(tk.rest_direction) / np.linalg.norm(tk.rest_direction)
+        out[tk.name] = np.degrees(np.arccos(np.clip(r @ n / np.linalg.norm(r, axis=1), -1, 1)))
+    return out
+
+
+def test_a_coarse_transcription_is_refined_until_the_replay_keeps_every_bound(coarse):
+    st, cert = coarse.setup.study, coarse.summary["certificate"]
+    history = cert["refinements"]
+    assert history[0]["certified"] is False and "study.slew.slosh_" in history[0]["worst"]
+    assert cert["certified"] and history[-1]["certified"]
+    assert len(history) >= 2 and len(set(st.interval_substeps)) > 1  # refined more where it was exceeded
+    assert cert["points_per_interval"] >= 40
+    assert coarse.summary["warnings"] == [] and coarse.summary["optimum"]["optimality"] == "optimal"
+    # the independent replay: every deflection within the path bound (to the certificate's
+    # tolerance), at the end within the terminal box, the target reached
+    s, sol = coarse.setup, coarse.optimum
+    t, x = _independent_replay(s, sol)
+    th = _deflections_deg(s, x)
+    tol = TOLERANCE
+    for name, d in th.items():
+        assert np.max(d) <= st.slosh_max_deg * (1 + tol) + 1e-9, name
+        assert d[-1] <= st.slosh_deg * math.sqrt(2) * (1 + tol), name  # a box of sin(0.1 deg) per component
+    ox = offsets(s.model.layout_x)
+    q = x[-1, ox["q"][0]:ox["q"][0] + 4]
+    err = np.array(ocp.quat_conj_mul(ca.DM(ocp.target_quaternion(st)), ca.DM(q))).ravel()
+    assert 2 * math.degrees(math.asin(min(1.0, np.linalg.norm(err[1:])))) < tol * st.pointing_deg
+
+
+def _rates_across(s, x):
+    """Per tank: r-dot_da across the rod over the rod's length, per body component [deg/s]."""
+    ox = offsets(s.model.layout_x)
+    out = {}
+    for tk in s.vehicle.tanks:
+        r = x[:, ox[f"r_{tk.name}"][0]:ox[f"r_{tk.name}"][0] + 3] - np.array(tk.suspension)
+        v = x[:, ox[f"v_{tk.name}"][0]:ox[f"v_{tk.name}"][0] + 3]
+        l = np.linalg.norm(r, axis=1)[:, None]
+        u = r / l
+        out[tk.name] = np.degrees((v - np.sum(v * u, axis=1)[:, None] * u) / l)
+    return out
+
+
+def test_the_first_coarse_optimum_is_refused_for_what_an_independent_replay_shows(coarse):
+    """What the refinement repaired was there: the optimum of the study's own coarse mesh, flown
+    by scipy, leaves a terminal box (the fuel's deflection rate at the end) beyond the tolerance,
+    and the certificate's usage of every path and terminal-rate record is the independent one
+    (the path's sin ratio against the angle between r_da and the rest direction)."""
+    s = replace(coarse.setup, study=replace(coarse.setup.study, refinement=()))
+    st = s.study
+    first, _ = ocp.solve(s, coarse.comparisons["rigid optimum"])
+    assert first.stats["success"]
+    cert = ocp.certify(s, first)
+    assert not cert.certified
+    t, x = _independent_replay(s, first)
+    found = {f.name: f.usage for f in cert.findings}
+    worst_rate = 0.0
+    for name, d in _deflections_deg(s, x).items():
+        ratio = math.sin(math.radians(np.max(d))) / math.sin(math.radians(st.slosh_max_deg))
+        assert found[f"tank {name}: deflection during the manoeuvre"] == pytest.approx(ratio, rel=2e-3)
+    for name, r in _rates_across(s, x).items():
+        end = np.max(np.abs(r[-1])) / st.slosh_rate_deg
+        assert found[f"tank {name}: deflection rate at the end"] == pytest.approx(end, rel=1e-3, abs=1e-4)
+        worst_rate = max(worst_rate, end)
+    assert worst_rate > 1 + TOLERANCE
+
+
+def test_a_programme_off_its_optimum_is_not_certified_and_the_finding_says_where(coarse):
+    s, sol = coarse.setup, coarse.optimum
+    off = replace(sol, w=np.asarray(sol.w) * 1.03)
+    cert = ocp.certify(s, off)
+    assert not cert.certified
+    bad = {f.name for f in cert.violations}
+    assert "the end attitude" in bad or "the end rate" in bad
+    line = cert.violations[0].text(s.study.name)
+    assert f"study.{s.study.name}." in line and "t = " in line
+
+
+def test_a_feasible_iterate_is_an_answer_labelled_not_proved_optimal(coarse):
+    """IPOPT stopped by its iteration limit at an iterate that meets every constraint: usable,
+    labelled "feasible", and the summary says so."""
+    s = coarse.setup
+    stopped, _ = ocp.solve(s, coarse.comparisons["rigid optimum"], max_iter=10, warm=coarse.optimum)
+    assert stopped.stats["return_status"] == "Maximum_Iterations_Exceeded"
+    assert optimize.usable(stopped) and optimize.optimality(stopped) == "feasible"
+    summ = optimize.summary(s, stopped, coarse.comparisons, coarse.replays, "compiled", 1.0, None,
+                            (ocp.certify(s, stopped), []))
+    assert summ["optimum"]["optimality"] == "feasible"
+    assert any("not proved optimal" in w for w in summ["warnings"])
+
+
+def test_the_records_name_the_keys_a_failed_study_loosens():
+    m = mission.load()
+    s = ocp.setup(m.vehicle, m.study("slew"))
+    recs = ocp.study_constraints(s)
+    assert [c.where for c in recs][:2] == ["rate", "path"]
+    assert ocp.bounding_keys(s) == ["bound", "rate_bound", "slosh_max_deg", "slosh_deg", "slosh_rate_deg",
+                                    "horizon"]
+    rs = ocp.setup(m.vehicle, m.study("slew_robust"))
+    assert {"pointing_deg", "pointing_rate_deg", "ensemble_sigma"} <= set(ocp.bounding_keys(rs))
