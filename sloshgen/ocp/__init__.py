@@ -39,6 +39,8 @@ The package, one idea a module, each looking only at those above it in this list
 * :mod:`~sloshgen.ocp.interval`: the compiled libraries (generated C) of both transcriptions;
 * :mod:`~sloshgen.ocp.shooting`, :mod:`~sloshgen.ocp.collocation`: the two transcriptions;
 * :mod:`~sloshgen.ocp.rigid`: the rigid-body optimum; :mod:`~sloshgen.ocp.solve`: the slosh-aware one;
+* :mod:`~sloshgen.ocp.diagnose`: a study no programme can fly (a steady moment beyond the torque's
+  bound, a horizon too short for the rigid body), refused before the solve;
 * :mod:`~sloshgen.ocp.replay`: an optimum flown by the simulator;
 * :mod:`~sloshgen.ocp.certificate`: every constraint judged on a dense adaptive replay, and the mesh
   refinement where one is exceeded.
@@ -55,6 +57,9 @@ from .constraints import (
     terminal_cost,
     terminal_measures,
 )
+from .diagnose import before as diagnose_before
+from .diagnose import report as diagnose_report
+from .diagnose import rigid_min_time
 from .nlp import Solution, ipopt_options
 from .problem import (
     KERNELS,
@@ -82,10 +87,11 @@ from .solve import solve, why_infeasible
 __all__ = [
     "Certificate", "Constraint", "Finding", "KERNELS", "Member", "Problem", "Replay", "Solution",
     "bounding_keys", "certify", "check_reachable", "collocation_defects", "collocation_function",
-    "collocation_guess", "control_inputs", "control_jumps", "end_conditions", "ensemble", "initial_guess_from",
-    "interval_function", "interval_functions", "ipopt_options", "model_rhs", "nominal_member",
-    "physical_controls", "pitch_symmetric", "quat_conj_mul", "radau", "refine", "refined", "replay",
-    "replay_scenario", "replay_table", "resolve_axes", "rigid_properties", "rigid_torque", "rk4_interval",
-    "setup", "slosh_path", "slosh_terms", "solve", "solve_rigid", "state_scale", "study_constraints",
-    "study_vehicle", "target_quaternion", "terminal_cost", "terminal_measures", "why_infeasible",
+    "collocation_guess", "control_inputs", "control_jumps", "diagnose_before", "diagnose_report",
+    "end_conditions", "ensemble", "initial_guess_from", "interval_function", "interval_functions",
+    "ipopt_options", "model_rhs", "nominal_member", "physical_controls", "pitch_symmetric", "quat_conj_mul",
+    "radau", "refine", "refined", "replay", "replay_scenario", "replay_table", "resolve_axes", "rigid_min_time",
+    "rigid_properties", "rigid_torque", "rk4_interval", "setup", "slosh_path", "slosh_terms", "solve",
+    "solve_rigid", "state_scale", "study_constraints", "study_vehicle", "target_quaternion", "terminal_cost",
+    "terminal_measures", "why_infeasible",
 ]
