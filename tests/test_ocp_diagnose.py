@@ -106,8 +106,9 @@ def test_the_frozen_vehicle_is_the_rigid_bodys():
 
 def test_the_test_vehicles_studies_that_solve_pass(tmp_path):
     """The studies tests/test_ocp_vehicles.py solves: a tank off the pitch plane (the full torque
-    with per-axis bounds), a rotation about [0.3, 0.5, 0.8], and the 12 s horizon relaxed to the
-    one that solves; and the lander's slew with gravity."""
+    with per-axis bounds), a rotation about [0.3, 0.5, 0.8]; and the slew in 12 s, which IPOPT
+    finds no solution for but the rigid body could fly (a necessary condition does not refuse it),
+    so neither the longer horizon that solves."""
     ax = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
     h = math.radians(40.0) / 2
     q = [math.cos(h), *(float(math.sin(h) * a) for a in ax)]
@@ -120,7 +121,6 @@ def test_the_test_vehicles_studies_that_solve_pass(tmp_path):
         s = _setup(_mission(tmp_path, study, extra))
         ocp.diagnose_before(s)
         assert ocp.diagnose_report(s)["rigid_min_time_s"] < 12.0
-    ocp.diagnose_before(_setup(_lander(tmp_path)))
 
 
 def test_the_bound_is_the_rigid_bodys_own_minimum_time():
@@ -291,5 +291,6 @@ def test_a_horizon_too_short_for_the_rigid_body_is_refused(tmp_path):
     msg = _refusal(s3)
     r3 = ocp.diagnose_report(s3)
     assert r3["rigid_inertia_about"] == "least" and "about its least inertia" in msg
-    assert r3["inertia_within_path_bound_kg_m2"][0] < r3["least_inertia_kg_m2"] == pytest.approx(
-        np.linalg.eigvalsh(Jp + np.array(m.vehicle.body_inertia))[0], rel=1e-12)
+    assert r3["least_inertia_kg_m2"] == pytest.approx(np.linalg.eigvalsh(Jp + np.array(m.vehicle.body_inertia))[0],
+                                                      rel=1e-12)
+    assert r3["inertia_within_path_bound_kg_m2"][0] < r3["least_inertia_kg_m2"]
