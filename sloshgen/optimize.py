@@ -124,6 +124,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
     t0 = time.perf_counter()
     s = ocp.setup(v, st, kernel, say=say)
     st = s.study  # its torque axes decided (ocp.resolve_axes)
+    ocp.diagnose_before(s)  # a study no programme can fly, refused in milliseconds, not after minutes
     ocp.interval_function(s)  # built (or loaded) once, before the copies of s below share it
     say(f"rigid-body programme ({st.name})")
     rigid = ocp.solve_rigid(s)
@@ -176,6 +177,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         robust["check"] = {label: dispersed_check(s, sol, st.mc_runs, say=say)
                            for label, sol in (("robust", opt), ("nominal", comps["nominal optimum"]))}
     summ = summary(s, opt, comps, replays, kernel, time.perf_counter() - t0, robust, (cert, history))
+    summ["diagnosis"] = ocp.diagnose_report(s)
     values = {k: c["values"] for k, c in (robust or {}).get("check", {}).items()}
     return StudyResult(s, opt, comps, replays, summ, values)
 

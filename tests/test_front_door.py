@@ -496,14 +496,14 @@ def test_truncated_batch_is_found_first_and_recomputed(tmp_path):
 
 @pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler and make")
 def test_infeasible_optimisation_writes_nothing(tmp_path):
-    # 60 deg with 1 N m of torque in at most 2 s: no programme reaches the target
+    # 60 deg with 1 N m of torque in at most 2 s: no programme reaches the target, and the
+    # diagnosis before the solve says so (IPOPT took 65 iterations to prove it on 8 intervals)
     cfg = tmp_path / "v.toml"
-    # (8 intervals: IPOPT proves the infeasibility in 65 iterations; on 16 it takes 1442)
     cfg.write_text(merged(CONFIG, "[study.slew]\nbound = 1.0\nhorizon = 2.0\nintervals = 8\n"))
     p = run("optimize", "slew", "--config", str(cfg), "--no-plots", "--quiet", "--out", "opt",
             cwd=tmp_path)
-    one_line(p, 1, "the bounds cannot all be met", "Infeasible_Problem_Detected",
-             "loosen one of study.slew.{bound, rate_bound", "no solution written")
+    one_line(p, 2, "study.slew: a rigid body needs at least 262 s to turn 60 deg", "the horizon is 2 s",
+             "raise study.slew.horizon")
     assert not (tmp_path / "opt").exists()
 
 
