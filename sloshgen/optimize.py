@@ -30,14 +30,13 @@ from .staging import Owner, Staging, inputs_digest, vehicle_id
 STEPPING_MAX_ITER = 500
 #: At most this many refinements of the mesh (each a re-solve from the last optimum) to certify it.
 MAX_REFINEMENTS = 4
-#: IPOPT's last iterate within this violation of every constraint: a feasible solution.
-FEASIBLE_VIOLATION = 1e-6
 
 
 def usable(sol: ocp.Solution) -> bool:
     """Whether ``sol`` is an answer: IPOPT's optimum, or its last iterate where that meets every
-    constraint (a feasible solution, not proved optimal: :func:`optimality`)."""
-    return bool(sol.stats.get("success", False)) or sol.constraint_violation < FEASIBLE_VIOLATION
+    constraint, or its best iterate that did (a feasible solution, not proved optimal:
+    :func:`optimality`)."""
+    return bool(sol.stats.get("success", False)) or sol.constraint_violation < ocp.nlp.FEASIBLE
 
 
 def optimality(sol: ocp.Solution) -> str:
@@ -96,6 +95,11 @@ def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "", say=lambda m: No
     return RunError(not_converged(s.study, sol.stats, stage, found, ocp.bounding_keys(s)))
 
 
+def _where(at: str) -> str:
+    """Where a relaxed bound needs the most, as the failure's line puts it."""
+    return f" ({at})" if at and at != "the end" else ""
+
+
 def not_converged(st: Study, stats: dict, stage: str = "", violations=(), keys=()) -> str:
     """One line: why there is no solution, naming the constraints violated at IPOPT's last iterate
     (``violations``: :attr:`sloshgen.ocp.Solution.violations`) and the study keys that bound them,
@@ -106,8 +110,8 @@ def not_converged(st: Study, stats: dict, stage: str = "", violations=(), keys=(
     where = f"optimize {st.name}" + (f" ({stage})" if stage else "")
     if violations:
         # the elastic problem is solved locally (from IPOPT's last iterate or the warm start): the message says so
-        worst = "; ".join(f"{what} at {factor:.3g} x study.{st.name}.{key}" if key else f"{what} ({factor:.3g} x)"
-                          for what, key, factor in violations[:4])
+        worst = "; ".join(f"{what}{_where(at)} at {factor:.3g} x study.{st.name}.{key}" if key
+                          else f"{what}{_where(at)} ({factor:.3g} x)" for what, key, factor, at in violations[:4])
         more = f" and {len(violations) - 4} more" if len(violations) > 4 else ""
         return (f"{where}: the bounds cannot all be met (IPOPT: {status}); with its bounds relaxed (a local "
                 f"solve), a solution needs {worst}{more}; no solution written")
@@ -146,6 +150,10 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
             f"{kernel} kernel (IPOPT)")
         opt, _ = ocp.solve(s, rigid, warm=nominal)
+        if not usable(opt) and len(st.dispersions) > 1:
+            say("the whole ensemble did not converge from the nominal optimum: adding its members dispersion "
+                "by dispersion")
+            opt = member_by_member(s, rigid, nominal, say)
         comps["nominal optimum"] = nominal
         robust = {"members": list(opt.member_labels)}
     elif st.transcription == "radau":
@@ -180,6 +188,23 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
     summ["diagnosis"] = ocp.diagnose_report(s)
     values = {k: c["values"] for k, c in (robust or {}).get("check", {}).items()}
     return StudyResult(s, opt, comps, replays, summ, values)
+
+
+def member_by_member(s: ocp.Problem, rigid: ocp.Solution, nominal: ocp.Solution, say=lambda m: None) -> ocp.Solution:
+    """The robust optimum by continuation: the ensemble grown one dispersion (two members) at a
+    time, each solve warm-started from the last (its new members' nodes integrated from the last
+    controls); the first solve that fails is returned, for the caller to report."""
+    st = s.study
+    warm = nominal
+    for j in range(1, len(st.dispersions) + 1):
+        part = replace(s, study=replace(st, dispersions=st.dispersions[:j]))
+        say(f"  ensemble of {1 + 2 * j} vehicles (+ {st.dispersions[j - 1].target})")
+        last = j == len(st.dispersions)
+        sol, _ = ocp.solve(part, rigid, warm=warm, max_iter=3000 if last else STEPPING_MAX_ITER)
+        if not usable(sol):
+            return sol
+        warm = sol
+    return warm
 
 
 def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda m: None):
@@ -255,7 +280,9 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None, certificate=None)
     extra: dict[str, Any] = {}
     warnings = []
     if optimality(opt) == "feasible":
-        warnings.append(f"IPOPT stopped ({opt.stats.get('return_status')}) at an iterate that meets every constraint "
+        which = ("its best feasible iterate (iteration "
+                 f"{opt.stats['feasible_iterate']})" if "feasible_iterate" in opt.stats else "its last iterate")
+        warnings.append(f"IPOPT stopped ({opt.stats.get('return_status')}); {which} meets every constraint "
                         f"(violation {opt.constraint_violation:.1e}): a feasible solution, not proved optimal")
     if certificate is not None:
         cert, history = certificate

@@ -132,3 +132,30 @@ def test_ctrl_c_at_a_terminal_reaches_the_workers_too_and_is_still_one_line(tmp_
     while any(_alive(k) for k in kids) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not [k for k in kids if _alive(k)], "a worker outlived the command"
+
+
+def test_a_worker_drops_only_the_heartbeat_record_of_a_closed_scheduler():
+    """The preload's filter (sloshgen/montecarlo/quiet_worker.py): the heartbeat's error when the
+    command has closed the scheduler is dropped, any other error of the worker is kept."""
+    import logging
+
+    from sloshgen.montecarlo import quiet_worker
+
+    log = logging.getLogger("distributed.worker")
+    seen = []
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            seen.append(record.getMessage())
+
+    h = Keep()
+    log.addHandler(h)
+    try:
+        quiet_worker.dask_setup()
+        log.error("Failed to communicate with scheduler during heartbeat.")
+        log.error("Unexpected exception during heartbeat. Closing worker.")
+    finally:
+        log.removeHandler(h)
+        log.filters.clear()
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    assert seen == ["Unexpected exception during heartbeat. Closing worker."]

@@ -38,8 +38,9 @@ class Solution:
     members: np.ndarray | None = None  # (members, intervals+1, nx): every member's nodes
     member_labels: tuple[str, ...] = ()
     # an elastic solve's answer (Options.elastic): the bounds that must move for the problem to
-    # have a solution, largest first: (what, the study key that bounds it, the factor it needs)
-    violations: tuple[tuple[str, str, float], ...] = ()
+    # have a solution, largest first: (what, the study key that bounds it, the factor it needs,
+    # where it needs the most: "interval k of N", "the end", ...)
+    violations: tuple[tuple[str, str, float, str], ...] = ()
 
     @property
     def controls(self) -> np.ndarray:
@@ -144,6 +145,8 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
         J, G, lbg, ubg, v, lbx, ubx, z0, names = _elastic(G, lbg, ubg, names, v, lbx, ubx, z0, var.Tn)
     t_build = time.perf_counter()
     options = dict(ipopt_options(opts.exact_hessian, opts.max_iter, expand=opts.expand), **tr.solver_options)
+    keeper = FeasibleKeeper(v.shape[0], G.shape[0], np.array(lbg, float), np.array(ubg, float))
+    options["iteration_callback"] = keeper
     solver = ca.nlpsol("solver", "ipopt", {"x": v, "f": J, "g": G}, options)
     t_build = time.perf_counter() - t_build
     t_start = time.perf_counter()
@@ -154,23 +157,81 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
         # not as the exception: an interrupted solve must never be taken for an answer
         check_terminated()
     wall = time.perf_counter() - t_start
-    zall = np.array(res["x"]).ravel()
+    stats = solver.stats()
+    zall, gval = np.array(res["x"]).ravel(), np.array(res["g"]).ravel()
+    lb, ub = np.array(lbg), np.array(ubg)
+    kept, cost = None, float(res["f"])
+    if not stats.get("success", False) and _violation(gval, lb, ub) >= FEASIBLE and keeper.best is not None:
+        # IPOPT left the feasible set after passing through it: the best feasible iterate is an answer
+        cost, zall, gval, kept = keeper.best
+
     zopt = zall[:nv]
     xs = zopt[:nm * (N + 1) * nx].reshape(nm, N + 1, nx) * scale
     Topt = float(zopt[-1] * T_guess) if var.Tn is not None else st.horizon
-    gval = np.array(res["g"]).ravel()
-    lb, ub = np.array(lbg), np.array(ubg)
-    viol = float(np.max(np.maximum(0, np.maximum(lb - gval, gval - ub)))) if gval.size else 0.0
-    stats = solver.stats()
-    keep = {k: stats[k] for k in ("return_status", "success", "iter_count") if k in stats}
+    viol = _violation(gval, lb, ub)
+    keep: dict[str, Any] = {k: stats[k] for k in ("return_status", "success", "iter_count") if k in stats}
+    if kept is not None:
+        keep["feasible_iterate"] = kept
     if keep.get("return_status") in INTERRUPTED:  # an exception inside the solve (Ctrl-C outside the CLI)
         raise RunError(f"IPOPT was stopped ({keep['return_status']}): the solve was interrupted, nothing "
                        "of it is an answer")
     w = zopt[o:o + N * nw].reshape(N, nw) if nw > 1 else zopt[o:o + N]
     worst = relaxations(names, zall[nv:]) if opts.elastic else ()
     return Solution(Topt, st.start + np.linspace(0, Topt, N + 1), xs[0], w, keep,
-                    float(res["f"]), viol, wall, _timings(stats, t_build), members=xs,
+                    cost, viol, wall, _timings(stats, t_build), members=xs,
                     member_labels=tuple(mb.label for mb in members), violations=worst)
+
+
+#: A constraint violation below this is feasible (:class:`FeasibleKeeper`, ``optimize.usable``).
+FEASIBLE = 1e-6
+
+
+def _violation(g: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> float:
+    return float(np.max(np.maximum(0, np.maximum(lb - g, g - ub)))) if g.size else 0.0
+
+
+class FeasibleKeeper(ca.Callback):
+    """IPOPT's iteration callback: keeps the iterate of lowest cost among those within
+    :data:`FEASIBLE` of every constraint (IPOPT's iterates keep the variable bounds), so a solve
+    that ends outside the feasible set after passing through it still has a feasible answer:
+    ``best`` = (cost, x, g, iteration)."""
+
+    def __init__(self, nx: int, ng: int, lbg: np.ndarray, ubg: np.ndarray):
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.lbg, self.ubg = nx, ng, lbg, ubg
+        self.best: tuple | None = None
+        self.iteration = 0
+        self.construct("feasible_keeper", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = ca.nlpsol_out(i)
+        if n == "f":
+            return ca.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        g = np.array(arg[2]).ravel()
+        f = float(arg[1])
+        if _violation(g, self.lbg, self.ubg) < FEASIBLE and (self.best is None or f < self.best[0]):
+            self.best = (f, np.array(arg[0]).ravel().copy(), g.copy(), self.iteration)
+        self.iteration += 1
+        return [0]
 
 
 def _elastic(G, lbg, ubg, names, v, lbx, ubx, z0, Tn):
@@ -202,23 +263,24 @@ def _elastic(G, lbg, ubg, names, v, lbx, ubx, z0, Tn):
         gl.append(-np.inf)
         gu.append(horizon)
         extra = [sT]
-        snames.append(("the horizon", "horizon", 1))
+        snames.append(("the horizon", "horizon", 1, ""))
     slacks = ca.vertcat(S, *extra)
     n = slacks.shape[0]
     return (ca.sum1(slacks), ca.vertcat(*ge), gl, gu, ca.vertcat(v, slacks), np.concatenate([lbx, np.zeros(n)]),
             np.concatenate([ubx, np.inf * np.ones(n)]), np.concatenate([z0, np.ones(n)]), snames)
 
 
-def relaxations(names: list, slacks: np.ndarray, tol: float = 1e-4) -> tuple[tuple[str, str, float], ...]:
+def relaxations(names: list, slacks: np.ndarray, tol: float = 1e-4) -> tuple[tuple[str, str, float, str], ...]:
     """The bounds an elastic solve had to move by more than ``tol`` (relative), each name once with
-    the factor its bound needs (1 + s; the square root for a bound on a squared ratio), largest
-    first."""
+    the factor its bound needs (1 + s; the square root for a bound on a squared ratio) and where it
+    needs the most, largest first."""
     worst: dict = {}
-    for (what, key, power), sl in zip(names, slacks, strict=True):
+    for (what, key, power, at), sl in zip(names, slacks, strict=True):
         if sl > tol:
             f = (1 + float(sl)) ** (1 / power)
-            worst[(what, key)] = max(worst.get((what, key), 1.0), f)
-    return tuple((w, k, f) for (w, k), f in sorted(worst.items(), key=lambda kv: -kv[1]))
+            if f > worst.get((what, key), (1.0, ""))[0]:
+                worst[(what, key)] = (f, at)
+    return tuple((w, k, f, at) for (w, k), (f, at) in sorted(worst.items(), key=lambda kv: -kv[1][0]))
 
 
 @dataclass(frozen=True)
@@ -240,20 +302,20 @@ def _assemble(st: Study, tr: Transcription, members: list[Member], cond: Conditi
     g: list = []
     lbg: list = []
     ubg: list = []
-    names: list = []  # per row: (what, the study key bounding it)
+    names: list = []  # per row: (what, the study key bounding it, power, where)
     prefix = ""
 
-    def add(expr, lo, hi, name=("", "")):
+    def add(expr, lo, hi, name=("", ""), at=""):
         g.append(expr)
         n = expr.shape[0]
         lbg.extend(lo if isinstance(lo, list) else [lo] * n)
         ubg.extend(hi if isinstance(hi, list) else [hi] * n)
         rows = name if isinstance(name, list) else [name] * n
         # (what, key[, power]): power 2 where the row bounds a squared ratio
-        names.extend((prefix + r[0], r[1], r[2] if len(r) > 2 else 1) for r in rows)
+        names.extend((prefix + r[0], r[1], r[2] if len(r) > 2 else 1, at) for r in rows)
 
-    def place(c, expr):
-        add(expr, list(c.lo), list(c.hi), c.row_names())
+    def place(c, expr, at):
+        add(expr, list(c.lo), list(c.hi), c.row_names(), at)
 
     J: Any = 0
     rest = ca.DM.zeros(len(st.control_axes))
@@ -261,7 +323,8 @@ def _assemble(st: Study, tr: Transcription, members: list[Member], cond: Conditi
     b = ca.DM(list(st.control_bounds))
     for c in cond.at("rate"):  # the rate from rest, between intervals, back to rest
         for k in range(N + 1):
-            place(c, c.expr((ext[k + 1] - ext[k]) * b / (T / N)))
+            at = "from rest" if k == 0 else "back to rest" if k == N else f"from interval {k} to {k + 1} of {N}"
+            place(c, c.expr((ext[k + 1] - ext[k]) * b / (T / N)), at)
     for i, mb in enumerate(members):
         prefix = f"member {mb.label}: " if len(members) > 1 else ""
         th = ca.DM(mb.theta)
@@ -273,10 +336,10 @@ def _assemble(st: Study, tr: Transcription, members: list[Member], cond: Conditi
                 add(defect / sc, 0.0, 0.0, ("the dynamics (continuity of the states)", ""))
             for c in cond.at("path"):
                 for xp, tp in points:
-                    place(c, c.expr(xp, tp, th))
+                    place(c, c.expr(xp, tp, th), f"interval {k + 1} of {N}")
         xN, tN = Z[N] * sc, st.start + T
         for c in cond.at("terminal"):
-            place(c, c.expr(xN, tN, th))
+            place(c, c.expr(xN, tN, th), "the end")
         if cond.cost is not None:
             J = J + cond.cost(xN, tN, th)
     effort = sum(ca.sumsqr(var.W[k]) * (T / N) for k in range(N))
