@@ -190,6 +190,12 @@ def test_robust_programme_keeps_the_bounds_where_the_nominal_one_fails(vehicle_d
     for mb, xs in zip(ocp.ensemble(s), res.optimum.members):
         vals = np.array(f(xs[-1], st.start + res.optimum.T, mb.theta)).ravel()
         assert np.all(vals <= bounds * (1 + 1e-6)), (mb.label, vals)
+    assert res.summary["certificate"]["members"] == 5 and res.summary["certificate"]["certified"]
+    # the continuation that grows the ensemble dispersion by dispersion (what optimize falls back
+    # on where the whole ensemble does not converge at once) reaches the same optimum
+    grown = optimize.member_by_member(s, res.comparisons["rigid optimum"], res.comparisons["nominal optimum"])
+    assert grown.stats["success"] and grown.members.shape[0] == 5
+    assert grown.T == pytest.approx(res.optimum.T, rel=1e-6)
 
 
 @pytest.mark.parametrize("table,fragment", [
