@@ -1,6 +1,6 @@
 """Run the built-in scenarios and studies and refresh the plots and summaries in the docs.
 
-    python examples/refresh_docs.py [--out docs]
+    python examples/refresh_docs.py [--out docs] [--only simulation|optimize|montecarlo]
 
 Each scenario runs through :func:`sloshgen.simulation.simulate` with the C driver, each study
 through :func:`sloshgen.optimize.optimize` and the dispersion study through
@@ -33,16 +33,21 @@ def keep(written: Path, dest: Path) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs")
-    out = Path(ap.parse_args().out)
+    ap.add_argument("--only", choices=("simulation", "optimize", "montecarlo"), help="refresh one part")
+    a = ap.parse_args()
+    out = Path(a.out)
     m = mission.load()
-    for name in SCENARIOS:
+    parts = {a.only} if a.only else {"simulation", "optimize", "montecarlo"}
+    for name in SCENARIOS if "simulation" in parts else ():
         with tempfile.TemporaryDirectory() as tmp:
             simulation.simulate(m, name, c_driver=True, say=print).write(tmp)
             keep(Path(tmp), out / "simulation" / name)
-    for name in STUDIES:
+    for name in STUDIES if "optimize" in parts else ():
         with tempfile.TemporaryDirectory() as tmp:
             optimize.optimize(m, name, say=print).write(tmp)
             keep(Path(tmp), out / "optimize" / name)
+    if "montecarlo" not in parts:
+        return 0
     with tempfile.TemporaryDirectory() as tmp:
         montecarlo.monte_carlo(m, Path(tmp), runs=1000, say=print).write()
         keep(Path(tmp), out / "montecarlo")

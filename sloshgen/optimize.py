@@ -82,11 +82,8 @@ def optimize(mission, study: str | Study, kernel: str = "compiled", say=lambda m
 def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "", say=lambda m: None) -> RunError:
     """The error of a failed solve, naming the bounds that keep the study from a solution (the
     elastic problem from the failed iterate, :func:`sloshgen.ocp.why_infeasible`)."""
-    if sol.constraint_violation < 1e-6:  # feasible, not optimal: no bound to move
-        where = f"optimize {s.study.name}" + (f" ({stage})" if stage else "")
-        return RunError(f"{where}: IPOPT did not converge ({sol.stats.get('return_status')}) although its last "
-                        f"iterate meets every bound (violation {sol.constraint_violation:.1e}): the study has "
-                        "solutions but none was proved optimal; no solution written")
+    if sol.stats.get("return_status") == "Maximum_WallTime_Exceeded":  # slow, not shown infeasible
+        return RunError(not_converged(s.study, sol.stats, stage))
     say("no solution: which bounds keep the study from one (the elastic problem)")
     why = ocp.why_infeasible(s, sol)
     if not why.stats.get("success", False):  # from a diverged iterate: from the study's own start
@@ -119,6 +116,9 @@ def not_converged(st: Study, stats: dict, stage: str = "", violations=(), keys=(
         names = list(keys) or ["bound", "horizon"]
         return (f"{where}: the bounds cannot all be met (IPOPT: {status}); loosen one of "
                 f"study.{st.name}.{{{', '.join(names)}}}; no solution written")
+    if status == "Maximum_WallTime_Exceeded":
+        return (f"{where}: IPOPT did not converge within study.{st.name}.max_solve_s = {st.max_solve_s:g} s, "
+                "and none of its iterates met every constraint; no solution written")
     return f"{where}: IPOPT did not converge ({status}); no solution written"
 
 

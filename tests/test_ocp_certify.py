@@ -159,3 +159,14 @@ def test_the_records_name_the_keys_a_failed_study_loosens():
                                     "horizon"]
     rs = ocp.setup(m.vehicle, m.study("slew_robust"))
     assert {"pointing_deg", "pointing_rate_deg", "ensemble_sigma"} <= set(ocp.bounding_keys(rs))
+
+
+def test_a_solve_past_its_time_limit_answers_in_one_line():
+    """``max_solve_s``: IPOPT's wall-clock limit; a stop there without a feasible iterate is one line
+    naming the key (no elastic problem: the study is slow, not shown infeasible)."""
+    m = mission.load()
+    st = replace(m.study("slew"), max_solve_s=0.01)
+    with pytest.raises(optimize.RunError) as e:
+        optimize.run(m.vehicle, st)
+    msg = str(e.value)
+    assert "\n" not in msg and "study.slew.max_solve_s = 0.01 s" in msg and "no solution written" in msg

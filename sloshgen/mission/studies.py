@@ -68,6 +68,7 @@ class Study:
     settling_force: tuple[float, float, float] | None = None
     settling_point: tuple[float, float, float] | None = None
     gravity: str = "off"
+    max_solve_s: float = 600.0  # IPOPT's wall-clock limit per solve [s]: a stalled solve answers in bounded time
     # not a mission key: the certificate's mesh refinement (sloshgen/ocp/certificate.py), per control
     # interval the factor its RK4 substeps are multiplied by (empty: every interval ``substeps``)
     refinement: tuple[int, ...] = ()
@@ -231,6 +232,8 @@ STUDY_TABLE = Table("[study.NAME]", "overrides of a built-in optimal-control stu
     Key("pointing_deg", "number", "every member's terminal attitude error bound (robust)", "deg", "1", "> 0"),
     Key("pointing_rate_deg", "number", "every member's terminal rate bound (robust)", "deg/s", "0.05", "> 0"),
     Key("mc_runs", "integer", "dispersed replays of the Monte Carlo check (robust)", "", "200", "1 .. 100000"),
+    Key("max_solve_s", "number", "IPOPT's wall-clock limit per solve (its best feasible iterate is written, as "
+        "feasible, where it stops there)", "s", "600", "> 0"),
 ), example="""[study.slew]
 angle_deg = 45.0
 intervals = 40

@@ -47,9 +47,10 @@ class Solution:
         return self.w
 
 
-def ipopt_options(exact_hessian: bool, max_iter: int, expand: bool = False) -> dict[str, Any]:
+def ipopt_options(exact_hessian: bool, max_iter: int, expand: bool = False,
+                  max_wall_s: float | None = None) -> dict[str, Any]:
     """IPOPT's options for every study NLP (a transcription may override some)."""
-    o = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
+    o: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
          "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": max_iter, "expand": expand,
          "show_eval_warnings": False,  # a NaN at a trial point is IPOPT's to handle (it backtracks)
          # MUMPS with AMD ordering: IPOPT's own linear algebra 15 % faster on the slew and half
@@ -57,6 +58,8 @@ def ipopt_options(exact_hessian: bool, max_iter: int, expand: bool = False) -> d
          "ipopt.mumps_pivot_order": 0}
     if not exact_hessian:
         o["ipopt.hessian_approximation"] = "limited-memory"
+    if max_wall_s is not None:
+        o["ipopt.max_wall_time"] = float(max_wall_s)
     return o
 
 
@@ -144,7 +147,8 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     if opts.elastic:
         J, G, lbg, ubg, v, lbx, ubx, z0, names = _elastic(G, lbg, ubg, names, v, lbx, ubx, z0, var.Tn)
     t_build = time.perf_counter()
-    options = dict(ipopt_options(opts.exact_hessian, opts.max_iter, expand=opts.expand), **tr.solver_options)
+    options = dict(ipopt_options(opts.exact_hessian, opts.max_iter, expand=opts.expand, max_wall_s=st.max_solve_s),
+                   **tr.solver_options)
     keeper = FeasibleKeeper(v.shape[0], G.shape[0], np.array(lbg, float), np.array(ubg, float))
     options["iteration_callback"] = keeper
     solver = ca.nlpsol("solver", "ipopt", {"x": v, "f": J, "g": G}, options)
