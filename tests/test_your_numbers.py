@@ -339,3 +339,63 @@ def test_an_unset_damping_rate_is_not_dispersed_about_a_number_of_nobody(tmp_pat
     extra = MONTECARLO.replace('target = "parameters.m_ox_left[0]"', 'target = "parameters.c_ox_left[0]"')
     with pytest.raises(ConfigError, match=r"parameters\.c_ox_left\[0\]: the scenario does not set this damping"):
         lander(tmp_path, extra)
+
+
+def test_a_dispersed_settling_force_keeps_its_line_of_action(tmp_path):
+    """The robust ensemble of a vehicle whose centre of mass is off the settling force's axis (the
+    lander: 31 mm in y, -22 mm in z): a member with the force dispersed feels no moment about the
+    centre of mass, as the nominal does not (the moment was fixed at the nominal force's, T_R =
+    point x R, so such a member was turned by c x dR: 12 deg in 6.6 s at 3 sigma)."""
+    from sloshgen import ocp
+    from sloshgen.mission.scenario import ScenarioError, param_sizes
+    from sloshgen.mission.scenario import parse as parse_scenario
+    from sloshgen.mission.studies import centre_of_mass
+
+    m = lander(tmp_path, "\n[study.slew]\nbound = [60.0, 80.0, 70.0]\nrate_bound = [60.0, 80.0, 70.0]\n"
+                         "settling_force = [1500.0, 0.0, 0.0]\n")
+    st = m.study("slew_robust")
+    s = ocp.setup(m.vehicle, st)
+    from sloshgen.codegen.model import default_values
+    c = np.array(centre_of_mass(default_values(s.vehicle)))
+    assert abs(c[1]) > 0.01  # a vehicle where it matters
+    checked = 0
+    for mb in ocp.ensemble(s):
+        if mb.raw is None or "R[0]" not in mb.label:
+            continue
+        fns = s.functions.shape.inputs  # the same scenario shape: inputs of the member's numbers
+        u, _ = fns(0.0, s.x0, 0.0, mb.theta)
+        from sloshgen.dynamics import offsets
+        ou = offsets(s.model.layout_u)
+        R = np.array(u[ou["R"][0]:ou["R"][0] + 3]).ravel()
+        T_R = np.array(u[ou["T_R"][0]:ou["T_R"][0] + 3]).ravel()
+        assert abs(R[0] - 1500.0) > 10  # dispersed
+        assert np.allclose(T_R - np.cross(c, R), 0.0, atol=1e-9 * np.linalg.norm(R))
+        checked += 1
+    assert checked == 2
+    # the key itself: R at a point adds point x R to T_R, and a burn (whose thrust acts at its
+    # gimbal point) refuses it
+    v = m.vehicle
+    sc = parse_scenario("t", {"duration": 1.0, "inputs": {"R": [100.0, 0.0, 0.0], "R_point": [0.0, 0.2, 0.0]}},
+                        v, param_sizes(v))
+    assert list(sc.inputs["R_point"].value[0]) == [0.0, 0.2, 0.0]
+    u, _ = scenario_inputs(v, sc)
+    assert np.allclose(u["T_R"], np.cross([0.0, 0.2, 0.0], [100.0, 0.0, 0.0]))
+    import tomllib
+    built = mission.load()
+    burn = tomllib.loads((Path(mission.__file__).parent / "upper_stage.toml").read_text())
+    raw = dict(burn["scenario"]["burn"], inputs={"R_point": [0.0, 0.2, 0.0]})
+    with pytest.raises(ScenarioError, match="inputs.R_point: a burn computes"):
+        parse_scenario("burn", raw, built.vehicle, param_sizes(built.vehicle))
+
+
+def scenario_inputs(v, sc):
+    """The kernel inputs of scenario ``sc`` at t = 0, by name."""
+    from sloshgen import kernels as k
+    from sloshgen.dynamics import initial_state, offsets, scenario_functions
+
+    m = k.prepare(v).model
+    fns = scenario_functions(m, sc)
+    x0 = initial_state(m, sc, fns)
+    u, p = fns.inputs(0.0, x0, 0.0)
+    ou = offsets(m.layout_u)
+    return {n: np.array(u[o:o + size]).ravel() for n, (o, size) in ou.items()}, p

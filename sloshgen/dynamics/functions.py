@@ -158,6 +158,10 @@ def _inputs(m: Model, sc: Scenario, t, x, tm, th) -> tuple[ca.Function, ca.SX]:
     for k, vals in sc.parameters.items():
         pv[k] = ca.SX(ca.vertcat(*vals))
     body_force = {k: program_sx(prog, t, tm) for k, prog in sc.inputs.items()}
+    point = body_force.pop("R_point", None)
+    if point is not None:  # R at a point of the body: its moment about p joins T_R (11)
+        body_force["T_R"] = ca.cross(point, body_force.get("R", ca.SX.zeros(3, 1))) + body_force.get(
+            "T_R", ca.SX.zeros(3, 1))
     for k, val in sc.rod_length.items():  # a constant rod: l-dot and l-ddot stay zero
         uv[f"l_{k}"] = ca.SX(val)
     zeta = {tk.name: tk.damping_ratio for tk in v.tanks}

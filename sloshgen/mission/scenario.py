@@ -106,6 +106,9 @@ INPUTS = Table("[scenario.NAME.inputs]", "applied forces and moments, each a pro
     Key("R", "program of 3", "reactive force of Meshchersky's equation (8): a thrust (not with a burn)", "N",
         "[0, 0, 0]"),
     Key("T_R", "program of 3", "reactive moment about p (11)", "N m", "[0, 0, 0]"),
+    Key("R_point", "program of 3", "where R acts, from p: R_point x R is added to T_R, so the line of action "
+        "stays where it is when R changes (a dispersed or programmed thrust; not with a burn, whose thrust "
+        "acts at its gimbal point)", "m", "[0, 0, 0]"),
 ), example="""[scenario.slew.inputs]
 R = [2000.0, 0.0, 0.0]
 T_e = { t = [0.0, 1.0, 4.0, 5.0], value = [[0, 0, 0], [0, 1500, 0], [0, -1500, 0], [0, 0, 0]], interpolation = "hold" }
@@ -341,8 +344,10 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     parameters = _parameters(data.get("parameters", {}), f"{w}.parameters", param_sizes)
     drift = _drift(data["drift"], f"{w}.drift") if "drift" in data else DEFAULT_DRIFT
     burn = _burn(data["burn"], f"{w}.burn", v, duration, consistency) if "burn" in data else None
-    if burn and "R" in inputs:
-        raise ScenarioError(f"{w}.inputs.R: a burn computes the reactive force; do not give it too")
+    for k in ("R", "R_point"):
+        if burn and k in inputs:
+            raise ScenarioError(f"{w}.inputs.{k}: a burn computes the reactive force (at its gimbal point); "
+                                "do not give it too")
     if burn:
         clash = sorted(k for k in parameters
                        if k in ("rho_pe", "J_com") or k.startswith(("m_", "rho_pd_"))

@@ -352,18 +352,19 @@ def study_from_config(name: str, data: dict, defaults: dict, gravity: tuple[str,
 
 def flight_condition(st: Study, defaults: dict, gravity: tuple[str, set[str]], where: str) -> dict:
     """A torque study's base scenario table from its flight condition: the settling force as the
-    reactive force R with its moment T_R about p (at ``settling_point``, by default the vehicle's
-    centre of mass with the bobs hanging: no moment), and gravity off (mu or g zero) or on."""
+    reactive force R acting at ``R_point`` (``settling_point``, by default the vehicle's centre of
+    mass with the bobs hanging: no moment), so that a dispersion of its magnitude keeps its line of
+    action (a moment fixed at the nominal force's, T_R = point x R, turned a dispersed member of a
+    vehicle whose centre of mass is off the force's axis), and gravity off (mu or g zero) or on."""
     base = copy_table(st.base)
     F = list(st.settling_force or (0.0, 0.0, 0.0))
     point = st.settling_point
     if point is None:
         point = centre_of_mass(defaults)
-    T = [point[1] * F[2] - point[2] * F[1], point[2] * F[0] - point[0] * F[2], point[0] * F[1] - point[1] * F[0]]
     inputs = base.setdefault("inputs", {})
     inputs["R"] = F
-    if any(T):
-        inputs["T_R"] = T
+    if any(point):  # at its point: a dispersed settling force keeps its line of action
+        inputs["R_point"] = list(point)
     if st.gravity == "off" and gravity[0] != "none":
         key = "mu" if gravity[0] == "central" else "g"
         if key not in gravity[1]:

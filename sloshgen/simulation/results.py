@@ -147,7 +147,8 @@ def derive(m: Model, tr: Trajectory, at: dict[str, Any]) -> Derived:
 def conservation(m: Model, sc: Scenario) -> dict[str, str]:
     """Invariant -> "" if the scenario conserves it, else the reason it does not."""
     v = m.vehicle
-    forces = [k for k, prog in sc.inputs.items() if any(any(a != 0 for a in row) for row in prog.value)]
+    forces = [k for k, prog in sc.inputs.items()
+              if k != "R_point" and any(any(a != 0 for a in row) for row in prog.value)]
     if sc.burn:
         forces.append("R (burn)")
     if v.gravity == "none":
