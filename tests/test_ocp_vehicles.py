@@ -7,6 +7,7 @@ own nodes."""
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -121,3 +122,25 @@ def test_a_study_without_a_solution_names_the_bound_and_by_how_much(tmp_path):
     assert 1.05 < factor < 2.0
     res = optimize.optimize(m, replace(st, horizon=12.0 * factor * 1.02))
     assert res.optimum.stats["success"] and res.optimum.T > 12.0
+
+
+LANDER = Path(__file__).parent / "missions" / "lander.toml"
+
+
+def test_the_lander_slews_about_a_skew_axis_and_its_optimum_is_certified(tmp_path):
+    """The lunar lander (tests/missions/lander.toml: three tanks, two side by side at unequal fills,
+    the centre of mass off the axis, a full inertia, its own damping ratios): 30 deg about
+    [0, 0.6, 0.8] under its 1.5 kN descent thrust with per-axis torque bounds. Solved with the full
+    torque, certified on the dense replay (refined where a terminal box was exceeded), and the
+    replay keeps every bound the study states."""
+    cfg = tmp_path / "lander.toml"
+    cfg.write_text(LANDER.read_text() + "\n[study.slew]\nbound = [60.0, 80.0, 70.0]\n"
+                   "rate_bound = [60.0, 80.0, 70.0]\nsettling_force = [1500.0, 0.0, 0.0]\nangle_deg = 30.0\n"
+                   "axis = [0.0, 0.6, 0.8]\nintervals = 12\nhorizon = 60.0\n")
+    m = mission.load(cfg)
+    res = optimize.optimize(m, m.study("slew"))
+    assert res.setup.study.axes == "xyz" and len(res.setup.vehicle.tanks) == 3
+    cert = res.summary["certificate"]
+    assert cert["certified"] and res.summary["optimum"]["optimality"] == "optimal"
+    _replay_keeps(res, tol_deg=2e-3 * res.setup.study.pointing_deg)
+    assert res.summary["diagnosis"]["rigid_min_time_s"] < res.optimum.T
