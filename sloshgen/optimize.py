@@ -153,7 +153,9 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         if not usable(opt) and len(st.dispersions) > 1:
             say("the whole ensemble did not converge from the nominal optimum: adding its members dispersion "
                 "by dispersion")
-            opt = member_by_member(s, rigid, nominal, say)
+            part, opt = member_by_member(s, rigid, nominal, say)
+            if not usable(opt):  # the stage that failed, on its own ensemble
+                raise _failed(part, opt, f"ensemble of {len(opt.member_labels)}", say)
         comps["nominal optimum"] = nominal
         robust = {"members": list(opt.member_labels)}
     elif st.transcription == "radau":
@@ -190,10 +192,12 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
     return StudyResult(s, opt, comps, replays, summ, values)
 
 
-def member_by_member(s: ocp.Problem, rigid: ocp.Solution, nominal: ocp.Solution, say=lambda m: None) -> ocp.Solution:
+def member_by_member(s: ocp.Problem, rigid: ocp.Solution, nominal: ocp.Solution,
+                     say=lambda m: None) -> tuple[ocp.Problem, ocp.Solution]:
     """The robust optimum by continuation: the ensemble grown one dispersion (two members) at a
     time, each solve warm-started from the last (its new members' nodes integrated from the last
-    controls); the first solve that fails is returned, for the caller to report."""
+    controls). Returns the last problem solved and its solution: the whole ensemble's, or the
+    first stage that failed, for the caller to report on its own ensemble."""
     st = s.study
     warm = nominal
     for j in range(1, len(st.dispersions) + 1):
@@ -202,9 +206,9 @@ def member_by_member(s: ocp.Problem, rigid: ocp.Solution, nominal: ocp.Solution,
         last = j == len(st.dispersions)
         sol, _ = ocp.solve(part, rigid, warm=warm, max_iter=3000 if last else STEPPING_MAX_ITER)
         if not usable(sol):
-            return sol
+            return part, sol
         warm = sol
-    return warm
+    return s, warm
 
 
 def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda m: None):

@@ -193,7 +193,7 @@ def test_robust_programme_keeps_the_bounds_where_the_nominal_one_fails(vehicle_d
     assert res.summary["certificate"]["members"] == 5 and res.summary["certificate"]["certified"]
     # the continuation that grows the ensemble dispersion by dispersion (what optimize falls back
     # on where the whole ensemble does not converge at once) reaches the same optimum
-    grown = optimize.member_by_member(s, res.comparisons["rigid optimum"], res.comparisons["nominal optimum"])
+    _, grown = optimize.member_by_member(s, res.comparisons["rigid optimum"], res.comparisons["nominal optimum"])
     assert grown.stats["success"] and grown.members.shape[0] == 5
     assert grown.T == pytest.approx(res.optimum.T, rel=1e-6)
 
