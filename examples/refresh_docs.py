@@ -17,6 +17,7 @@ import tempfile
 from pathlib import Path
 
 from sloshgen import mission, montecarlo, optimize, simulation
+from sloshgen.staging import MARKER
 
 SCENARIOS = ("burn", "switch", "coast")
 STUDIES = ("slew", "slew_robust", "switch")
@@ -26,7 +27,7 @@ def keep(written: Path, dest: Path) -> None:
     """Copy the plots and JSON summaries of a run into ``dest``."""
     dest.mkdir(parents=True, exist_ok=True)
     for f in written.iterdir():
-        if f.suffix in (".png", ".json"):
+        if f.suffix in (".png", ".json") and f.name != MARKER:  # the run's marker names a temporary directory
             shutil.copy(f, dest / f.name)
 
 
