@@ -170,3 +170,20 @@ def test_a_solve_past_its_time_limit_answers_in_one_line():
         optimize.run(m.vehicle, st)
     msg = str(e.value)
     assert "\n" not in msg and "study.slew.max_solve_s = 0.01 s" in msg and "no solution written" in msg
+
+
+def test_a_relaxed_bound_is_named_with_where_it_needs_the_most():
+    """The elastic answer's rows carry where they hold: each bound is named once, with its largest
+    factor and the interval that needs it, and the failure's line says so."""
+    from sloshgen.ocp.nlp import relaxations
+
+    names = [("tank a: deflection during the manoeuvre", "slosh_max_deg", 2, "interval 3 of 10"),
+             ("tank a: deflection during the manoeuvre", "slosh_max_deg", 2, "interval 4 of 10"),
+             ("the horizon", "horizon", 1, "")]
+    found = relaxations(names, np.array([0.1, 0.44, 0.5]))  # largest first; a squared ratio's root
+    assert found == (("the horizon", "horizon", pytest.approx(1.5), ""),
+                     ("tank a: deflection during the manoeuvre", "slosh_max_deg", pytest.approx(1.2),
+                      "interval 4 of 10"))
+    line = optimize.not_converged(mission.load().study("slew"), {"return_status": "Infeasible_Problem_Detected"},
+                                  violations=found)
+    assert "tank a: deflection during the manoeuvre (interval 4 of 10) at 1.2 x study.slew.slosh_max_deg" in line
