@@ -40,8 +40,13 @@ def usable(sol: ocp.Solution) -> bool:
 
 
 def optimality(sol: ocp.Solution) -> str:
-    """"optimal" (IPOPT's optimality test passed) or "feasible": meets every bound, not proved optimal."""
-    return "optimal" if sol.stats.get("success", False) else "feasible"
+    """"optimal" (IPOPT's optimality test passed at its tolerance, 1e-8), "acceptable" (passed at
+    its acceptable level: IPOPT's ``acceptable_tol``, 1e-6, held over 15 iterations) or
+    "feasible": meets every constraint, not proved optimal."""
+    status = sol.stats.get("return_status")
+    if status == "Solve_Succeeded":
+        return "optimal"
+    return "acceptable" if sol.stats.get("success", False) else "feasible"
 
 
 @dataclass
@@ -89,7 +94,7 @@ def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "", say=lambda m: No
     if not why.stats.get("success", False):  # from a diverged iterate: from the study's own start
         why = ocp.why_infeasible(s, None)
     found = why.violations if why.stats.get("success", False) else ()
-    return RunError(not_converged(s.study, sol.stats, stage, found, ocp.bounding_keys(s)))
+    return RunError(not_converged(s.study, sol.stats, stage, found, ocp.bounding_keys(s), relaxed_failed=not found))
 
 
 def _where(at: str) -> str:
@@ -97,12 +102,13 @@ def _where(at: str) -> str:
     return f" ({at})" if at and at != "the end" else ""
 
 
-def not_converged(st: Study, stats: dict, stage: str = "", violations=(), keys=()) -> str:
+def not_converged(st: Study, stats: dict, stage: str = "", violations=(), keys=(), relaxed_failed=False) -> str:
     """One line: why there is no solution, naming the constraints violated at IPOPT's last iterate
     (``violations``: :attr:`sloshgen.ocp.Solution.violations`) and the study keys that bound them,
     else the bounds to loosen; ``stage``: the solve that failed when it is not the study's last
     (``nominal``, ``shooting``); ``keys``: the study keys bounding its constraints
-    (:func:`sloshgen.ocp.bounding_keys`)."""
+    (:func:`sloshgen.ocp.bounding_keys`), listed whenever the relaxed problem found no solution
+    either (``relaxed_failed``)."""
     status = stats.get("return_status", "unknown status")
     where = f"optimize {st.name}" + (f" ({stage})" if stage else "")
     if violations:
@@ -119,6 +125,9 @@ def not_converged(st: Study, stats: dict, stage: str = "", violations=(), keys=(
     if status == "Maximum_WallTime_Exceeded":
         return (f"{where}: IPOPT did not converge within study.{st.name}.max_solve_s = {st.max_solve_s:g} s, "
                 "and none of its iterates met every constraint; no solution written")
+    if relaxed_failed and keys:
+        return (f"{where}: IPOPT did not converge ({status}), and its relaxed problem (every bound elastic) found "
+                f"no solution either; loosen one of study.{st.name}.{{{', '.join(keys)}}}; no solution written")
     return f"{where}: IPOPT did not converge ({status}); no solution written"
 
 
@@ -229,7 +238,7 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
         finer = ocp.refined(s, factors)
         new, _ = ocp.solve(finer, rigid, warm=opt)
         if not usable(new):
-            history.append({"substeps": list(finer.study.interval_substeps), "ipopt": new.stats,
+            history.append({"substeps": list(finer.study.interval_substeps), "ipopt": new.stats, "solve_s": new.solve_s,
                             "certified": None, "kept": "the previous mesh's optimum (this re-solve failed)"})
             break
         s, opt = finer, new
@@ -240,7 +249,7 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
 
 def _round(s: ocp.Problem, opt: ocp.Solution, cert: ocp.Certificate) -> dict:
     bad = cert.violations
-    return {"substeps": list(s.study.interval_substeps), "T_s": opt.T, "ipopt": opt.stats,
+    return {"substeps": list(s.study.interval_substeps), "T_s": opt.T, "ipopt": opt.stats, "solve_s": opt.solve_s,
             "certified": cert.certified, "worst": bad[0].text(s.study.name) if bad else None}
 
 
@@ -288,9 +297,17 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None, certificate=None)
                  f"{opt.stats['feasible_iterate']})" if "feasible_iterate" in opt.stats else "its last iterate")
         warnings.append(f"IPOPT stopped ({opt.stats.get('return_status')}); {which} meets every constraint "
                         f"(violation {opt.constraint_violation:.1e}): a feasible solution, not proved optimal")
+    passes = {}
     if certificate is not None:
         cert, history = certificate
         extra["certificate"] = dict(cert.to_json(), refinements=history)
+        passes = {"passes": len(history),
+                  "iterations_in_all": sum(int(h["ipopt"].get("iter_count", 0)) for h in history),
+                  "solve_s_in_all": sum(float(h.get("solve_s", 0.0)) for h in history)}
+        for i, h in enumerate(history[:-1]):
+            if not h["ipopt"].get("success", False):
+                warnings.append(f"pass {i + 1} of {len(history)} stopped ({h['ipopt'].get('return_status')}) at a "
+                                "feasible iterate; the refined mesh's solve started from it")
         if not cert.certified:
             warnings.append("not certified: on the replay " + "; ".join(f.text(st.name) for f in cert.violations[:3]))
     if robust is not None:
@@ -310,7 +327,8 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None, certificate=None)
                     "unit": "N m" if st.control == "torque" else "deg"},
         "target": {"axis": list(st.rotation[0]), "angle_deg": float(np.degrees(st.rotation[1])),
                    "quaternion": list(st.target)},
-        "optimum": {"T_s": opt.T, "objective": opt.objective, "optimality": optimality(opt), "ipopt": opt.stats,
+        "optimum": {"T_s": opt.T, "objective": opt.objective, "optimality": optimality(opt), **passes,
+                    "ipopt": opt.stats,
                     "solve_s": opt.solve_s, "max_constraint_violation": opt.constraint_violation,
                     "evaluations": opt.timings,
                     "controls": ocp.physical_controls(st, opt.w).tolist()},
@@ -384,6 +402,11 @@ def summary_text(sm: dict) -> str:
                                         ["substeps"])) == 1 else "the finest step)")]
     if o.get("optimality") == "feasible":
         lines[2] += " (feasible, not proved optimal)"
+    elif o.get("optimality") == "acceptable":
+        lines[2] += " (optimal to IPOPT's acceptable level)"
+    if o.get("passes", 1) > 1:
+        lines[2] += (f"; the last of {o['passes']} passes ({o['iterations_in_all']} iterations, "
+                     f"{o['solve_s_in_all']:.2f} s of IPOPT in all)")
     cert = sm.get("certificate")
     if cert is not None:
         lines.append("  " + certificate_text(cert))

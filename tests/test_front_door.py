@@ -502,7 +502,7 @@ def test_infeasible_optimisation_writes_nothing(tmp_path):
     cfg.write_text(merged(CONFIG, "[study.slew]\nbound = 1.0\nhorizon = 2.0\nintervals = 8\n"))
     p = run("optimize", "slew", "--config", str(cfg), "--no-plots", "--quiet", "--out", "opt",
             cwd=tmp_path)
-    one_line(p, 2, "study.slew: a rigid body needs at least 262 s to turn 60 deg", "the horizon is 2 s",
+    one_line(p, 2, "study.slew: even a rigid body needs at least 262 s (a lower bound) to turn 60 deg", "the horizon is 2 s",
              "raise study.slew.horizon")
     assert not (tmp_path / "opt").exists()
 

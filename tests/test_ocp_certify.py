@@ -187,3 +187,17 @@ def test_a_relaxed_bound_is_named_with_where_it_needs_the_most():
     line = optimize.not_converged(mission.load().study("slew"), {"return_status": "Infeasible_Problem_Detected"},
                                   violations=found)
     assert "tank a: deflection during the manoeuvre (interval 4 of 10) at 1.2 x study.slew.slosh_max_deg" in line
+
+
+def test_the_optimum_says_how_it_was_proved_and_a_failed_relaxation_lists_the_keys(coarse):
+    acc = replace(coarse.optimum, stats={"return_status": "Solved_To_Acceptable_Level", "success": True})
+    assert optimize.optimality(acc) == "acceptable" and optimize.optimality(coarse.optimum) == "optimal"
+    o = coarse.summary["optimum"]
+    hist = coarse.summary["certificate"]["refinements"]
+    assert o["passes"] == len(hist) >= 2
+    assert o["iterations_in_all"] == sum(h["ipopt"]["iter_count"] for h in hist)
+    assert f"the last of {o['passes']} passes" in coarse.text()
+    line = optimize.not_converged(coarse.setup.study, {"return_status": "Restoration_Failed"},
+                                  keys=ocp.bounding_keys(coarse.setup), relaxed_failed=True)
+    assert "Restoration_Failed" in line and "relaxed problem" in line
+    assert "loosen one of study.slew.{bound, rate_bound, slosh_max_deg" in line

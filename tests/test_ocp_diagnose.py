@@ -81,11 +81,11 @@ def test_the_builtin_studies_pass(name):
         lo, hi = r["gimbal_moment_y_N_m"]
         np.testing.assert_allclose([lo, hi], [-F * c[0] * math.sin(math.radians(2.0)),
                                               F * c[0] * math.sin(math.radians(2.0))], rtol=1e-6)
-        assert "rigid_min_time_s" not in r
+        assert "rigid_time_lower_bound_s" not in r
         return
     # the settling force acts through the centre of mass: no steady moment
     assert np.linalg.norm(r["steady_moment_N_m"]) < 1e-9
-    assert 0 < r["rigid_min_time_s"] < r["horizon_s"]
+    assert 0 < r["rigid_time_lower_bound_s"] < r["horizon_s"]
     assert r["rigid_inertia_about"] == "y"  # pitch torque, a vehicle symmetric about its pitch plane
 
 
@@ -120,7 +120,7 @@ def test_the_test_vehicles_studies_that_solve_pass(tmp_path):
     ]:
         s = _setup(_mission(tmp_path, study, extra))
         ocp.diagnose_before(s)
-        assert ocp.diagnose_report(s)["rigid_min_time_s"] < 12.0
+        assert ocp.diagnose_report(s)["rigid_time_lower_bound_s"] < 12.0
 
 
 def test_the_bound_is_the_rigid_bodys_own_minimum_time():
@@ -138,7 +138,7 @@ def test_the_bound_is_the_rigid_bodys_own_minimum_time():
     assert ocp.rigid_min_time(st.rotation[1], J_yy, st.control_bounds) == pytest.approx(abrupt.T, rel=1e-6)
     assert ocp.rigid_min_time(st.rotation[1], J_yy, st.control_bounds) <= abrupt.T
     rated = ocp.solve_rigid(s)
-    assert rated.stats["success"] and r["rigid_min_time_s"] < rated.T
+    assert rated.stats["success"] and r["rigid_time_lower_bound_s"] < rated.T
 
 
 # ---------------------------------------------------------------------------------------------
@@ -273,7 +273,7 @@ def test_a_horizon_too_short_for_the_rigid_body_is_refused(tmp_path):
     s = _setup(m)
     msg = _refusal(s)
     T = float(msg.split("needs at least ")[1].split(" s")[0])
-    assert "to turn 60 deg with 1500 N m (1500 N m/s) about y" in msg
+    assert "(a lower bound) to turn 60 deg with 1500 N m (1500 N m/s), about y" in msg
     assert "the horizon is 5 s" in msg and "study.slew.horizon" in msg and "study.slew.bound" in msg
     r = ocp.diagnose_report(s)
     lam = r["inertia_within_path_bound_kg_m2"][0]
@@ -282,10 +282,10 @@ def test_a_horizon_too_short_for_the_rigid_body_is_refused(tmp_path):
     assert 0.95 * J_yy < lam < J_yy
     th = math.radians(60.0)
     want = _ramped_time(th, lam, 1500.0, 1500.0, s.study.intervals)
-    assert T == pytest.approx(want, rel=5e-3) and r["rigid_min_time_s"] == pytest.approx(want, rel=1e-6)
+    assert T == pytest.approx(want, rel=5e-3) and r["rigid_time_lower_bound_s"] == pytest.approx(want, rel=1e-6)
     assert T < _ramped_time(th, J_yy, 1500.0, 1500.0, s.study.intervals)
-    assert r["rigid_min_time_s"] < 2 * math.sqrt(th * J_yy / 1500.0) + 1500.0 / 1500.0  # bang-bang plus a ramp
-    ocp.diagnose_before(replace(s, study=replace(s.study, horizon=1.02 * r["rigid_min_time_s"])))
+    assert r["rigid_time_lower_bound_s"] < 2 * math.sqrt(th * J_yy / 1500.0) + 1500.0 / 1500.0  # bang-bang plus a ramp
+    ocp.diagnose_before(replace(s, study=replace(s.study, horizon=1.02 * r["rigid_time_lower_bound_s"])))
     # a full torque about a vehicle whose least inertia is its roll's: the bound takes the least
     s3 = _setup(_mission(tmp_path, '\n[study.slew]\nhorizon = 2.0\naxes = "xyz"\n'))
     msg = _refusal(s3)

@@ -141,6 +141,6 @@ def test_the_lander_slews_about_a_skew_axis_and_its_optimum_is_certified(tmp_pat
     res = optimize.optimize(m, m.study("slew"))
     assert res.setup.study.axes == "xyz" and len(res.setup.vehicle.tanks) == 3
     cert = res.summary["certificate"]
-    assert cert["certified"] and res.summary["optimum"]["optimality"] == "optimal"
+    assert cert["certified"] and res.summary["optimum"]["optimality"] in ("optimal", "acceptable")
     _replay_keeps(res, tol_deg=2e-3 * res.setup.study.pointing_deg)
-    assert res.summary["diagnosis"]["rigid_min_time_s"] < res.optimum.T
+    assert res.summary["diagnosis"]["rigid_time_lower_bound_s"] < res.optimum.T

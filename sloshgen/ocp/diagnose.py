@@ -328,7 +328,7 @@ def report(s: Problem) -> dict:
     if n.inertia is not None:
         out.update({"least_inertia_kg_m2": float(np.linalg.eigvalsh(fz.J)[0]),
                     "rigid_inertia_about": n.about, "inertia_within_path_bound_kg_m2": list(n.inertia),
-                    "angle_deg": math.degrees(n.angle), "rigid_min_time_s": n.min_time})
+                    "angle_deg": math.degrees(n.angle), "rigid_time_lower_bound_s": n.min_time})
     if n.gimbal_range is not None:
         out["gimbal_moment_y_N_m"] = list(n.gimbal_range)
     return out
@@ -406,7 +406,9 @@ def before(s: Problem) -> None:
         lam = n.inertia[0] if n.inertia is not None else math.nan
         about = "y, its inertia" if n.about == "y" else "its least inertia"
         keys = [f"study.{name}.horizon", f"study.{name}.bound"] + ([f"study.{name}.rate_bound"] if rates else [])
-        raise ConfigError(f"study.{name}: a rigid body needs at least {n.min_time:.3g} s to turn "
-                          f"{math.degrees(n.angle):.3g} deg with {b:.4g} N m{rate} about {about} {lam:.2g} "
-                          f"kg m^2 (the propellant within {st.slosh_max_deg:g} deg of rest); the horizon is "
-                          f"{st.horizon:g} s: raise {', '.join(keys[:-1])} or {keys[-1]}")
+        axes = "".join(AXES[i] for i in st.control_axes)
+        whole = f"the norm of the bounds on {', '.join(axes)}: " if len(axes) > 1 else ""
+        raise ConfigError(f"study.{name}: even a rigid body needs at least {n.min_time:.3g} s (a lower bound) to "
+                          f"turn {math.degrees(n.angle):.3g} deg with {whole}{b:.4g} N m{rate}, about {about} "
+                          f"{lam:.2g} kg m^2 (the propellant within {st.slosh_max_deg:g} deg of rest); the horizon "
+                          f"is {st.horizon:g} s: raise {', '.join(keys[:-1])} or {keys[-1]}")
