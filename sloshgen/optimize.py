@@ -10,6 +10,7 @@ comparison metrics), ``solution.npz`` (nodes, controls, replayed trajectories) a
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -365,6 +366,30 @@ def coast_report(s, m: dict) -> dict:
             f"to {m['max_rate_deg_s_after']:.3g} deg/s and {worst} sloshes to "
             f"{out['max_deflection_deg'][worst]:.3g} deg (a moment the flight condition leaves: the settling "
             "force's line off the centre of mass, gravity?)")
+    out["warnings"] += slosh_growth(s, out["max_deflection_deg"])
+    return out
+
+
+def slosh_growth(s, after: dict) -> list[str]:
+    """A warning per tank whose slosh over the coast grows past twice what the end conditions allow
+    at T (the box of ``slosh_deg``, up to sqrt 2 times it on the angle for "hard"): a bob within
+    its boxes at T swings freely with the amplitude sqrt(theta^2 + (theta-dot / omega)^2), so a
+    slow pendulum (small omega = 2 pi / period) turns a small ``slosh_rate_deg`` into a large swing.
+    The rate that keeps the swing within the deflection's box is slosh_deg * omega."""
+    st = s.study
+    if st.terminal not in ("hard", "bounds") or st.coast_after <= 0:
+        return []
+    box = st.slosh_deg * (math.sqrt(2.0) if st.terminal == "hard" else 1.0)
+    periods = dict(zip([tk.name for tk in s.vehicle.tanks], ocp.rigid.slosh_periods(s)))
+    out = []
+    for name, d in after.items():
+        if d > 2 * box:
+            w = 2 * math.pi / periods[name] if math.isfinite(periods[name]) else 0.0
+            hint = (f"; at its {w:.3g} rad/s a rate of {st.slosh_rate_deg:g} deg/s is a swing of "
+                    f"{st.slosh_rate_deg / w:.3g} deg: study.{st.name}.slosh_rate_deg <= "
+                    f"{st.slosh_deg * w:.2g} keeps it within the end's box" if w > 0 else "")
+            out.append(f"tank {name} sloshes to {d:.3g} deg over the {st.coast_after:g} s coast, more than twice the "
+                       f"{box:.3g} deg the end conditions allow at T{hint}")
     return out
 
 

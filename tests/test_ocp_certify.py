@@ -201,3 +201,20 @@ def test_the_optimum_says_how_it_was_proved_and_a_failed_relaxation_lists_the_ke
                                   keys=ocp.bounding_keys(coarse.setup), relaxed_failed=True)
     assert "Restoration_Failed" in line and "relaxed problem" in line
     assert "loosen one of study.slew.{bound, rate_bound, slosh_max_deg" in line
+
+
+def test_slosh_that_grows_over_the_coast_is_warned_with_the_rate_that_would_hold_it(coarse):
+    """A bob within its end boxes swings on with amplitude sqrt(theta^2 + (theta-dot / omega)^2):
+    past twice the box over the coast, the summary says so and names the end rate that keeps it
+    (slosh_deg * omega, omega = sqrt(a / l) under the settling force)."""
+    s = coarse.setup
+    m = dict(coarse.replays["optimum"].metrics)
+    assert optimize.coast_report(s, m)["warnings"] == []  # the built-in slew's coast: 0.19 deg
+    m["max_deflection_deg_after_fuel"] = 1.0
+    w = optimize.coast_report(s, m)["warnings"]
+    assert len(w) == 1 and w[0].startswith("tank fuel sloshes to 1 deg over the 20 s coast")
+    v = s.vehicle
+    fuel = next(t for t in v.tanks if t.name == "fuel")
+    a = 2000.0 / (v.body_mass + sum(t.bob_mass for t in v.tanks))
+    omega = math.sqrt(a / fuel.length)
+    assert f"slosh_rate_deg <= {s.study.slosh_deg * omega:.2g}" in w[0]
