@@ -280,7 +280,8 @@ def test_the_coast_after_the_manoeuvre_is_reported_and_a_drift_warned():
     from sloshgen.optimize import coast_report
 
     tanks = (SimpleNamespace(name="a"), SimpleNamespace(name="b"))
-    s = SimpleNamespace(study=SimpleNamespace(coast_after=20.0), vehicle=SimpleNamespace(tanks=tanks))
+    # soft end conditions: no slosh box to grow past (the slosh growth warning: test_ocp_certify.py)
+    s = SimpleNamespace(study=SimpleNamespace(coast_after=20.0, terminal="soft"), vehicle=SimpleNamespace(tanks=tanks))
 
     def metrics(after_rate, end_rate=1e-5):
         return {"max_rate_deg_s_after": after_rate, "rate_deg_s_at_end": end_rate,
