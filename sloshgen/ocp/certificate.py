@@ -22,7 +22,7 @@ current optimum (:func:`sloshgen.optimize.certified`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -33,7 +33,7 @@ from sloshgen.simulation.run import run
 
 from .constraints import Constraint, study_constraints
 from .nlp import Solution
-from .problem import Member, Problem, ensemble, nominal_member, physical_controls
+from .problem import Member, Problem, members_of, physical_controls
 from .replay import replay_table
 from .shooting import interval_function
 
@@ -90,6 +90,9 @@ class Certificate:
     findings: tuple[Finding, ...]
     points_per_interval: int
     members: int
+    # per control interval where a path record exceeds 1 + TOLERANCE on any member's replay, the
+    # largest usage there: where the mesh is to be refined (:func:`refine`)
+    path_excess: dict[int, float] = field(default_factory=dict)
 
     @property
     def certified(self) -> bool:
@@ -104,11 +107,6 @@ class Certificate:
         return {"certified": self.certified, "tolerance": TOLERANCE, "integrator": f"dop853, rtol = atol = {RTOL:g}",
                 "points_per_interval": self.points_per_interval, "members": self.members,
                 "findings": [f.to_json() for f in self.findings]}
-
-
-def members_of(s: Problem) -> list[Member]:
-    """The vehicles the optimum must hold on: the robust ensemble, or the nominal alone."""
-    return ensemble(s) if s.study.robust else [nominal_member(s)]
 
 
 def dense_table(s: Problem, sol: Solution, base: dict | None = None) -> tuple[str, dict]:
@@ -171,6 +169,7 @@ def certify(s: Problem, sol: Solution) -> Certificate:
             found.append(Finding(c.name, c.key, c.where, "all", float(u[k]), 1 + TOLERANCE,
                                  st.start + k * sol.T / st.intervals, min(k, st.intervals - 1), False))
     points = 0
+    excess: dict[int, float] = {}
     for mb in members:
         t, x = _fly(s, sol, mb)
         points = t.size
@@ -178,6 +177,10 @@ def certify(s: Problem, sol: Solution) -> Certificate:
         for c in records:
             if c.where == "path":
                 vals = _path_values(c, fns[id(c)], t, x, mb.theta)
+                whole = c.usage(vals)
+                for jj in np.nonzero(whole > 1 + TOLERANCE)[0]:
+                    at = _interval(st, sol.T, float(t[jj]))
+                    excess[at] = max(excess.get(at, 0.0), float(whole[jj]))
                 for i, (row, key, _) in enumerate(c.row_names()):
                     u = c.usage(_only_row(vals, i))
                     j = int(np.argmax(u))
@@ -187,29 +190,13 @@ def certify(s: Problem, sol: Solution) -> Certificate:
                 end_use = float(c.usage(np.array(fns[id(c)](x[-1], t[-1], th)).reshape(-1, 1))[0])
                 found.append(Finding(c.name, c.tolerance_key if c.equality else c.key, c.where, mb.label, end_use,
                                      TOLERANCE if c.equality else 1 + TOLERANCE, float(t[-1]), None, c.equality))
-    return Certificate(tuple(found), int(points // st.intervals), len(members))
+    return Certificate(tuple(found), int(points // st.intervals), len(members), excess)
 
 
 def _only_row(vals: np.ndarray, i: int) -> np.ndarray:
     """``vals`` with every row but ``i`` zero: one row's usage by the record's own rule."""
     out = np.zeros_like(vals)
     out[i] = vals[i]
-    return out
-
-
-def path_excess(s: Problem, sol: Solution, members: list[Member]) -> dict[int, float]:
-    """Per control interval where a path record exceeds 1 + TOLERANCE of its bound on the replay of
-    any member: the largest usage there."""
-    nx, nth = s.model.layout_x.size, s.functions.theta.size
-    out: dict[int, float] = {}
-    for mb in members:
-        t, x = _fly(s, sol, mb)
-        for c in study_constraints(s):
-            if c.where == "path":
-                u = c.usage(_path_values(c, _numeric(c, nx, nth), t, x, mb.theta))
-                for j in np.nonzero(u > 1 + TOLERANCE)[0]:
-                    k = _interval(s.study, sol.T, float(t[j]))
-                    out[k] = max(out.get(k, 0.0), float(u[j]))
     return out
 
 
@@ -253,7 +240,7 @@ def refine(s: Problem, sol: Solution, cert: Certificate) -> tuple[int, ...] | No
     members = members_of(s)
     want: dict[int, int] = {}
     if any(f.where == "path" for f in bad):
-        for k, u in path_excess(s, sol, members).items():
+        for k, u in cert.path_excess.items():
             want[k] = _factor((u - 1) / (TOLERANCE / 2), 2)
     ends = [f for f in bad if f.where == "terminal"]
     if ends:

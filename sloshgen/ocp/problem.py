@@ -295,6 +295,11 @@ def ensemble(s: Problem) -> list[Member]:
     return out
 
 
+def members_of(s: Problem) -> list[Member]:
+    """The vehicles of the transcription: the robust ensemble, or the nominal alone."""
+    return ensemble(s) if s.study.robust else [nominal_member(s)]
+
+
 def slosh_terms(s: Problem, x, t, theta=None, shape=None):
     """Per tank: the lateral offset of r_da from the rest direction (m) and r-dot_da across the rod
     (m/s), body axes (:mod:`sloshgen.codegen.slosh`: |lateral| = l sin(deflection), |across| = l

@@ -16,7 +16,7 @@ import numpy as np
 from . import collocation, nlp
 from .constraints import study_constraints, terminal_cost
 from .nlp import Solution
-from .problem import Problem, ensemble, nominal_member
+from .problem import Problem, members_of
 from .rigid import gentle_start, solve_rigid
 from .shooting import Shooting, initial_guess_from, interval_function, interval_functions, state_scale
 
@@ -37,7 +37,7 @@ def solve(s: Problem, rigid: Solution | None = None, max_iter: int = 3000,
     Phis = interval_functions(s)  # per interval: a refined mesh's own substeps (the certificate's)
     start = warm or gentle_start(s, rigid)
     T0 = start.T
-    members = ensemble(s) if st.robust else [nominal_member(s)]
+    members = members_of(s)
     warm_x = np.array([initial_guess_from(s, Phis, start.w, T0, mb) for mb in members])
     tr: nlp.Transcription = Shooting(tuple(Phis), st.interval_substeps)
     free = None
