@@ -38,6 +38,31 @@ def dcm_from_euler_321_stack(angles) -> np.ndarray:
     return C
 
 
+def dcm_from_euler_321_sx(yaw, pitch, roll):
+    """:func:`dcm_from_euler_321` of CasADi expressions (SX, MX or DM) [rad]."""
+    cy, sy, cp, sp, cr, sr = (ca.cos(yaw), ca.sin(yaw), ca.cos(pitch), ca.sin(pitch), ca.cos(roll), ca.sin(roll))
+    Rz = ca.vertcat(ca.horzcat(cy, -sy, 0), ca.horzcat(sy, cy, 0), ca.horzcat(0, 0, 1))
+    Ry = ca.vertcat(ca.horzcat(cp, 0, sp), ca.horzcat(0, 1, 0), ca.horzcat(-sp, 0, cp))
+    Rx = ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, cr, -sr), ca.horzcat(0, sr, cr))
+    return ca.mtimes([Rz, Ry, Rx])
+
+
+#: 1 + tr R below which the attitude error is taken at this floor (an error of 180 deg, where the
+#: error's axis is undefined): keeps the controller's measurement finite.
+ERROR_FLOOR = 1e-12
+
+
+def attitude_error(C_target, C):
+    """The attitude error vector of the controllers (docs/control.md): twice the vector part of
+    the quaternion of the error rotation R = C_target^T C (the body's attitude relative to the
+    target's, body components), taken with a non-negative scalar part, so
+    e = vee(R - R^T) / sqrt(1 + tr R), |e| = 2 sin(angle / 2) with ``angle`` the rotation angle of
+    :func:`rotation_angle`; e is the rotation vector to first order. CasADi expressions."""
+    R = ca.mtimes(C_target.T, C)
+    v = ca.vertcat(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1])
+    return v / ca.sqrt(ca.fmax(1 + R[0, 0] + R[1, 1] + R[2, 2], ERROR_FLOOR))
+
+
 def rotation_angle(Ca: np.ndarray, Cb: np.ndarray) -> np.ndarray:
     """The angle [rad, 0..pi] of the rotation between attitudes ``Ca`` and ``Cb`` (direction
     cosines, (3, 3) or stacks (n, 3, 3)): the attitude error of every report. From R = Ca^T Cb as

@@ -34,7 +34,7 @@ from sloshgen.codegen.model import Model, default_values
 from sloshgen.mission import fill
 from sloshgen.mission.scenario import FORCE_INPUTS, Program, Scenario, ScenarioError
 
-from .attitude import dcm_from_state
+from .attitude import attitude_error, dcm_from_euler_321_sx, dcm_from_state
 from .theta import map_numbers, shape_key, theta_of
 
 
@@ -88,6 +88,12 @@ class ScenarioShape:
     key: str
     inputs_use_x: bool = True  # False: u, p depend on time only (body axes), so a C loop may
     inputs_use_tm: bool = True  # reuse them between stages at one time (tm: held programs)
+    #: closed loop: ``sc_measure(t, x, theta) -> y``, the controller's true measurements
+    #: (attitude error e, body rates; :func:`measurement`); None for an open-loop scenario
+    measure: ca.Function | None = None
+    control_filters: tuple[str, ...] = ()  # the rate filters' kinds, in order
+    control_delay: int = 0  # samples of computational delay
+    control_lag: bool = False  # the actuator has a first-order lag
 
 
 @dataclass
@@ -140,8 +146,37 @@ def build_shape(m: Model, sc_numbers: Scenario, names: tuple[str, ...], key: str
             raise RuntimeError(f"{f.name()}: sparse output")
     attitude = ca.Function("sc_attitude", [x], [ca.densify(ca.reshape(dcm_from_state(m, x), 9, 1))], ["x"],
                            ["C"])
+    measure = (ca.Function("sc_measure", [t, x, th], [ca.densify(measurement(m, sc, t, x))], ["t", "x", "theta"],
+                           ["y"]) if sc.control is not None else None)
+    c = sc.control
     return ScenarioShape(inputs, stabilise, project, attitude, names, key, bool(ca.depends_on(up, x)),
-                         bool(ca.depends_on(up, tm)))
+                         bool(ca.depends_on(up, tm)), measure,
+                         tuple(f.kind for f in c.filters) if c else (), c.delay if c else 0, bool(c and c.lag))
+
+
+def measurement(m: Model, sc: Scenario, t, x):
+    """What a controller measures of the true state at time t (docs/control.md): the attitude
+    error e of :func:`~sloshgen.dynamics.attitude.attitude_error` from the target attitude (its
+    3-2-1 program at t) and the body rates in body axes, (e; omega_body)."""
+    assert sc.control is not None
+    ang = program_sx(sc.control.target_deg, t, t) * (math.pi / 180)
+    C = dcm_from_state(m, x)
+    e = attitude_error(dcm_from_euler_321_sx(ang[0], ang[1], ang[2]), C)
+    o, _ = offsets(m.layout_x)["omega"]
+    w = x[o:o + 3]
+    return ca.vertcat(e, w if m.vehicle.frame == "body" else ca.mtimes(C.T, w))
+
+
+def actuator_output(ctl, t):
+    """The actuator's output at time t inside a sample interval (docs/control.md): the held
+    command, reached through the first-order lag from its output at the sample, exactly,
+    a(t) = c + (a_k - c) exp(-(t - t_k) / tau); the command itself without a lag. ``ctl`` the
+    (symbolic) controller, its held values those of the interval."""
+    h = ctl.held
+    cmd = ca.vertcat(*h[0:3])
+    if not ctl.lag:
+        return cmd
+    return cmd + (ca.vertcat(*h[3:6]) - cmd) * ca.exp(-(t - h[6]) / ctl.tau)
 
 
 def _inputs(m: Model, sc: Scenario, t, x, tm, th) -> tuple[ca.Function, ca.SX]:
@@ -162,6 +197,8 @@ def _inputs(m: Model, sc: Scenario, t, x, tm, th) -> tuple[ca.Function, ca.SX]:
     if point is not None:  # R at a point of the body: its moment about p joins T_R (11)
         body_force["T_R"] = ca.cross(point, body_force.get("R", ca.SX.zeros(3, 1))) + body_force.get(
             "T_R", ca.SX.zeros(3, 1))
+    if sc.control is not None and sc.control.acts_on == "moment":  # a pure couple, body axes
+        body_force["T_e"] = body_force.get("T_e", ca.SX.zeros(3, 1)) + actuator_output(sc.control, t)
     for k, val in sc.rod_length.items():  # a constant rod: l-dot and l-ddot stay zero
         uv[f"l_{k}"] = ca.SX(val)
     zeta = {tk.name: tk.damping_ratio for tk in v.tanks}
@@ -214,7 +251,11 @@ def _burn(m: Model, sc: Scenario, t, tm, uv: dict, pv: dict, body_force: dict) -
         uv[f"ddl_{tk.name}"] = ca.jacobian(dl, t)
         uv[f"vd_{tk.name}"] = vd
         uv[f"ad_{tk.name}"] = ca.jacobian(vd, t)
-    g = program_sx(b.gimbal_deg, t, tm) * (math.pi / 180)
+    g_deg = program_sx(b.gimbal_deg, t, tm)
+    if sc.control is not None and sc.control.acts_on == "gimbal":
+        a = actuator_output(sc.control, t)  # pitch from the law's y axis, yaw from minus its z
+        g_deg = g_deg + ca.vertcat(a[1], -a[2])
+    g = g_deg * (math.pi / 180)
     Rb = thrust_body(b, g[0], g[1])
     zeta = {}
     for tk in v.tanks:

@@ -12,7 +12,11 @@ from dataclasses import replace
 
 import numpy as np
 
+from sloshgen.mission.control import Control, Filter
 from sloshgen.mission.scenario import Burn, Drift, Program, Scenario, TankFill
+
+#: Names of a controller's held values in theta (:attr:`sloshgen.mission.control.Control.held`).
+HELD = ("command[0]", "command[1]", "command[2]", "actuator[0]", "actuator[1]", "actuator[2]", "t")
 
 
 def map_numbers(sc: Scenario, f) -> Scenario:
@@ -56,7 +60,21 @@ def map_numbers(sc: Scenario, f) -> Scenario:
                     tuple(vec(f"burn.dry_inertia[{i}]", row) for i, row in enumerate(b.dry_inertia)),
                     tanks)
     rods = {k: f(f"rod_length.{k}", val) for k, val in sorted(sc.rod_length.items())}
-    return replace(sc, inputs=inputs, parameters=parameters, drift=drift, burn=burn, rod_length=rods)
+    ctl = None
+    if sc.control is not None:
+        c = sc.control
+        ctl = Control(
+            f("control.rate_hz", c.rate_hz), c.delay, c.acts_on, prog("control.target_deg", c.target_deg),
+            vec("control.kp", c.kp), vec("control.ki", c.ki), vec("control.kd", c.kd),
+            vec("control.integral_limit", c.integral_limit),
+            tuple(Filter(fl.kind, f(f"control.filter[{k}].hz", fl.hz), f(f"control.filter[{k}].zeta", fl.zeta),
+                         f(f"control.filter[{k}].depth", fl.depth)) for k, fl in enumerate(c.filters)),
+            vec("control.actuator.max", c.max), vec("control.actuator.rate_max", c.rate_max),
+            f("control.actuator.tau", c.tau), vec("control.sensor.rate_bias", c.rate_bias),
+            vec("control.sensor.rate_noise", c.rate_noise), f("control.sensor.seed", c.seed), c.lag,
+            tuple(f(f"control.held.{n}", a) for n, a in zip(HELD, c.held)))
+    return replace(sc, inputs=inputs, parameters=parameters, drift=drift, burn=burn, rod_length=rods,
+                   control=ctl)
 
 
 def theta_of(sc: Scenario) -> tuple[tuple[str, ...], np.ndarray]:

@@ -43,6 +43,8 @@ from sloshgen.validate import (
     within,
 )
 
+from . import control as control_table
+from .control import Control
 from .fill import MAX_MODES, mode_tank, slosh_parameters
 from .fill import pendulums as fill_pendulums
 
@@ -87,6 +89,8 @@ SCENARIO = Table("[scenario.NAME]", "what happens to the vehicle: one simulation
     Key("burn", "table", "a burn: thrust from drain rates, the fill model: [scenario.NAME.burn]"),
     Key("rod_length", "table", "constant rod lengths overriding the tanks' (not with a burn): "
         "[scenario.NAME.rod_length]"),
+    Key("control", "table", "a sampled-data attitude controller closing the loop: [scenario.NAME.control]",
+        default="open loop"),
 ))
 INITIAL = Table("[scenario.NAME.initial]", "the initial state, placed on the rod constraints", (
     Key("position", "3 numbers", "the position of p, inertial axes", "m",
@@ -178,7 +182,8 @@ ROD_LENGTH = Table("[scenario.NAME.rod_length]", "constant rod lengths for this 
 oxidizer = 0.55
 """)
 #: A scenario's tables in the order the reference lists them.
-TABLES = (SCENARIO, INITIAL, INPUTS, PROGRAM_TABLE, PARAMETERS, DRIFT, BURN, BURN_TANK, ROD_LENGTH)
+TABLES = (SCENARIO, INITIAL, INPUTS, PROGRAM_TABLE, PARAMETERS, DRIFT, BURN, BURN_TANK, ROD_LENGTH,
+          *control_table.TABLES)
 
 
 class ScenarioError(ConfigError):
@@ -250,6 +255,7 @@ class Scenario:
     sources: dict = field(default_factory=dict)
     rod_length: dict[str, float] = field(default_factory=dict)  # tank -> constant l [m]
     warnings: tuple[str, ...] = ()  # numbers that look like another unit (:func:`plausibility`)
+    control: Control | None = None  # closed loop: the sampled-data controller (:mod:`.control`)
 
     @property
     def n_output(self) -> int:
@@ -372,10 +378,12 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
                 if abs(tk / step - round(tk / step)) > 1e-9 * max(1.0, tk / step):
                     raise ScenarioError(f"{w}.{'inputs.' if key in inputs else ''}{key}.t: the switch "
                                         f"at {tk} s is not on the RK4 step grid (step {step})")
+    ctl = (control_table.parse(data["control"], f"{w}.control", _program, duration, integrator, step,
+                               burn is not None) if "control" in data else None)
     return Scenario(name=name, description=desc, duration=duration, output_step=output_step,
                     integrator=integrator, rtol=rtol, atol=atol, step=step, initial=initial,
                     inputs=inputs, parameters=parameters, drift=drift, burn=burn,
-                    rod_length=rod_length, warnings=plausibility(w, initial, burn))
+                    rod_length=rod_length, warnings=plausibility(w, initial, burn), control=ctl)
 
 
 #: Standard gravity [m/s^2]: an Isp in seconds times it is an exhaust velocity.

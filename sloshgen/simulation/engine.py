@@ -111,6 +111,31 @@ def _dop853_context() -> dict:
             "a": [fmt(row[:n]) for row in dc.A[:n]]}
 
 
+def control_context(shape: ScenarioShape) -> dict:
+    """Where the controller's numbers sit in theta, for ``#if SG_CONTROL`` of the engine (all 0
+    in open loop), and the size of its memory."""
+    names = shape.theta_names
+    if shape.measure is None:
+        return {"on": 0, "nmem": 0, "nf": 0, "filter_kind": "0", "filter_at": "0", "delay": 0, "lag": 0,
+                **dict.fromkeys(("rate", "kp", "ki", "kd", "ilim", "max", "rmax", "tau", "bias", "noise", "seed",
+                                 "held"), 0)}
+    at = {n: k for k, n in enumerate(names)}
+    nf = sum(1 for n in names if n.startswith("control.filter[") and n.endswith("].hz"))
+    kinds = shape.control_filters
+    return {"on": 1, "nmem": 16 + 6 * nf, "nf": nf, "delay": shape.control_delay, "lag": int(shape.control_lag),
+            "filter_kind": ", ".join(str(FILTER_CODE[kd]) for kd in kinds) or "0",
+            "filter_at": ", ".join(str(at[f"control.filter[{k}].hz"]) for k in range(nf)) or "0",
+            "rate": at["control.rate_hz"], "kp": at["control.kp[0]"], "ki": at["control.ki[0]"],
+            "kd": at["control.kd[0]"], "ilim": at["control.integral_limit[0]"], "max": at["control.actuator.max[0]"],
+            "rmax": at["control.actuator.rate_max[0]"], "tau": at["control.actuator.tau"],
+            "bias": at["control.sensor.rate_bias[0]"], "noise": at["control.sensor.rate_noise[0]"],
+            "seed": at["control.sensor.seed"], "held": at["control.held.command[0]"]}
+
+
+#: The C engine's code of each filter kind.
+FILTER_CODE = {"lowpass": 0, "notch": 1}
+
+
 def render(m: Model, shape: ScenarioShape, kernel_dir: Path) -> dict[str, str]:
     """The engine's tree for ``shape``: engine, scenario functions, the kernel's sources, Makefile."""
     name = m.name
@@ -118,6 +143,8 @@ def render(m: Model, shape: ScenarioShape, kernel_dir: Path) -> dict[str, str]:
             (shape.stabilise, "Baumgarte stabilisation: l-ddot rewritten from the rod residuals"),
             (shape.project, "projection onto the rod constraints and the attitude manifold"),
             (shape.attitude, "direction cosines (body -> inertial) of the state, column-major")]
+    if shape.measure is not None:
+        funs.append((shape.measure, "the controller's true measurement: attitude error, body rates"))
     inv = invariants_layout(m)
     offsets = np.cumsum([0] + [n for _, n in inv])
     files = {}
@@ -140,6 +167,7 @@ def render(m: Model, shape: ScenarioShape, kernel_dir: Path) -> dict[str, str]:
         "inputs_use_tm": int(shape.inputs_use_tm), "ninv": int(offsets[-1]),
         "inv_args": ", ".join(f"v + {o}" for o in offsets[:-1]),
         "inv_doc": ", ".join(f"{n} ({k})" for n, k in inv), "max_threads": MAX_THREADS,
+        "ctl": control_context(shape),
     }
     env = environment(TEMPLATES)
     for template, out in (("engine.c.j2", "sloshgen_engine.c"), ("engine.h.j2", "sloshgen_engine.h"),
@@ -206,6 +234,9 @@ class Engine:
         lib.sg_simulate.restype = ctypes.c_int
         lib.sg_simulate.argtypes = [ctypes.POINTER(Settings), _real_p, _real_p, _real_p, ctypes.c_long,
                                     _real_p, _real_p, ctypes.POINTER(Stats)]
+        lib.sg_simulate_closed.restype = ctypes.c_int
+        lib.sg_simulate_closed.argtypes = [ctypes.POINTER(Settings), _real_p, _real_p, _real_p, ctypes.c_long,
+                                           _real_p, _real_p, ctypes.POINTER(Stats), _real_p, _real_p]
         lib.sg_simulate_batch.restype = ctypes.c_long
         lib.sg_simulate_batch.argtypes = [
             ctypes.POINTER(Settings), ctypes.c_long, _real_p, _real_p, _real_p,
@@ -246,28 +277,34 @@ class Engine:
         nb = len(kinks)
         th = self._theta(theta)
         total: dict[str, int] = {}
+        closed = self.shape.measure is not None
+        mem = np.zeros(max(1, control_context(self.shape)["nmem"]))  # the controller's, carried across calls
+        held = np.zeros((K + 1, 7)) if closed else None
         per, k0 = 8, 0
         while k0 < K:
             st.k_first, st.k_last = k0, min(K, k0 + per)
             n = st.k_last - st.k_first
             tb = np.empty(n + 1)
             xb = np.empty((n + 1, nx))
+            hb = np.zeros((n + 1, 7))
             stats = Stats()
             c0 = time.perf_counter()
-            rc = self.lib.sg_simulate(ctypes.byref(st), np.ascontiguousarray(xs[k0]), th, bps, nb,
-                                      tb, xb, ctypes.byref(stats))
+            rc = self.lib.sg_simulate_closed(ctypes.byref(st), np.ascontiguousarray(xs[k0]), th, bps, nb,
+                                             tb, xb, ctypes.byref(stats), mem, hb)
             per = max(1, min(K, int(chunk_s * n / max(time.perf_counter() - c0, 1e-9))))
             if rc:
                 raise SimulationError(f"{sc.integrator} (C engine): {status_text(rc, st)} "
                                       f"at t = {stats.t_fail:.6g} s")
             t[k0 + 1:k0 + n + 1] = tb[1:]
             xs[k0 + 1:k0 + n + 1] = xb[1:]
+            if held is not None:
+                held[k0:k0 + n + 1] = hb
             for key, val in stats.as_dict(sc.integrator).items():
                 total[key] = total.get(key, 0) + val
             k0 = st.k_last
             if progress:
                 progress(k0)
-        return Trajectory(t, xs, f"{sc.integrator} (C engine)", total)
+        return Trajectory(t, xs, f"{sc.integrator} (C engine)", total, held)
 
     def run_batch(self, sc: Scenario, x0: np.ndarray, theta: np.ndarray, breaks: list[list[float]],
                   threads: int = 1) -> tuple[np.ndarray, list[dict], np.ndarray]:

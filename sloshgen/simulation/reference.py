@@ -17,6 +17,7 @@ from sloshgen.dynamics import ScenarioFunctions
 from sloshgen.mission.scenario import Scenario
 from sloshgen.rk4 import rk4_step
 
+from .control import Controller, held_theta, sample_times
 from .trajectory import SimulationError, Trajectory
 
 
@@ -147,3 +148,95 @@ def _cvodes(sc: Scenario, Fd: ca.Function, fns: ScenarioFunctions, t_out, xs, ti
     _segmented(sc, fns, t_out, xs, advance, tick)
     stats = dict(I.stats())
     return {k: v for k, v in stats.items() if isinstance(v, (int, float, bool))}
+
+
+# ----------------------------------------------------------------------------------------------
+# Closed loop: the sampled-data controller of sloshgen.simulation.control between the steps
+# ----------------------------------------------------------------------------------------------
+
+
+def _closed_rhs(ode: ca.Function, fns: ScenarioFunctions, nx: int) -> ca.Function:
+    """F(t, x, tm, theta) = xdot: :func:`rhs_function` with theta an input (its held values
+    change at every sample)."""
+    T, Tm = ca.MX.sym("t"), ca.MX.sym("tm")
+    X = ca.MX.sym("x", nx)
+    Th = ca.MX.sym("theta", fns.theta.size)
+    u, p = fns.shape.inputs(T, X, Tm, Th)
+    return ca.Function("F", [T, X, Tm, Th], [ode(X, fns.shape.stabilise(X, u, p, Th), p)])
+
+
+def integrate_closed(sc: Scenario, ode: ca.Function, fns: ScenarioFunctions, x0: np.ndarray,
+                     progress=None) -> Trajectory:
+    """A closed-loop scenario in Python: the controller (:class:`~sloshgen.simulation.control.Controller`)
+    at every sample, rk4 (the C engine's bits: samples at the start of every steps-per-sample-th
+    step, times from the step index) or scipy's DOP853 restarting at every sample and kink."""
+    assert sc.control is not None and fns.shape.measure is not None
+    nx = x0.size
+    K = sc.n_output
+    t_out = np.linspace(0.0, sc.duration, K + 1)
+    xs = np.empty((K + 1, nx))
+    xs[0] = x0
+    held = np.zeros((K + 1, 7))
+    names = fns.shape.theta_names
+    ctl = Controller.of(sc, names, fns.theta)
+    th = fns.theta.copy()
+    measure = fns.shape.measure
+    F = _closed_rhs(ode, fns, nx)
+    tick = progress or (lambda k: None)
+    x = x0.copy()
+
+    def sample(j: int, t: float, x: np.ndarray) -> None:
+        nonlocal th
+        y = np.array(measure(t, x, th).full()).ravel()
+        th = held_theta(names, fns.theta, ctl.sample(j, t, y))
+
+    if sc.integrator == "rk4":
+        h = sc.step
+        T, X, Th = ca.MX.sym("t"), ca.MX.sym("x", nx), ca.MX.sym("theta", th.size)
+        xn = rk4_step(lambda t, x: F(t, x, T + h / 2, Th), T, X, h)
+        if sc.drift.project:
+            u, p = fns.shape.inputs(T + h, xn, T + h / 2, Th)
+            xn = fns.shape.project(xn, u, p)
+        step = ca.Function("rk4_step", [T, X, Th], [xn])
+        per = int(round(sc.output_step / h))
+        per_sample = int(round((1.0 / ctl.get("rate_hz")) / h))
+        for k in range(K):
+            t0 = k * (per * h)
+            for j in range(per):
+                g = k * per + j
+                if g % per_sample == 0:
+                    sample(g // per_sample, t0 + j * h, x)
+                x = np.array(step(t0 + j * h, x, th).full()).ravel()
+            _check_finite(t_out[k + 1], x)
+            xs[k + 1] = x
+            held[k + 1] = ctl.held
+            tick(k + 1)
+        return Trajectory(t_out, xs, "rk4 (Python, closed loop)", {"steps": K * per}, held)
+    if sc.integrator != "dop853":
+        raise SimulationError(f"a closed-loop scenario integrates with rk4 or dop853, not {sc.integrator}")
+    from scipy.integrate import solve_ivp
+
+    period = 1.0 / ctl.get("rate_hz")
+    bps = sc.breakpoints()
+    for k in range(K):
+        a, e = float(t_out[k]), float(t_out[k + 1])
+        samples = dict(sample_times(a, e, period))
+        cuts = sorted({a, e, *(c for c in bps if a < c < e), *samples.values()})
+        by_time = {ts: j for j, ts in samples.items()}
+        for s0, s1 in zip(cuts[:-1], cuts[1:]):
+            if s0 in by_time:
+                sample(by_time[s0], s0, x)
+            thk = th
+            sol = solve_ivp(lambda t, y: np.array(F(t, y, 0.5 * (s0 + s1), thk).full()).ravel(), (s0, s1), x,
+                            method="DOP853", rtol=sc.rtol, atol=sc.atol)
+            if sol.status != 0:
+                raise SimulationError(f"DOP853 failed at t = {sol.t[-1]:.6g} s: {sol.message}")
+            x = sol.y[:, -1]
+        if sc.drift.project:
+            u, p = fns.shape.inputs(e, x, e, th)
+            x = np.array(fns.shape.project(x, u, p).full()).ravel()
+        _check_finite(e, x)
+        xs[k + 1] = x
+        held[k + 1] = ctl.held
+        tick(k + 1)
+    return Trajectory(t_out, xs, "dop853 (Python, closed loop)", {}, held)

@@ -31,6 +31,7 @@ from sloshgen.limits import CONSTRAINT_FAIL, CONSTRAINT_TOL, INVARIANT_TOL
 from sloshgen.mission.scenario import Scenario
 from sloshgen.staging import json_text
 
+from .control import held_theta
 from .run import Run
 from .trajectory import Trajectory
 
@@ -68,9 +69,26 @@ def along(fns: ScenarioFunctions, invariants_fn: ca.Function, tr: Trajectory,
 def evaluate(r: Run, invariants_fn: ca.Function) -> Derived:
     """The derived quantities of run ``r``, its outputs evaluated by its C engine if it has one."""
     tr = r.trajectory
-    at = (r.engine.along(tr.t, tr.x, r.functions.theta) if r.engine is not None
-          else along(r.functions, invariants_fn, tr))
-    return derive(r.model, tr, at)
+    fns = r.functions
+    th = fns.theta if tr.held is None else held_theta(fns.shape.theta_names, fns.theta, tr.held)
+    at = (r.engine.along(tr.t, tr.x, th) if r.engine is not None
+          else along(fns, invariants_fn, tr, None if tr.held is None else th))
+    d = derive(r.model, tr, at)
+    if tr.held is not None and fns.shape.measure is not None:
+        assert r.scenario.control is not None
+        d.columns.extend(control_columns(fns, tr, th, "N m" if r.scenario.control.acts_on == "moment" else "deg"))
+    return d
+
+
+def control_columns(fns: ScenarioFunctions, tr: Trajectory, th: np.ndarray,
+                    unit: str) -> list[tuple[str, str, np.ndarray]]:
+    """A closed loop's columns: the attitude error e the controller sees (true, before the sensor;
+    docs/control.md) and the command held just before each output."""
+    assert fns.shape.measure is not None and tr.held is not None
+    y = np.array(fns.shape.measure.map(tr.t.size)(tr.t.reshape(1, -1), tr.x.T, th.T).full()).T
+    cols = [(f"attitude_error[{k}]", "deg", np.degrees(y[:, k])) for k in range(3)]
+    cols += [(f"control_command[{k}]", unit, tr.held[:, k]) for k in range(3)]
+    return cols
 
 
 def derive(m: Model, tr: Trajectory, at: dict[str, Any]) -> Derived:

@@ -15,7 +15,7 @@ from sloshgen.kernels import prepare
 from sloshgen.mission.scenario import Scenario
 
 from . import engine as c_engine
-from .reference import integrate, rhs_function
+from .reference import integrate, integrate_closed, rhs_function
 from .trajectory import Trajectory
 
 
@@ -60,6 +60,10 @@ def run(v: Vehicle, sc: Scenario, kernels=None, backend: str = "compiled", progr
         t0 = time.perf_counter()
         tr = eng.run(sc, x0, fns.theta, progress=progress)
         return Run(m, sc, fns, x0, tr, time.perf_counter() - t0, eng)
+    if sc.control is not None:
+        t0 = time.perf_counter()
+        tr = integrate_closed(sc, ode, fns, x0, progress=progress)
+        return Run(m, sc, fns, x0, tr, time.perf_counter() - t0)
     F = rhs_function(ode, fns, x0.size)
     t0 = time.perf_counter()
     tr = integrate(sc, F, fns, x0, ode_with_derivatives=ode_d, progress=progress)

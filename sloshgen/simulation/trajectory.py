@@ -15,6 +15,9 @@ class Trajectory:
     x: np.ndarray  # (K, nx)
     integrator: str
     stats: dict = field(default_factory=dict)
+    #: closed loop: the controller's held values in force just before each output (rows of
+    #: :data:`sloshgen.dynamics.theta.HELD`; row 0 those at t = 0, before the first sample)
+    held: np.ndarray | None = None
 
 
 class SimulationError(RunError):
