@@ -1,0 +1,265 @@
+"""The closed loop ([scenario.NAME.control], docs/control.md): the C engine's controller against the
+Python reference to the bit; a rigid body under sampled-data PD against the exact discrete-time
+response of the double integrator; the rate filters against scipy.signal; saturation and rate
+limits active where expected; the noise reproducible; bad tables refused in one line."""
+
+import math
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from sloshgen import kernels, mission
+from sloshgen.errors import InputError
+from sloshgen.simulation import control, results
+from sloshgen.simulation import run as sim
+
+VEHICLE = """
+[model]
+name = "probe_loop"
+frame = "body"
+attitude = "quaternion"
+gravity = "uniform"
+
+[gravity]
+g = [0.0, 0.0, 0.0]
+
+[body]
+mass = 1000.0
+com = [0.0, 0.0, 0.0]
+inertia = [[500.0, 0.0, 0.0], [0.0, 800.0, 0.0], [0.0, 0.0, 900.0]]
+
+[[tank]]
+name = "t1"
+bob_mass = 50.0
+length = 0.5
+suspension = [1.0, 0.0, 0.0]
+rest_direction = [-1.0, 0.0, 0.0]
+"""
+
+FULL = """
+[scenario.full]
+duration = 4.0
+integrator = "rk4"
+step = 0.002
+output_step = 0.01
+
+[scenario.full.initial]
+attitude_deg = [3.0, 2.0, -1.0]
+omega = [0.01, -0.02, 0.005]
+deflection_deg = { t1 = [4.0, 30.0] }
+
+[scenario.full.inputs]
+R = [500.0, 0.0, 0.0]
+
+[scenario.full.control]
+rate_hz = 25.0
+delay = 1
+target_deg = { t = [0.0, 2.0], value = [[0.0, 0.0, 0.0], [1.0, 0.5, 0.0]], interpolation = "hold" }
+kp = [500.0, 800.0, 900.0]
+ki = [50.0, 80.0, 90.0]
+kd = [1000.0, 1600.0, 1800.0]
+integral_limit = [0.01, 0.01, 0.01]
+
+[[scenario.full.control.filter]]
+type = "lowpass"
+hz = 5.0
+
+[[scenario.full.control.filter]]
+type = "notch"
+hz = 0.6
+zeta = 0.4
+depth = 0.05
+
+[scenario.full.control.actuator]
+max = [20.0, 25.0, 30.0]
+rate_max = [100.0, 100.0, 100.0]
+tau = 0.05
+
+[scenario.full.control.sensor]
+rate_bias = [1e-4, -2e-4, 0.0]
+rate_noise = [1e-3, 1e-3, 2e-3]
+seed = 42
+"""
+
+RIGID = """
+[scenario.rigid]
+duration = 6.0
+output_step = 0.02
+rtol = 1e-12
+atol = 1e-14
+
+[scenario.rigid.initial]
+attitude_deg = [0.0, 0.05, 0.0]
+
+[scenario.rigid.parameters]
+m_t1 = 1e-6
+
+[scenario.rigid.control]
+rate_hz = 50.0
+kp = [0.0, 800.0, 0.0]
+kd = [0.0, 960.0, 0.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def loop(tmp_path_factory):
+    path = tmp_path_factory.mktemp("loop") / "loop.toml"
+    path.write_text(VEHICLE + FULL + RIGID, encoding="utf-8")
+    m = mission.load(path)
+    return m, kernels.prepare(m.vehicle)
+
+
+def test_the_c_engine_controller_gives_the_python_reference_bits(loop):
+    """Every part at once (a held target program, PID with a clamped integral, a low-pass and a
+    notch, bias and noise, saturation, rate limit, lag, one-sample delay): rk4 to the bit,
+    DOP853 (scipy's against the engine's) to round-off."""
+    m, k = loop
+    sc = m.scenario("full")
+    c = sim.run(m.vehicle, sc, kernels=k, engine="c")
+    p = sim.run(m.vehicle, sc, kernels=k, engine="python")
+    assert c.engine is not None and p.engine is None
+    assert np.array_equal(c.trajectory.x, p.trajectory.x)
+    assert np.array_equal(c.trajectory.held, p.trajectory.held)
+    assert np.abs(c.trajectory.held[:, :3]).max() > 1.0  # the loop did act
+    sc = m.scenario("full", integrator="dop853")
+    c = sim.run(m.vehicle, sc, kernels=k, engine="c")
+    p = sim.run(m.vehicle, sc, kernels=k, engine="python")
+    assert np.abs(c.trajectory.x - p.trajectory.x).max() < 1e-9
+    assert np.abs(c.trajectory.held - p.trajectory.held).max() < 1e-7
+
+
+def test_a_rigid_body_under_sampled_pd_follows_the_exact_discrete_response(loop):
+    """Pitch of a (nearly) rigid body, J theta'' = u, u held over each sample: the exact ZOH
+    discretisation x_{k+1} = A x_k + B u_k, u_k = -(kp e_k + kd omega_k), a linear recursion
+    computed here by numpy, against the C engine's nonlinear run (e = 2 sin(theta / 2): 1e-7
+    of the amplitude at 0.05 deg)."""
+    m, k = loop
+    sc = m.scenario("rigid")
+    r = sim.run(m.vehicle, sc, kernels=k, engine="c")
+    d = results.evaluate(r, k.external("invariants"))
+    J, kp, kd, T = 800.0, 800.0, 960.0, 1.0 / 50.0
+    A = np.array([[1.0, T], [0.0, 1.0]])
+    B = np.array([T * T / (2 * J), T / J])
+    x = np.array([math.radians(0.05), 0.0])
+    pitch = [x[0]]
+    for _ in range(int(round(sc.duration / T))):
+        u = -(kp * x[0] + kd * x[1])  # small angle: e = theta to 1e-7
+        x = A @ x + B * u
+        pitch.append(x[0])
+    t = d.get("t")
+    every = int(round(T / sc.output_step))
+    got = np.radians(d.get("pitch"))[::every]
+    amp = math.radians(0.05)
+    assert got.size == len(pitch)
+    assert np.abs(got - np.array(pitch)).max() < 1e-6 * amp
+    # the response is the second-order one of the gains: wn = sqrt(kp / J), zeta = kd / (2 sqrt(kp J))
+    wn, zeta = math.sqrt(kp / J), kd / (2 * math.sqrt(kp * J))
+    poles = np.log(np.linalg.eigvals(A - np.outer(B, [kp, kd]))) / T
+    assert abs(abs(poles[0]) - wn) < 0.02 * wn and abs(-poles[0].real / abs(poles[0]) - zeta) < 0.02
+    assert t[-1] == pytest.approx(6.0)
+
+
+def test_the_rate_filters_are_tustin_with_prewarping_as_scipy_computes_it():
+    """Our biquad coefficients against scipy.signal.bilinear of the analog filter at the
+    prewarped sample rate K / 2, and the controller's filter loop against scipy.signal.lfilter."""
+    T = 1.0 / 40.0
+    for kind, hz, zeta, depth in (("lowpass", 3.0, 0.5, 0.0), ("notch", 0.7, 0.3, 0.0), ("notch", 4.0, 0.8, 0.2)):
+        w = 2 * math.pi * hz
+        if kind == "lowpass":
+            b_s, a_s = [w], [1.0, w]
+        else:
+            b_s, a_s = [1.0, 2 * depth * zeta * w, w * w], [1.0, 2 * zeta * w, w * w]
+        K = w / math.tan(w * T / 2)
+        bz, az = scipy.signal.bilinear(b_s, a_s, fs=K / 2)
+        b0, b1, b2, a1, a2 = control.biquad(kind, hz, zeta, depth, T)
+        n = len(bz)
+        assert np.allclose([b0, b1, b2][:n], bz, rtol=1e-12, atol=1e-14)
+        assert np.allclose([1.0, a1, a2][:n], az, rtol=1e-12, atol=1e-14)
+        # the discrete response at the filter's frequency is the analog one's (prewarping)
+        _, hd = scipy.signal.freqz([b0, b1, b2], [1.0, a1, a2], worN=[w * T])
+        _, ha = scipy.signal.freqs(b_s, a_s, worN=[w])
+        assert abs(hd[0] - ha[0]) < 1e-12
+    # the controller's cascade (kd = 1: u = -filtered rate) is lfilter's
+    names = ["control.rate_hz", *(f"control.{g}[{i}]" for g in ("kp", "ki", "kd", "integral_limit") for i in range(3)),
+             *(f"control.filter[0].{f}" for f in ("hz", "zeta", "depth")),
+             *(f"control.filter[1].{f}" for f in ("hz", "zeta", "depth")),
+             *(f"control.actuator.{g}[{i}]" for g in ("max", "rate_max") for i in range(3)), "control.actuator.tau",
+             *(f"control.sensor.{g}[{i}]" for g in ("rate_bias", "rate_noise") for i in range(3)), "control.sensor.seed"]
+    vals = [40.0, 0, 0, 0, 0, 0, 0, 1, 1, 1, math.inf, math.inf, math.inf, 3.0, 0.5, 0.0, 0.7, 0.3, 0.1,
+            *[math.inf] * 6, 0.0, *[0.0] * 6, 0.0]
+    ctl = control.Controller(tuple(names), np.array(vals), ("lowpass", "notch"), 0, False)
+    rng = np.random.default_rng(3)
+    w_in = rng.normal(size=(200, 3))
+    out = np.array([ctl.sample(j, j * T, [0, 0, 0, *w_in[j]])[:3] for j in range(200)])
+    ref = w_in
+    for kind, hz, zeta, depth in (("lowpass", 3.0, 0.5, 0.0), ("notch", 0.7, 0.3, 0.1)):
+        b0, b1, b2, a1, a2 = control.biquad(kind, hz, zeta, depth, T)
+        ref = scipy.signal.lfilter([b0, b1, b2], [1.0, a1, a2], ref, axis=0)
+    assert np.allclose(out, -ref, rtol=1e-12, atol=1e-14)
+
+
+def test_saturation_and_rate_limit_are_active_where_expected(loop):
+    m, k = loop
+    raw = m.scenario_table("full")
+    raw["control"] = dict(raw["control"], delay=0, actuator={"max": [0.5, 1.0, 1.5], "rate_max": [5.0, 5.0, 5.0]},
+                          sensor={})
+    raw["control"].pop("filter")
+    sc = mission.scenario.parse("sat", raw, m.vehicle, mission.scenario.param_sizes(m.vehicle))
+    r = sim.run(m.vehicle, sc, kernels=k, engine="c")
+    held = r.trajectory.held[1:, :3]
+    T = 1.0 / 25.0
+    assert np.all(np.abs(held) <= np.array([0.5, 1.0, 1.5]) + 1e-12)
+    for i, mx in enumerate((0.5, 1.0, 1.5)):
+        assert np.isclose(np.abs(held[:, i]).max(), mx)  # the saturation is reached
+    steps = np.abs(np.diff(held, axis=0))
+    assert steps.max() <= 5.0 * T * (1 + 1e-9) and np.isclose(steps.max(), 5.0 * T)  # and the rate limit
+    # the ideal actuator of the same law asks for far more
+    raw["control"] = dict(raw["control"], actuator={})
+    sc = mission.scenario.parse("ideal", raw, m.vehicle, mission.scenario.param_sizes(m.vehicle))
+    ideal = sim.run(m.vehicle, sc, kernels=k, engine="c").trajectory.held[1:, :3]
+    assert np.abs(ideal).max() > 10.0
+
+
+def test_the_noise_is_seeded_reproducible_and_standard_normal(loop):
+    draws = np.array([control.gauss(7.0, j, i) for j in range(4000) for i in range(3)])
+    assert abs(draws.mean()) < 0.05 and abs(draws.std() - 1.0) < 0.03
+    assert control.gauss(7.0, 5, 1) == control.gauss(7.0, 5, 1) != control.gauss(8.0, 5, 1)
+    m, k = loop
+    raw = m.scenario_table("full")
+    a = sim.run(m.vehicle, m.scenario("full"), kernels=k).trajectory.x
+    raw["control"]["sensor"] = dict(raw["control"]["sensor"], seed=43)
+    sc = mission.scenario.parse("seed", raw, m.vehicle, mission.scenario.param_sizes(m.vehicle))
+    b = sim.run(m.vehicle, sc, kernels=k).trajectory.x
+    assert np.array_equal(a, sim.run(m.vehicle, m.scenario("full"), kernels=k).trajectory.x)
+    assert not np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("edit, field", [
+    ({"rate_hz": -5.0}, "control.rate_hz: must be positive"),
+    ({"rate_hz": 30.0}, "control.rate_hz: the sample period"),  # 1/30 s is not a multiple of 2 ms
+    ({"delay": 2}, "control.delay: expected 0 or 1"),
+    ({"acts_on": "gimbal"}, "control.acts_on: gimbal needs a burn"),
+    ({"acts_on": "wheels"}, "control.acts_on: expected one of moment, gimbal"),
+    ({"kp": [1.0, -2.0, 3.0]}, "control.kp[1]: must not be negative"),
+    ({"filter": [{"type": "notch", "hz": 20.0}]}, "control.filter[0].hz: 20 Hz is not below the Nyquist"),
+    ({"filter": [{"type": "lowpass", "hz": 2.0, "zeta": 0.3}]}, "control.filter[0].zeta: a lowpass filter has"),
+    ({"filter": [{"type": "notch", "hz": 2.0, "depth": 1.5}]}, "control.filter[0].depth"),
+    ({"actuator": {"tau": -1.0}}, "control.actuator.tau: must not be negative"),
+    ({"sensor": {"seed": 1.5}}, "control.sensor.seed: expected an integer"),
+    ({"gain": 3.0}, "control.gain: unknown key"),
+])
+def test_a_bad_control_table_is_refused_in_one_line(loop, edit, field):
+    m, _ = loop
+    raw = m.scenario_table("full")
+    raw["control"] = dict(raw["control"], **edit)
+    with pytest.raises(InputError) as exc:
+        mission.scenario.parse("full", raw, m.vehicle, mission.scenario.param_sizes(m.vehicle))
+    msg = str(exc.value)
+    assert f"scenario.full.{field}" in msg and "\n" not in msg
+
+
+def test_cvodes_is_refused_for_a_closed_loop(loop):
+    m, _ = loop
+    with pytest.raises(InputError, match=r"scenario\.full\.integrator: a closed-loop scenario"):
+        m.scenario("full", integrator="cvodes")
