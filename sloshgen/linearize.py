@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -79,6 +80,7 @@ class Linearization:
     trim_residual: float = 0.0  # the condition's residual rates over the specific force (the trim's)
     attitude: np.ndarray = field(default_factory=lambda: np.eye(3))  # C* (body -> inertial) at the condition
     position: np.ndarray = field(default_factory=lambda: np.zeros(3))  # of p, inertial axes, m
+    closed: Any = None  # the scenario's controller closing the loop: a sloshgen.loop.ClosedLoop
 
     def state_space(self):
         """The model as a python-control ``StateSpace`` with named signals."""
@@ -108,6 +110,8 @@ class Linearization:
             lines.append(f"  {k + 1:<6} {md['frequency_hz']:>10.5g} {zeta:>10.4g}  {part}")
         zero = sum(1 for ev in np.linalg.eigvals(self.A) if abs(ev) < 1e-7)
         lines.append(f"  {zero} zero eigenvalue(s): rigid-body motions without restoring force")
+        if self.closed is not None:
+            lines.append(self.closed.text())
         return "\n".join(lines)
 
     def write(self, out: str | Path, plots: bool = True) -> list[str]:
@@ -131,8 +135,12 @@ class Linearization:
                    "states": self.states, "inputs": self.inputs, "outputs": self.outputs,
                    "modes": self.modes}
             (stage / "modes.json").write_text(json_text(doc), encoding="utf-8")
+            if self.closed is not None:
+                (stage / "closed_loop.json").write_text(json_text(self.closed.as_dict()), encoding="utf-8")
             if plots:
                 self._plots(stage)
+                if self.closed is not None:
+                    self._loop_plots(stage)
         return staged.names
 
     def _plots(self, out: Path) -> None:
@@ -175,6 +183,51 @@ class Linearization:
         ax[0].set_title(f"Bode from the {what}, condition {self.condition.name}")
         fig.tight_layout()
         fig.savefig(out / "bode.png", dpi=100)
+        plt.close(fig)
+
+
+    def _loop_plots(self, out: Path) -> None:
+        """The closed loop's poles in the z plane, and the Bode plot of each loop gain L_i."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        cl = self.closed
+        ev = np.linalg.eigvals(cl.A)
+        fig, ax = plt.subplots(figsize=(6, 6))
+        th = np.linspace(0, 2 * math.pi, 400)
+        ax.plot(np.cos(th), np.sin(th), color="k", lw=0.6)
+        ax.plot(ev.real, ev.imag, "x", ms=9)
+        ax.set_aspect("equal")
+        ax.set_xlabel("Re z")
+        ax.set_ylabel("Im z")
+        ax.set_title(f"closed-loop poles (z), condition {self.condition.name}")
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(out / "closed_loop_poles.png", dpi=100)
+        plt.close(fig)
+        w = 2 * math.pi * np.logspace(-3, math.log10(0.5 / cl.period), 800)
+        fig, ax = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+        for i in cl.channels:
+            L = cl.frequency_response(i, w)
+            ax[0].semilogx(w / (2 * math.pi), 20 * np.log10(np.abs(L)), label=f"L_{'xyz'[i]}")
+            # in (-360, 0]: a lightly damped slosh pole and its zero swing the phase by 180 deg and back,
+            # which unwrapping would turn into a turn of 360
+            ax[1].semilogx(w / (2 * math.pi), -np.mod(-np.degrees(np.angle(L)), 360.0))
+        for md in self.modes:
+            if md["frequency_hz"] > 0:
+                for a in ax:
+                    a.axvline(md["frequency_hz"], color="0.7", lw=0.6, ls="--")
+        ax[0].axhline(0, color="k", lw=0.6)
+        ax[1].axhline(-180, color="k", lw=0.6)
+        ax[0].set_ylabel("|L| [dB]")
+        ax[0].legend(fontsize=8)
+        ax[1].set_ylabel("phase [deg]")
+        ax[1].set_xlabel("frequency [Hz] (dashed: the open-loop plant's modes)")
+        ax[0].set_title(f"loop gains broken at the actuator, condition {self.condition.name}")
+        fig.tight_layout()
+        fig.savefig(out / "loop_bode.png", dpi=100)
         plt.close(fig)
 
 
@@ -223,6 +276,10 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
         lin.modes = modes(lin, [t.name for t in v.tanks])
     except np.linalg.LinAlgError as exc:
         raise RunError(f"condition.{cond.name}: the modes cannot be computed ({exc})") from None
+    if sc.control is not None:  # the scenario's controller closes the loop
+        from .loop import closed_loop
+
+        lin.closed = closed_loop(lin, sc)
     return lin
 
 

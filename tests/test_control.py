@@ -263,3 +263,119 @@ def test_cvodes_is_refused_for_a_closed_loop(loop):
     m, _ = loop
     with pytest.raises(InputError, match=r"scenario\.full\.integrator: a closed-loop scenario"):
         m.scenario("full", integrator="cvodes")
+
+
+LINEAR = """
+[scenario.lin]
+duration = 8.0
+output_step = 0.04
+rtol = 1e-12
+atol = 1e-14
+
+[scenario.lin.initial]
+attitude_deg = [0.01, -0.02, 0.015]
+
+[scenario.lin.inputs]
+R = [500.0, 0.0, 0.0]
+
+[scenario.lin.parameters]
+c_t1 = 0.05
+
+[scenario.lin.control]
+rate_hz = 25.0
+delay = 1
+kp = [400.0, 700.0, 800.0]
+ki = [40.0, 70.0, 80.0]
+kd = [900.0, 1500.0, 1700.0]
+
+[[scenario.lin.control.filter]]
+type = "lowpass"
+hz = 4.0
+
+[[scenario.lin.control.filter]]
+type = "notch"
+hz = 0.9
+zeta = 0.5
+depth = 0.1
+
+[scenario.lin.control.actuator]
+tau = 0.08
+
+[condition.lin]
+scenario = "lin"
+attitude_deg = [0.0, 0.0, 0.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def linear_loop(tmp_path_factory):
+    from sloshgen.linearize import linearize
+
+    path = tmp_path_factory.mktemp("linloop") / "loop.toml"
+    path.write_text(VEHICLE.replace("frame = \"body\"", "frame = \"body\"\ndamping = true") + LINEAR, encoding="utf-8")
+    m = mission.load(path)
+    return m, linearize(m, "lin")
+
+
+def test_the_closed_loop_linear_model_is_the_nonlinear_loop_at_small_amplitude(linear_loop):
+    """The discrete closed loop (plant on the manifold, lag, filters, integral, delay) propagated
+    from the scenario's initial attitude error, against the nonlinear closed loop in the C engine:
+    every attitude and rate component at every sample, to 1e-3 of the amplitude (the nonlinearity
+    at 0.02 deg is 3e-4 of it). So every closed-loop pole is the nonlinear loop's."""
+    m, lin = linear_loop
+    cl = lin.closed
+    assert cl is not None and cl.stable
+    sc = m.scenario("lin")
+    k = kernels.prepare(m.vehicle)
+    r = sim.run(m.vehicle, sc, kernels=k, engine="c")
+    d = results.evaluate(r, k.external("invariants"))
+    err = np.radians(np.array([d.get(f"attitude_error[{j}]") for j in range(3)]).T)
+    X = np.zeros(cl.A.shape[0])
+    e0 = err[0]  # e = 2 q_v of R(dtheta), q = (1, dtheta / 2) / norm: the linear model's dtheta at t = 0
+    X[0:3] = e0 / np.sqrt(1 - e0 @ e0 / 4)
+    ang = np.radians(sc.initial["attitude_deg"])
+    every = int(round(sc.control.period / sc.output_step))
+    n = int(round(sc.duration * sc.control.rate_hz))
+    lin_theta, lin_rate = [], []
+    for _ in range(n + 1):
+        lin_theta.append(X[0:3].copy())
+        lin_rate.append(X[3:6].copy())
+        X = cl.A @ X
+    err = err[::every]
+    rate = np.radians(np.array([d.get(f"omega_body[{j}]") for j in range(3)]).T)[::every]
+    amp = np.abs(ang).max()
+    assert np.abs(err - np.array(lin_theta)).max() < 1e-3 * amp
+    assert np.abs(rate - np.array(lin_rate)).max() < 1e-3 * amp
+    # and the loop did something: the error decays by a factor of 5 or more in 8 s
+    assert np.abs(err[-1]).max() < 0.2 * amp
+
+
+def test_the_gain_margin_is_where_a_closed_loop_pole_reaches_the_unit_circle(linear_loop):
+    """Scaled by its gain margin, loop i's closed loop has a pole on |z| = 1: stable 2 % below,
+    unstable 2 % above (eigenvalues, independent of the frequency sweep)."""
+    _, lin = linear_loop
+    cl = lin.closed
+    for i in cl.channels:
+        gm = cl.margins["xyz"[i]]["gain_margin"]
+        assert gm is not None and gm > 1.0
+        Ai, Bi, Ci = cl.loop_gain(i)
+        rho = [np.max(np.abs(np.linalg.eigvals(Ai - f * gm * Bi @ Ci))) for f in (0.98, 1.0, 1.02)]
+        assert rho[0] < 1.0 < rho[2] and abs(rho[1] - 1.0) < 1e-6
+
+
+def test_the_margins_are_python_controls_on_the_loops_frequency_response(linear_loop):
+    """python-control's margins of its own frequency response of L_i (an FRD on a dense grid)
+    against ours (its state-space method misplaces crossings when L has poles on |z| = 1)."""
+    import control as pyct
+
+    _, lin = linear_loop
+    cl = lin.closed
+    for i in cl.channels:
+        Ai, Bi, Ci = cl.loop_gain(i)
+        L = pyct.ss(Ai, Bi, Ci, np.zeros((1, 1)), cl.period)
+        w = np.logspace(-3, np.log10(np.pi / cl.period * 0.999999), 20000)
+        gm, pm, _, wpc, wgc, _ = pyct.stability_margins(pyct.frd(L, w))
+        ours = cl.margins["xyz"[i]]
+        assert pm == pytest.approx(ours["phase_margin_deg"], abs=0.05)
+        assert wgc / (2 * np.pi) == pytest.approx(ours["phase_margin_at_hz"], rel=1e-3)
+        assert gm == pytest.approx(ours["gain_margin"], rel=1e-3)
