@@ -35,6 +35,9 @@ from .mission.scenario import Scenario
 from .simulation.control import biquad
 
 AXES = ("x", "y", "z")
+#: Distance from the unit circle within which a closed-loop pole is taken to lie on it: the double
+#: pole at z = 1 of an axis without gains splits by ~1e-8 in floating point (a Jordan block).
+MARGINAL = 1e-6
 
 
 @dataclass
@@ -51,8 +54,27 @@ class ClosedLoop:
     margins: dict[str, dict]
 
     @property
+    def unstable_poles(self) -> int:
+        """Poles outside the unit circle (beyond MARGINAL)."""
+        return int(np.sum(np.abs(np.linalg.eigvals(self.A)) > 1.0 + MARGINAL))
+
+    @property
+    def marginal_poles(self) -> int:
+        """Poles on the unit circle (within MARGINAL): motions no loop acts on (an axis without gains)."""
+        return int(np.sum(np.abs(np.abs(np.linalg.eigvals(self.A)) - 1.0) <= MARGINAL))
+
+    @property
     def stable(self) -> bool:
-        return bool(np.max(np.abs(np.linalg.eigvals(self.A))) < 1.0)
+        """No pole outside the unit circle (poles on it: marginally, :attr:`marginal_poles`)."""
+        return self.unstable_poles == 0
+
+    @property
+    def verdict(self) -> str:
+        if self.unstable_poles:
+            return f"UNSTABLE ({self.unstable_poles} poles outside |z| = 1)"
+        if self.marginal_poles:
+            return f"marginally stable ({self.marginal_poles} poles on |z| = 1: motions no loop acts on)"
+        return "stable"
 
     def loop_gain(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(A, B, C) of L_i(z), the loop broken at the actuator of law axis ``i``, the other axes
@@ -70,7 +92,7 @@ class ClosedLoop:
                          for wk in w])
 
     def text(self) -> str:
-        lines = [f"  closed loop (sample {1 / self.period:g} Hz): {'stable' if self.stable else 'UNSTABLE'}",
+        lines = [f"  closed loop (sample {1 / self.period:g} Hz): {self.verdict}",
                  f"  {'mode':<6} {'freq [Hz]':>10} {'damping':>10}  participation"]
         for k, md in enumerate(self.modes):
             part = ", ".join(f"{n} {v:.2f}" for n, v in md["participation"].items() if v >= 0.01)
@@ -80,11 +102,13 @@ class ClosedLoop:
             pm = "inf" if mg["phase_margin_deg"] is None else f"{mg['phase_margin_deg']:.1f} deg"
             at_g = "" if mg["gain_margin_at_hz"] is None else f" at {mg['gain_margin_at_hz']:.4g} Hz"
             at_p = "" if mg["phase_margin_at_hz"] is None else f" at {mg['phase_margin_at_hz']:.4g} Hz"
-            lines.append(f"  loop {ax} (broken at the actuator): gain margin {gm}{at_g}, phase margin {pm}{at_p}")
+            lines.append(f"  loop {ax} (broken at the actuator): gain margin {gm}{at_g}, phase margin {pm}{at_p} "
+                         f"(smallest of {len(mg['phase_crossings'])} and {len(mg['gain_crossings'])} crossings)")
         return "\n".join(lines)
 
     def as_dict(self) -> dict:
-        return {"period_s": self.period, "stable": self.stable,
+        return {"period_s": self.period, "stable": self.stable, "verdict": self.verdict,
+                "unstable_poles": self.unstable_poles, "marginal_poles": self.marginal_poles,
                 "spectral_radius": float(np.max(np.abs(np.linalg.eigvals(self.A)))),
                 "modes": self.modes, "margins": self.margins}
 
@@ -164,11 +188,15 @@ def closed_loop(lin: Linearization, sc: Scenario) -> ClosedLoop:
     nf = Af.shape[0]
     kp, ki, kd = (np.diag(g) for g in (c.kp, c.ki, c.kd))
     # states q = (filter states, integral); I_j = I_{j-1} + T e_j is used after its update
-    Aq = np.block([[Af, np.zeros((nf, 3))], [np.zeros((3, nf)), np.eye(3)]])
-    Bq = np.block([[np.zeros((nf, 3)), Bf], [T * np.eye(3), np.zeros((3, 3))]])
-    Cq = -np.hstack([kd @ Cf, ki])
+    # only the axes with an integral gain carry an integral state (one without is a pole at z = 1
+    # that nothing observes)
+    Sel = np.eye(3)[[i for i in range(3) if c.ki[i] != 0.0]]
+    ni = Sel.shape[0]
+    Aq = np.block([[Af, np.zeros((nf, ni))], [np.zeros((ni, nf)), np.eye(ni)]])
+    Bq = np.block([[np.zeros((nf, 3)), Bf], [T * Sel, np.zeros((ni, 3))]])
+    Cq = -np.hstack([kd @ Cf, ki @ Sel.T])
     Dq = -np.hstack([kp + ki * T, kd @ Df])
-    names += [f"filter_{k}" for k in range(nf)] + [f"integral_{a}" for a in AXES]
+    names += [f"filter_{k}" for k in range(nf)] + [f"integral_{AXES[i]}" for i in range(3) if c.ki[i] != 0.0]
     if c.delay:
         Ak = np.block([[Aq, np.zeros((Aq.shape[0], 3))], [Cq, np.zeros((3, 3))]])
         Bk = np.vstack([Bq, Dq])
@@ -224,7 +252,8 @@ def _margins(cl: ClosedLoop, i: int) -> dict:
     """Gain and phase margins of L_i (discrete, period T) from its frequency response on a dense
     log-spaced sweep up to the Nyquist frequency, each crossing refined by Brent's method: the
     gain margin 1 / |L| where the phase crosses -180 deg (Im L = 0, Re L < 0), the phase margin
-    180 deg + arg L where |L| = 1; of several crossings the smallest margin. The sweep starts above
+    180 deg + arg L where |L| = 1; of several crossings the gain margin nearest 0 dB and the
+    smallest phase margin. The sweep starts above
     0 Hz: a loop around a double integrator has its phase tend to -180 deg as w -> 0, which is no
     crossing (python-control's stability_margins on the state space reports one at 0 Hz there, and
     misplaces crossings when L has poles on the unit circle: a rigid body, an undamped slosh mode;
@@ -254,8 +283,13 @@ def _margins(cl: ClosedLoop, i: int) -> dict:
         v = cl.frequency_response(i, np.array([wc]))[0]
         pms.append(((math.degrees(np.angle(v)) + 180.0 + 180.0) % 360.0 - 180.0, wc))
     gm = min(gms, key=lambda g: abs(math.log(g[0])), default=None)
-    pm = min(pms, key=lambda p: abs(p[0]), default=None)
-    return {"gain_margin": None if gm is None else gm[0],
+    pm = min(pms, key=lambda p: p[0], default=None)
+    # a lightly damped slosh mode in the loop gives crossings of its own besides the rigid body's:
+    # every one is listed (frequency, margin); the gain margin is the one nearest 0 dB, the phase
+    # margin the smallest (a negative one included)
+    return {"phase_crossings": [{"hz": w_ / (2 * math.pi), "gain_margin_db": 20 * math.log10(g)} for g, w_ in gms],
+            "gain_crossings": [{"hz": w_ / (2 * math.pi), "phase_margin_deg": p} for p, w_ in pms],
+            "gain_margin": None if gm is None else gm[0],
             "gain_margin_db": None if gm is None else 20 * math.log10(gm[0]),
             "gain_margin_at_hz": None if gm is None else gm[1] / (2 * math.pi),
             "phase_margin_deg": None if pm is None else pm[0],

@@ -80,7 +80,8 @@ hz = 0.45
 zeta = 0.5
 """)
 ACTUATOR = Table("[scenario.NAME.control.actuator]", "the actuator between the law and the vehicle", (
-    Key("max", "3 numbers", "saturation of each axis's command", "N m (gimbal: deg)", "none", "> 0"),
+    Key("max", "3 numbers", "saturation of each axis's command", "N m (gimbal: deg)", "none (gimbal: 30 deg)",
+        "> 0 (gimbal: at most 30)"),
     Key("rate_max", "3 numbers", "rate limit of each axis's command (per sample: rate_max / rate_hz)",
         "N m/s (gimbal: deg/s)", "none", "> 0"),
     Key("tau", "number", "first-order lag of the output to the held command, solved exactly between samples",
@@ -189,10 +190,10 @@ def parse(x, w: str, program: Callable, duration: float, integrator: str, step: 
         raise ConfigError(f"{w}.actuator: expected a table")
     ACTUATOR.check(act, f"{w}.actuator")
     mx = _three(act["max"], f"{w}.actuator.max", positive=True) if "max" in act else inf
-    if acts_on == "gimbal" and any(a > 30.0 for a in mx):
-        raise ConfigError(f"{w}.actuator.max: a gimbal command stays within 30 deg")
     if acts_on == "gimbal" and "max" not in act:
         mx = (30.0, 30.0, 30.0)
+    if acts_on == "gimbal" and any(a > 30.0 for a in mx):
+        raise ConfigError(f"{w}.actuator.max: a gimbal command stays within 30 deg")
     rmax = _three(act["rate_max"], f"{w}.actuator.rate_max", positive=True) if "rate_max" in act else inf
     tau = number(act.get("tau", 0.0), f"{w}.actuator.tau", nonneg=True)
     sen = x.get("sensor", {})
