@@ -188,6 +188,12 @@ def invariants_layout(m: Model) -> list[tuple[str, int]]:
     return out
 
 
+def c_floats(values) -> str:
+    """Numbers as a C initialiser list (:func:`emit.fmt_floats`), an infinite one as math.h's
+    INFINITY (a controller's limit that is not set)."""
+    return ", ".join(("-INFINITY" if a < 0 else "INFINITY") if np.isinf(a) else repr(float(a)) for a in values)
+
+
 def render_driver(m: Model, sc: Scenario, fns: ScenarioFunctions, x0: np.ndarray) -> str:
     """``driver.c``: scenario ``sc`` (initial state, theta, kinks, settings) as a C program."""
     st = settings(sc)
@@ -196,7 +202,7 @@ def render_driver(m: Model, sc: Scenario, fns: ScenarioFunctions, x0: np.ndarray
     comps = m.layout_x.components()
 
     def fmt(values) -> str:  # C needs at least one initialiser in an array
-        return emit.fmt_floats(values) or "0"
+        return c_floats(values) or "0"
 
     ctx = {"name": m.name, "scenario_comment": c_comment(sc.name), "program": PROGRAM,
            "x0": fmt(x0), "x_doc": ", ".join(comps), "theta": fmt(fns.theta),
