@@ -297,3 +297,56 @@ def test_the_fmu_deflection_of_a_draining_burn_is_the_simulators(built):
     for name in defl:
         np.testing.assert_allclose(res[name], d.get(name), atol=1e-9)
     assert np.max(res[defl[0]]) > 0.5
+
+
+LOOP = """
+[scenario.plant]
+duration = 20.0
+output_step = 0.02
+rtol = 1e-10
+atol = 1e-10
+
+[scenario.plant.initial]
+attitude_deg = [1.0, 2.0, -0.5]
+omega = [0.0, 0.0035, -0.002]
+
+[scenario.plant.inputs]
+R = [2000.0, 0.0, 0.0]
+
+[scenario.plant.parameters]
+mu = 0.0
+"""
+
+
+def test_a_loop_closed_around_the_fmu_in_fmpy_is_sloshgens_closed_loop(tmp_path):
+    """examples/fmu_closed_loop.py, a PD loop written from docs/control.md alone, around the
+    open-loop plant's Co-Simulation FMU in FMPy: the closed loop sloshgen simulates with the same
+    law in [scenario.NAME.control] (the same samples, the same integrator): to round-off."""
+    sys.path.insert(0, str(ROOT / "examples"))
+    try:
+        import fmu_closed_loop
+    finally:
+        sys.path.pop(0)
+    from sloshgen.kernels import prepare
+    from sloshgen.simulation.results import evaluate
+    from sloshgen.simulation.run import run
+
+    kp, kd = [2200.0, 5500.0, 5500.0], [3500.0, 8800.0, 8800.0]
+    loop = LOOP.replace("[scenario.plant", "[scenario.loop") + (
+        f"\n[scenario.loop.control]\nrate_hz = 10.0\nkp = {kp}\nkd = {kd}\n")
+    path = tmp_path / "m.toml"
+    path.write_text(mission.builtin_text() + LOOP + loop, encoding="utf-8")
+    m = mission.load(path)
+    with pytest.raises(Exception, match=r"scenario\.loop\.control: the FMU is the open-loop plant"):
+        fmu.build(m, "loop")
+    f = fmu.build(m, "plant")
+    f.write(tmp_path / "o")
+    res = fmu_closed_loop.fly(str(tmp_path / "o" / f"{f.name}.fmu"), 20.0, 0.02, 10.0, kp, kd)
+    k = prepare(m.vehicle)
+    r = run(m.vehicle, m.scenario("loop"))
+    d = evaluate(r, k.external("invariants"))
+    w = np.radians(np.column_stack([d.get(f"omega_body[{j}]") for j in range(3)]))
+    e = np.radians(np.column_stack([d.get(f"attitude_error[{j}]") for j in range(3)]))
+    assert np.abs(res["omega"] - w).max() < 1e-10 * np.abs(w).max()
+    assert np.abs(res["e"] - e).max() < 1e-10 * np.abs(e).max()
+    assert np.abs(e[-1]).max() < 0.05 * np.abs(e[0]).max()  # the loop brought the attitude in
