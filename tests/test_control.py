@@ -379,3 +379,54 @@ def test_the_margins_are_python_controls_on_the_loops_frequency_response(linear_
         assert pm == pytest.approx(ours["phase_margin_deg"], abs=0.05)
         assert wgc / (2 * np.pi) == pytest.approx(ours["phase_margin_at_hz"], rel=1e-3)
         assert gm == pytest.approx(ours["gain_margin"], rel=1e-3)
+
+
+MONTECARLO = """
+[montecarlo]
+scenario = "mc"
+batch = 4
+
+[[montecarlo.dispersion]]
+target = "control.kp[1]"
+distribution = "normal"
+sigma = 100.0
+
+[[montecarlo.dispersion]]
+target = "control.filter[0].hz"
+distribution = "uniform"
+low = -1.0
+high = 1.0
+
+[[montecarlo.dispersion]]
+target = "control.sensor.rate_noise[1]"
+distribution = "uniform"
+low = 0.0
+high = 1e-3
+"""
+
+
+def test_a_closed_loop_monte_carlo_disperses_gains_filters_and_noise(loop, tmp_path):
+    """Gains, a filter's frequency and the sensor's noise as dispersion targets; each run its own
+    noise (seed + 1 + run index); every run of the batch engine is the single-run engine's."""
+    from sloshgen import montecarlo
+
+    mc = FULL.replace("[scenario.full", "[scenario.mc").replace('duration = 4.0', 'duration = 2.0')
+    path = tmp_path / "mc.toml"
+    path.write_text(VEHICLE + mc + MONTECARLO, encoding="utf-8")
+    m = mission.load(path)
+    res = montecarlo.monte_carlo(m, tmp_path / "out", runs=6, seed=3, resources=montecarlo.Resources(workers=0))
+    t = res.outcome.table.to_pydict()
+    assert t["status"] == ["ok"] * 6
+    kp = t["d:control.kp[1]"]
+    assert len(set(kp)) == 6
+    # run 2 again by itself: its dispersed table, its own seed
+    raw = m.nominal_table(m.dispersions())
+    raw["control"]["kp"][1] += kp[2]
+    raw["control"]["filter"][0]["hz"] += t["d:control.filter[0].hz"][2]
+    raw["control"]["sensor"]["rate_noise"][1] += t["d:control.sensor.rate_noise[1]"][2]
+    raw["control"]["sensor"]["seed"] = 42 + 1 + 2
+    sc = mission.scenario.parse("mc", raw, m.vehicle, mission.scenario.param_sizes(m.vehicle))
+    r = sim.run(m.vehicle, sc, kernels=kernels.prepare(m.vehicle))
+    d = results.evaluate(r, kernels.prepare(m.vehicle).external("invariants"))
+    assert t["omega_body_1_deg_s"][2] == pytest.approx(d.get("omega_body[1]")[-1], rel=1e-12, abs=1e-15)
+    assert t["omega_body_1_deg_s"][2] != pytest.approx(t["omega_body_1_deg_s"][3], rel=1e-6)

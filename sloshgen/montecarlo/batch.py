@@ -14,6 +14,7 @@ import numpy as np
 from sloshgen.codegen.config import Vehicle
 from sloshgen.codegen.model import Model, build
 from sloshgen.dynamics import ScenarioFunctions, initial_state, scenario_functions
+from sloshgen.mission.control import MAX_SEED
 from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy, add_offset, copy_table, sample
 from sloshgen.mission.scenario import Scenario, param_sizes
 from sloshgen.mission.scenario import parse as parse_scenario
@@ -123,6 +124,10 @@ def integrate_batch(job: Job, indices: list[int], lib: bytes) -> Batch:
         raw = copy_table(base)
         for t, val in offsets.items():
             add_offset(raw, t, val)
+        if index >= 0 and isinstance(raw.get("control"), dict):
+            # each run draws its own sensor noise (docs/control.md): the scenario's seed + 1 + the run's index
+            sensor = raw["control"].setdefault("sensor", {})
+            sensor["seed"] = (int(sensor.get("seed", 0)) + 1 + index) % (MAX_SEED + 1)
         try:
             sc = parse_scenario(study.scenario, raw, v, sizes, consistency=False)
             fns = scenario_functions(m, sc)
