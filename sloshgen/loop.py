@@ -97,6 +97,8 @@ class ClosedLoop:
         for k, md in enumerate(self.modes):
             part = ", ".join(f"{n} {v:.2f}" for n, v in md["participation"].items() if v >= 0.01)
             lines.append(f"  {k + 1:<6} {md['frequency_hz']:>10.5g} {md['damping_ratio']:>10.4g}  {part}")
+        if not self.stable:
+            lines.append("  (an unstable loop has no margins: the crossings below are where it would be judged)")
         for ax, mg in self.margins.items():
             gm = "inf" if mg["gain_margin_db"] is None else f"{mg['gain_margin_db']:.2f} dB"
             pm = "inf" if mg["phase_margin_deg"] is None else f"{mg['phase_margin_deg']:.1f} deg"
@@ -253,7 +255,8 @@ def _margins(cl: ClosedLoop, i: int) -> dict:
     log-spaced sweep up to the Nyquist frequency, each crossing refined by Brent's method: the
     gain margin 1 / |L| where the phase crosses -180 deg (Im L = 0, Re L < 0), the phase margin
     180 deg + arg L where |L| = 1; of several crossings the gain margin nearest 0 dB and the
-    smallest phase margin. The sweep starts above
+    phase margin of least magnitude (margins of a stable loop; an unstable one's are listed, not
+    margins). The sweep starts above
     0 Hz: a loop around a double integrator has its phase tend to -180 deg as w -> 0, which is no
     crossing (python-control's stability_margins on the state space reports one at 0 Hz there, and
     misplaces crossings when L has poles on the unit circle: a rigid body, an undamped slosh mode;
@@ -283,10 +286,11 @@ def _margins(cl: ClosedLoop, i: int) -> dict:
         v = cl.frequency_response(i, np.array([wc]))[0]
         pms.append(((math.degrees(np.angle(v)) + 180.0 + 180.0) % 360.0 - 180.0, wc))
     gm = min(gms, key=lambda g: abs(math.log(g[0])), default=None)
-    pm = min(pms, key=lambda p: p[0], default=None)
+    pm = min(pms, key=lambda p: abs(p[0]), default=None)
     # a lightly damped slosh mode in the loop gives crossings of its own besides the rigid body's:
-    # every one is listed (frequency, margin); the gain margin is the one nearest 0 dB, the phase
-    # margin the smallest (a negative one included)
+    # every one is listed (frequency, margin); the margins are the smallest perturbation at any of
+    # them that puts L through -1: the gain margin nearest 0 dB, the phase margin of least |value|
+    # (a stable loop stays stable for every gain and phase change within them)
     return {"phase_crossings": [{"hz": w_ / (2 * math.pi), "gain_margin_db": 20 * math.log10(g)} for g, w_ in gms],
             "gain_crossings": [{"hz": w_ / (2 * math.pi), "phase_margin_deg": p} for p, w_ in pms],
             "gain_margin": None if gm is None else gm[0],

@@ -416,6 +416,8 @@ def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
                ("translation", "translation", _plot_translation), ("invariants", "invariant drift", _plot_invariants)]
     if sc.burn is not None:
         figures.append(("mass", "variable mass (fill model)", _plot_mass))
+    if sc.control is not None:
+        figures.append(("control", "closed loop", _plot_control))
     made = []
     for name, what, draw in figures:
         fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -427,6 +429,19 @@ def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
         plt.close(fig)
         made.append(f"{name}.png")
     return made
+
+
+def _plot_control(ax, t, v, d: Derived, s: dict) -> None:
+    """The attitude error the controller sees and its held command (docs/control.md)."""
+    for k, lab in enumerate("xyz"):
+        ax[0].plot(t, d.get(f"attitude_error[{k}]"), label=f"e_{lab}")
+    ax[0].set_ylabel("attitude error e [deg]")
+    ax[0].legend()
+    unit = next(u for n, u, _ in d.columns if n == "control_command[0]")
+    for k, lab in enumerate("xyz"):
+        ax[1].step(t, d.get(f"control_command[{k}]"), where="pre", label=f"command {lab}")
+    ax[1].set_ylabel(f"held command [{unit}]")
+    ax[1].legend()
 
 
 def _plot_attitude(ax, t, v, d: Derived, s: dict) -> None:
