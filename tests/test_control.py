@@ -430,3 +430,26 @@ def test_a_closed_loop_monte_carlo_disperses_gains_filters_and_noise(loop, tmp_p
     d = results.evaluate(r, kernels.prepare(m.vehicle).external("invariants"))
     assert t["omega_body_1_deg_s"][2] == pytest.approx(d.get("omega_body[1]")[-1], rel=1e-12, abs=1e-15)
     assert t["omega_body_1_deg_s"][2] != pytest.approx(t["omega_body_1_deg_s"][3], rel=1e-6)
+
+
+def test_the_builtin_rigid_tvc_design_destabilises_a_slosh_mode_and_the_notches_restore_it():
+    """docs/control.md's worked example, from the built-in mission: linear (the closed loop's
+    slosh mode of negative damping, then none with the notches) and nonlinear (the deflection
+    grows over the burn without them, stays bounded with them)."""
+    from sloshgen.linearize import linearize
+
+    m = mission.load()
+    rigid, notched = linearize(m, "tvc_rigid").closed, linearize(m, "tvc").closed
+    assert not rigid.stable and notched.stable
+    worst = min(rigid.modes, key=lambda md: md["damping_ratio"])
+    assert worst["damping_ratio"] < -0.005 and 0.45 < worst["frequency_hz"] < 0.55
+    assert min(md["damping_ratio"] for md in notched.modes) > 0
+    k = kernels.prepare(m.vehicle)
+    peak = {}
+    for name in ("tvc_rigid", "tvc"):
+        r = sim.run(m.vehicle, m.scenario(name, duration=50.0), kernels=k)
+        d = results.evaluate(r, k.external("invariants"))
+        t, defl = d.get("t"), d.get("deflection_oxidizer")
+        peak[name] = (defl[(t > 10) & (t < 20)].max(), defl[t > 40].max())
+    assert peak["tvc_rigid"][1] > 2.0 * peak["tvc_rigid"][0]  # growing
+    assert peak["tvc"][1] < 1.2 * peak["tvc"][0] and peak["tvc"][1] < 0.5 * peak["tvc_rigid"][1]
