@@ -77,8 +77,9 @@ def main() -> int:
     m = mission.load()
     k = kernels.prepare(m.vehicle)
     L = ["# Closing the loop: what it costs in the C engine", "",
-         f"`python benchmarks/bench_control.py --repeats {a.repeats} --runs {a.runs}`; {platform.processor() or platform.machine()}, "
-         f"one thread, Python {sys.version.split()[0]}. Best of {a.repeats}.", "",
+         f"`python benchmarks/bench_control.py --repeats {a.repeats} --runs {a.runs}`; "
+         f"{platform.processor() or platform.machine()}, one thread, Python {sys.version.split()[0]}. "
+         f"Best of {a.repeats}.", "",
          "| scenario | integrator | closed: run [ms] | open: run [ms] | closed: RHS | open: RHS | closed: us/RHS | "
          "open: us/RHS | per RHS, closed / open |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name in ("tvc", "hold"):
