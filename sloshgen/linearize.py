@@ -45,6 +45,7 @@ from . import kernels as kern
 from .dynamics import initial_attitude, offsets, program_sx, scenario_functions, thrust_body
 from .dynamics.attitude import dcm_from_euler_321, quat_from_dcm
 from .errors import RunError
+from .loop import closed_loop
 from .mission import Mission
 from .mission.conditions import Condition, ConditionError
 from .staging import Owner, Staging, inputs_digest, json_text, vehicle_id
@@ -277,8 +278,6 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
     except np.linalg.LinAlgError as exc:
         raise RunError(f"condition.{cond.name}: the modes cannot be computed ({exc})") from None
     if sc.control is not None:  # the scenario's controller closes the loop
-        from .loop import closed_loop
-
         lin.closed = closed_loop(lin, sc)
     return lin
 

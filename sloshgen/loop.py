@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -30,7 +31,6 @@ from scipy.linalg import expm
 from .dynamics import program_sx
 from .dynamics.attitude import attitude_error, dcm_from_euler_321_sx
 from .errors import RunError
-from .linearize import Linearization
 from .mission.scenario import Scenario
 from .simulation.control import biquad
 
@@ -115,7 +115,7 @@ class ClosedLoop:
                 "modes": self.modes, "margins": self.margins}
 
 
-def _error_jacobian(lin: Linearization, sc: Scenario) -> np.ndarray:
+def _error_jacobian(lin: Any, sc: Scenario) -> np.ndarray:
     """d e / d dtheta at the condition: the attitude error of the target (its program at the
     condition's time) to C* R(dtheta) (:func:`sloshgen.dynamics.attitude.attitude_error`)."""
     assert sc.control is not None
@@ -149,8 +149,9 @@ def _filters(sc: Scenario, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return A, B, C, D
 
 
-def closed_loop(lin: Linearization, sc: Scenario) -> ClosedLoop:
-    """The discrete closed loop of the linear model ``lin`` and the controller of scenario ``sc``."""
+def closed_loop(lin: Any, sc: Scenario) -> ClosedLoop:
+    """The discrete closed loop of the linear model ``lin`` (a :class:`sloshgen.linearize.Linearization`,
+    which imports this module) and the controller of scenario ``sc``."""
     c = sc.control
     if c is None:
         raise RunError(f"scenario.{sc.name}: no [scenario.{sc.name}.control] table: nothing closes the loop")
@@ -221,7 +222,7 @@ def closed_loop(lin: Linearization, sc: Scenario) -> ClosedLoop:
     return cl
 
 
-def _modes(cl: ClosedLoop, lin: Linearization) -> list[dict]:
+def _modes(cl: ClosedLoop, lin: Any) -> list[dict]:
     """Each closed-loop pole z (upper half plane, z = 0 left out) as a continuous mode
     s = log(z) / T: frequency, damping ratio, the participation of the attitude and of each tank
     in its plant part."""

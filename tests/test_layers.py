@@ -22,12 +22,14 @@ LAYERS = {
     "simulation": {"derivation", "codegen", "mission", "build", "dynamics"},
     "ocp": {"derivation", "codegen", "mission", "build", "dynamics", "simulation"},
     "montecarlo": {"derivation", "codegen", "mission", "build", "dynamics", "simulation"},
-    "linearize": {"derivation", "codegen", "mission", "build", "dynamics", "simulation"},
+    # the closed loop of a linear model (sloshgen/loop.py), which linearize attaches
+    "loop": {"derivation", "codegen", "mission", "build", "dynamics", "simulation"},
+    "linearize": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "loop"},
     "fmu": {"derivation", "codegen", "mission", "build", "dynamics", "simulation"},
     "optimize": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "ocp", "montecarlo"},
     "bench": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "montecarlo"},
     "cli": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "ocp", "montecarlo",
-            "linearize", "fmu", "optimize", "bench"},
+            "linearize", "loop", "fmu", "optimize", "bench"},
 }
 BUILD = {"sloshgen.kernels", "sloshgen.rk4"}
 PACKAGES = ("derivation", "codegen", "mission", "dynamics", "simulation", "ocp", "montecarlo", "fmu", "bench")

@@ -24,13 +24,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from sloshgen.limits import MAX_STEPS
 from sloshgen.validate import ConfigError, Key, Table, choice, number
 
-if TYPE_CHECKING:  # scenario.py imports this module
-    from .scenario import Program
+from .program import Program
 
 #: What a controller can act on.
 ACTS_ON = ("moment", "gimbal")

@@ -47,6 +47,7 @@ from . import control as control_table
 from .control import Control
 from .fill import MAX_MODES, mode_tank, slosh_parameters
 from .fill import pendulums as fill_pendulums
+from .program import Program
 
 INTEGRATORS = ("dop853", "cvodes", "rk4")
 
@@ -188,22 +189,6 @@ TABLES = (SCENARIO, INITIAL, INPUTS, PROGRAM_TABLE, PARAMETERS, DRIFT, BURN, BUR
 
 class ScenarioError(ConfigError):
     """A scenario problem, one line naming the field."""
-
-
-@dataclass(frozen=True)
-class Program:
-    """A piecewise-linear program: value(t) interpolates the table, held constant outside it."""
-
-    t: tuple[float, ...]
-    value: tuple[tuple[float, ...], ...]
-    hold: bool = False  # piecewise constant: value[k] on [t[k], t[k+1])
-
-    @property
-    def width(self) -> int:
-        return len(self.value[0])
-
-    def breakpoints(self) -> tuple[float, ...]:
-        return self.t if len(self.t) > 1 else ()
 
 
 @dataclass(frozen=True)
