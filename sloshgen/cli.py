@@ -137,12 +137,20 @@ def cmd_simulate(args) -> int:
     sc = m.scenario(args.scenario, duration=args.duration, integrator=args.integrator)
     out = preflight_dir(args.out or run_dir(m.vehicle.name, sc.name), "--out")
     claim(out, "simulate", simulation.command.subject(sc), vehicle=vehicle_id(m.vehicle), replace=args.replace)
-    bar = _bar(args, sc.n_output, f"{sc.name} ({sc.integrator})", "out")
-    try:
-        result = simulation.simulate(m, sc, c_driver=args.c_driver, engine=args.engine, say=_say(args),
-                                     progress=lambda i: _tick(bar, i - bar.n))
-    finally:
-        bar.close()
+    if sc.guidance is not None:  # the study's programme, re-planned at the guidance instants
+        from . import guidance
+
+        if args.c_driver or args.engine != "c":
+            raise InputError(f"scenario.{sc.name}.guidance: a guided run flies in the C engine of this process "
+                             "(no --c-driver, no --engine python)")
+        result = guidance.fly(m, sc, say=_say(args))
+    else:
+        bar = _bar(args, sc.n_output, f"{sc.name} ({sc.integrator})", "out")
+        try:
+            result = simulation.simulate(m, sc, c_driver=args.c_driver, engine=args.engine, say=_say(args),
+                                         progress=lambda i: _tick(bar, i - bar.n))
+        finally:
+            bar.close()
     why = result.failure
     if why and not args.keep_violated:
         raise RunError(f"scenario.{sc.name}: {why} (nothing written; --keep-violated writes the "

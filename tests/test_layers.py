@@ -27,9 +27,11 @@ LAYERS = {
     "linearize": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "loop"},
     "fmu": {"derivation", "codegen", "mission", "build", "dynamics", "simulation"},
     "optimize": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "ocp", "montecarlo"},
+    # piecewise-programmed guidance: a simulation that re-plans an optimal programme at instants
+    "guidance": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "ocp"},
     "bench": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "montecarlo"},
     "cli": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "ocp", "montecarlo",
-            "linearize", "loop", "fmu", "optimize", "bench"},
+            "linearize", "loop", "fmu", "optimize", "guidance", "bench"},
 }
 BUILD = {"sloshgen.kernels", "sloshgen.rk4"}
 PACKAGES = ("derivation", "codegen", "mission", "dynamics", "simulation", "ocp", "montecarlo", "fmu", "bench")

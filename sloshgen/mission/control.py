@@ -99,7 +99,51 @@ SENSOR = Table("[scenario.NAME.control.sensor]", "the rate sensor: what the law 
 rate_noise = [1e-5, 1e-5, 1e-5]
 seed = 7
 """)
-TABLES = (CONTROL, FILTER, ACTUATOR, SENSOR)
+GUIDANCE = Table("[scenario.NAME.guidance]", "piecewise-programmed guidance (the paper's section 1): a torque "
+                 "study's optimal programme flown on this scenario's vehicle, re-planned from the true state at "
+                 "each guidance instant (docs/control.md)", (
+    Key("study", "string", "the [study.NAME] whose optimal programme is flown and re-planned", required=True,
+        limits="a torque study without a burn"),
+    Key("instants", "list of numbers", "the guidance instants: at each the remaining manoeuvre is re-solved from "
+        "the simulated true state over its remaining time, warm-started from the programme in force", "s",
+        required=True, limits="increasing, inside (0, duration), on the output grid"),
+), example="""[scenario.guided.guidance]
+study = "slew"
+instants = [4.0, 8.0, 12.0]
+""")
+TABLES = (CONTROL, FILTER, ACTUATOR, SENSOR, GUIDANCE)
+
+
+@dataclass(frozen=True)
+class Guidance:
+    """A validated ``[scenario.NAME.guidance]``: the study and the guidance instants [s]."""
+
+    study: str
+    instants: tuple[float, ...]
+
+
+def parse_guidance(x, w: str, duration: float, output_step: float) -> Guidance:
+    """Validate ``[scenario.NAME.guidance]`` (``w`` its path) against the scenario's grid."""
+    if not isinstance(x, dict):
+        raise ConfigError(f"{w}: expected a table")
+    GUIDANCE.check(x, w)
+    study = x["study"]
+    if not isinstance(study, str) or not study:
+        raise ConfigError(f"{w}.study: expected the name of a [study.NAME], got {study!r}")
+    ts = x["instants"]
+    if not isinstance(ts, list) or not ts:
+        raise ConfigError(f"{w}.instants: expected a non-empty list of times [s]")
+    out: list[float] = []
+    for k, a in enumerate(ts):
+        t = number(a, f"{w}.instants[{k}]", positive=True)
+        if t >= duration:
+            raise ConfigError(f"{w}.instants[{k}]: {t:g} s is not before the end of the run ({duration:g} s)")
+        if out and t <= out[-1]:
+            raise ConfigError(f"{w}.instants[{k}]: {t:g} s does not follow {out[-1]:g} s")
+        if abs(t / output_step - round(t / output_step)) > 1e-9 * max(1.0, t / output_step):
+            raise ConfigError(f"{w}.instants[{k}]: {t:g} s is not on the output grid (output_step {output_step:g} s)")
+        out.append(t)
+    return Guidance(study, tuple(out))
 
 
 @dataclass(frozen=True)

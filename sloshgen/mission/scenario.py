@@ -44,7 +44,7 @@ from sloshgen.validate import (
 )
 
 from . import control as control_table
-from .control import Control
+from .control import Control, Guidance
 from .fill import MAX_MODES, mode_tank, slosh_parameters
 from .fill import pendulums as fill_pendulums
 from .program import Program
@@ -92,6 +92,8 @@ SCENARIO = Table("[scenario.NAME]", "what happens to the vehicle: one simulation
         "[scenario.NAME.rod_length]"),
     Key("control", "table", "a sampled-data attitude controller closing the loop: [scenario.NAME.control]",
         default="open loop"),
+    Key("guidance", "table", "piecewise-programmed guidance: a study's programme re-planned from the true state: "
+        "[scenario.NAME.guidance]", default="none"),
 ))
 INITIAL = Table("[scenario.NAME.initial]", "the initial state, placed on the rod constraints", (
     Key("position", "3 numbers", "the position of p, inertial axes", "m",
@@ -241,6 +243,7 @@ class Scenario:
     rod_length: dict[str, float] = field(default_factory=dict)  # tank -> constant l [m]
     warnings: tuple[str, ...] = ()  # numbers that look like another unit (:func:`plausibility`)
     control: Control | None = None  # closed loop: the sampled-data controller (:mod:`.control`)
+    guidance: Guidance | None = None  # a study's programme re-planned at guidance instants (:mod:`.control`)
 
     @property
     def n_output(self) -> int:
@@ -365,10 +368,20 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
                                         f"at {tk} s is not on the RK4 step grid (step {step})")
     ctl = (control_table.parse(data["control"], f"{w}.control", _program, duration, integrator, step,
                                burn is not None) if "control" in data else None)
+    guid = None
+    if "guidance" in data:
+        guid = control_table.parse_guidance(data["guidance"], f"{w}.guidance", duration, output_step)
+        for k, why in (("inputs", "the study's flight condition is the truth's"), ("burn", "a torque study has none"),
+                       ("control", "the programme is the guidance's")):
+            if k in data:
+                raise ScenarioError(f"{w}.{k}: a guided scenario takes no {k} ({why})")
+        if integrator != "dop853":
+            raise ScenarioError(f"{w}.integrator: a guided scenario integrates with dop853 (its programme's "
+                                f"switches lie anywhere), not {integrator}")
     return Scenario(name=name, description=desc, duration=duration, output_step=output_step,
                     integrator=integrator, rtol=rtol, atol=atol, step=step, initial=initial,
                     inputs=inputs, parameters=parameters, drift=drift, burn=burn,
-                    rod_length=rod_length, warnings=plausibility(w, initial, burn), control=ctl)
+                    rod_length=rod_length, warnings=plausibility(w, initial, burn), control=ctl, guidance=guid)
 
 
 #: Standard gravity [m/s^2]: an Isp in seconds times it is an exhaust velocity.

@@ -312,6 +312,23 @@ class Engine:
                 progress(k0)
         return Trajectory(t, xs, f"{sc.integrator} (C engine)", total, held)
 
+    def span(self, sc: Scenario, x0: np.ndarray, theta: np.ndarray, k_first: int,
+             k_last: int) -> tuple[np.ndarray, np.ndarray]:
+        """Outputs ``k_first`` to ``k_last`` of scenario ``sc`` (an open-loop one) from ``x0`` at
+        output ``k_first``, in one call: their times and states, x0 first."""
+        st = settings(sc)
+        st.k_first, st.k_last = k_first, k_last
+        n = k_last - k_first
+        kinks = sc.breakpoints()
+        bps = np.array(kinks or [0.0], dtype=np.float64)
+        tb, xb = np.empty(n + 1), np.empty((n + 1, self.model.layout_x.size))
+        stats = Stats()
+        rc = self.lib.sg_simulate(ctypes.byref(st), np.ascontiguousarray(x0, dtype=np.float64), self._theta(theta),
+                                  bps, len(kinks), tb, xb, ctypes.byref(stats))
+        if rc:
+            raise SimulationError(f"{sc.integrator} (C engine): {status_text(rc, st)} at t = {stats.t_fail:.6g} s")
+        return tb, xb
+
     def run_batch(self, sc: Scenario, x0: np.ndarray, theta: np.ndarray, breaks: list[list[float]],
                   threads: int = 1) -> tuple[np.ndarray, list[dict], np.ndarray]:
         """Runs of scenario ``sc``'s settings from the rows of ``x0`` and ``theta`` in one call:

@@ -70,9 +70,12 @@ def evaluate(r: Run, invariants_fn: ca.Function) -> Derived:
     """The derived quantities of run ``r``, its outputs evaluated by its C engine if it has one."""
     tr = r.trajectory
     fns = r.functions
-    th = fns.theta if tr.held is None else held_theta(fns.shape.theta_names, fns.theta, tr.held)
+    th = fns.theta if tr.theta is None else tr.theta
+    if tr.held is not None:
+        th = held_theta(fns.shape.theta_names, th, tr.held)
+    rows = tr.held is not None or tr.theta is not None
     at = (r.engine.along(tr.t, tr.x, th) if r.engine is not None
-          else along(fns, invariants_fn, tr, None if tr.held is None else th))
+          else along(fns, invariants_fn, tr, th if rows else None))
     d = derive(r.model, tr, at)
     if tr.held is not None and fns.shape.measure is not None:
         assert r.scenario.control is not None
@@ -364,7 +367,26 @@ def summary_text(s: dict) -> str:
             tag = "held" if r["status"] == "held" else f"{r['status'].upper()}, tolerance {r['tolerance']:.0e}"
             lines.append(f"    {name:<17} max |residual| {_num(r['max_abs_residual'])}, "
                          f"{_num(r['max_relative_residual'])} of its scale  [{tag}]")
+    if "guidance" in s:
+        lines += guidance_text(s["guidance"])
     return "\n".join(lines)
+
+
+def guidance_text(g: dict) -> list[str]:
+    """The lines of a guided run (sloshgen.guidance): each plan, then the errors with and without
+    re-planning."""
+    lines = [f"  guidance: study {g['study']}, {len(g['plans']) - 1} re-plans"]
+    for p in g["plans"]:
+        what = "kept the programme in force" if p["kept_previous"] else f"ends at t = {p['ends_s']:.4g} s"
+        lines.append(f"    t = {p['t_s']:<6g} {p['status']}, {p['iterations']} iterations, "
+                     f"{p['solve_s']:.2f} s: {what}")
+    for label in ("guided", "open_loop"):
+        e = g[label]["manoeuvre_end"]
+        lines.append(f"    {'re-planned' if label == 'guided' else 'first programme alone':<22} at the manoeuvre's end "
+                     f"(t = {e['t_s']:.4g} s): attitude error {e['attitude_error_deg']:.4f} deg, rate "
+                     f"{e['rate_deg_s']:.4f} deg/s, deflection "
+                     + ", ".join(f"{n} {v:.3f}" for n, v in e["deflection_deg"].items()) + " deg")
+    return lines
 
 
 # ----------------------------------------------------------------------------------------------

@@ -18,6 +18,9 @@ class Trajectory:
     #: closed loop: the controller's held values in force just before each output (rows of
     #: :data:`sloshgen.dynamics.theta.HELD`; row 0 those at t = 0, before the first sample)
     held: np.ndarray | None = None
+    #: a run whose scenario numbers change along it (guidance re-planning its programme): the
+    #: theta in force just before each output (row 0: at t = 0)
+    theta: np.ndarray | None = None
 
 
 class SimulationError(RunError):
