@@ -156,7 +156,8 @@ def fly(mission: Mission, sc: Scenario, say=lambda msg: None) -> Simulation:
         sct = parse_scenario(sc.name, raw, vs, param_sizes(vs))
         return sct, scenario_functions(m, sct).theta
 
-    sct, theta = truth(programme(st, sol, 0.0))
+    flying = [(0.0, programme(st, sol, 0.0))]
+    sct, theta = truth(flying[0][1])
     fns = scenario_functions(m, sct)
     eng = c_engine.prepare(s.kernels, fns.shape, say=say)
     x0 = initial_state(m, sct, fns)
@@ -184,7 +185,8 @@ def fly(mission: Mission, sc: Scenario, say=lambda msg: None) -> Simulation:
             say(f"guidance: the re-plan at t = {tg:g} s failed ({plan.status}); the programme in force is kept")
             continue
         sol = new
-        sct, theta = truth(programme(st, sol, tg))
+        flying.append((tg, programme(st, sol, tg)))
+        sct, theta = truth(flying[-1][1])
     wall = time.perf_counter() - c0
     tr = Trajectory(t_all, x_all, f"{sct.integrator} (C engine, guided)", {}, theta=th_rows)
     run = Run(m, sct, replace(fns, theta=theta), x0, tr, wall, eng)
@@ -201,6 +203,7 @@ def fly(mission: Mission, sc: Scenario, say=lambda msg: None) -> Simulation:
         "study": st.name, "instants_s": list(g.instants),
         "plans": [{"t_s": p.t, "remaining_s": p.T, "ends_s": p.t + p.T, "status": p.status, "iterations": p.iterations,
                    "solve_s": p.solve_s, "kept_previous": p.kept} for p in plans],
+        "programme": composed(flying),  # the torque T_e flown [N m, body axes], held from each knot
         "guided": _errors(d, qT, t_end),
         "open_loop": _errors(d0, qT, plans[0].t + plans[0].T),
     }
@@ -216,6 +219,20 @@ def shifted(sol: ocp.Solution, t_plan: float, t_now: float) -> ocp.Solution:
     mids = t_now + (np.arange(N) + 0.5) * left / N  # each new interval's middle, on the old grid
     k = np.clip(((mids - t_plan) / (sol.T / N)).astype(int), 0, N - 1)
     return replace(sol, T=float(left), w=w[k], x=np.zeros((0, 0)), members=None)
+
+
+def composed(programmes: list[tuple[float, dict]]) -> dict:
+    """The programme flown, as one held table: each programme (from its instant) up to the instant of
+    the next."""
+    t: list[float] = []
+    value: list[list[float]] = []
+    for (ta, prog), nxt in zip(programmes, [*programmes[1:], None]):
+        tb = math.inf if nxt is None else nxt[0]
+        for tk, vk in zip(prog["t"], prog["value"]):
+            if ta <= tk < tb:
+                t.append(tk)
+                value.append(vk)
+    return {"t": t, "value": value, "interpolation": "hold"}
 
 
 def _in_force(plans: list[Plan]) -> Plan:
