@@ -8,7 +8,8 @@ through :func:`sloshgen.optimize.optimize` and the dispersion study through
 ``sloshgen simulate``, ``optimize`` and ``montecarlo`` make; the PNGs and JSON summaries land in
 ``<out>/simulation/<scenario>/``, ``<out>/optimize/<study>/`` and ``<out>/montecarlo/``; the bulky
 arrays are dropped. The closed loops (``--only control``) are each simulated and linearised at their
-condition (:func:`sloshgen.linearize.linearize`) into ``<out>/control/<scenario>/``.
+condition (:func:`sloshgen.linearize.linearize`) into ``<out>/control/<scenario>/``, and the guided
+slew (:func:`sloshgen.guidance.fly`) into ``<out>/control/slew_guided/``.
 """
 
 import argparse
@@ -17,7 +18,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from sloshgen import linearize, mission, montecarlo, optimize, simulation
+from sloshgen import guidance, linearize, mission, montecarlo, optimize, simulation
 from sloshgen.staging import MARKER
 
 SCENARIOS = ("burn", "switch", "coast")
@@ -54,6 +55,10 @@ def main() -> int:
             print(lin.text())
             lin.write(tmp)
             keep(Path(tmp), out / "control" / name)
+    if "control" in parts:
+        with tempfile.TemporaryDirectory() as tmp:
+            guidance.fly(m, m.scenario("slew_guided"), say=print).write(tmp)
+            keep(Path(tmp), out / "control" / "slew_guided")
     for name in STUDIES if "optimize" in parts else ():
         with tempfile.TemporaryDirectory() as tmp:
             optimize.optimize(m, name, say=print).write(tmp)

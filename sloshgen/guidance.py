@@ -115,6 +115,19 @@ def _plan(s: ocp.Problem, rigid, warm, t: float, say) -> tuple[ocp.Solution, Pla
     return sol, plan, rigid
 
 
+def _target_dcm(qT: np.ndarray) -> np.ndarray:
+    import casadi as ca
+
+    from .codegen.model import quat_to_dcm
+
+    return np.array(ca.DM(quat_to_dcm(ca.DM(qT))))
+
+
+def _to_target(d: results.Derived, qT: np.ndarray) -> np.ndarray:
+    """The rotation angle from the study's target attitude to the body's at every output [deg]."""
+    return np.degrees(rotation_angle(_target_dcm(qT), d.C))
+
+
 def _errors(d: results.Derived, qT: np.ndarray, t_at: float) -> dict:
     """Attitude error to the target [deg], rate [deg/s] and each tank's deflection [deg] at the output
     nearest ``t_at`` and at the end."""
@@ -191,12 +204,15 @@ def fly(mission: Mission, sc: Scenario, say=lambda msg: None) -> Simulation:
     tr = Trajectory(t_all, x_all, f"{sct.integrator} (C engine, guided)", {}, theta=th_rows)
     run = Run(m, sct, replace(fns, theta=theta), x0, tr, wall, eng)
     d = results.evaluate(run, s.kernels.external("invariants"))
+    qT = ocp.target_quaternion(st)
+    d.columns.append(("target_error", "deg", _to_target(d, qT)))
     summ = results.summary(m, sct, tr, d, wall, f"C engine {eng.library.name} (kernel {s.kernels.primal.name})")
     # the same truth under the first programme alone
     sc0, th0 = truth(programme(st, _first_solution(plans, st, s), 0.0))
     tr0 = eng.run(sc0, x0, th0)
     d0 = results.evaluate(Run(m, sc0, replace(fns, theta=th0), x0, tr0, 0.0, eng), s.kernels.external("invariants"))
-    qT = ocp.target_quaternion(st)
+    # the open loop's error on the same grid beside the guided one, for the outputs and the plot
+    d.columns.append(("target_error_open_loop", "deg", _to_target(d0, qT)))
     live = _in_force(plans)
     t_end = live.t + live.T
     summ["guidance"] = {

@@ -440,6 +440,8 @@ def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
         figures.append(("mass", "variable mass (fill model)", _plot_mass))
     if sc.control is not None:
         figures.append(("control", "closed loop", _plot_control))
+    if "guidance" in s:
+        figures.append(("guidance", "guidance re-planning", _plot_guidance))
     made = []
     for name, what, draw in figures:
         fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -464,6 +466,26 @@ def _plot_control(ax, t, v, d: Derived, s: dict) -> None:
         ax[1].step(t, d.get(f"control_command[{k}]"), where="pre", label=f"command {lab}")
     ax[1].set_ylabel(f"held command [{unit}]")
     ax[1].legend()
+
+
+def _plot_guidance(ax, t, v, d: Derived, s: dict) -> None:
+    """The torque programme flown (each re-plan from its instant) and the attitude error to the
+    target, re-planned and with the first programme alone (sloshgen.guidance)."""
+    g = s["guidance"]
+    prog = g["programme"]
+    tk = [*prog["t"], t[-1]]
+    for k, lab in enumerate("xyz"):
+        vals = [row[k] for row in prog["value"]]
+        ax[0].step(tk, [*vals, vals[-1]], where="post", label=f"T_e,{lab}")
+    for p in g["plans"][1:]:
+        for a in ax:
+            a.axvline(p["t_s"], color="0.6" if not p["kept_previous"] else "r", lw=0.6, ls="--")
+    ax[0].set_ylabel("torque programme [N m]")
+    ax[0].legend(fontsize=8)
+    ax[1].semilogy(t, np.maximum(d.get("target_error"), 1e-6), label="re-planned")
+    ax[1].semilogy(t, np.maximum(d.get("target_error_open_loop"), 1e-6), label="first programme alone")
+    ax[1].set_ylabel("error to the target [deg]")
+    ax[1].legend(fontsize=8)
 
 
 def _plot_attitude(ax, t, v, d: Derived, s: dict) -> None:
