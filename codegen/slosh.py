@@ -70,3 +70,21 @@ def deflection(r_da, n):
 def deflection_rate(r_da, rd_da):
     """The angular rate of the rod's direction, |across| / |r_da| [rad/s]."""
     return _norm(across(r_da, rd_da)) / _norm(r_da)
+
+
+def transverse_basis(n):
+    """(e1, e2), the axes across a unit direction n in which a pendulum's small deflection is
+    measured: e1 from body y with its part along n removed (from body z where |n_y| >= 0.9),
+    normalised, and e2 = e1 x n. The coordinates of the linear model's tanks
+    (:mod:`sloshgen.linearize`) and of a state-feedback controller's (docs/control.md). numpy or
+    CasADi (then the switch is an ``if_else``)."""
+    if _symbolic(n):
+        ref = ca.if_else(ca.fabs(n[1]) < 0.9, ca.vertcat(0, 1, 0), ca.vertcat(0, 0, 1))
+        e1 = ref - ca.dot(ref, n) * n
+        e1 = e1 / ca.norm_2(e1)
+        return e1, ca.cross(e1, n)
+    n = np.asarray(n, dtype=float)
+    ref = np.array([0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    e1 = ref - ref.dot(n) * n
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(e1, n)

@@ -39,6 +39,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from sloshgen.codegen import slosh
 from sloshgen.codegen.model import Model, quat_mul, quat_to_dcm
 
 from . import kernels as kern
@@ -232,14 +233,6 @@ class Linearization:
         plt.close(fig)
 
 
-def _basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(e1, e2) perpendicular to the unit vector n, e1 from body y (z if n is near y), e2 = e1 x n."""
-    ref = np.array([0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.array([0.0, 0.0, 1.0])
-    e1 = ref - ref.dot(n) * n
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(e1, n)
-
-
 def linearize(mission: Mission, condition: str | Condition | None = None, say=lambda msg: None) -> Linearization:
     """The linear model of ``mission`` at ``condition`` (a name, default the first, or one
     already validated by :meth:`Mission.condition`)."""
@@ -389,7 +382,7 @@ def _on_manifold(m: Model, z, u0: np.ndarray, p0: np.ndarray, a_s: np.ndarray, C
         o = 9 + 4 * i
         al, be, dal, dbe = z[o], z[o + 1], z[o + 2], z[o + 3]
         hang_dir = hang[tk.name]
-        e1, e2 = _basis(hang_dir)
+        e1, e2 = slosh.transverse_basis(hang_dir)
         n_dm = ca.DM(hang_dir)
         ang = ca.vertcat(al, be)
         d = (n_dm + al * ca.DM(e1) + be * ca.DM(e2)) / ca.sqrt(1 + al * al + be * be)

@@ -182,29 +182,35 @@ def closed_loop(lin: Any, sc: Scenario) -> ClosedLoop:
     na = Aa.shape[0]
     E = expm(np.block([[Aa, Ba], [np.zeros((3, na + 3))]]) * T)
     Phi, Gam = E[:na, :na], E[:na, na:]
-    # the measurement y = (e, omega) of the plant's state
-    Cy = np.zeros((6, na))
+    # the measurement y = (e, omega[, the tanks' coordinates]) of the plant's state
+    sf = c.law == "state_feedback"
+    ny = 6 + (nz - 6 if sf else 0)
+    Cy = np.zeros((ny, na))
     Cy[0:3, 0:3] = _error_jacobian(lin, sc)
-    Cy[3:6, 3:6] = np.eye(3)
+    Cy[3:ny, 3:ny] = np.eye(ny - 3)  # the rates, then each tank's (alpha, beta, alpha-dot, beta-dot)
     # the controller: filters, integral, law, delay; from y to the command
     Af, Bf, Cf, Df = _filters(sc, T)
     nf = Af.shape[0]
     kp, ki, kd = (np.diag(g) for g in (c.kp, c.ki, c.kd))
-    # states q = (filter states, integral); I_j = I_{j-1} + T e_j is used after its update
-    # only the axes with an integral gain carry an integral state (one without is a pole at z = 1
-    # that nothing observes)
+    if sf:  # u = -(K_e e + K_w omega_f + K_r rest): K's columns by measurement
+        K = np.array(c.gain)
+        Ge, Gw, Gr = K[:, 0:3], K[:, 3:6], K[:, 6:]
+    else:  # the integral I_j = I_{j-1} + T e_j is used after its update
+        Ge, Gw, Gr = kp + ki * T, kd, np.zeros((3, 0))
+    # states q = (filter states, integral); only the axes with an integral gain carry an integral
+    # state (one without is a pole at z = 1 that nothing observes)
     Sel = np.eye(3)[[i for i in range(3) if c.ki[i] != 0.0]]
     ni = Sel.shape[0]
     Aq = np.block([[Af, np.zeros((nf, ni))], [np.zeros((ni, nf)), np.eye(ni)]])
-    Bq = np.block([[np.zeros((nf, 3)), Bf], [T * Sel, np.zeros((ni, 3))]])
-    Cq = -np.hstack([kd @ Cf, ki @ Sel.T])
-    Dq = -np.hstack([kp + ki * T, kd @ Df])
+    Bq = np.block([[np.zeros((nf, 3)), Bf, np.zeros((nf, ny - 6))], [T * Sel, np.zeros((ni, ny - 3))]])
+    Cq = -np.hstack([Gw @ Cf, ki @ Sel.T])
+    Dq = -np.hstack([Ge, Gw @ Df, Gr])
     names += [f"filter_{k}" for k in range(nf)] + [f"integral_{AXES[i]}" for i in range(3) if c.ki[i] != 0.0]
     if c.delay:
         Ak = np.block([[Aq, np.zeros((Aq.shape[0], 3))], [Cq, np.zeros((3, 3))]])
         Bk = np.vstack([Bq, Dq])
         Ck = np.hstack([np.zeros((3, Aq.shape[0])), np.eye(3)])
-        Dk = np.zeros((3, 6))
+        Dk = np.zeros((3, ny))
         names += [f"pending_{a}" for a in AXES]
     else:
         Ak, Bk, Ck, Dk = Aq, Bq, Cq, Dq
@@ -212,7 +218,7 @@ def closed_loop(lin: Any, sc: Scenario) -> ClosedLoop:
     Ao = np.block([[Phi, np.zeros((na, nk))], [Bk @ Cy, Ak]])
     Bo = np.vstack([Gam, np.zeros((nk, 3))])
     Co = np.hstack([Dk @ Cy, Ck])
-    gains = np.array([c.kp, c.ki, c.kd])
+    gains = np.array(c.gain).T if sf else np.array([c.kp, c.ki, c.kd])
     channels = [i for i in range(3) if np.any(gains[:, i] != 0) and (c.acts_on == "moment" or i > 0)]
     Bo_used = Bo[:, channels]
     A_cl = Ao + Bo_used @ Co[channels, :]

@@ -247,7 +247,9 @@ def test_the_noise_is_seeded_reproducible_and_standard_normal(loop):
     ({"filter": [{"type": "notch", "hz": 2.0, "depth": 1.5}]}, "control.filter[0].depth"),
     ({"actuator": {"tau": -1.0}}, "control.actuator.tau: must not be negative"),
     ({"sensor": {"seed": 1.5}}, "control.sensor.seed: expected an integer"),
-    ({"gain": 3.0}, "control.gain: unknown key"),
+    ({"gains": 3.0}, "control.gains: unknown key"),
+    ({"law": "state_feedback"}, "control.kp: a state_feedback law has no kp"),
+    ({"states": ["theta_x"]}, "control.states: only a state_feedback law takes states"),
 ])
 def test_a_bad_control_table_is_refused_in_one_line(loop, edit, field):
     m, _ = loop
@@ -453,3 +455,70 @@ def test_the_builtin_rigid_tvc_design_destabilises_a_slosh_mode_and_the_notches_
         peak[name] = (defl[(t > 10) & (t < 20)].max(), defl[t > 40].max())
     assert peak["tvc_rigid"][1] > 2.0 * peak["tvc_rigid"][0]  # growing
     assert peak["tvc"][1] < 1.2 * peak["tvc"][0] and peak["tvc"][1] < 0.5 * peak["tvc_rigid"][1]
+
+
+def test_a_state_feedback_lqr_is_the_linear_closed_loop_and_the_same_bits_in_python(linear_loop, tmp_path):
+    """An LQR designed with python-control on `sloshgen linearize`'s model (its states without the
+    velocity, the tank's coordinates included) as [scenario.NAME.control] law = "state_feedback":
+    the nonlinear closed loop from an attitude error and a slosh deflection follows the discrete
+    linear closed loop to 1e-3 of the amplitude, and the C engine's controller is the Python
+    reference's to the bit (rk4)."""
+    import control as pyct
+
+    m, lin = linear_loop
+    keep = [k for k, n in enumerate(lin.states) if not n.startswith("v_")]
+    A = lin.A[np.ix_(keep, keep)]
+    B = lin.B[np.ix_(keep, [lin.inputs.index(f"T_e_{a}") for a in "xyz"])]
+    states = [lin.states[k] for k in keep]
+    T = 1.0 / 25.0  # a sampled-data design: the LQR of the plant discretised by the zero-order hold
+    n = A.shape[0]
+    from scipy.linalg import expm
+
+    E = expm(np.block([[A, B], [np.zeros((3, n + 3))]]) * T)
+    K, _, _ = pyct.dlqr(E[:n, :n], E[:n, n:], np.diag([1e4] * 3 + [1e3] * 3 + [1e2] * (n - 6)), np.eye(3) * 1e-2)
+    rows = "[" + ", ".join("[" + ", ".join(repr(float(a)) for a in row) + "]" for row in K) + "]"
+    text = (VEHICLE.replace('frame = "body"', 'frame = "body"\ndamping = true') + LINEAR
+            + LINEAR.replace("[scenario.lin", "[scenario.sf").replace("[condition.lin]", "[condition.sf]")
+            .replace('scenario = "lin"', 'scenario = "sf"'))
+    sf = text[text.index("[scenario.sf.control]"):text.index("[condition.sf]")]
+    text = text.replace(sf, f"""[scenario.sf.control]
+rate_hz = 25.0
+law = "state_feedback"
+states = {states!r}
+gain = {rows}
+
+""".replace("'", '"'))
+    text = text.replace("[scenario.sf.initial]\n", "[scenario.sf.initial]\ndeflection_deg = { t1 = [0.02, 90.0] }\n")
+    path = tmp_path / "sf.toml"
+    path.write_text(text, encoding="utf-8")
+    ms = mission.load(path)
+    from sloshgen.linearize import linearize
+
+    cl = linearize(ms, "sf").closed
+    assert cl.stable and cl.channels == [0, 1, 2]
+    sc = ms.scenario("sf")
+    k = kernels.prepare(ms.vehicle)
+    r = sim.run(ms.vehicle, sc, kernels=k, engine="c")
+    d = results.evaluate(r, k.external("invariants"))
+    err = np.radians(np.array([d.get(f"attitude_error[{j}]") for j in range(3)]).T)
+    # the linear model's state at t = 0 from the nonlinear one: the attitude from e, the tank's
+    # coordinates from the deflection (about z of 0.02 deg: alpha = 0, beta = tan(0.02 deg))
+    X = np.zeros(cl.A.shape[0])
+    e0 = err[0]
+    X[0:3] = e0 / np.sqrt(1 - e0 @ e0 / 4)
+    meas = np.array(r.functions.shape.measure(0.0, r.trajectory.x[0], r.functions.theta)).ravel()
+    X[6:10] = meas[6:10]
+    assert abs(meas[6]) < 1e-12 and abs(meas[7]) == pytest.approx(np.tan(np.radians(0.02)), rel=1e-9)
+    every = int(round(sc.control.period / sc.output_step))
+    pred = []
+    for _ in range(int(round(sc.duration * sc.control.rate_hz)) + 1):
+        pred.append(X[0:6].copy())
+        X = cl.A @ X
+    pred = np.array(pred)
+    rate = np.radians(np.array([d.get(f"omega_body[{j}]") for j in range(3)]).T)
+    amp = max(np.abs(err).max(), np.abs(rate).max())
+    assert np.abs(err[::every] - pred[:, 0:3]).max() < 1e-3 * amp
+    assert np.abs(rate[::every] - pred[:, 3:6]).max() < 1e-3 * amp
+    bits = ms.scenario("sf", integrator="rk4")
+    assert np.array_equal(sim.run(ms.vehicle, bits, kernels=k, engine="c").trajectory.x,
+                          sim.run(ms.vehicle, bits, kernels=k, engine="python").trajectory.x)

@@ -146,25 +146,63 @@ def build_shape(m: Model, sc_numbers: Scenario, names: tuple[str, ...], key: str
             raise RuntimeError(f"{f.name()}: sparse output")
     attitude = ca.Function("sc_attitude", [x], [ca.densify(ca.reshape(dcm_from_state(m, x), 9, 1))], ["x"],
                            ["C"])
-    measure = (ca.Function("sc_measure", [t, x, th], [ca.densify(measurement(m, sc, t, x))], ["t", "x", "theta"],
-                           ["y"]) if sc.control is not None else None)
+    measure = (ca.Function("sc_measure", [t, x, th], [ca.densify(measurement(m, sc, t, x, inputs, th))],
+                           ["t", "x", "theta"], ["y"]) if sc.control is not None else None)
     c = sc.control
     return ScenarioShape(inputs, stabilise, project, attitude, names, key, bool(ca.depends_on(up, x)),
                          bool(ca.depends_on(up, tm)), measure,
                          tuple(f.kind for f in c.filters) if c else (), c.delay if c else 0, bool(c and c.lag))
 
 
-def measurement(m: Model, sc: Scenario, t, x):
+def measurement(m: Model, sc: Scenario, t, x, inputs: ca.Function, th):
     """What a controller measures of the true state at time t (docs/control.md): the attitude
     error e of :func:`~sloshgen.dynamics.attitude.attitude_error` from the target attitude (its
-    3-2-1 program at t) and the body rates in body axes, (e; omega_body)."""
+    3-2-1 program at t) and the body rates in body axes, (e; omega_body); for a state-feedback law
+    then each tank's coordinates of the linear model (:func:`tank_coordinates`)."""
     assert sc.control is not None
     ang = program_sx(sc.control.target_deg, t, t) * (math.pi / 180)
     C = dcm_from_state(m, x)
     e = attitude_error(dcm_from_euler_321_sx(ang[0], ang[1], ang[2]), C)
     o, _ = offsets(m.layout_x)["omega"]
     w = x[o:o + 3]
-    return ca.vertcat(e, w if m.vehicle.frame == "body" else ca.mtimes(C.T, w))
+    body = m.vehicle.frame == "body"
+    y = [e, w if body else ca.mtimes(C.T, w)]
+    if sc.control.law == "state_feedback":
+        u, p = inputs(t, x, t, th)
+        y.append(tank_coordinates(m, x, u, p, C))
+    return ca.vertcat(*y)
+
+
+def tank_coordinates(m: Model, x, u, p, C):
+    """Per tank (alpha, beta, alpha-dot, beta-dot): the bob's direction d = r_da / |r_da| as
+    (n + alpha e1 + beta e2) / sqrt(1 + alpha^2 + beta^2), the coordinates of sloshgen.linearize,
+    so alpha = (r_da . e1) / (r_da . n) and beta likewise, with their time derivatives from r-dot_da
+    (relative to the body). n is where the bob hangs: against the specific force of the applied
+    force (R + F_e), the tank's rest direction without one; (e1, e2) are
+    :func:`sloshgen.codegen.slosh.transverse_basis` of n. Body axes throughout."""
+    from sloshgen.codegen.slosh import transverse_basis
+
+    v = m.vehicle
+    ox, ou, op = offsets(m.layout_x), offsets(m.layout_u), offsets(m.layout_p)
+    body = v.frame == "body"
+    to_body = (lambda a: a) if body else (lambda a: ca.mtimes(C.T, a))
+    force = to_body(u[ou["R"][0]:ou["R"][0] + 3] + u[ou["F_e"][0]:ou["F_e"][0] + 3])
+    f = ca.norm_2(force)
+    out = []
+    for tk in v.tanks:
+        rest = ca.DM(tk.rest_direction) / float(np.linalg.norm(tk.rest_direction))
+        n = ca.if_else(f > 1e-12, -force / ca.fmax(f, 1e-300), rest)
+        e1, e2 = transverse_basis(n)
+        # the suspension point and its motion are body-axes inputs (as the projection reads them)
+        pd = p[op[f"rho_pd_{tk.name}"][0]:op[f"rho_pd_{tk.name}"][0] + 3]
+        vd = u[ou[f"vd_{tk.name}"][0]:ou[f"vd_{tk.name}"][0] + 3]
+        rb = to_body(x[ox[f"r_{tk.name}"][0]:ox[f"r_{tk.name}"][0] + 3])
+        rdb = to_body(x[ox[f"v_{tk.name}"][0]:ox[f"v_{tk.name}"][0] + 3])  # the relative derivative of r_pa
+        r, rd = rb - pd, rdb - vd
+        rn, r1, r2 = ca.dot(r, n), ca.dot(r, e1), ca.dot(r, e2)
+        dn, d1, d2 = ca.dot(rd, n), ca.dot(rd, e1), ca.dot(rd, e2)
+        out += [r1 / rn, r2 / rn, (d1 * rn - r1 * dn) / (rn * rn), (d2 * rn - r2 * dn) / (rn * rn)]
+    return ca.vertcat(*out)
 
 
 def actuator_output(ctl, t):

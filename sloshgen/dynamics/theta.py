@@ -72,7 +72,9 @@ def map_numbers(sc: Scenario, f) -> Scenario:
             vec("control.actuator.max", c.max), vec("control.actuator.rate_max", c.rate_max),
             f("control.actuator.tau", c.tau), vec("control.sensor.rate_bias", c.rate_bias),
             vec("control.sensor.rate_noise", c.rate_noise), f("control.sensor.seed", c.seed), c.lag,
-            tuple(f(f"control.held.{n}", a) for n, a in zip(HELD, c.held)))
+            law=c.law, states=c.states, gain=tuple(vec(f"control.gain[{i}]", row) for i, row in enumerate(c.gain)),
+            reference=vec("control.reference", c.reference),
+            held=tuple(f(f"control.held.{n}", a) for n, a in zip(HELD, c.held)))
     return replace(sc, inputs=inputs, parameters=parameters, drift=drift, burn=burn, rod_length=rods,
                    control=ctl)
 

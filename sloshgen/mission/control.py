@@ -46,6 +46,15 @@ CONTROL = Table("[scenario.NAME.control]", "a sampled-data attitude controller c
     Key("acts_on", "string", "moment: the external moment T_e, body axes (a pure couple); gimbal: the burn's "
         "gimbal, pitch from the law's y axis, yaw from minus its z axis (an engine behind the centre of mass)",
         default="moment", limits="moment | gimbal (with a burn)"),
+    Key("law", "string", "pid: the PID law on the attitude error and the filtered rates; state_feedback: "
+        "u = -gain (z - reference) on the linear model's coordinates z (docs/control.md)", default="pid",
+        limits="pid | state_feedback"),
+    Key("states", "list of strings", "state_feedback: the names of z in order, as `sloshgen linearize` names "
+        "them without the velocity: theta_x, theta_y, theta_z, omega_x, omega_y, omega_z, then per tank "
+        "TANK_defl_y, TANK_defl_z, TANK_rate_y, TANK_rate_z", limits="exactly those, in that order"),
+    Key("gain", "3 lists of numbers", "state_feedback: the gain K, one row per body axis, one column per state",
+        "N m (gimbal: deg) per unit of z", limits="3 rows of len(states)"),
+    Key("reference", "list of numbers", "state_feedback: z_ref", "z's", "zeros", "len(states)"),
     Key("target_deg", "program of 3", "the target attitude as 3-2-1 angles (yaw, pitch, roll); a constant or a "
         "program table", "deg", "[0, 0, 0]"),
     Key("kp", "3 numbers", "proportional gain per body axis on the attitude error", "N m/rad (gimbal: deg/rad)",
@@ -176,6 +185,10 @@ class Control:
     rate_noise: tuple[float, float, float]
     seed: float
     lag: bool  # tau > 0: the shape's (the actuator's output follows exp(-(t - t_k) / tau))
+    law: str = "pid"
+    states: tuple[str, ...] = ()  # state_feedback: the names of z
+    gain: tuple[tuple[float, ...], ...] = ()  # state_feedback: K, 3 rows of len(states)
+    reference: tuple[float, ...] = ()  # state_feedback: z_ref
     #: The sample interval's held values, which the engines write into theta at every sample:
     #: the applied command (3), the actuator's output at the sample (3), the sample's time.
     held: tuple[float, ...] = (0.0,) * 7
@@ -193,8 +206,16 @@ def _three(x, where: str, positive: bool = False, nonneg: bool = False) -> tuple
     return a, b, c
 
 
+def feedback_states(tanks) -> tuple[str, ...]:
+    """The coordinates z of a state-feedback law: the linear model's states without the velocity of p."""
+    names = ["theta_x", "theta_y", "theta_z", "omega_x", "omega_y", "omega_z"]
+    for t in tanks:
+        names += [f"{t}_defl_y", f"{t}_defl_z", f"{t}_rate_y", f"{t}_rate_z"]
+    return tuple(names)
+
+
 def parse(x, w: str, program: Callable, duration: float, integrator: str, step: float,
-          has_burn: bool) -> Control:
+          has_burn: bool, tanks: tuple[str, ...] = ()) -> Control:
     """Validate ``[scenario.NAME.control]`` (``w`` its path); ``program(x, where, width)`` parses a
     program table (the scenario's own parser)."""
     if not isinstance(x, dict):
@@ -219,6 +240,8 @@ def parse(x, w: str, program: Callable, duration: float, integrator: str, step: 
     if acts_on == "gimbal" and not has_burn:
         raise ConfigError(f"{w}.acts_on: gimbal needs a burn ([scenario.NAME.burn]) to steer")
     target = program(x.get("target_deg", [0.0, 0.0, 0.0]), f"{w}.target_deg", 3)
+    law = choice(x.get("law", "pid"), f"{w}.law", ("pid", "state_feedback"))
+    states, gain, reference = _feedback(x, w, law, tanks, acts_on)
     gains = {k: _three(x.get(k, [0.0, 0.0, 0.0]), f"{w}.{k}", nonneg=True) for k in ("kp", "ki", "kd")}
     if acts_on == "gimbal":
         for k, g in gains.items():
@@ -248,7 +271,40 @@ def parse(x, w: str, program: Callable, duration: float, integrator: str, step: 
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
         raise ConfigError(f"{w}.sensor.seed: expected an integer in 0 .. 2^53, got {seed!r}")
     return Control(rate, delay, acts_on, target, gains["kp"], gains["ki"], gains["kd"], ilim, filters, mx, rmax,
-                   tau, bias, noise, float(seed), tau > 0.0)
+                   tau, bias, noise, float(seed), tau > 0.0, law=law, states=states, gain=gain, reference=reference)
+
+
+def _feedback(x: dict, w: str, law: str, tanks: tuple[str, ...], acts_on: str):
+    """A state-feedback law's states, gain and reference, checked against the vehicle's tanks."""
+    if law == "pid":
+        for k in ("states", "gain", "reference"):
+            if k in x:
+                raise ConfigError(f"{w}.{k}: only a state_feedback law takes {k} (law = \"pid\")")
+        return (), (), ()
+    for k in ("kp", "ki", "kd", "integral_limit"):
+        if k in x:
+            raise ConfigError(f"{w}.{k}: a state_feedback law has no {k} (its gain is `gain`)")
+    want = feedback_states(tanks)
+    got = x.get("states")
+    if got is None:
+        raise ConfigError(f"{w}.states: missing (a state_feedback law names its coordinates: {', '.join(want)})")
+    if not isinstance(got, list) or tuple(got) != want:
+        raise ConfigError(f"{w}.states: expected exactly {', '.join(want)} (the linear model's coordinates without "
+                          f"the velocity), got {got!r}")
+    K = x.get("gain")
+    if not isinstance(K, list) or len(K) != 3:
+        raise ConfigError(f"{w}.gain: expected 3 rows (body axes x, y, z) of {len(want)} numbers")
+    rows = []
+    for i, row in enumerate(K):
+        if not isinstance(row, list) or len(row) != len(want):
+            raise ConfigError(f"{w}.gain[{i}]: expected {len(want)} numbers (one per state), got {row!r}")
+        rows.append(tuple(number(a, f"{w}.gain[{i}][{k}]") for k, a in enumerate(row)))
+    if acts_on == "gimbal" and any(a != 0.0 for a in rows[0]):
+        raise ConfigError(f"{w}.gain[0]: a gimbal has no roll authority; the roll row must be 0")
+    ref = x.get("reference", [0.0] * len(want))
+    if not isinstance(ref, list) or len(ref) != len(want):
+        raise ConfigError(f"{w}.reference: expected {len(want)} numbers (one per state)")
+    return want, tuple(rows), tuple(number(a, f"{w}.reference[{k}]") for k, a in enumerate(ref))
 
 
 def _filters(x, w: str, rate: float) -> tuple[Filter, ...]:

@@ -367,7 +367,7 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
                     raise ScenarioError(f"{w}.{'inputs.' if key in inputs else ''}{key}.t: the switch "
                                         f"at {tk} s is not on the RK4 step grid (step {step})")
     ctl = (control_table.parse(data["control"], f"{w}.control", _program, duration, integrator, step,
-                               burn is not None) if "control" in data else None)
+                               burn is not None, tuple(t.name for t in v.tanks)) if "control" in data else None)
     guid = None
     if "guidance" in data:
         guid = control_table.parse_guidance(data["guidance"], f"{w}.guidance", duration, output_step)

@@ -77,6 +77,7 @@ class Controller:
     kinds: tuple[str, ...]  # the filters' kinds, in order (the shape's)
     delay: int
     lag: bool
+    nz: int = 0  # a state-feedback law's coordinates (0: the PID law)
 
     def __post_init__(self):
         self.index = {n: k for k, n in enumerate(self.names)}
@@ -90,7 +91,8 @@ class Controller:
     @classmethod
     def of(cls, sc, names, theta) -> Controller:
         c = sc.control
-        return cls(tuple(names), np.asarray(theta, dtype=float), tuple(f.kind for f in c.filters), c.delay, c.lag)
+        return cls(tuple(names), np.asarray(theta, dtype=float), tuple(f.kind for f in c.filters), c.delay, c.lag,
+                   len(c.states) if c.law == "state_feedback" else 0)
 
     def get(self, name: str) -> float:
         return float(self.theta[self.index["control." + name]])
@@ -126,8 +128,15 @@ class Controller:
                 wf[i] = yv
         u = [0.0] * 3
         for i in range(3):
-            self.integ[i] = _clamp(self.integ[i] + period * e[i], -ilim[i], ilim[i])
-            v = -(kp[i] * e[i] + ki[i] * self.integ[i] + kd[i] * wf[i])
+            if not self.nz:
+                self.integ[i] = _clamp(self.integ[i] + period * e[i], -ilim[i], ilim[i])
+                v = -(kp[i] * e[i] + ki[i] * self.integ[i] + kd[i] * wf[i])
+            else:  # the measured state: e, the filtered rates, the tanks' coordinates
+                acc = 0.0
+                for k in range(self.nz):
+                    z = e[k] if k < 3 else wf[k - 3] if k < 6 else float(y[k])
+                    acc += self.get(f"gain[{i}][{k}]") * (z - self.get(f"reference[{k}]"))
+                v = -acc
             v = _clamp(v, -umax[i], umax[i])
             step = rmax[i] * period
             v = self.last[i] + _clamp(v - self.last[i], -step, step)

@@ -116,9 +116,9 @@ def control_context(shape: ScenarioShape) -> dict:
     in open loop), and the size of its memory."""
     names = shape.theta_names
     if shape.measure is None:
-        return {"on": 0, "nmem": 0, "nf": 0, "filter_kind": "0", "filter_at": "0", "delay": 0, "lag": 0,
+        return {"on": 0, "nmem": 0, "nf": 0, "filter_kind": "0", "filter_at": "0", "delay": 0, "lag": 0, "ny": 6,
                 **dict.fromkeys(("rate", "kp", "ki", "kd", "ilim", "max", "rmax", "tau", "bias", "noise", "seed",
-                                 "held"), 0)}
+                                 "held", "law", "gain", "ref"), 0)}
     at = {n: k for k, n in enumerate(names)}
     nf = sum(1 for n in names if n.startswith("control.filter[") and n.endswith("].hz"))
     kinds = shape.control_filters
@@ -129,7 +129,9 @@ def control_context(shape: ScenarioShape) -> dict:
             "kd": at["control.kd[0]"], "ilim": at["control.integral_limit[0]"], "max": at["control.actuator.max[0]"],
             "rmax": at["control.actuator.rate_max[0]"], "tau": at["control.actuator.tau"],
             "bias": at["control.sensor.rate_bias[0]"], "noise": at["control.sensor.rate_noise[0]"],
-            "seed": at["control.sensor.seed"], "held": at["control.held.command[0]"]}
+            "seed": at["control.sensor.seed"], "held": at["control.held.command[0]"],
+            "law": int("control.gain[0][0]" in at), "ny": int(shape.measure.numel_out(0)),
+            "gain": at.get("control.gain[0][0]", 0), "ref": at.get("control.reference[0]", 0)}
 
 
 #: The C engine's code of each filter kind.
