@@ -51,9 +51,10 @@ CONTROL = Table("[scenario.NAME.control]", "a sampled-data attitude controller c
         limits="pid | state_feedback"),
     Key("states", "list of strings", "state_feedback: the names of z in order, as `sloshgen linearize` names "
         "them without the velocity: theta_x, theta_y, theta_z, omega_x, omega_y, omega_z, then per tank "
-        "TANK_defl_y, TANK_defl_z, TANK_rate_y, TANK_rate_z", limits="exactly those, in that order"),
+        "TANK_defl_y, TANK_defl_z, TANK_rate_y, TANK_rate_z", default="none (law = pid)",
+        limits="exactly those, in that order"),
     Key("gain", "3 lists of numbers", "state_feedback: the gain K, one row per body axis, one column per state",
-        "N m (gimbal: deg) per unit of z", limits="3 rows of len(states)"),
+        "N m (gimbal: deg) per unit of z", default="none (law = pid)", limits="3 rows of len(states)"),
     Key("reference", "list of numbers", "state_feedback: z_ref", "z's", "zeros", "len(states)"),
     Key("target_deg", "program of 3", "the target attitude as 3-2-1 angles (yaw, pitch, roll); a constant or a "
         "program table", "deg", "[0, 0, 0]"),
