@@ -9,7 +9,9 @@
    loop also restarts the adaptive integrator at every sample, which costs right-hand sides);
 2. a closed-loop Monte Carlo: the built-in study's dispersions on ``tvc`` (20 s, rk4 at 5 ms, the
    study's grid), whole library call in one process (``workers = 0``: one worker's work), runs per
-   second against the built-in study itself (``switch``: the same burn and grid, open loop).
+   second against the built-in study itself (``switch``: the same burn and grid, open loop);
+3. guidance (``slew_guided``): the first plan's solve against each warm-started re-plan's, and the
+   time between the guidance instants they must fit in.
 
 Writes ``control.md``.
 """
@@ -24,7 +26,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from sloshgen import kernels, mission
+from sloshgen import guidance, kernels, mission
 from sloshgen import montecarlo as mc
 from sloshgen.simulation import run as sim
 
@@ -104,7 +106,16 @@ def main() -> int:
           "A closed loop's right-hand side is the open loop's (the controller runs once per sample, not per "
           "right-hand side, and the actuator's output is part of the generated inputs); what it adds is the "
           "per-sample work and, with DOP853, the restarts at every sample."]
-    print("\n".join(L[-6:]))
+    g = guidance.fly(m, m.scenario("slew_guided")).summary["guidance"]
+    plans = g["plans"]
+    gaps = [b - a for a, b in zip([0.0, *g["instants_s"]], g["instants_s"])]
+    re = [p["solve_s"] for p in plans[1:]]
+    L += ["", "| guidance (slew_guided) | s |", "| --- | --- |",
+          f"| the first plan (from the rigid warm start) | {plans[0]['solve_s']:.2f} |",
+          f"| a re-plan, warm-started: median / largest of {len(re)} | "
+          f"**{sorted(re)[len(re) // 2]:.2f}** / {max(re):.2f} |",
+          f"| the time between guidance instants: shortest | {min(gaps):.2f} |"]
+    print("\n".join(L[-12:]))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "control.md").write_text("\n".join(L) + "\n", encoding="utf-8")

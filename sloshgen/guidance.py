@@ -208,7 +208,7 @@ def fly(mission: Mission, sc: Scenario, say=lambda msg: None) -> Simulation:
     d.columns.append(("target_error", "deg", _to_target(d, qT)))
     summ = results.summary(m, sct, tr, d, wall, f"C engine {eng.library.name} (kernel {s.kernels.primal.name})")
     # the same truth under the first programme alone
-    sc0, th0 = truth(programme(st, _first_solution(plans, st, s), 0.0))
+    sc0, th0 = truth(flying[0][1])
     tr0 = eng.run(sc0, x0, th0)
     d0 = results.evaluate(Run(m, sc0, replace(fns, theta=th0), x0, tr0, 0.0, eng), s.kernels.external("invariants"))
     # the open loop's error on the same grid beside the guided one, for the outputs and the plot
@@ -254,11 +254,3 @@ def composed(programmes: list[tuple[float, dict]]) -> dict:
 def _in_force(plans: list[Plan]) -> Plan:
     """The last plan that was flown (a failed re-plan keeps its predecessor)."""
     return next(p for p in reversed(plans) if not p.kept)
-
-
-def _first_solution(plans: list[Plan], st, s: ocp.Problem) -> ocp.Solution:
-    """A solution carrying the first plan's programme (its torque back in normalised controls)."""
-    p = plans[0]
-    w = np.array([[p.torque[k, axis] / b for axis, b in zip(st.control_axes, st.control_bounds)]
-                  for k in range(p.torque.shape[0])])
-    return ocp.Solution(p.T, np.array([]), np.zeros((0, 0)), w if w.shape[1] > 1 else w[:, 0], {}, 0.0, 0.0, 0.0)
