@@ -73,7 +73,8 @@ def truth_table(sc_raw: dict, st, prog: dict, sc: Scenario) -> dict:
     for k in ("initial", "drift"):
         if k in sc_raw:
             raw[k] = copy_table(sc_raw[k])
-    raw.update(duration=sc.duration, output_step=sc.output_step, integrator="dop853", rtol=sc.rtol, atol=sc.atol)
+    raw.update(duration=sc.duration, output_step=sc.output_step, integrator="dop853", rtol=sc.rtol, atol=sc.atol,
+               description=sc.description)
     raw["parameters"] = dict(raw.get("parameters", {}), **copy_table(sc_raw.get("parameters", {})))
     raw.setdefault("inputs", {})["T_e"] = prog
     return raw
@@ -85,8 +86,8 @@ def _study(mission: Mission, sc: Scenario):
     where = f"scenario.{sc.name}.guidance.study"
     try:
         st = mission.study(g.study)
-    except ConfigError as exc:
-        raise InputError(f"{where}: {exc}") from None
+    except ConfigError as exc:  # "study: unknown study ..." named at the guidance table's key
+        raise InputError(f"{where}: {str(exc).removeprefix('study: ')}") from None
     if st.control != "torque":
         raise InputError(f"{where}: {g.study} steers the {st.control}; guidance re-plans a torque study's programme")
     if st.robust:

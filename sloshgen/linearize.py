@@ -189,7 +189,8 @@ class Linearization:
 
 
     def _loop_plots(self, out: Path) -> None:
-        """The closed loop's poles in the z plane, and the Bode plot of each loop gain L_i."""
+        """The closed loop's poles in the z plane and as s = ln(z) / T (where the slow poles near z = 1
+        separate: left of the axis stable), and the Bode plot of each loop gain L_i."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -197,15 +198,29 @@ class Linearization:
 
         cl = self.closed
         ev = np.linalg.eigvals(cl.A)
-        fig, ax = plt.subplots(figsize=(6, 6))
+        fig, ax = plt.subplots(1, 2, figsize=(12, 6))
         th = np.linspace(0, 2 * math.pi, 400)
-        ax.plot(np.cos(th), np.sin(th), color="k", lw=0.6)
-        ax.plot(ev.real, ev.imag, "x", ms=9)
-        ax.set_aspect("equal")
-        ax.set_xlabel("Re z")
-        ax.set_ylabel("Im z")
-        ax.set_title(f"closed-loop poles (z), condition {self.condition.name}")
-        ax.grid(alpha=0.3)
+        ax[0].plot(np.cos(th), np.sin(th), color="k", lw=0.6)
+        bad = np.abs(ev) > 1.0 + 1e-6
+        ax[0].plot(ev.real[~bad], ev.imag[~bad], "x", ms=9)
+        ax[0].plot(ev.real[bad], ev.imag[bad], "rx", ms=11, label="outside |z| = 1")
+        ax[0].set_aspect("equal")
+        ax[0].set_xlabel("Re z")
+        ax[0].set_ylabel("Im z")
+        ax[0].set_title(f"closed-loop poles (z), condition {self.condition.name}")
+        s = np.log(ev[np.abs(ev) > 1e-12].astype(complex)) / cl.period
+        near = np.abs(s) < 2 * math.pi * 2.0  # the slosh and rigid-body band: below 2 Hz
+        sb = s[near].real > 1e-6 / cl.period
+        ax[1].plot(s[near].real[~sb], s[near].imag[~sb] / (2 * math.pi), "x", ms=9)
+        ax[1].plot(s[near].real[sb], s[near].imag[sb] / (2 * math.pi), "rx", ms=11, label="unstable")
+        ax[1].axvline(0, color="k", lw=0.6)
+        ax[1].set_xlabel("Re s [1/s]")
+        ax[1].set_ylabel("Im s / 2 pi [Hz]")
+        ax[1].set_title("s = ln(z) / T, modes below 2 Hz")
+        for a in ax:
+            a.grid(alpha=0.3)
+            if bad.any():
+                a.legend(fontsize=8)
         fig.tight_layout()
         fig.savefig(out / "closed_loop_poles.png", dpi=100)
         plt.close(fig)
@@ -238,6 +253,9 @@ def linearize(mission: Mission, condition: str | Condition | None = None, say=la
     already validated by :meth:`Mission.condition`)."""
     cond = condition if isinstance(condition, Condition) else mission.condition(condition)
     sc = mission.scenarios[cond.scenario]
+    if sc.guidance is not None:
+        raise ConditionError(f"condition.{cond.name}.scenario: {sc.name} is guided; its flight condition is its "
+                             f"study's ({sc.guidance.study}): freeze a scenario of that flight condition instead")
     v = replace(mission.vehicle, frame="body")
     k = kern.prepare(v, say=say)
     m = k.model

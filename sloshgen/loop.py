@@ -99,6 +99,9 @@ class ClosedLoop:
             lines.append(f"  {k + 1:<6} {md['frequency_hz']:>10.5g} {md['damping_ratio']:>10.4g}  {part}")
         if not self.stable:
             lines.append("  (an unstable loop has no margins: the crossings below are where it would be judged)")
+        elif any((mg["gain_margin_db"] or 0) < 0 for mg in self.margins.values()):
+            lines.append("  (a negative gain margin: the loop goes unstable if its gain falls by that much, a "
+                         "conditionally stable loop, e.g. with an integral or a slosh mode in it)")
         for ax, mg in self.margins.items():
             gm = "inf" if mg["gain_margin_db"] is None else f"{mg['gain_margin_db']:.2f} dB"
             pm = "inf" if mg["phase_margin_deg"] is None else f"{mg['phase_margin_deg']:.1f} deg"
@@ -246,7 +249,10 @@ def _modes(cl: ClosedLoop, lin: Any) -> list[dict]:
         groups = {"attitude": float(np.linalg.norm(vec[0:3]))}
         for i, name in enumerate(tanks):
             groups[name] = float(np.linalg.norm(vec[6 + 4 * i: 8 + 4 * i]))  # after theta, omega
-        total = sum(groups.values()) or 1.0
+        total = sum(groups.values())
+        if total < 1e-9 * float(np.linalg.norm(vec)):  # a mode of the controller alone (a filter of an axis
+            groups = {}  # without gains): the plant does not take part, its ratios would be round-off
+        total = total or 1.0
         out.append({"z": [float(z.real), float(z.imag)], "s": [float(s.real), float(s.imag)],
                     "frequency_hz": float(abs(s) / (2 * math.pi)), "damping_ratio": float(-s.real / abs(s)),
                     "participation": {n: g / total for n, g in groups.items()}})

@@ -239,6 +239,7 @@ def test_the_noise_is_seeded_reproducible_and_standard_normal(loop):
     ({"rate_hz": -5.0}, "control.rate_hz: must be positive"),
     ({"rate_hz": 30.0}, "control.rate_hz: the sample period"),  # 1/30 s is not a multiple of 2 ms
     ({"delay": 2}, "control.delay: expected 0 or 1"),
+    ({"delay": 1.0}, "control.delay: expected 0 or 1"),
     ({"acts_on": "gimbal"}, "control.acts_on: gimbal needs a burn"),
     ({"acts_on": "wheels"}, "control.acts_on: expected one of moment, gimbal"),
     ({"kp": [1.0, -2.0, 3.0]}, "control.kp[1]: must not be negative"),
@@ -250,11 +251,14 @@ def test_the_noise_is_seeded_reproducible_and_standard_normal(loop):
     ({"gains": 3.0}, "control.gains: unknown key"),
     ({"law": "state_feedback"}, "control.kp: a state_feedback law has no kp"),
     ({"states": ["theta_x"]}, "control.states: only a state_feedback law takes states"),
+    ({"law": "state_feedback", "kp": None, "ki": None, "kd": None, "integral_limit": None,
+      "states": ["theta_x", "theta_y", "theta_z", "omega_x", "omega_y", "omega_z", "t1_defl_y", "t1__defl_z"]},
+     "control.states[7]: expected 't1_defl_z', got 't1__defl_z'"),
 ])
 def test_a_bad_control_table_is_refused_in_one_line(loop, edit, field):
     m, _ = loop
     raw = m.scenario_table("full")
-    raw["control"] = dict(raw["control"], **edit)
+    raw["control"] = {k: v for k, v in dict(raw["control"], **edit).items() if v is not None}
     with pytest.raises(InputError) as exc:
         mission.scenario.parse("full", raw, m.vehicle, mission.scenario.param_sizes(m.vehicle))
     msg = str(exc.value)

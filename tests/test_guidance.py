@@ -100,7 +100,7 @@ def test_a_failed_replan_keeps_the_programme_in_force(tmp_path, monkeypatch):
     ('instants = [5.0, 4.0]', "guidance.instants[1]: 4 s does not follow 5 s"),
     ('instants = [30.0]', "guidance.instants[0]: 30 s is not before the end"),
     ('study = "switch"', "guidance.study: switch steers the gimbal"),
-    ('study = "nope"', "guidance.study: study: unknown study"),
+    ('study = "nope"', "guidance.study: unknown study 'nope'"),
 ])
 def test_a_bad_guidance_table_is_refused_in_one_line(tmp_path, edit, field):
     key = edit.split(" =")[0]
@@ -123,3 +123,17 @@ def test_a_guided_scenario_takes_no_inputs_and_no_other_integrator(tmp_path):
         path.write_text(mission.builtin_text() + text, encoding="utf-8")
         with pytest.raises(InputError, match=field.replace(".", r"\.")):
             mission.load(path)
+
+
+def test_a_guided_scenario_has_no_fmu_and_no_condition_of_its_own(tmp_path):
+    """Both would be of the wrong flight condition (a guided scenario's is its study's): refused."""
+    from sloshgen import fmu
+    from sloshgen.linearize import linearize
+
+    path = tmp_path / "m.toml"
+    path.write_text(mission.builtin_text() + GUIDED + '\n[condition.g]\nscenario = "guided"\n', encoding="utf-8")
+    m = mission.load(path)
+    with pytest.raises(InputError, match=r"scenario\.guided\.guidance: the FMU is the open-loop plant"):
+        fmu.build(m, "guided")
+    with pytest.raises(InputError, match=r"condition\.g\.scenario: guided is guided"):
+        linearize(m, "g")

@@ -139,6 +139,9 @@ def fmu_scenario(mission, name: str) -> tuple[dict, tuple[float, float] | None]:
     if sc.integrator not in engine.METHODS:
         raise InputError(f"scenario.{name}.integrator: the FMU's Co-Simulation integrates with the C engine "
                          f"({' or '.join(engine.METHODS)}), not {sc.integrator}")
+    if sc.guidance is not None:
+        raise InputError(f"scenario.{name}.guidance: the FMU is the open-loop plant; a guided scenario's programme is "
+                         "re-planned by sloshgen during the run (export the study's flight condition as a scenario)")
     if sc.control is not None:
         raise InputError(f"scenario.{name}.control: the FMU is the open-loop plant; export a scenario without a "
                          "controller and close the loop in the importer (docs/fmu.md, 'Closing the loop')")

@@ -235,7 +235,7 @@ def parse(x, w: str, program: Callable, duration: float, integrator: str, step: 
             raise ConfigError(f"{w}.rate_hz: the sample period {1.0 / rate:g} s is not a whole number of RK4 steps "
                               f"(step {step:g} s)")
     delay = x.get("delay", 0)
-    if isinstance(delay, bool) or delay not in (0, 1):
+    if isinstance(delay, bool) or not isinstance(delay, int) or delay not in (0, 1):
         raise ConfigError(f"{w}.delay: expected 0 or 1 (samples), got {delay!r}")
     acts_on = choice(x.get("acts_on", "moment"), f"{w}.acts_on", ACTS_ON)
     if acts_on == "gimbal" and not has_burn:
@@ -289,9 +289,15 @@ def _feedback(x: dict, w: str, law: str, tanks: tuple[str, ...], acts_on: str):
     got = x.get("states")
     if got is None:
         raise ConfigError(f"{w}.states: missing (a state_feedback law names its coordinates: {', '.join(want)})")
-    if not isinstance(got, list) or tuple(got) != want:
-        raise ConfigError(f"{w}.states: expected exactly {', '.join(want)} (the linear model's coordinates without "
-                          f"the velocity), got {got!r}")
+    if not isinstance(got, list):
+        raise ConfigError(f"{w}.states: expected the list {', '.join(want)}")
+    for j in range(max(len(got), len(want))):
+        have, need = (got[j] if j < len(got) else None), (want[j] if j < len(want) else None)
+        if have != need:
+            what = (f"expected {need!r}, got {have!r}" if have is not None and need is not None
+                    else f"missing {need!r}" if need is not None else f"{have!r} is one too many")
+            raise ConfigError(f"{w}.states[{j}]: {what} (the linear model's coordinates without the velocity, "
+                              f"{len(want)} in all)")
     K = x.get("gain")
     if not isinstance(K, list) or len(K) != 3:
         raise ConfigError(f"{w}.gain: expected 3 rows (body axes x, y, z) of {len(want)} numbers")

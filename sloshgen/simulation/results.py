@@ -314,7 +314,28 @@ def summary(m: Model, sc: Scenario, tr: Trajectory, d: Derived, wall: float, ker
     if "m_e" in [e.name for e in m.layout_p.entries]:
         me = d.get("m_e")
         out["body_mass_kg"] = {"initial": float(me[0]), "final": float(me[-1])}
+    if sc.control is not None and any(n == "attitude_error[0]" for n, _, _ in d.columns):
+        out["control"] = control_summary(sc, d)
     return out
+
+
+def control_summary(sc: Scenario, d: Derived) -> dict:
+    """A closed loop's end: the attitude error to the target (the rotation angle 2 asin(|e| / 2)),
+    the largest held command per axis against the actuator's limit, and the share of the outputs at
+    which a command sat on its limit (saturation for a while, or a limit cycle)."""
+    assert sc.control is not None
+    e = np.radians(np.column_stack([d.get(f"attitude_error[{k}]") for k in range(3)]))
+    angle = np.degrees(2 * np.arcsin(np.clip(np.linalg.norm(e, axis=1) / 2, 0.0, 1.0)))
+    cmd = np.column_stack([d.get(f"control_command[{k}]") for k in range(3)])
+    mx = np.array(sc.control.max)
+    at_limit = np.any(np.isfinite(mx) & (np.abs(cmd) >= mx * (1 - 1e-9)), axis=1)
+    half = angle.size // 2  # the second half of the run: where a settled loop should be
+    return {"final_attitude_error_deg": float(angle[-1]),
+            "max_attitude_error_second_half_deg": float(angle[half:].max()),
+            "max_command": [float(a) for a in np.abs(cmd).max(axis=0)],
+            "actuator_max": [float(a) if np.isfinite(a) else None for a in mx],
+            "saturated_share": float(at_limit.mean()),
+            "saturated_share_second_half": float(at_limit[half:].mean())}
 
 
 def rotation_from_start(C: np.ndarray) -> dict:
@@ -367,6 +388,13 @@ def summary_text(s: dict) -> str:
             tag = "held" if r["status"] == "held" else f"{r['status'].upper()}, tolerance {r['tolerance']:.0e}"
             lines.append(f"    {name:<17} max |residual| {_num(r['max_abs_residual'])}, "
                          f"{_num(r['max_relative_residual'])} of its scale  [{tag}]")
+    if "control" in s:
+        c = s["control"]
+        lines.append(f"  closed loop: attitude error to the target {c['final_attitude_error_deg']:.4g} deg at the end "
+                     f"(largest over the second half {c['max_attitude_error_second_half_deg']:.4g} deg); commands at "
+                     f"the actuator's limit at {100 * c['saturated_share']:.1f} % of the outputs"
+                     + (f", {100 * c['saturated_share_second_half']:.1f} % over the second half: saturated or a limit "
+                        "cycle" if c["saturated_share_second_half"] > 0.05 else ""))
     if "guidance" in s:
         lines += guidance_text(s["guidance"])
     return "\n".join(lines)
