@@ -190,7 +190,7 @@ class Linearization:
 
     def _loop_plots(self, out: Path) -> None:
         """The closed loop's poles in the z plane and as s = ln(z) / T (where the slow poles near z = 1
-        separate: left of the axis stable), and the Bode plot of each loop gain L_i."""
+        separate: left of the axis stable), and the Bode and Nichols plots of each loop gain L_i."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -245,6 +245,23 @@ class Linearization:
         ax[0].set_title(f"loop gains broken at the actuator, condition {self.condition.name}")
         fig.tight_layout()
         fig.savefig(out / "loop_bode.png", dpi=100)
+        plt.close(fig)
+        # Nichols: gain against phase, the critical point (-180 deg, 0 dB) marked, the margins'
+        # distance to it read off directly
+        fig, ax = plt.subplots(figsize=(7, 6))
+        for i in cl.channels:
+            L = cl.frequency_response(i, w)
+            ax.plot(-np.mod(-np.degrees(np.angle(L)), 360.0), 20 * np.log10(np.abs(L)), ".", ms=2.5,
+                    label=f"L_{'xyz'[i]}")
+        ax.plot([-180.0], [0.0], "r+", ms=14, mew=2, label="critical point")
+        ax.set_xlim(-360.0, 0.0)
+        ax.set_xlabel("phase [deg]")
+        ax.set_ylabel("|L| [dB]")
+        ax.set_title(f"Nichols chart of the loop gains, condition {self.condition.name}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / "loop_nichols.png", dpi=100)
         plt.close(fig)
 
 
