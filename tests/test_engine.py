@@ -203,3 +203,21 @@ def test_the_ctypes_mirrors_match_the_engine_header(tmp_path):
         names = [part.split()[-1] for ln in body.splitlines() if ";" in ln
                  for part in ln.split(";")[0].split(",")]  # "long k_first, k_last;" declares two
         assert names == [f for f, _ in mirror._fields_], (struct, names)
+
+
+def test_the_dop853_tableau_is_the_published_one_as_scipy_holds_it():
+    """sloshgen/simulation/dop853.py against scipy's dop853_coefficients (Hairer's dop853.f values),
+    bit for bit, and the order conditions the weights must meet: sum B = 1, B . C = 1/2,
+    B . C^2 = 1/3, each row of A summing to its node."""
+    from scipy.integrate._ivp import dop853_coefficients as dc
+
+    from sloshgen.simulation import dop853 as ours
+
+    n = dc.N_STAGES
+    assert ours.N_STAGES == n
+    assert np.array_equal(ours.C, dc.C[:n]) and np.array_equal(np.array(ours.A), dc.A[:n, :n])
+    for name in ("B", "E3", "E5"):
+        assert np.array_equal(getattr(ours, name), getattr(dc, name)), name
+    B, C, A = np.array(ours.B), np.array(ours.C), np.array(ours.A)
+    assert abs(B.sum() - 1) < 1e-14 and abs(B @ C - 0.5) < 1e-14 and abs(B @ C ** 2 - 1 / 3) < 1e-14
+    assert np.allclose(A.sum(axis=1), C, atol=1e-14)

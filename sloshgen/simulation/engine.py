@@ -8,8 +8,9 @@ rendered from ``templates/engine.c.j2`` and ``engine.h.j2`` holds
   projection; :class:`sloshgen.dynamics.ScenarioShape`), the scenario's numbers being the runtime
   vector theta, so one build serves every scenario of the shape and every Monte Carlo run;
 * fixed-step RK4 with the operation order of :func:`sloshgen.rk4.rk4_step` (the same bits as the
-  Python path) and DOP853 with scipy's coefficients, initial step, error norm and step-size
-  control (restarting at each output time and each kink of the programs, like the Python path);
+  Python path) and DOP853 with the published coefficients (:mod:`.dop853`, scipy's to the bit),
+  scipy's initial step, error norm and step-size control (restarting at each output time and
+  each kink of the programs, like the Python path);
 * ``sg_simulate_batch``: many runs in one call, on threads if asked, each run independent of the
   others (the same bits whatever the thread count).
 
@@ -103,7 +104,7 @@ def settings(sc: Scenario) -> Settings:
 
 
 def _dop853_context() -> dict:
-    from scipy.integrate._ivp import dop853_coefficients as dc
+    from . import dop853 as dc
 
     n = dc.N_STAGES
     fmt = emit.fmt_floats
