@@ -10,7 +10,10 @@ import sys
 import textwrap
 from pathlib import Path
 
-from . import __version__, mission
+from . import __version__
+
+# Each command imports the mission layer (and with it CasADi and sympy) itself: --version and
+# --help import neither.
 from .errors import TERMINATION, InputError, RunError, SloshgenError, Terminated, check_terminated
 from .escape import message
 from .limits import MAX_PENDULUMS
@@ -92,6 +95,7 @@ def cmd_verify(args) -> int:
 
 
 def cmd_generate(args) -> int:
+    from . import mission
     from .codegen import config, emit
 
     vehicle = config.with_overrides(mission.vehicle_of(args.config), pendulums=args.pendulums,
@@ -131,7 +135,7 @@ def _last_line(text: str) -> None:
 
 
 def cmd_simulate(args) -> int:
-    from . import simulation
+    from . import mission, simulation
 
     m = mission.load(args.config).with_frame(args.frame)
     sc = m.scenario(args.scenario, duration=args.duration, integrator=args.integrator)
@@ -163,7 +167,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_optimize(args) -> int:
-    from . import optimize
+    from . import mission, optimize
 
     m = mission.load(args.config)
     st = m.study(args.study)
@@ -176,7 +180,7 @@ def cmd_optimize(args) -> int:
 
 
 def cmd_montecarlo(args) -> int:
-    from . import montecarlo
+    from . import mission, montecarlo
 
     m = mission.load(args.config)
     out = preflight_dir(args.out or run_dir(m.vehicle.name, "montecarlo"), "--out")
@@ -194,7 +198,7 @@ def cmd_montecarlo(args) -> int:
 
 
 def cmd_linearize(args) -> int:
-    from . import linearize
+    from . import linearize, mission
 
     m = mission.load(args.config)
     cond = m.condition(args.condition)
@@ -207,7 +211,7 @@ def cmd_linearize(args) -> int:
 
 
 def cmd_fmu(args) -> int:
-    from . import fmu
+    from . import fmu, mission
 
     m = mission.load(args.config)
     name = args.scenario or m.default_scenario
@@ -256,6 +260,7 @@ def cmd_init(args) -> int:
 
 
 def cmd_tanks(args) -> int:
+    from . import mission
     print(mission.tank_report(args.config).text())
     return 0
 

@@ -85,3 +85,13 @@ def test_the_final_line_starts_a_line_of_its_own_after_a_progress_bar(capsys):
     err = capsys.readouterr().err
     assert err.startswith("\nsloshgen: error: --scenario: no scenario")
     assert cli._BAR_DRAWN[0] is False
+
+
+@pytest.mark.parametrize("flag", ["--version", "--help"])
+def test_version_and_help_import_neither_sympy_nor_casadi(flag):
+    """`sloshgen --version` and `--help` stay light: the mission layer (CasADi, sympy) is imported
+    by the commands that use it, not by the CLI module."""
+    code = ("import sys\nfrom sloshgen import cli\ntry:\n    cli.main([" + repr(flag) + "])\nexcept SystemExit:\n"
+            "    pass\nprint(sorted(m for m in ('sympy', 'casadi', 'numpy', 'scipy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
