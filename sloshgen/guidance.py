@@ -70,7 +70,7 @@ def truth_table(sc_raw: dict, st, prog: dict, sc: Scenario) -> dict:
     grid, tolerances, initial state, drift control and parameters over it, the programme as T_e."""
     raw = copy_table(st.base)
     raw.pop("drift", None)  # the study's transcription flies without drift control; the truth as asked
-    for k in ("initial", "drift"):
+    for k in ("initial", "drift", "control"):
         if k in sc_raw:
             raw[k] = copy_table(sc_raw[k])
     raw.update(duration=sc.duration, output_step=sc.output_step, integrator="dop853", rtol=sc.rtol, atol=sc.atol,
@@ -178,13 +178,16 @@ def fly(mission: Mission, sc: Scenario, say=lambda msg: None) -> Simulation:
     K = sct.n_output
     t_all, x_all = np.empty(K + 1), np.empty((K + 1, m.layout_x.size))
     th_rows = np.empty((K + 1, theta.size))
+    held = np.zeros((K + 1, 7))
+    mem = np.zeros(max(1, c_engine.control_context(fns.shape)["nmem"]))  # a hold's controller, if any
     t_all[0], x_all[0], th_rows[0] = 0.0, x0, theta
     c0 = time.perf_counter()
     k0, x = 0, x0
     for tg in [*g.instants, None]:
         k1 = K if tg is None else int(round(tg / sct.output_step))
-        tb, xb = eng.span(sct, x, theta, k0, k1)
+        tb, xb, hb = eng.span(sct, x, theta, k0, k1, mem)
         t_all[k0 + 1:k1 + 1], x_all[k0 + 1:k1 + 1], th_rows[k0 + 1:k1 + 1] = tb[1:], xb[1:], theta
+        held[k0 + 1:k1 + 1] = hb[1:]
         x, k0 = xb[-1], k1
         if tg is None:
             break
@@ -202,7 +205,8 @@ def fly(mission: Mission, sc: Scenario, say=lambda msg: None) -> Simulation:
         flying.append((tg, programme(st, sol, tg)))
         sct, theta = truth(flying[-1][1])
     wall = time.perf_counter() - c0
-    tr = Trajectory(t_all, x_all, f"{sct.integrator} (C engine, guided)", {}, theta=th_rows)
+    tr = Trajectory(t_all, x_all, f"{sct.integrator} (C engine, guided)", {}, theta=th_rows,
+                    held=held if sct.control is not None else None)
     run = Run(m, sct, replace(fns, theta=theta), x0, tr, wall, eng)
     d = results.evaluate(run, s.kernels.external("invariants"))
     qT = ocp.target_quaternion(st)

@@ -55,6 +55,7 @@ R = [500.0, 0.0, 0.0]
 [scenario.full.control]
 rate_hz = 25.0
 delay = 1
+start_s = 0.5
 target_deg = { t = [0.0, 2.0], value = [[0.0, 0.0, 0.0], [1.0, 0.5, 0.0]], interpolation = "hold" }
 kp = [500.0, 800.0, 900.0]
 ki = [50.0, 80.0, 90.0]
@@ -122,6 +123,8 @@ def test_the_c_engine_controller_gives_the_python_reference_bits(loop):
     assert np.array_equal(c.trajectory.x, p.trajectory.x)
     assert np.array_equal(c.trajectory.held, p.trajectory.held)
     assert np.abs(c.trajectory.held[:, :3]).max() > 1.0  # the loop did act
+    t = c.trajectory.t  # from start_s = 0.5 s on (delay = 1: the first command applies one sample later)
+    assert np.all(c.trajectory.held[t <= 0.5 + 1 / 25.0, :3] == 0.0) and np.any(c.trajectory.held[t > 0.6, :3] != 0.0)
     sc = m.scenario("full", integrator="dop853")
     c = sim.run(m.vehicle, sc, kernels=k, engine="c")
     p = sim.run(m.vehicle, sc, kernels=k, engine="python")

@@ -137,3 +137,20 @@ def test_a_guided_scenario_has_no_fmu_and_no_condition_of_its_own(tmp_path):
         fmu.build(m, "guided")
     with pytest.raises(InputError, match=r"condition\.g\.scenario: guided is guided"):
         linearize(m, "g")
+
+
+def test_the_builtin_guided_slew_is_held_on_its_target_after_the_manoeuvre():
+    """slew_guided: re-planned, then the reaction-control hold from t = 21 s brings the residual
+    error (0.05 deg and 0.04 deg/s at the manoeuvre's end) to a few thousandths of a degree by 40 s;
+    the hold commands nothing before its start."""
+    m = mission.load()
+    res = guidance.fly(m, m.scenario("slew_guided"))
+    g = res.summary["guidance"]
+    d = res.derived
+    t = d.get("t")
+    err = d.get("target_error")
+    assert g["guided"]["manoeuvre_end"]["attitude_error_deg"] < 0.1
+    assert err[-1] < 0.01 and err[-1] < 0.2 * g["guided"]["manoeuvre_end"]["attitude_error_deg"]
+    cmd = np.column_stack([d.get(f"control_command[{k}]") for k in range(3)])
+    assert np.all(cmd[t <= 21.0] == 0.0) and np.abs(cmd[t > 21.5]).max() > 0.5
+    assert res.summary["control"]["final_attitude_error_deg"] == pytest.approx(err[-1], rel=1e-6)

@@ -74,7 +74,8 @@ def map_numbers(sc: Scenario, f) -> Scenario:
             vec("control.sensor.rate_noise", c.rate_noise), f("control.sensor.seed", c.seed), c.lag,
             law=c.law, states=c.states, gain=tuple(vec(f"control.gain[{i}]", row) for i, row in enumerate(c.gain)),
             reference=vec("control.reference", c.reference),
-            held=tuple(f(f"control.held.{n}", a) for n, a in zip(HELD, c.held)))
+            held=tuple(f(f"control.held.{n}", a) for n, a in zip(HELD, c.held)),
+            start_s=f("control.start_s", c.start_s))
     return replace(sc, inputs=inputs, parameters=parameters, drift=drift, burn=burn, rod_length=rods,
                    control=ctl)
 

@@ -42,6 +42,8 @@ MAX_SEED = 2 ** 53
 CONTROL = Table("[scenario.NAME.control]", "a sampled-data attitude controller closing the loop (docs/control.md)", (
     Key("rate_hz", "number", "the sample rate; the command is held between samples", "Hz", required=True,
         limits="> 0; with rk4 its period is a whole number of steps"),
+    Key("start_s", "number", "the controller acts from this time on: before it the command is 0 and the integral "
+        "rests (the filters run); e.g. a hold after a guided manoeuvre", "s", "0", ">= 0"),
     Key("delay", "integer", "computational delay: 1 applies each command one sample late", "samples", "0", "0 | 1"),
     Key("acts_on", "string", "moment: the external moment T_e, body axes (a pure couple); gimbal: the burn's "
         "gimbal, pitch from the law's y axis, yaw from minus its z axis (an engine behind the centre of mass)",
@@ -193,6 +195,7 @@ class Control:
     #: The sample interval's held values, which the engines write into theta at every sample:
     #: the applied command (3), the actuator's output at the sample (3), the sample's time.
     held: tuple[float, ...] = (0.0,) * 7
+    start_s: float = 0.0  # the controller acts from this time on
 
     @property
     def period(self) -> float:
@@ -234,6 +237,7 @@ def parse(x, w: str, program: Callable, duration: float, integrator: str, step: 
         if per < 1.0 - 1e-9 or abs(per - round(per)) > 1e-9 * per:
             raise ConfigError(f"{w}.rate_hz: the sample period {1.0 / rate:g} s is not a whole number of RK4 steps "
                               f"(step {step:g} s)")
+    start = number(x.get("start_s", 0.0), f"{w}.start_s", nonneg=True)
     delay = x.get("delay", 0)
     if isinstance(delay, bool) or not isinstance(delay, int) or delay not in (0, 1):
         raise ConfigError(f"{w}.delay: expected 0 or 1 (samples), got {delay!r}")
@@ -272,7 +276,8 @@ def parse(x, w: str, program: Callable, duration: float, integrator: str, step: 
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
         raise ConfigError(f"{w}.sensor.seed: expected an integer in 0 .. 2^53, got {seed!r}")
     return Control(rate, delay, acts_on, target, gains["kp"], gains["ki"], gains["kd"], ilim, filters, mx, rmax,
-                   tau, bias, noise, float(seed), tau > 0.0, law=law, states=states, gain=gain, reference=reference)
+                   tau, bias, noise, float(seed), tau > 0.0, law=law, states=states, gain=gain, reference=reference,
+                   start_s=start)
 
 
 def _feedback(x: dict, w: str, law: str, tanks: tuple[str, ...], acts_on: str):

@@ -371,8 +371,7 @@ def parse(name: str, data: dict, v: Vehicle, param_sizes: dict[str, int],
     guid = None
     if "guidance" in data:
         guid = control_table.parse_guidance(data["guidance"], f"{w}.guidance", duration, output_step)
-        for k, why in (("inputs", "the study's flight condition is the truth's"), ("burn", "a torque study has none"),
-                       ("control", "the programme is the guidance's")):
+        for k, why in (("inputs", "the study's flight condition is the truth's"), ("burn", "a torque study has none")):
             if k in data:
                 raise ScenarioError(f"{w}.{k}: a guided scenario takes no {k} ({why})")
         if integrator != "dop853":

@@ -127,8 +127,11 @@ class Controller:
                 s[1] = b2 * x - a2 * yv
                 wf[i] = yv
         u = [0.0] * 3
+        start = self.get("start_s")
         for i in range(3):
-            if not self.nz:
+            if t < start:  # not yet acting: no command, the integral at rest
+                v = 0.0
+            elif not self.nz:
                 self.integ[i] = _clamp(self.integ[i] + period * e[i], -ilim[i], ilim[i])
                 v = -(kp[i] * e[i] + ki[i] * self.integ[i] + kd[i] * wf[i])
             else:  # the measured state: e, the filtered rates, the tanks' coordinates
@@ -155,10 +158,11 @@ class Controller:
 
 
 def held_theta(names, theta: np.ndarray, held) -> np.ndarray:
-    """``theta`` with the controller's held values ``held`` (7, or rows (n, 7)) written in."""
+    """``theta`` (one, or rows) with the controller's held values ``held`` (7, or rows (n, 7)) written in."""
     idx = [list(names).index(f"control.held.{n}") for n in HELD]
     held = np.asarray(held, dtype=float)
-    out = np.array(np.broadcast_to(theta, held.shape[:-1] + (theta.size,)), dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    out = np.array(np.broadcast_to(theta, held.shape[:-1] + (theta.shape[-1],)), dtype=float)
     out[..., idx] = held
     return out
 

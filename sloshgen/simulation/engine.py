@@ -119,7 +119,7 @@ def control_context(shape: ScenarioShape) -> dict:
     if shape.measure is None:
         return {"on": 0, "nmem": 0, "nf": 0, "filter_kind": "0", "filter_at": "0", "delay": 0, "lag": 0, "ny": 6,
                 **dict.fromkeys(("rate", "kp", "ki", "kd", "ilim", "max", "rmax", "tau", "bias", "noise", "seed",
-                                 "held", "law", "gain", "ref"), 0)}
+                                 "held", "law", "gain", "ref", "start"), 0)}
     at = {n: k for k, n in enumerate(names)}
     nf = sum(1 for n in names if n.startswith("control.filter[") and n.endswith("].hz"))
     kinds = shape.control_filters
@@ -132,7 +132,8 @@ def control_context(shape: ScenarioShape) -> dict:
             "bias": at["control.sensor.rate_bias[0]"], "noise": at["control.sensor.rate_noise[0]"],
             "seed": at["control.sensor.seed"], "held": at["control.held.command[0]"],
             "law": int("control.gain[0][0]" in at), "ny": int(shape.measure.numel_out(0)),
-            "gain": at.get("control.gain[0][0]", 0), "ref": at.get("control.reference[0]", 0)}
+            "gain": at.get("control.gain[0][0]", 0), "ref": at.get("control.reference[0]", 0),
+            "start": at["control.start_s"]}
 
 
 #: The C engine's code of each filter kind.
@@ -315,22 +316,26 @@ class Engine:
                 progress(k0)
         return Trajectory(t, xs, f"{sc.integrator} (C engine)", total, held)
 
-    def span(self, sc: Scenario, x0: np.ndarray, theta: np.ndarray, k_first: int,
-             k_last: int) -> tuple[np.ndarray, np.ndarray]:
-        """Outputs ``k_first`` to ``k_last`` of scenario ``sc`` (an open-loop one) from ``x0`` at
-        output ``k_first``, in one call: their times and states, x0 first."""
+    def span(self, sc: Scenario, x0: np.ndarray, theta: np.ndarray, k_first: int, k_last: int,
+             mem: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Outputs ``k_first`` to ``k_last`` of scenario ``sc`` from ``x0`` at output ``k_first``, in
+        one call: their times, states (x0 first) and the controller's held values (zeros in open
+        loop); ``mem`` carries a closed loop's controller memory in and out."""
         st = settings(sc)
         st.k_first, st.k_last = k_first, k_last
         n = k_last - k_first
         kinks = sc.breakpoints()
         bps = np.array(kinks or [0.0], dtype=np.float64)
         tb, xb = np.empty(n + 1), np.empty((n + 1, self.model.layout_x.size))
+        hb = np.zeros((n + 1, 7))
         stats = Stats()
-        rc = self.lib.sg_simulate(ctypes.byref(st), np.ascontiguousarray(x0, dtype=np.float64), self._theta(theta),
-                                  bps, len(kinks), tb, xb, ctypes.byref(stats))
+        if mem is None:
+            mem = np.zeros(max(1, control_context(self.shape)["nmem"]))
+        rc = self.lib.sg_simulate_closed(ctypes.byref(st), np.ascontiguousarray(x0, dtype=np.float64),
+                                         self._theta(theta), bps, len(kinks), tb, xb, ctypes.byref(stats), mem, hb)
         if rc:
             raise SimulationError(f"{sc.integrator} (C engine): {status_text(rc, st)} at t = {stats.t_fail:.6g} s")
-        return tb, xb
+        return tb, xb, hb
 
     def run_batch(self, sc: Scenario, x0: np.ndarray, theta: np.ndarray, breaks: list[list[float]],
                   threads: int = 1) -> tuple[np.ndarray, list[dict], np.ndarray]:
