@@ -188,9 +188,10 @@ def test_the_rate_filters_are_tustin_with_prewarping_as_scipy_computes_it():
              *(f"control.filter[0].{f}" for f in ("hz", "zeta", "depth")),
              *(f"control.filter[1].{f}" for f in ("hz", "zeta", "depth")),
              *(f"control.actuator.{g}[{i}]" for g in ("max", "rate_max") for i in range(3)), "control.actuator.tau",
-             *(f"control.sensor.{g}[{i}]" for g in ("rate_bias", "rate_noise") for i in range(3)), "control.sensor.seed"]
+             *(f"control.sensor.{g}[{i}]" for g in ("rate_bias", "rate_noise") for i in range(3)), "control.sensor.seed",
+             "control.start_s"]
     vals = [40.0, 0, 0, 0, 0, 0, 0, 1, 1, 1, math.inf, math.inf, math.inf, 3.0, 0.5, 0.0, 0.7, 0.3, 0.1,
-            *[math.inf] * 6, 0.0, *[0.0] * 6, 0.0]
+            *[math.inf] * 6, 0.0, *[0.0] * 6, 0.0, 0.0]
     ctl = control.Controller(tuple(names), np.array(vals), ("lowpass", "notch"), 0, False)
     rng = np.random.default_rng(3)
     w_in = rng.normal(size=(200, 3))
