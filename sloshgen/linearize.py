@@ -123,13 +123,16 @@ class Linearization:
         arrays = {"A": self.A, "B": self.B, "C": self.C, "D": self.D,
                   "states": np.array(self.states), "inputs": np.array(self.inputs),
                   "outputs": np.array(self.outputs)}
+        if self.closed is not None:  # the discrete closed loop x_{j+1} = A_closed x_j, and the loop opened
+            cl = self.closed  # at the actuator: x_{j+1} = A_open x_j + B_open c_j, controller's c = C_open x_j
+            arrays.update(A_closed=cl.A, A_open=cl.open_loop[0], B_open=cl.open_loop[1], C_open=cl.open_loop[2],
+                          closed_states=np.array(cl.state_names), period=np.array(cl.period))
         owner = Owner("linearize", f"condition {self.condition.name}",
                       inputs_digest(replace(self.model.vehicle, source=""), self.condition),
                       vehicle=vehicle_id(self.model.vehicle))
         staged = Staging(out, owner)
         with staged as stage:
-            np.savez(str(stage / "linear.npz"), A=self.A, B=self.B, C=self.C, D=self.D,
-                     states=arrays["states"], inputs=arrays["inputs"], outputs=arrays["outputs"])
+            np.savez(str(stage / "linear.npz"), **arrays)  # type: ignore[arg-type]  # (numpy's stub: allow_pickle)
             savemat(stage / "linear.mat", {k: (np.array(v, dtype=object) if v.dtype.kind == "U" else v)
                                            for k, v in arrays.items()})
             doc = {"condition": self.condition.__dict__, "acceleration_m_s2": self.acceleration.tolist(),
