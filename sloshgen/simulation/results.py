@@ -471,16 +471,26 @@ def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
     if "guidance" in s:
         figures.append(("guidance", "guidance re-planning", _plot_guidance))
     made = []
-    for name, what, draw in figures:
-        fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        draw(ax, t, v, d, s)
-        ax[1].set_xlabel("t [s]")
-        ax[0].set_title(f"{title}: {what}")
-        fig.tight_layout()
-        fig.savefig(out / f"{name}.png", dpi=110)
-        plt.close(fig)
-        made.append(f"{name}.png")
+    # a line simplified where it deviates by less than a pixel: the residual plots' noise at 1e-16
+    # is thousands of segments a pixel apart (0.2 s of the burn's plots)
+    with plt.rc_context({"path.simplify_threshold": 1.0}):
+        for name, what, draw in figures:
+            made.append(_figure(plt, out, name, f"{title}: {what}", draw, t, v, d, s))
     return made
+
+
+def _figure(plt, out, name: str, title: str, draw, t, v, d: Derived, s: dict) -> str:
+    """One 2 x 1 figure of ``draw`` into ``out/name.png``; its file name."""
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    draw(ax, t, v, d, s)
+    ax[1].set_xlabel("t [s]")
+    ax[0].set_title(title)
+    # fixed margins for the fixed 2 x 1 layout: tight_layout measured every text of the figure
+    # (1 s of the burn's 2.2 s of plots)
+    fig.subplots_adjust(left=0.11, right=0.97, bottom=0.08, top=0.94, hspace=0.08)
+    fig.savefig(out / f"{name}.png", dpi=110)
+    plt.close(fig)
+    return f"{name}.png"
 
 
 def _plot_control(ax, t, v, d: Derived, s: dict) -> None:
