@@ -18,6 +18,7 @@ directories; one left by a killed process is removed by the next run.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -206,10 +207,19 @@ def clean_stale(root: Path) -> list[Path]:
     return remove_stale(root, ".build-")
 
 
+@functools.lru_cache(maxsize=8)
+def _model_and_sources(v: Vehicle) -> tuple[Model, dict[str, str]]:
+    """The model of vehicle ``v`` and its rendered sources: pure functions of ``v`` (a frozen
+    value), made once per process, so a sweep of runs from Python does not rebuild them (0.18 s a
+    run). What is on disk is still verified by content on every :func:`prepare`."""
+    m = build(v)
+    return m, emit.render_files(m)
+
+
 def prepare(v: Vehicle, derivatives: bool = False, say=None) -> Kernels:
     """Generate, compile (if not cached and verified) and return the kernels of vehicle ``v``."""
-    m = build(v)
-    files = emit.render_files(m)
+    m, made = _model_and_sources(v)
+    files = dict(made)  # the process's copy stays as rendered
     root = cache_root()
     d = root / f"{v.name}-{content_key(v, files)[:16]}"
     primal, full = f"lib{v.name}_primal.so", f"lib{v.name}.so"
