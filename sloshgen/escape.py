@@ -123,7 +123,10 @@ def path_component(text: str) -> str:
 
 def shown(text, limit: int = MAX_SHOWN) -> str:
     """``text`` as a message echoes it: ``repr``-quoted, one line, at most ``limit`` characters
-    (the middle elided, so both ends of a long name stay recognisable)."""
+    (the middle elided, so both ends of a long name stay recognisable); a boolean as the mission
+    file spells it (TOML's ``true``, not Python's ``True``)."""
+    if isinstance(text, bool):
+        text = "true" if text else "false"
     r = repr(str(text))
     if len(r) <= limit:
         return r
