@@ -53,14 +53,20 @@ class Plan:
     kept: bool = False  # a failed re-plan: the programme in force was kept
 
 
+def torque(st, sol: ocp.Solution) -> np.ndarray:
+    """The torque of each interval of ``sol`` on the three body axes [N m], (intervals, 3)."""
+    w = ocp.physical_controls(st, sol.w)
+    tq = np.zeros((w.shape[0], 3))
+    for j, axis in enumerate(st.control_axes):
+        tq[:, axis] = w[:, j]
+    return tq
+
+
 def programme(st, sol: ocp.Solution, t0: float) -> dict:
     """The held program table of T_e of solution ``sol`` started at ``t0``: the torque of each
     interval from its knot, zero from the manoeuvre's end on."""
-    w = ocp.physical_controls(st, sol.w)
-    N = w.shape[0]
-    tq = np.zeros((N, 3))
-    for j, axis in enumerate(st.control_axes):
-        tq[:, axis] = w[:, j]
+    tq = torque(st, sol)
+    N = tq.shape[0]
     knots = [t0 + k * sol.T / N for k in range(N + 1)]
     return {"t": knots, "value": [list(map(float, r)) for r in tq] + [[0.0, 0.0, 0.0]], "interpolation": "hold"}
 
@@ -104,12 +110,7 @@ def _plan(s: ocp.Problem, rigid, warm, t: float, say) -> tuple[ocp.Solution, Pla
     sol, rigid = ocp.solve(s, rigid=rigid, warm=warm)
     dt = time.perf_counter() - c0
     ok = bool(sol.stats.get("success", False)) or sol.constraint_violation < ocp.nlp.FEASIBLE
-    st = s.study
-    w = ocp.physical_controls(st, sol.w)
-    tq = np.zeros((w.shape[0], 3))
-    for j, axis in enumerate(st.control_axes):
-        tq[:, axis] = w[:, j]
-    plan = Plan(t, float(sol.T), tq, dt, str(sol.stats.get("return_status", "")),
+    plan = Plan(t, float(sol.T), torque(s.study, sol), dt, str(sol.stats.get("return_status", "")),
                 int(sol.stats.get("iter_count", 0)), kept=not ok)
     say(f"guidance: {'plan' if t == 0 else 're-plan'} at t = {t:g} s: {plan.status}, {plan.iterations} iterations, "
         f"{dt:.2f} s; manoeuvre {'ends' if ok else 'would end'} at t = {t + sol.T:.4g} s")
@@ -185,7 +186,7 @@ def fly(mission: Mission, sc: Scenario, say=lambda msg: None) -> Simulation:
     k0, x = 0, x0
     for tg in [*g.instants, None]:
         k1 = K if tg is None else int(round(tg / sct.output_step))
-        tb, xb, hb = eng.span(sct, x, theta, k0, k1, mem)
+        tb, xb, hb, _ = eng.span(sct, x, theta, k0, k1, mem)
         t_all[k0 + 1:k1 + 1], x_all[k0 + 1:k1 + 1], th_rows[k0 + 1:k1 + 1] = tb[1:], xb[1:], theta
         held[k0 + 1:k1 + 1] = hb[1:]
         x, k0 = xb[-1], k1

@@ -46,7 +46,7 @@ from . import kernels as kern
 from .dynamics import initial_attitude, offsets, program_sx, scenario_functions, thrust_body
 from .dynamics.attitude import dcm_from_euler_321, quat_from_dcm
 from .errors import RunError
-from .loop import closed_loop
+from .loop import closed_loop, participation
 from .mission import Mission
 from .mission.conditions import Condition, ConditionError
 from .staging import Owner, Staging, inputs_digest, json_text, vehicle_id
@@ -519,12 +519,8 @@ def modes(lin: Linearization, tanks: list[str]) -> list[dict]:
         if abs(lam) < 1e-7 or lam.imag < -1e-12:
             continue
         vec = V[:, k]
-        groups = {"attitude": np.linalg.norm(vec[0:3])}
-        for i, name in enumerate(tanks):
-            groups[name] = np.linalg.norm(vec[9 + 4 * i: 11 + 4 * i])
-        total = sum(groups.values()) or 1.0
         out.append({"eigenvalue": [float(lam.real), float(lam.imag)],
                     "frequency_hz": float(abs(lam) / (2 * math.pi)),
                     "damping_ratio": float(-lam.real / abs(lam)),
-                    "participation": {n: float(g / total) for n, g in groups.items()}})
+                    "participation": participation(vec, tanks, 9)})  # after theta, omega, v
     return out

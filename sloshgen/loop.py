@@ -246,17 +246,28 @@ def _modes(cl: ClosedLoop, lin: Any) -> list[dict]:
         if abs(s) < 1e-9:
             continue
         vec = V[:, k]
-        groups = {"attitude": float(np.linalg.norm(vec[0:3]))}
-        for i, name in enumerate(tanks):
-            groups[name] = float(np.linalg.norm(vec[6 + 4 * i: 8 + 4 * i]))  # after theta, omega
-        total = sum(groups.values())
-        if total < 1e-9 * float(np.linalg.norm(vec)):  # a mode of the controller alone (a filter of an axis
-            groups = {}  # without gains): the plant does not take part, its ratios would be round-off
-        total = total or 1.0
+        part = participation(vec, tanks, 6)  # the tanks after theta and omega (no velocity here)
+        if sum(float(np.linalg.norm(vec[a:b])) for a, b in _groups(tanks, 6)) < 1e-9 * float(np.linalg.norm(vec)):
+            part = {}  # a mode of the controller alone (a filter of an axis without gains): round-off ratios
         out.append({"z": [float(z.real), float(z.imag)], "s": [float(s.real), float(s.imag)],
                     "frequency_hz": float(abs(s) / (2 * math.pi)), "damping_ratio": float(-s.real / abs(s)),
-                    "participation": {n: g / total for n, g in groups.items()}})
+                    "participation": part})
     return out
+
+
+def _groups(tanks: list[str], first: int) -> list[tuple[int, int]]:
+    """The slices of a mode vector that are the attitude (0:3) and each tank's deflection (two from
+    ``first`` on, four states a tank)."""
+    return [(0, 3)] + [(first + 4 * i, first + 4 * i + 2) for i in range(len(tanks))]
+
+
+def participation(vec: np.ndarray, tanks: list[str], first: int) -> dict[str, float]:
+    """The share of the attitude and of each tank in a mode's configuration: the norms of their
+    parts of the mode vector ``vec`` (the tanks' deflections from index ``first`` on), normalised
+    to sum to 1. One definition for the open-loop modes and the closed loop's."""
+    norms = [float(np.linalg.norm(vec[a:b])) for a, b in _groups(tanks, first)]
+    total = sum(norms) or 1.0
+    return {n: g / total for n, g in zip(["attitude", *tanks], norms)}
 
 
 #: Frequencies of the margins' sweep: from this fraction of the Nyquist frequency up to it, log-spaced.

@@ -63,11 +63,11 @@ def tolerance(x, where: str) -> float:
     return x
 
 
-def vector(x, where: str) -> tuple[float, float, float]:
-    """A list of three finite numbers."""
+def vector(x, where: str, positive=False, nonneg=False) -> tuple[float, float, float]:
+    """A list of three finite numbers (each optionally positive or non-negative, as :func:`number`)."""
     if not isinstance(x, list) or len(x) != 3:
         raise ConfigError(f"{where}: expected a list of 3 numbers, got {shown(x)}")
-    a, b, c = (number(v, f"{where}[{k}]") for k, v in enumerate(x))
+    a, b, c = (number(v, f"{where}[{k}]", positive=positive, nonneg=nonneg) for k, v in enumerate(x))
     return a, b, c
 
 

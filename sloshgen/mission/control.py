@@ -26,7 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from sloshgen.limits import MAX_STEPS
-from sloshgen.validate import ConfigError, Key, Table, choice, number
+from sloshgen.validate import ConfigError, Key, Table, choice, number, vector
 
 from .program import Program
 
@@ -203,13 +203,6 @@ class Control:
         return 1.0 / self.rate_hz
 
 
-def _three(x, where: str, positive: bool = False, nonneg: bool = False) -> tuple[float, float, float]:
-    if not isinstance(x, list) or len(x) != 3:
-        raise ConfigError(f"{where}: expected a list of 3 numbers, got {x!r}")
-    a, b, c = (number(v, f"{where}[{k}]", positive=positive, nonneg=nonneg) for k, v in enumerate(x))
-    return a, b, c
-
-
 def feedback_states(tanks) -> tuple[str, ...]:
     """The coordinates z of a state-feedback law: the linear model's states without the velocity of p."""
     names = ["theta_x", "theta_y", "theta_z", "omega_x", "omega_y", "omega_z"]
@@ -247,31 +240,31 @@ def parse(x, w: str, program: Callable, duration: float, integrator: str, step: 
     target = program(x.get("target_deg", [0.0, 0.0, 0.0]), f"{w}.target_deg", 3)
     law = choice(x.get("law", "pid"), f"{w}.law", ("pid", "state_feedback"))
     states, gain, reference = _feedback(x, w, law, tanks, acts_on)
-    gains = {k: _three(x.get(k, [0.0, 0.0, 0.0]), f"{w}.{k}", nonneg=True) for k in ("kp", "ki", "kd")}
+    gains = {k: vector(x.get(k, [0.0, 0.0, 0.0]), f"{w}.{k}", nonneg=True) for k in ("kp", "ki", "kd")}
     if acts_on == "gimbal":
         for k, g in gains.items():
             if g[0] != 0.0:
                 raise ConfigError(f"{w}.{k}[0]: a gimbal has no roll authority; the roll gain must be 0")
     inf = (math.inf, math.inf, math.inf)
-    ilim = _three(x["integral_limit"], f"{w}.integral_limit", positive=True) if "integral_limit" in x else inf
+    ilim = vector(x["integral_limit"], f"{w}.integral_limit", positive=True) if "integral_limit" in x else inf
     filters = _filters(x.get("filter", []), f"{w}.filter", rate)
     act = x.get("actuator", {})
     if not isinstance(act, dict):
         raise ConfigError(f"{w}.actuator: expected a table")
     ACTUATOR.check(act, f"{w}.actuator")
-    mx = _three(act["max"], f"{w}.actuator.max", positive=True) if "max" in act else inf
+    mx = vector(act["max"], f"{w}.actuator.max", positive=True) if "max" in act else inf
     if acts_on == "gimbal" and "max" not in act:
         mx = (30.0, 30.0, 30.0)
     if acts_on == "gimbal" and any(a > 30.0 for a in mx):
         raise ConfigError(f"{w}.actuator.max: a gimbal command stays within 30 deg")
-    rmax = _three(act["rate_max"], f"{w}.actuator.rate_max", positive=True) if "rate_max" in act else inf
+    rmax = vector(act["rate_max"], f"{w}.actuator.rate_max", positive=True) if "rate_max" in act else inf
     tau = number(act.get("tau", 0.0), f"{w}.actuator.tau", nonneg=True)
     sen = x.get("sensor", {})
     if not isinstance(sen, dict):
         raise ConfigError(f"{w}.sensor: expected a table")
     SENSOR.check(sen, f"{w}.sensor")
-    bias = _three(sen.get("rate_bias", [0.0, 0.0, 0.0]), f"{w}.sensor.rate_bias")
-    noise = _three(sen.get("rate_noise", [0.0, 0.0, 0.0]), f"{w}.sensor.rate_noise", nonneg=True)
+    bias = vector(sen.get("rate_bias", [0.0, 0.0, 0.0]), f"{w}.sensor.rate_bias")
+    noise = vector(sen.get("rate_noise", [0.0, 0.0, 0.0]), f"{w}.sensor.rate_noise", nonneg=True)
     seed = sen.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
         raise ConfigError(f"{w}.sensor.seed: expected an integer in 0 .. 2^53, got {seed!r}")

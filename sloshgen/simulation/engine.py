@@ -273,59 +273,44 @@ class Engine:
 
     def run(self, sc: Scenario, x0: np.ndarray, theta: np.ndarray, progress=None,
             chunk_s: float = 0.2) -> Trajectory:
-        """Integrate scenario ``sc`` from ``x0``. The run is one C call per ``chunk_s`` seconds or
-        so (sized from the first outputs), so ``progress(k)`` reports and Ctrl-C stops a long run."""
-        st = settings(sc)
-        nx = self.model.layout_x.size
-        K = st.n_output
+        """Integrate scenario ``sc`` from ``x0``. The run is one C call (:meth:`span`) per ``chunk_s``
+        seconds or so (sized from the first outputs), so ``progress(k)`` reports and Ctrl-C stops a
+        long run; a closed loop's controller memory is carried from call to call."""
+        K = settings(sc).n_output
         t = np.empty(K + 1)
-        xs = np.empty((K + 1, nx))
+        xs = np.empty((K + 1, self.model.layout_x.size))
         xs[0] = x0
         t[0] = 0.0
-        kinks = sc.breakpoints()
-        bps = np.array(kinks or [0.0], dtype=np.float64)  # a valid pointer without kinks
-        nb = len(kinks)
-        th = self._theta(theta)
         total: dict[str, int] = {}
-        closed = self.shape.measure is not None
-        mem = np.zeros(max(1, control_context(self.shape)["nmem"]))  # the controller's, carried across calls
-        held = np.zeros((K + 1, 7)) if closed else None
+        mem = np.zeros(max(1, control_context(self.shape)["nmem"]))
+        held = np.zeros((K + 1, 7)) if self.shape.measure is not None else None
         per, k0 = 8, 0
         while k0 < K:
-            st.k_first, st.k_last = k0, min(K, k0 + per)
-            n = st.k_last - st.k_first
-            tb = np.empty(n + 1)
-            xb = np.empty((n + 1, nx))
-            hb = np.zeros((n + 1, 7))
-            stats = Stats()
+            k1 = min(K, k0 + per)
             c0 = time.perf_counter()
-            rc = self.lib.sg_simulate_closed(ctypes.byref(st), np.ascontiguousarray(xs[k0]), th, bps, nb,
-                                             tb, xb, ctypes.byref(stats), mem, hb)
-            per = max(1, min(K, int(chunk_s * n / max(time.perf_counter() - c0, 1e-9))))
-            if rc:
-                raise SimulationError(f"{sc.integrator} (C engine): {status_text(rc, st)} "
-                                      f"at t = {stats.t_fail:.6g} s")
-            t[k0 + 1:k0 + n + 1] = tb[1:]
-            xs[k0 + 1:k0 + n + 1] = xb[1:]
+            tb, xb, hb, stats = self.span(sc, xs[k0], theta, k0, k1, mem)
+            per = max(1, min(K, int(chunk_s * (k1 - k0) / max(time.perf_counter() - c0, 1e-9))))
+            t[k0 + 1:k1 + 1] = tb[1:]
+            xs[k0 + 1:k1 + 1] = xb[1:]
             if held is not None:
-                held[k0:k0 + n + 1] = hb
-            for key, val in stats.as_dict(sc.integrator).items():
+                held[k0:k1 + 1] = hb
+            for key, val in stats.items():
                 total[key] = total.get(key, 0) + val
-            k0 = st.k_last
+            k0 = k1
             if progress:
                 progress(k0)
         return Trajectory(t, xs, f"{sc.integrator} (C engine)", total, held)
 
     def span(self, sc: Scenario, x0: np.ndarray, theta: np.ndarray, k_first: int, k_last: int,
-             mem: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             mem: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
         """Outputs ``k_first`` to ``k_last`` of scenario ``sc`` from ``x0`` at output ``k_first``, in
-        one call: their times, states (x0 first) and the controller's held values (zeros in open
-        loop); ``mem`` carries a closed loop's controller memory in and out."""
+        one call: their times, states (x0 first), the controller's held values (zeros in open
+        loop) and the call's statistics; ``mem`` carries a closed loop's controller memory in and out."""
         st = settings(sc)
         st.k_first, st.k_last = k_first, k_last
         n = k_last - k_first
         kinks = sc.breakpoints()
-        bps = np.array(kinks or [0.0], dtype=np.float64)
+        bps = np.array(kinks or [0.0], dtype=np.float64)  # a valid pointer without kinks
         tb, xb = np.empty(n + 1), np.empty((n + 1, self.model.layout_x.size))
         hb = np.zeros((n + 1, 7))
         stats = Stats()
@@ -335,7 +320,7 @@ class Engine:
                                          self._theta(theta), bps, len(kinks), tb, xb, ctypes.byref(stats), mem, hb)
         if rc:
             raise SimulationError(f"{sc.integrator} (C engine): {status_text(rc, st)} at t = {stats.t_fail:.6g} s")
-        return tb, xb, hb
+        return tb, xb, hb, stats.as_dict(sc.integrator)
 
     def run_batch(self, sc: Scenario, x0: np.ndarray, theta: np.ndarray, breaks: list[list[float]],
                   threads: int = 1) -> tuple[np.ndarray, list[dict], np.ndarray]:
