@@ -28,7 +28,7 @@ from typing import Any
 
 import casadi as ca
 
-from sloshgen.derivation.blocks import NO_TERMS, Concrete, Pend, blocks, rank_one
+from sloshgen.derivation.blocks import NO_TERMS, Pend, blocks, fold, rank_one
 
 from . import slosh
 from .config import ConfigError, Vehicle
@@ -117,7 +117,7 @@ class CasadiOps:
     @staticmethod
     def sum(items, term):
         """A plain fold, as for sympy; over no pendulums (the body's own part) zero."""
-        out = Concrete.sum(items, term)
+        out = fold(items, term)
         return Mx(0) if out is NO_TERMS else out
 
     @staticmethod

@@ -29,20 +29,11 @@ import sympy as sp
 
 from . import printed as P
 from .algebra import I3, Rules, S, dot, freeze, rational_rotation, sq, vec, vec_t
-from .blocks import (
-    Concrete,
-    Pend,
-    T,
-    Tex,
-    assemble,
-    blocks,
-    concrete_pendulum,
-    rank_one_blocks,
-    tex_blocks,
-)
+from .blocks import Pend, blocks, rank_one_blocks
 from .bobs import BodyWithBobs
 from .exact import Evaluator, rational_value
 from .exact import P as PRIME
+from .grouped import Concrete, T, Tex, assemble, concrete_pendulum, tex_blocks
 from .meshchersky import RigidBodyOfVariableMass, system13_residual
 from .pendulum import SphericalPendulum
 from .systems import CoupledSystem, frozen_aggregates

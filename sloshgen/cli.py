@@ -8,6 +8,7 @@ import os
 import signal
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 from . import __version__
@@ -106,11 +107,36 @@ def cmd_generate(args) -> int:
     return 0
 
 
-def _bar(args, total: int, desc: str, unit: str):
-    from tqdm import tqdm
+class _Bar:
+    """A progress bar on stderr that appears once a run has taken 2 s: tqdm is imported then,
+    so a warm command that ends sooner does not pay its import (40 ms of a 0.5 s command)."""
 
-    return tqdm(total=total, desc=desc, unit=unit, delay=2.0, disable=args.quiet,
-                file=sys.stderr, leave=False)
+    DELAY_S = 2.0
+
+    def __init__(self, args, total: int, desc: str, unit: str):
+        self.kw = {"total": total, "desc": desc, "unit": unit, "file": sys.stderr, "leave": False}
+        self.disable = bool(args.quiet)
+        self.n = 0
+        self.t0 = time.monotonic()
+        self.bar = None
+
+    def update(self, k: int) -> None:
+        self.n += k
+        if self.bar is not None:
+            self.bar.update(k)
+        elif not self.disable and time.monotonic() - self.t0 >= self.DELAY_S:
+            from tqdm import tqdm
+
+            self.bar = tqdm(initial=self.n, **self.kw)  # drawn now
+            _BAR_DRAWN[0] = True
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _bar(args, total: int, desc: str, unit: str) -> _Bar:
+    return _Bar(args, total, desc, unit)
 
 
 #: Whether a progress bar has drawn a line the final message must not continue (a bar into a file
@@ -118,12 +144,10 @@ def _bar(args, total: int, desc: str, unit: str):
 _BAR_DRAWN = [False]
 
 
-def _tick(bar, n: int) -> None:
+def _tick(bar: _Bar, n: int) -> None:
     """Progress, and the point where a swallowed SIGTERM is noticed mid-run."""
     check_terminated()
     bar.update(n)
-    if not bar.disable and getattr(bar, "last_print_t", 0.0) >= bar.start_t + bar.delay:
-        _BAR_DRAWN[0] = True
 
 
 def _last_line(text: str) -> None:

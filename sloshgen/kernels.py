@@ -14,6 +14,14 @@ only the objects whose hash still matches and the sources whose text is the one 
 an object taken from another entry (the kernel's, linked into an engine) is hashed against that
 entry's manifest first. Builds run in ``.build-<pid>-*`` staging
 directories; one left by a killed process is removed by the next run.
+
+Finding an entry by the hash of the generated C means generating the C (0.14 s for the kernels).
+A warm command finds it by the hash of what the C is generated from instead (:func:`recipe_key`:
+sloshgen's own code and templates, CasADi's version, the compiler and flags, and the vehicle or
+the scenario shape), through ``.index/<kind>-<recipe>.json``, which names the entry and the
+SHA-256 of each library it was recorded with. An index is used only when the entry's manifest
+and the library's content still carry those hashes; any doubt (a changed line of sloshgen, a
+damaged library, an unreadable index) falls back to generating, which rewrites the index.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ import json
 import os
 import shutil
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import casadi as ca
@@ -37,6 +45,7 @@ from sloshgen.errors import BuildError, RunError, os_problem
 from sloshgen.staging import remove_stale, write_atomic
 
 MANIFEST = "manifest.json"
+INDEX = ".index"  # hidden: not an entry, never pruned as one
 
 
 def preamble(m: Model, path: str, what: str) -> str:
@@ -118,7 +127,21 @@ def prune(max_bytes: float, root: Path | None = None, keep: tuple[Path, ...] = (
         if not e.path.exists():
             total -= e.bytes
             removed.append(e.path)
+    if removed:
+        _sweep_index(root or cache_root())
     return removed
+
+
+def _sweep_index(root: Path) -> None:
+    """Drop the index records whose entry is gone (pruned, cleaned)."""
+    for path in (root / INDEX).glob("*.json") if (root / INDEX).is_dir() else ():
+        try:
+            entry = json.loads(path.read_text(encoding="utf-8"))["entry"]
+            gone = not (root / str(entry)).is_dir()
+        except (OSError, ValueError, KeyError, TypeError):
+            gone = True
+        if gone:
+            path.unlink(missing_ok=True)
 
 
 def max_bytes() -> float:
@@ -202,30 +225,113 @@ def _reuse_verified(stage: Path, files: dict[str, str]) -> None:
             emit.stage_files({rel: text}, stage)
 
 
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """SHA-256 of sloshgen's own code and templates (:func:`tree_digest` of the trees of
+    ``sloshgen``, ``codegen`` and ``derivation``): everything that could change a generated file,
+    so an index recorded by another version or an edited checkout is never used. A few
+    milliseconds, once per process."""
+    import sloshgen
+    from sloshgen import codegen, derivation
+
+    return tree_digest([(pkg.__name__, Path(pkg.__file__).parent) for pkg in (sloshgen, codegen, derivation)])
+
+
+def tree_digest(tops: list[tuple[str, Path]]) -> str:
+    """SHA-256 of every ``.py``, ``.j2`` and ``.toml`` file under each (name, directory) of ``tops``,
+    by name and relative path (``__pycache__`` left out)."""
+    h = hashlib.sha256()
+    for name, top in tops:
+        for path in sorted(top.rglob("*")):
+            if path.suffix in (".py", ".j2", ".toml") and "__pycache__" not in path.parts:
+                h.update(f"{name}/{path.relative_to(top).as_posix()}".encode() + b"\0"
+                         + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def recipe_key(kind: str, *parts: str) -> str:
+    """SHA-256 of what the files of a cache entry of ``kind`` are generated from: sloshgen's code
+    (:func:`code_digest`), its and CasADi's versions, the compiler and flags, and ``parts`` (the
+    vehicle, the scenario shape, the kernel entry)."""
+    be = emit.C_BACKEND
+    cc = os.environ.get("CC", "cc")
+    h = hashlib.sha256()
+    for part in (kind, __version__, emit.CASADI_VERSION, code_digest(), cc, str(shutil.which(cc)), be.cflags,
+                 be.opt_primal, be.opt_derivatives, *parts):
+        h.update(part.encode() + b"\0")
+    return h.hexdigest()
+
+
+def lookup(root: Path, recipe: str, need: list[str]) -> Path | None:
+    """The entry the index ``recipe`` names, if every library of ``need`` is recorded there and
+    its content and manifest still carry the recorded hash; None otherwise (generate instead)."""
+    try:
+        rec = json.loads((root / INDEX / f"{recipe}.json").read_text(encoding="utf-8"))
+        d = root / rec["entry"]
+        libs = rec["libraries"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if not isinstance(rec["entry"], str) or "/" in rec["entry"] or rec["entry"].startswith("."):
+        return None
+    sums = _manifest(d)
+    for lib in need:
+        want = libs.get(lib) if isinstance(libs, dict) else None
+        if not want or sums.get(lib) != want or not (d / lib).is_file() or _sha256(d / lib) != want:
+            return None
+    try:  # used now: the last to be pruned
+        os.utime(d / MANIFEST)
+    except OSError:
+        pass
+    return d
+
+
+def record(root: Path, recipe: str, d: Path, libs: list[str]) -> None:
+    """Index entry ``d`` under ``recipe`` with the manifest's hash of each of ``libs`` present; a
+    read-only cache is left unindexed (the next run generates again)."""
+    sums = _manifest(d)
+    rec = {"entry": d.name, "libraries": {lib: sums[lib] for lib in libs if lib in sums}}
+    try:
+        (root / INDEX).mkdir(exist_ok=True)
+        write_atomic(root / INDEX / f"{recipe}.json", json.dumps(rec, indent=1, sort_keys=True) + "\n")
+    except (OSError, RunError):
+        pass
+
+
 def clean_stale(root: Path) -> list[Path]:
     """Remove build staging left by processes that died (their pid is in the name)."""
     return remove_stale(root, ".build-")
 
 
 @functools.lru_cache(maxsize=8)
-def _model_and_sources(v: Vehicle) -> tuple[Model, dict[str, str]]:
-    """The model of vehicle ``v`` and its rendered sources: pure functions of ``v`` (a frozen
-    value), made once per process, so a sweep of runs from Python does not rebuild them (0.18 s a
-    run). What is on disk is still verified by content on every :func:`prepare`."""
-    m = build(v)
-    return m, emit.render_files(m)
+def model(v: Vehicle) -> Model:
+    """The model of vehicle ``v``: a pure function of ``v`` (a frozen value), built once per
+    process, so a sweep of runs from Python does not rebuild it."""
+    return build(v)
+
+
+@functools.lru_cache(maxsize=8)
+def _sources(v: Vehicle) -> dict[str, str]:
+    """The rendered sources of vehicle ``v``'s kernels, once per process. What is on disk is
+    still verified by content on every :func:`prepare`."""
+    return emit.render_files(model(v))
 
 
 def prepare(v: Vehicle, derivatives: bool = False, say=None) -> Kernels:
-    """Generate, compile (if not cached and verified) and return the kernels of vehicle ``v``."""
-    m, made = _model_and_sources(v)
-    files = dict(made)  # the process's copy stays as rendered
+    """Generate, compile (if not cached and verified) and return the kernels of vehicle ``v``;
+    found by :func:`recipe_key` without generating when nothing changed."""
     root = cache_root()
-    d = root / f"{v.name}-{content_key(v, files)[:16]}"
     primal, full = f"lib{v.name}_primal.so", f"lib{v.name}.so"
-    ok = ensure(d, files, [primal, full] if derivatives else [primal], (full,), say,
-                f"the {v.name} kernels")
-    return Kernels(model=m, directory=d, primal=d / primal, full=d / full if ok[full] else None)
+    need = [primal, full] if derivatives else [primal]
+    recipe = "kernels-" + recipe_key("kernels", repr(replace(v, source="")))
+    d = lookup(root, recipe, need)
+    if d is not None:
+        has_full = derivatives or lookup(root, recipe, [full]) is not None
+        return Kernels(model=model(v), directory=d, primal=d / primal, full=d / full if has_full else None)
+    files = dict(_sources(v))  # the process's copy stays as rendered
+    d = root / f"{v.name}-{content_key(v, files)[:16]}"
+    ok = ensure(d, files, need, (full,), say, f"the {v.name} kernels")
+    record(root, recipe, d, [primal, full])
+    return Kernels(model=model(v), directory=d, primal=d / primal, full=d / full if ok[full] else None)
 
 
 def ensure(d: Path, files: dict[str, str], need: list[str], also: tuple[str, ...] | list[str] = (), say=None,

@@ -10,13 +10,18 @@ from __future__ import annotations
 
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import jinja2
+if TYPE_CHECKING:
+    import jinja2
 
 
 @cache
 def environment(directory: Path) -> jinja2.Environment:
-    """The environment that loads templates from ``directory``."""
+    """The environment that loads templates from ``directory`` (jinja2 imported here: a warm
+    command that finds everything cached renders nothing)."""
+    import jinja2
+
     return jinja2.Environment(loader=jinja2.FileSystemLoader(str(directory)),
                               undefined=jinja2.StrictUndefined, keep_trailing_newline=True,
                               autoescape=False, trim_blocks=False, lstrip_blocks=False)

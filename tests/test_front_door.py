@@ -388,7 +388,7 @@ def test_cache_is_keyed_by_content_and_verified(tmp_path):
     d1 = _prepare(tmp_path, a, cache).stdout.split()[0]
     d2 = _prepare(tmp_path, b, cache).stdout.split()[0]
     assert d1 == d2  # the same vehicle under another file name: one build
-    assert [p.name for p in cache.iterdir()] == [Path(d1).name]
+    assert [p.name for p in cache.iterdir() if p.name != ".index"] == [Path(d1).name]
     lib = Path(d1) / "libupper_stage_primal.so"
     good = lib.read_bytes()
     lib.write_bytes(good[: len(good) // 3])  # a truncated cached library would SIGBUS on load

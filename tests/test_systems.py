@@ -5,8 +5,9 @@ import random
 import pytest
 import sympy as sp
 
-from sloshgen.derivation.blocks import Concrete, assemble, blocks, concrete_pendulum
+from sloshgen.derivation.blocks import blocks
 from sloshgen.derivation.exact import Evaluator
+from sloshgen.derivation.grouped import Concrete, assemble, concrete_pendulum
 from sloshgen.derivation.systems import CoupledSystem, frozen_aggregates
 
 

@@ -39,7 +39,7 @@ from sloshgen.codegen import emit
 from sloshgen.codegen.model import Model
 from sloshgen.dynamics import ScenarioFunctions, ScenarioShape
 from sloshgen.escape import c_comment, c_string
-from sloshgen.kernels import Kernels, cache_root, ensure, preamble, without_preamble
+from sloshgen.kernels import Kernels, cache_root, ensure, lookup, preamble, recipe_key, record, without_preamble
 from sloshgen.limits import MAX_SEGMENT_STEPS, MAX_THREADS
 from sloshgen.mission.scenario import Scenario
 from sloshgen.templating import environment
@@ -390,13 +390,20 @@ def key(k: Kernels, files: dict[str, str]) -> str:
 
 
 def prepare(k: Kernels, shape: ScenarioShape, say=None) -> Engine:
-    """The engine of kernels ``k`` and scenario shape ``shape``: built once, cached, loaded."""
-    files = render(k.model, shape, k.directory)
-    d = cache_root() / f"{k.model.name}-engine-{key(k, files)[:16]}"
-    # the kernel's object from its own build (same compiler, flags and source): only the engine
-    # and the scenario functions are compiled per shape
-    ensure(d, files, [LIBRARY], say=say, what=f"the {k.model.name} simulation engine",
-           objects=(k.directory / f"{k.model.name}.o",))
+    """The engine of kernels ``k`` and scenario shape ``shape``: built once, cached, loaded;
+    found by :func:`sloshgen.kernels.recipe_key` (the kernel's entry and the shape's key) without
+    rendering when nothing changed."""
+    root = cache_root()
+    recipe = "engine-" + recipe_key("engine", k.directory.name, shape.key)
+    d = lookup(root, recipe, [LIBRARY])
+    if d is None:
+        files = render(k.model, shape, k.directory)
+        d = root / f"{k.model.name}-engine-{key(k, files)[:16]}"
+        # the kernel's object from its own build (same compiler, flags and source): only the
+        # engine and the scenario functions are compiled per shape
+        ensure(d, files, [LIBRARY], say=say, what=f"the {k.model.name} simulation engine",
+               objects=(k.directory / f"{k.model.name}.o",))
+        record(root, recipe, d, [LIBRARY])
     return Engine.load(k.model, shape, d / LIBRARY)
 
 

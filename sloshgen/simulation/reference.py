@@ -130,24 +130,52 @@ def _dop853(sc: Scenario, F: ca.Function, fns: ScenarioFunctions, t_out, xs, tic
 
 
 def _cvodes(sc: Scenario, Fd: ca.Function, fns: ScenarioFunctions, t_out, xs, tick) -> dict:
-    X = ca.MX.sym("x", xs.shape[1])
-    tau = ca.MX.sym("tau")
-    par = ca.MX.sym("par", 2)  # (start time, interval length)
-    dae = {"x": X, "p": par, "t": tau,
-           "ode": par[1] * Fd(par[0] + par[1] * tau, X, par[0] + par[1] / 2)}
-    I = ca.integrator("I", "cvodes", dae, 0.0, [1.0],
-                      {"abstol": sc.atol, "reltol": sc.rtol, "max_num_steps": 100000})
+    """CVODES (BDF, Newton with the Jacobian of the compiled kernels' derivatives), one call per
+    smooth stretch between the programs' kinks with the output times inside it as its grid:
+    restarting BDF at every output time (as a projection at output times must) costs its
+    start-up, a few small steps, each time."""
+    nx = xs.shape[1]
+    X, T, Tm = ca.MX.sym("x", nx), ca.MX.sym("t"), ca.MX.sym("tm")
+    dae = {"x": X, "p": Tm, "t": T, "ode": Fd(T, X, Tm)}
+    opts = {"abstol": sc.atol, "reltol": sc.rtol, "max_num_steps": 100000}
+    totals: dict[str, float] = {}
 
-    def advance(x, s0, s1):
+    def call(I, x, tm, s0):
         try:
-            return np.array(I(x0=x, p=[s0, s1 - s0])["xf"].full()).ravel()
+            out = np.array(I(x0=x, p=tm)["xf"].full())
         except RuntimeError as exc:
-            raise SimulationError(f"CVODES failed at t = {s0:.6g} s: "
-                                  f"{str(exc).splitlines()[-1]}") from None
+            raise SimulationError(f"CVODES failed after t = {s0:.6g} s: {str(exc).splitlines()[-1]}") from None
+        for key, val in I.stats().items():
+            if key in ("nsteps", "nfevals", "nlinsetups", "netfails", "nniters", "nncfails", "n_call_jacF"):
+                totals[key] = totals.get(key, 0) + val
+        return out
 
-    _segmented(sc, fns, t_out, xs, advance, tick)
-    stats = dict(I.stats())
-    return {k: v for k, v in stats.items() if isinstance(v, (int, float, bool))}
+    if sc.drift.project:  # a restart at every output time: one integrator of normalised time
+        tau, par = ca.MX.sym("tau"), ca.MX.sym("par", 2)
+        I = ca.integrator("I", "cvodes", {"x": X, "p": par, "t": tau,
+                                          "ode": par[1] * Fd(par[0] + par[1] * tau, X, par[0] + par[1] / 2)},
+                          0.0, [1.0], opts)
+        _segmented(sc, fns, t_out, xs, lambda x, s0, s1: call(I, x, [s0, s1 - s0], s0)[:, -1], tick)
+        return totals
+    cuts = [0.0] + [c for c in sc.breakpoints() if 0.0 < c < t_out[-1]] + [float(t_out[-1])]
+    x, k = xs[0].copy(), 0
+    for s0, s1 in zip(cuts[:-1], cuts[1:]):
+        inside = [float(t) for t in t_out[k + 1:] if t < s1]
+        grid = inside + [s1]
+        I = ca.integrator("I", "cvodes", dae, s0, grid, opts)
+        out = call(I, x, 0.5 * (s0 + s1), s0)
+        for j, t in enumerate(inside):
+            k += 1
+            _check_finite(t, out[:, j])
+            xs[k] = out[:, j]
+            tick(k)
+        x = out[:, -1]
+        if k + 1 < t_out.size and t_out[k + 1] == s1:  # s1 is itself an output time
+            k += 1
+            _check_finite(s1, x)
+            xs[k] = x
+            tick(k)
+    return totals
 
 
 # ----------------------------------------------------------------------------------------------

@@ -441,9 +441,10 @@ NPZ_MATRICES = frozenset({"x", "u", "p", "columns", "units"})
 
 
 def write_npz(path, tr: Trajectory, d: Derived) -> None:
-    """``trajectory.npz``: the CSV's columns as arrays plus the x, u, p matrices."""
+    """``trajectory.npz``: the CSV's columns as arrays plus the x, u, p matrices. Not compressed:
+    doubles of a trajectory deflate by a quarter at most, for 0.1 s of a 0.5 s command."""
     arrays: dict[str, Any] = {n: val for n, _, val in d.columns}
-    np.savez_compressed(path, x=tr.x, u=d.u, p=d.p, columns=np.array([n for n, _, _ in d.columns]),
+    np.savez(path, x=tr.x, u=d.u, p=d.p, columns=np.array([n for n, _, _ in d.columns]),
                         units=np.array([u for _, u, _ in d.columns]), **arrays)
 
 
