@@ -234,7 +234,7 @@ def code_digest() -> str:
     import sloshgen
     from sloshgen import codegen, derivation
 
-    return tree_digest([(pkg.__name__, Path(pkg.__file__).parent) for pkg in (sloshgen, codegen, derivation)])
+    return tree_digest([(pkg.__name__, Path(str(pkg.__file__)).parent) for pkg in (sloshgen, codegen, derivation)])
 
 
 def tree_digest(tops: list[tuple[str, Path]]) -> str:
