@@ -65,6 +65,29 @@ def test_samples_depend_only_on_seed_and_index():
     assert np.all(np.abs(flows) <= 0.25)
 
 
+@pytest.mark.parametrize("a, b", [(-2.5, 2.5), (-0.1, 3.0), (0.0, 1.0), (-5.0, 0.0), (-8.0, 0.1), (-1e-9, 1e-9)])
+def test_the_truncated_normal_is_scipys(a, b):
+    """Our quantile of the truncated normal (no scipy.stats import) against scipy's truncnorm.ppf
+    on 2000 uniform draws, and a study's truncated draw against scipy's truncnorm.rvs from the same
+    generator state."""
+    from scipy.stats import truncnorm
+
+    from sloshgen.mission.dispersions import truncated_normal_ppf
+
+    q = np.random.default_rng(11).uniform(size=2000)
+    ours = np.array([truncated_normal_ppf(float(x), a, b) for x in q])
+    assert np.max(np.abs(ours - truncnorm.ppf(q, a, b))) < 1e-12 * max(1.0, abs(a), abs(b))
+    assert np.all((ours >= a) & (ours <= b))
+    _, study, _ = load()
+    d = next(d for d in study.dispersions if d.distribution == "truncnormal")
+    for i in range(20):
+        rng = np.random.default_rng([5, i])
+        for e in study.dispersions[:study.dispersions.index(d)]:  # the draws before it
+            rng.standard_normal() if e.distribution == "normal" else rng.uniform()
+        want = truncnorm.rvs(d.low / d.sigma, d.high / d.sigma, scale=d.sigma, random_state=rng)
+        assert abs(mc.sample(study, 5, i)[d.target] - want) < 1e-15
+
+
 def test_local_cluster_gives_exactly_the_serial_results(lib, serial, tmp_path):
     from distributed import Client, LocalCluster
 

@@ -18,8 +18,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import re
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
@@ -264,10 +266,29 @@ def _target(path, where: str, base: dict) -> str:
     return path
 
 
-def sample(study: MonteCarloStudy, seed: int, index: int) -> dict[str, float]:
-    """Offsets of run ``index``: a function of (seed, index) only."""
-    from scipy.stats import truncnorm
+_NORMAL = NormalDist()
 
+
+def _cdf(x: float) -> float:
+    return 0.5 * math.erfc(-x * math.sqrt(0.5))
+
+
+def truncated_normal_ppf(q: float, a: float, b: float) -> float:
+    """The q-quantile of the standard normal truncated to [a, b]: Phi^-1(Phi(a) + q (Phi(b) - Phi(a))),
+    taken on the side of the lower tail (mirrored for a >= 0), as ``scipy.stats.truncnorm`` does, so
+    a uniform draw q gives scipy's sample to round-off without importing scipy.stats (1.4 s of a
+    Monte Carlo command, in every worker)."""
+    if a < 0:
+        lo, hi, sign, q = _cdf(a), _cdf(b), 1.0, q
+    else:
+        lo, hi, sign, q = _cdf(-b), _cdf(-a), -1.0, 1.0 - q
+    p = min(max(lo + q * (hi - lo), 5e-324), 1.0 - 2.0 ** -53)  # inv_cdf refuses 0 and 1
+    return min(max(sign * _NORMAL.inv_cdf(p), a), b)
+
+
+def sample(study: MonteCarloStudy, seed: int, index: int) -> dict[str, float]:
+    """Offsets of run ``index``: a function of (seed, index) only. A truncated normal is one uniform
+    draw through :func:`truncated_normal_ppf` (scipy's ``truncnorm.rvs`` draws the same way)."""
     rng = np.random.default_rng([seed, index])
     out = {}
     for d in study.dispersions:
@@ -279,8 +300,8 @@ def sample(study: MonteCarloStudy, seed: int, index: int) -> dict[str, float]:
             if d.sigma == 0:
                 out[d.target] = 0.0
             else:
-                out[d.target] = float(truncnorm.rvs(d.low / d.sigma, d.high / d.sigma, scale=d.sigma,
-                                                    random_state=rng))
+                q = float(rng.uniform())
+                out[d.target] = d.sigma * truncated_normal_ppf(q, d.low / d.sigma, d.high / d.sigma)
     for g in study.groups:
         z = rng.standard_normal(len(g.targets))
         y = np.array(g.cholesky) @ z
