@@ -49,7 +49,12 @@ class CBackend:
     casadi_real: str = "double"
     # gcc's -Wmisleading-indentation (in -Wall) tracks the columns of every token: on the
     # Jacobian's sparsity tables (a million integers at N = 64) it took 20 of the 28 s
-    cflags: str = "-std=c99 -Wall -Wextra -pedantic -Wno-unused-parameter -Wno-misleading-indentation"
+    # -fno-semantic-interposition: CasADi's helpers (casadi_sq, casadi_fmin, ...) are global
+    # functions, which -fPIC lets another library interpose, so gcc called each one through the
+    # PLT instead of inlining it: the engine's RK4 step of the built-in stage took 4.6 us in the
+    # shared library against 2.0 us with the flag (the same bits: no floating-point change)
+    cflags: str = ("-std=c99 -Wall -Wextra -pedantic -Wno-unused-parameter -Wno-misleading-indentation "
+                   "-fno-semantic-interposition")
     # the primal kernels get the full optimiser; the (much larger) derivative kernels -O1, since
     # gcc's -O2 passes grow superlinearly with function size (57 s vs 12 s for N = 2)
     opt_primal: str = "-O2"

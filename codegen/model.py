@@ -470,7 +470,9 @@ class Frame:
         if self.v.gravity == "uniform":
             return self.g
         r = self.r_op + r_from_p
-        return -self.g * r / ca.power(ca.dot(r, r), 1.5)
+        rr = ca.dot(r, r)
+        # |r|^3 as rr sqrt(rr): C's pow(rr, 1.5) was a tenth of the engine's time on the stage
+        return -self.g * r / (rr * ca.sqrt(rr))
 
     def potential(self, m, r_from_p):
         """Gravitational potential energy of a point mass ``m`` at ``r_from_p``."""

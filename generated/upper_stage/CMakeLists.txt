@@ -15,6 +15,13 @@ set_source_files_properties(upper_stage_jacobian.c PROPERTIES COMPILE_OPTIONS "-
 
 add_library(upper_stage SHARED ${SOURCES})
 add_library(upper_stage_static STATIC ${SOURCES})
+# CasADi's helpers are global functions: without this, position-independent code calls each
+# through the PLT (an interposable symbol) instead of inlining it, 2x slower
+include(CheckCCompilerFlag)
+check_c_compiler_flag(-fno-semantic-interposition SLOSHGEN_NO_INTERPOSITION)
+if(SLOSHGEN_NO_INTERPOSITION)
+  target_compile_options(upper_stage PRIVATE -fno-semantic-interposition)
+endif()
 set_target_properties(upper_stage_static PROPERTIES OUTPUT_NAME upper_stage)
 target_include_directories(upper_stage PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_include_directories(upper_stage_static PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})

@@ -2,7 +2,7 @@
 # Equations: Kibzun & Miroshkin (2009) systems (1)/(2), as corrected and verified by `sloshgen verify`.
 # Do not edit: regenerate with `sloshgen generate`.
 CC ?= cc
-CFLAGS ?= -std=c99 -Wall -Wextra -pedantic -Wno-unused-parameter -Wno-misleading-indentation
+CFLAGS ?= -std=c99 -Wall -Wextra -pedantic -Wno-unused-parameter -Wno-misleading-indentation -fno-semantic-interposition
 OPT_PRIMAL ?= -O2
 OPT_DERIVATIVES ?= -O1
 LDLIBS = -lm
