@@ -34,6 +34,7 @@ from sloshgen import montecarlo as mc
 from sloshgen.bench import peers, timing
 from sloshgen.mission.scenario import param_sizes
 from sloshgen.mission.scenario import parse as parse_scenario
+from sloshgen.plotting import pyplot, save
 from sloshgen.simulation import engine, reference
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -211,10 +212,7 @@ def mujoco_side_by_side(ns: list[int], steps: int, repeats: int, say) -> list[di
 
 
 def write(res: dict, out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     out.mkdir(parents=True, exist_ok=True)
     L = ["# The C simulation engine: against its floor, the Python loops and MuJoCo", "",
@@ -271,8 +269,7 @@ def write(res: dict, out: Path) -> None:
     ax[1].legend()
     ax[1].set_title("RK4, h = 0.002 s, one thread")
     fig.tight_layout()
-    fig.savefig(out / "engine.png", dpi=100)
-    plt.close(fig)
+    save(fig, out / "engine.png", dpi=100)
 
 
 def main() -> int:

@@ -43,6 +43,7 @@ import numpy as np
 from sloshgen.bench import peers, timing
 from sloshgen.codegen import config, emit, functions, model
 from sloshgen.codegen.functions import operation_count as ops
+from sloshgen.plotting import pyplot, save
 
 ROOT = Path(__file__).resolve().parents[1]
 FLAGS = ("-O2", "-O3 -march=native")
@@ -401,10 +402,7 @@ def write(res: dict, out: Path) -> None:
     for r in res["build"]:
         L.append(f"| {r['N']} | {r['wall_s']:.1f} | {r['slowest_s']:.1f} | {r['c_bytes'] / 1e6:.2f} |")
     (out / "kernels.md").write_text("\n".join(L) + "\n")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     Ns = [r["N"] for r in k]
@@ -422,8 +420,7 @@ def write(res: dict, out: Path) -> None:
     for a in ax:
         a.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "kernels.png", dpi=110)
-    plt.close(fig)
+    save(fig, out / "kernels.png", dpi=110)
 
 
 def main() -> int:

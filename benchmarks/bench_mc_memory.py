@@ -21,6 +21,8 @@ from pathlib import Path
 
 import psutil
 
+from sloshgen.plotting import pyplot, save
+
 ROOT = Path(__file__).resolve().parents[1]
 MIB = 2 ** 20
 
@@ -90,10 +92,7 @@ def main() -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "montecarlo_memory.md").write_text(text)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     for r in results:
@@ -108,7 +107,7 @@ def main() -> int:
         a.set_xscale("log")
         a.legend()
     fig.tight_layout()
-    fig.savefig(out / "montecarlo_memory.png", dpi=100)
+    save(fig, out / "montecarlo_memory.png", dpi=100)
     return 0
 
 

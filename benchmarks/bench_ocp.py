@@ -43,6 +43,7 @@ from sloshgen import mission, ocp
 from sloshgen.codegen.model import default_values, pack
 from sloshgen.mission.studies import STUDIES
 from sloshgen.ocp import interval
+from sloshgen.plotting import pyplot, save
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -307,10 +308,7 @@ def main() -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "ocp.md").write_text(text)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     names = list(KINDS) + list(rock)
     solves = [statistics.median(rows[k]["solve"]) if k in rows else statistics.median(rock[k]["solve"]) for k in names]
@@ -338,7 +336,7 @@ def main() -> int:
     ax[2].legend(fontsize=8)
     fig.suptitle(f"study {args.study}: sloshgen's forms (green: compiled intervals) and rockit (blue), same problem")
     fig.tight_layout()
-    fig.savefig(out / "ocp.png", dpi=110)
+    save(fig, out / "ocp.png", dpi=110)
     return 0
 
 

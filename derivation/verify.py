@@ -20,8 +20,11 @@ form is itself checked against the derivation before it is shown.
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import random
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -708,7 +711,10 @@ class Check:
 COVARIANCE_CHECK = "rows of (1) are frame-covariant (basis of system (2))"
 
 
-def consistency_checks(ctx: Context, progress: Callable[[str], None] | None = None) -> list[Check]:
+def consistency_checks(ctx: Context, progress: Callable[[str], None] | None = None,
+                       newton_euler: Callable[[], list[Check]] | None = None) -> list[Check]:
+    """The checks of the derivation's own consistency, then the Newton-Euler cross-check (from
+    ``newton_euler`` when given: the result of :func:`newton_euler_checks` computed elsewhere)."""
     out = []
     say = progress or (lambda label: None)
 
@@ -763,7 +769,11 @@ def consistency_checks(ctx: Context, progress: Callable[[str], None] | None = No
     out.append(_covariance_check(ctx))
     add("(2) row 5 corrected: C^T-derivative of e'_j equals -S(omega') e'_j",
         ctx.attitude_body + S(s.omega) * ctx.e_b_j)
-    out.extend(newton_euler_checks(progress=progress))
+    if newton_euler is None:
+        out.extend(newton_euler_checks(progress=progress))
+    else:
+        say("check: systems (1) and (2) = Newton-Euler with rod multipliers (a second process)")
+        out.extend(newton_euler())
     return out
 
 
@@ -881,11 +891,32 @@ def run(progress: Callable[[str], None] | None = None, n_pendulums: int = 2,
     System rows are compared for ``n_pendulums`` generic pendulums, so the printed sums over i are
     written out and cross terms between pendulums would show.
     """
-    ctx = ctx or Context(n_pendulums)
-    verdicts = []
-    for e in P.ENTRIES:
-        if progress:
-            progress(e.label)
-        verdicts.append(check_one(ctx, e))
-    checks = consistency_checks(ctx, progress)
+    with _beside(newton_euler_checks) as newton_euler:
+        ctx = ctx or Context(n_pendulums)
+        verdicts = []
+        for e in P.ENTRIES:
+            if progress:
+                progress(e.label)
+            verdicts.append(check_one(ctx, e))
+        checks = consistency_checks(ctx, progress, newton_euler)
     return Result(verdicts, checks)
+
+
+@contextmanager
+def _beside(fn: Callable[[], list[Check]]):
+    """``fn()`` in a second process while the block runs, where the machine has a second core; yields
+    the function that waits for its result (``fn`` itself on one core). The Newton-Euler
+    cross-check builds systems (1) and (2) for N = 1, 2, 3 apart from the context (29 of the 78 s
+    of ``sloshgen verify``); the same checks either way, so the report does not change. A spawned
+    interpreter, not a fork: nothing of this process (threads, sympy's caches) is copied."""
+    if (os.cpu_count() or 1) < 2:
+        yield fn
+        return
+    pool = multiprocessing.get_context("spawn").Pool(1)
+    try:
+        job = pool.apply_async(fn)
+        yield job.get
+        pool.close()
+        pool.join()
+    finally:
+        pool.terminate()  # an interrupt or an error: the second process goes with this one

@@ -49,6 +49,7 @@ from .errors import RunError
 from .loop import closed_loop, participation
 from .mission import Mission
 from .mission.conditions import Condition, ConditionError
+from .plotting import pyplot, save
 from .staging import Owner, Staging, inputs_digest, json_text, vehicle_id
 
 #: Residual rates of a condition (rad/s^2, 1/s^2 and rad/s), over its specific force (at least 1
@@ -149,10 +150,7 @@ class Linearization:
         return staged.names
 
     def _plots(self, out: Path) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        plt = pyplot()
 
         ev = np.linalg.eigvals(self.A)
         fig, ax = plt.subplots(figsize=(6, 5))
@@ -163,8 +161,7 @@ class Linearization:
         ax.set_title(f"poles, condition {self.condition.name}")
         ax.grid(alpha=0.3)
         fig.tight_layout()
-        fig.savefig(out / "poles.png", dpi=100)
-        plt.close(fig)
+        save(fig, out / "poles.png", dpi=100)
         # from the gimbal pitch angle of a burn; else (a thrust given as inputs.R, a coast) from the
         # external pitch moment: every condition gets its Bode plot
         src = "gimbal_pitch" if "gimbal_pitch" in self.inputs else "T_e_y"
@@ -187,17 +184,13 @@ class Linearization:
         ax[1].set_xlabel("frequency [Hz]")
         ax[0].set_title(f"Bode from the {what}, condition {self.condition.name}")
         fig.tight_layout()
-        fig.savefig(out / "bode.png", dpi=100)
-        plt.close(fig)
+        save(fig, out / "bode.png", dpi=100)
 
 
     def _loop_plots(self, out: Path) -> None:
         """The closed loop's poles in the z plane and as s = ln(z) / T (where the slow poles near z = 1
         separate: left of the axis stable), and the Bode and Nichols plots of each loop gain L_i."""
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        plt = pyplot()
 
         cl = self.closed
         ev = np.linalg.eigvals(cl.A)
@@ -225,8 +218,7 @@ class Linearization:
             if bad.any():
                 a.legend(fontsize=8)
         fig.tight_layout()
-        fig.savefig(out / "closed_loop_poles.png", dpi=100)
-        plt.close(fig)
+        save(fig, out / "closed_loop_poles.png", dpi=100)
         w = 2 * math.pi * np.logspace(-3, math.log10(0.5 / cl.period), 800)
         fig, ax = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
         for i in cl.channels:
@@ -247,8 +239,7 @@ class Linearization:
         ax[1].set_xlabel("frequency [Hz] (dashed: the open-loop plant's modes)")
         ax[0].set_title(f"loop gains broken at the actuator, condition {self.condition.name}")
         fig.tight_layout()
-        fig.savefig(out / "loop_bode.png", dpi=100)
-        plt.close(fig)
+        save(fig, out / "loop_bode.png", dpi=100)
         # Nichols: gain against phase, the critical point (-180 deg, 0 dB) marked, the margins'
         # distance to it read off directly
         fig, ax = plt.subplots(figsize=(7, 6))
@@ -264,8 +255,7 @@ class Linearization:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         fig.tight_layout()
-        fig.savefig(out / "loop_nichols.png", dpi=100)
-        plt.close(fig)
+        save(fig, out / "loop_nichols.png", dpi=100)
 
 
 def linearize(mission: Mission, condition: str | Condition | None = None, say=lambda msg: None) -> Linearization:

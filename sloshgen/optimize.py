@@ -22,6 +22,7 @@ from .errors import RunError
 from .mission.dispersions import MonteCarloStudy
 from .mission.studies import Study
 from .montecarlo import Job, engine_library, integrate_batch
+from .plotting import pyplot, save
 from .simulation.results import write_json
 from .staging import Owner, Staging, inputs_digest, vehicle_id
 
@@ -516,17 +517,13 @@ def write_npz(path, res: StudyResult) -> None:
 def plot_study(out, res: StudyResult) -> list[str]:
     """``controls.png``, ``attitude.png``, ``slosh.png`` (and ``dispersed.png`` for a robust
     study) into ``out``; the file names."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     made = []
     for name, draw in (("controls", _plot_controls), ("attitude", _plot_attitude), ("slosh", _plot_slosh)):
         fig = draw(plt, res)
         fig.tight_layout()
-        fig.savefig(out / f"{name}.png", dpi=110)
-        plt.close(fig)
+        save(fig, out / f"{name}.png", dpi=110)
         made.append(f"{name}.png")
     check = res.summary.get("robust", {}).get("check")
     if check:
@@ -628,6 +625,5 @@ def plot_dispersed(out, res: StudyResult, plt) -> str:
     axs[0].legend(fontsize=7)
     fig.suptitle(f"study {res.setup.study.name}: terminal measures on the dispersed vehicles")
     fig.tight_layout()
-    fig.savefig(out / "dispersed.png", dpi=110)
-    plt.close(fig)
+    save(fig, out / "dispersed.png", dpi=110)
     return "dispersed.png"

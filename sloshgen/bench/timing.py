@@ -39,6 +39,7 @@ import numpy as np
 from .. import kernels
 from ..codegen import config, emit
 from ..codegen.functions import operation_count
+from ..plotting import pyplot, save
 from ..templating import environment
 from . import peers
 
@@ -339,10 +340,7 @@ def write(results: dict, out: Path) -> None:
         lines.append(f"| {row['N']} | " + " | ".join(cells) + f" | {row['ode_ops']} | {est} | "
                      f"{row['ode_ops'] / est:.1f} | {row['build_s']:.1f} |")
     (out / "peers.md").write_text("\n".join(lines) + "\n")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(8, 5))
     Ns = [row["N"] for row in results["rows"]]
@@ -357,8 +355,7 @@ def write(results: dict, out: Path) -> None:
     ax.legend(fontsize=7)
     ax.set_title("forward dynamics: sloshgen kernels vs peers (one run, interleaved)")
     fig.tight_layout()
-    fig.savefig(out / "peers.png", dpi=110)
-    plt.close(fig)
+    save(fig, out / "peers.png", dpi=110)
 
 
 def main(argv=None) -> int:

@@ -12,6 +12,7 @@ from sloshgen.codegen.config import Vehicle
 from sloshgen.dynamics.attitude import dcm_from_euler_321_stack, rotation_angle
 from sloshgen.mission.dispersions import MonteCarloStudy
 
+from ..plotting import pyplot, save
 from .study import Outcome
 
 #: The plots a study writes.
@@ -77,10 +78,7 @@ def statistics_text(s: dict) -> str:
 
 def plot_study(out: Path, o: Outcome, v: Vehicle, study: MonteCarloStudy) -> list[str]:
     """Histograms of the terminal errors and scatter plots of each offset; the file names."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     errs = terminal_errors(o, v)
     keys = list(errs)
@@ -96,8 +94,7 @@ def plot_study(out: Path, o: Outcome, v: Vehicle, study: MonteCarloStudy) -> lis
         ax[i // cols, i % cols].axis("off")
     fig.suptitle(f"Monte Carlo, scenario {study.scenario}: {len(errs[keys[0]])} runs")
     fig.tight_layout()
-    fig.savefig(out / "histograms.png", dpi=100)
-    plt.close(fig)
+    save(fig, out / "histograms.png", dpi=100)
     targets = study.targets
     fig, ax = plt.subplots(len(targets), 2, figsize=(10, 2.6 * len(targets)), squeeze=False)
     tank0 = v.tanks[0].name
@@ -110,6 +107,5 @@ def plot_study(out: Path, o: Outcome, v: Vehicle, study: MonteCarloStudy) -> lis
         for a in ax[i]:
             a.set_xlabel(f"offset of {t}")
     fig.tight_layout()
-    fig.savefig(out / "scatter.png", dpi=100)
-    plt.close(fig)
+    save(fig, out / "scatter.png", dpi=100)
     return ["histograms.png", "scatter.png"]

@@ -31,6 +31,7 @@ from sloshgen.limits import CONSTRAINT_FAIL, CONSTRAINT_TOL, INVARIANT_TOL
 from sloshgen.mission.scenario import Scenario
 from sloshgen.staging import json_text
 
+from ..plotting import pyplot, save
 from .control import held_theta
 from .run import Run
 from .trajectory import Trajectory
@@ -455,10 +456,7 @@ def write_json(path, obj) -> None:
 
 def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
     """Attitude, slosh, translation, invariant (and, for a burn, mass) plots into ``out``; names."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     t = d.get("t")
     v = m.vehicle
@@ -489,8 +487,7 @@ def _figure(plt, out, name: str, title: str, draw, t, v, d: Derived, s: dict) ->
     # fixed margins for the fixed 2 x 1 layout: tight_layout measured every text of the figure
     # (1 s of the burn's 2.2 s of plots)
     fig.subplots_adjust(left=0.11, right=0.97, bottom=0.08, top=0.94, hspace=0.08)
-    fig.savefig(out / f"{name}.png", dpi=110)
-    plt.close(fig)
+    save(fig, out / f"{name}.png", dpi=110)
     return f"{name}.png"
 
 
