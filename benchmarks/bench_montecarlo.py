@@ -1,18 +1,29 @@
 """Monte Carlo throughput: runs per second on Dask with 1 and 2 workers against a plain loop.
 
-    python benchmarks/bench_montecarlo.py [--runs 200] [--repeats 3] [--out docs/benchmarks]
+    python benchmarks/bench_montecarlo.py [--runs 200] [--repeats 3] [--command-runs 1000] [--out docs/benchmarks]
 
-The same batches of the built-in ``[montecarlo]`` study are run serially in this process (no
-Dask) and on a ``LocalCluster`` of 1 and 2 single-threaded worker processes, interleaved across
-repeats; cluster start-up is excluded and reported apart. Dask's overhead is the 1-worker time
-over the serial time. Writes ``montecarlo.md``.
+1. The whole command, a fresh interpreter each: ``sloshgen montecarlo --runs 1000 --no-plots``
+   serially (``--workers 0``) and on 1 and 2 Dask workers, start-up included: runs per second
+   and per worker.
+2. Where a run's time goes, the serial study timed by phase in this process: sampling,
+   validating and starting each run (Python), the C engine, the outputs and metrics along each
+   trajectory, writing the batches, the rest (reading them back, the table).
+3. The same batches of the built-in ``[montecarlo]`` study run serially in this process (no
+   Dask) and on a ``LocalCluster`` of 1 and 2 single-threaded worker processes, interleaved
+   across repeats; cluster start-up excluded and reported apart. Dask's overhead is the 1-worker
+   time over the serial time.
+
+Writes ``montecarlo.md``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
+import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -20,19 +31,74 @@ from pathlib import Path
 
 from sloshgen import mission
 from sloshgen import montecarlo as mc
+from sloshgen.montecarlo import batch as mc_batch
+from sloshgen.montecarlo import study as mc_study
+from sloshgen.simulation.engine import Engine
 
 ROOT = Path(__file__).resolve().parents[1]
+
+def whole_command(runs: int, workers: int) -> float:
+    """Wall time of ``sloshgen montecarlo --runs runs --workers workers --no-plots`` in a fresh
+    interpreter (bytecode written, the caches warm)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    exe = shutil.which("sloshgen") or "sloshgen"
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run([exe, "montecarlo", "--runs", str(runs), "--workers", str(workers), "--out",
+                        str(Path(tmp) / "mc"), "--quiet", "--no-plots"], check=True, env=env,
+                       stdout=subprocess.DEVNULL)
+        return time.perf_counter() - t0
+
+
+def phases(m, runs: int) -> dict[str, float]:
+    """Seconds of each phase of a serial study of ``runs`` runs in this process."""
+    spent = {"engine": 0.0, "integrate": 0.0, "batch": 0.0, "write": 0.0}
+
+    def timed(key, fn):
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[key] += time.perf_counter() - t0
+        return wrapper
+
+    saved = (Engine.run_batch, mc_batch.integrate_batch, mc_study.run_batch, mc_study.write_table)
+    Engine.run_batch = timed("engine", saved[0])  # type: ignore[method-assign]
+    mc_batch.integrate_batch = timed("integrate", saved[1])
+    mc_study.run_batch = timed("batch", saved[2])
+    mc_study.write_table = timed("write", saved[3])
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            mc.monte_carlo(m, Path(tmp) / "mc", runs=runs, resources=mc.Resources(workers=0)).write(plots=False)
+            total = time.perf_counter() - t0
+    finally:
+        Engine.run_batch, mc_batch.integrate_batch, mc_study.run_batch, mc_study.write_table = saved  # type: ignore[method-assign]
+    out = {"sampling, validating and starting the runs": spent["integrate"] - spent["engine"],
+           "the C engine": spent["engine"], "outputs and metrics": spent["batch"] - spent["integrate"],
+           "writing the batches": spent["write"]}
+    out["the rest (engine library, reading back, the table)"] = total - sum(out.values())
+    out["total"] = total
+    return out
+
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--command-runs", type=int, default=1000)
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks"))
     args = ap.parse_args()
     from distributed import Client, LocalCluster
 
     m = mission.load()
     v = m.vehicle
+    whole_command(20, 0)  # the caches warm
+    command = {w: min(whole_command(args.command_runs, w) for _ in range(args.repeats)) for w in (0, 1, 2)}
+    for w, t in command.items():
+        print(f"whole command, workers {w}: {t:.2f} s", file=sys.stderr)
+    split = phases(m, args.command_runs)
     study = m.dispersions()
     base = m.nominal_table(study)
     lib, digest = mc.engine_library(v, study, base)
@@ -61,8 +127,21 @@ def main() -> int:
         cl.close()
     med = {m: statistics.median(t) for m, t in times.items()}
     spread = {m: (max(t) - min(t)) / 2 for m, t in times.items()}
+    n = args.command_runs
     lines = [f"<!-- Generated by benchmarks/bench_montecarlo.py; {args.runs} runs, batch {study.batch}, "
              f"{args.repeats} repeats. -->", "",
+             f"The whole command, `sloshgen montecarlo --runs {n} --no-plots` of the built-in study in a "
+             f"fresh interpreter, start-up (imports, the engine library, Dask's cluster) included; best of "
+             f"{args.repeats}:", "",
+             "| `--workers` | wall [s] | runs/s | runs/s per worker |", "| --- | --- | --- | --- |"]
+    for w, t in command.items():
+        lines.append(f"| {w}{' (serial, no Dask)' if w == 0 else ''} | {t:.2f} | {n / t:.1f} | "
+                     f"{n / t / max(w, 1):.1f} |")
+    lines += ["", f"Where the time of a serial study of {n} runs goes (in one process, timed by phase):", "",
+              "| phase | [s] | per run [ms] | share |", "| --- | --- | --- | --- |"]
+    for k, t in split.items():
+        lines.append(f"| {k} | {t:.2f} | {1e3 * t / n:.2f} | {t / split['total']:.0%} |")
+    lines += ["",
              f"{args.runs} runs of scenario `{study.scenario}` ({study.overrides}), batches of {study.batch}; "
              f"{platform.machine()}, CPython {platform.python_version()}. Median ± half range of "
              f"{args.repeats} interleaved repeats; cluster start-up excluded.", "",

@@ -10,7 +10,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 BASE = {"sloshgen", "sloshgen.errors", "sloshgen.limits", "sloshgen.validate", "sloshgen.staging", "sloshgen.escape",
-        "sloshgen.templating"}
+        "sloshgen.templating", "sloshgen.plotting"}
 # layer -> the layers it may import (besides the base and itself); the engines' sub-layers follow
 # the layer table of docs/architecture.md
 LAYERS = {
