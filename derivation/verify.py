@@ -23,7 +23,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import random
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -712,9 +712,10 @@ COVARIANCE_CHECK = "rows of (1) are frame-covariant (basis of system (2))"
 
 
 def consistency_checks(ctx: Context, progress: Callable[[str], None] | None = None,
-                       newton_euler: Callable[[], list[Check]] | None = None) -> list[Check]:
+                       newton_euler: Iterator[list[Check]] | None = None) -> list[Check]:
     """The checks of the derivation's own consistency, then the Newton-Euler cross-check (from
-    ``newton_euler`` when given: the result of :func:`newton_euler_checks` computed elsewhere)."""
+    ``newton_euler`` when given: :func:`newton_euler_check` of each of :data:`NEWTON_EULER_NS` in
+    order, computed elsewhere)."""
     out = []
     say = progress or (lambda label: None)
 
@@ -772,42 +773,55 @@ def consistency_checks(ctx: Context, progress: Callable[[str], None] | None = No
     if newton_euler is None:
         out.extend(newton_euler_checks(progress=progress))
     else:
-        say("check: systems (1) and (2) = Newton-Euler with rod multipliers (a second process)")
-        out.extend(newton_euler())
+        for n in NEWTON_EULER_NS:
+            say(_newton_euler_label(n))  # announced as it is awaited: no silent stretch
+            out.extend(next(newton_euler))
     return out
 
 
 CROSSCHECK_TOL = 1e-12
 
 
-def newton_euler_checks(ns=(1, 2, 3), cases: int = 3,
+NEWTON_EULER_NS = (1, 2, 3)
+
+
+def newton_euler_checks(ns=NEWTON_EULER_NS, cases: int = 3,
                         progress: Callable[[str], None] | None = None) -> list[Check]:
     """The independent cross-check of :mod:`derivation.crosscheck`, as consistency checks."""
+    out = []
+    for n in ns:
+        if progress:
+            progress(_newton_euler_label(n))
+        out.extend(newton_euler_check(n, cases))
+    return out
+
+
+def _newton_euler_label(n: int) -> str:
+    return f"check: systems (1) and (2) = Newton-Euler with rod multipliers, N = {n}"
+
+
+def newton_euler_check(n: int, cases: int = 3) -> list[Check]:
+    """Systems (1) and (2) for ``n`` generic pendulums against :mod:`derivation.crosscheck`'s
+    Newton-Euler model at ``cases`` random states (moving suspension, variable length)."""
     import numpy as np
 
     from . import crosscheck as X
 
-    out = []
-    for n in ns:
-        if progress:
-            progress(f"check: systems (1) and (2) = Newton-Euler with rod multipliers, N = {n}")
-        rng = np.random.default_rng(2009 + n)
-        worst = {"inertial": 0.0, "body": 0.0}
-        for _ in range(cases):
-            c = X.random_case(n, rng)
-            a, dw, rel = X.newton_euler(c)
-            ref = np.r_[a, dw, rel.ravel()]
-            got = X.derived_inertial(c)
-            worst["inertial"] = max(worst["inertial"], X.relative_error(np.r_[got[0], got[1], got[2].ravel()], ref))
-            got = X.derived_body(c, X.random_rotation(rng))
-            worst["body"] = max(worst["body"], X.relative_error(np.r_[got[0], got[1], got[2].ravel()], ref))
-        for frame, label in (("inertial", "(1)"), ("body", "(2)")):
-            out.append(Check(f"system {label} = Newton-Euler with rod multipliers, N = {n}",
-                             worst[frame] < CROSSCHECK_TOL,
-                             f"relative difference below {CROSSCHECK_TOL:.0e} at {cases} random states "
-                             f"(moving suspension, variable length)",
-                             measured=f"max relative difference {worst[frame]:.1e}"))
-    return out
+    rng = np.random.default_rng(2009 + n)
+    worst = {"inertial": 0.0, "body": 0.0}
+    for _ in range(cases):
+        c = X.random_case(n, rng)
+        a, dw, rel = X.newton_euler(c)
+        ref = np.r_[a, dw, rel.ravel()]
+        got = X.derived_inertial(c)
+        worst["inertial"] = max(worst["inertial"], X.relative_error(np.r_[got[0], got[1], got[2].ravel()], ref))
+        got = X.derived_body(c, X.random_rotation(rng))
+        worst["body"] = max(worst["body"], X.relative_error(np.r_[got[0], got[1], got[2].ravel()], ref))
+    return [Check(f"system {label} = Newton-Euler with rod multipliers, N = {n}", worst[frame] < CROSSCHECK_TOL,
+                  f"relative difference below {CROSSCHECK_TOL:.0e} at {cases} random states "
+                  f"(moving suspension, variable length)",
+                  measured=f"max relative difference {worst[frame]:.1e}")
+            for frame, label in (("inertial", "(1)"), ("body", "(2)"))]
 
 
 def _mass_matrix_decomposition(s: CoupledSystem) -> sp.Matrix:
@@ -891,7 +905,7 @@ def run(progress: Callable[[str], None] | None = None, n_pendulums: int = 2,
     System rows are compared for ``n_pendulums`` generic pendulums, so the printed sums over i are
     written out and cross terms between pendulums would show.
     """
-    with _beside(newton_euler_checks) as newton_euler:
+    with _beside(newton_euler_check, NEWTON_EULER_NS) as newton_euler:
         ctx = ctx or Context(n_pendulums)
         verdicts = []
         for e in P.ENTRIES:
@@ -903,19 +917,19 @@ def run(progress: Callable[[str], None] | None = None, n_pendulums: int = 2,
 
 
 @contextmanager
-def _beside(fn: Callable[[], list[Check]]):
-    """``fn()`` in a second process while the block runs, where the machine has a second core; yields
-    the function that waits for its result (``fn`` itself on one core). The Newton-Euler
-    cross-check builds systems (1) and (2) for N = 1, 2, 3 apart from the context (29 of the 78 s
-    of ``sloshgen verify``); the same checks either way, so the report does not change. A spawned
-    interpreter, not a fork: nothing of this process (threads, sympy's caches) is copied."""
+def _beside(fn: Callable, args: tuple):
+    """``fn(a)`` for each of ``args`` in a second process while the block runs, where the machine
+    has a second core; yields the iterator of the results in order (computed here, as they are
+    asked for, on one core). The Newton-Euler cross-check builds systems (1) and (2) for N = 1, 2, 3
+    apart from the context (29 of the 78 s of ``sloshgen verify``); the same checks either way, so
+    the report does not change. A spawned interpreter, not a fork: nothing of this process
+    (threads, sympy's caches) is copied."""
     if (os.cpu_count() or 1) < 2:
-        yield fn
+        yield map(fn, args)
         return
     pool = multiprocessing.get_context("spawn").Pool(1)
     try:
-        job = pool.apply_async(fn)
-        yield job.get
+        yield pool.imap(fn, args)
         pool.close()
         pool.join()
     finally:
