@@ -62,7 +62,8 @@ def statistics(o: Outcome, v: Vehicle) -> dict:
 def statistics_text(s: dict) -> str:
     """The statistics as the terminal shows them."""
     lines = [f"{s['runs']} runs: {s['ok']} ok, {s['failed']} failed; {s['computed_batches']} batches "
-             f"computed, {s['skipped_batches']} resumed from disk, {s['wall_s']:.1f} s"]
+             f"computed, {s['skipped_batches']} resumed from disk; {s['wall_s']:.1f} s for the batches "
+             "(start-up and plots not counted)"]
     if s.get("damaged_batches_recomputed"):
         lines.append(f"  {s['damaged_batches_recomputed']} damaged batch file(s) on disk recomputed")
     if s.get("foreign_batches_recomputed"):
