@@ -30,6 +30,14 @@ from .staging import Owner, Staging, inputs_digest, vehicle_id
 #: problems): the built-in ones take 23 and 18; where one stalls (measured: 3000 iterations, 2 min
 #: on a stage with a tank off the pitch plane) the answer comes in seconds instead.
 STEPPING_MAX_ITER = 500
+#: L-BFGS's memory for the stepping stones. With IPOPT's 6 pairs the nominal problem with terminal
+#: bounds, started from the exact-target optimum, stalled at the 500 iterations on a three-tank
+#: stage (16 s) and on the lander of tests/missions (6 s; 20 pairs stalled too, at 1000), its dual
+#: infeasibility never below 1e-1; with 50 it converged in 94 and 67 iterations (5.3 s, 2.1 s),
+#: the three-tank exact-target stone in 37 iterations instead of 56. The built-in vehicle's stones
+#: take the same iterations either way (0.2 s more); the main solves keep 6, where 50 cost the
+#: built-in slew 20 % per iteration and gained nothing.
+STEPPING_LBFGS_HISTORY = 50
 #: At most this many refinements of the mesh (each a re-solve from the last optimum) to certify it.
 MAX_REFINEMENTS = 4
 
@@ -149,13 +157,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
     robust: dict[str, Any] | None = None
     if st.robust:
         say("nominal optimum (the nominal vehicle alone, same bounds)")
-        # stepping stones: the rigid programme swings the bobs far past the path bound, and from
-        # there the bounded terminal problem's restoration can fail; the exact-target problem
-        # converges from it, and its optimum is a feasible start for the bounded one
-        exact, _ = ocp.solve(replace(s, study=replace(st, dispersions=(), terminal="hard")), rigid,
-                             max_iter=STEPPING_MAX_ITER)
-        nominal, _ = ocp.solve(replace(s, study=replace(st, dispersions=())), rigid, max_iter=STEPPING_MAX_ITER,
-                               warm=exact if usable(exact) else None)
+        nominal = stepping_stones(s, rigid)
         if not usable(nominal):
             raise _failed(replace(s, study=replace(st, dispersions=())), nominal, "nominal", say)
         say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
@@ -201,6 +203,18 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
     summ["diagnosis"] = ocp.diagnose_report(s)
     values = {k: c["values"] for k, c in (robust or {}).get("check", {}).items()}
     return StudyResult(s, opt, comps, replays, summ, values)
+
+
+def stepping_stones(s: ocp.Problem, rigid: ocp.Solution) -> ocp.Solution:
+    """A robust study's nominal optimum (its vehicle alone, its bounds), the ensemble's warm start.
+    The rigid programme swings the bobs far past the path bound, and from there the bounded
+    terminal problem's restoration can fail; the exact-target problem converges from it, and its
+    optimum is a feasible start for the bounded one."""
+    st = s.study
+    exact, _ = ocp.solve(replace(s, study=replace(st, dispersions=(), terminal="hard")), rigid,
+                         max_iter=STEPPING_MAX_ITER, lbfgs_history=STEPPING_LBFGS_HISTORY)
+    return ocp.solve(replace(s, study=replace(st, dispersions=())), rigid, max_iter=STEPPING_MAX_ITER,
+                     warm=exact if usable(exact) else None, lbfgs_history=STEPPING_LBFGS_HISTORY)[0]
 
 
 def member_by_member(s: ocp.Problem, rigid: ocp.Solution, nominal: ocp.Solution,

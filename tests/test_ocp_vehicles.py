@@ -144,3 +144,14 @@ def test_the_lander_slews_about_a_skew_axis_and_its_optimum_is_certified(tmp_pat
     assert cert["certified"] and res.summary["optimum"]["optimality"] in ("optimal", "acceptable")
     _replay_keeps(res, tol_deg=2e-3 * res.setup.study.pointing_deg)
     assert res.summary["diagnosis"]["rigid_time_lower_bound_s"] < res.optimum.T
+
+
+def test_a_robust_studys_nominal_stepping_stone_converges_on_a_three_tank_stage(tmp_path):
+    """The nominal problem of slew_robust (terminal bounds, from the exact-target optimum) on the
+    stage with a small tank off the pitch plane: IPOPT's L-BFGS with its default 6 correction
+    pairs stalls at the stones' 500 iterations there; the stones' longer memory converges."""
+    m = _mission(tmp_path, AUX)
+    s = ocp.setup(m.vehicle, m.study("slew_robust"), "compiled")
+    nominal = optimize.stepping_stones(s, ocp.solve_rigid(s))
+    assert nominal.stats["return_status"] == "Solve_Succeeded"
+    assert optimize.optimality(nominal) == "optimal"

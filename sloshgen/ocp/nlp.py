@@ -47,8 +47,12 @@ class Solution:
         return self.w
 
 
+#: Correction pairs L-BFGS keeps (IPOPT's ``limited_memory_max_history``; its default, 6)
+LBFGS_HISTORY = 6
+
+
 def ipopt_options(exact_hessian: bool, max_iter: int, expand: bool = False,
-                  max_wall_s: float | None = None) -> dict[str, Any]:
+                  max_wall_s: float | None = None, lbfgs_history: int = LBFGS_HISTORY) -> dict[str, Any]:
     """IPOPT's options for every study NLP (a transcription may override some)."""
     o: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
          "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": max_iter, "expand": expand,
@@ -58,6 +62,7 @@ def ipopt_options(exact_hessian: bool, max_iter: int, expand: bool = False,
          "ipopt.mumps_pivot_order": 0}
     if not exact_hessian:
         o["ipopt.hessian_approximation"] = "limited-memory"
+        o["ipopt.limited_memory_max_history"] = lbfgs_history
     if max_wall_s is not None:
         o["ipopt.max_wall_time"] = float(max_wall_s)
     return o
@@ -117,6 +122,7 @@ class Options:
     # relative to its bound, the sum of the slacks minimised: which bounds keep the problem from a
     # solution, and by how much (Solution.violations)
     elastic: bool = False
+    lbfgs_history: int = LBFGS_HISTORY
 
 
 #: IPOPT's return statuses of a solve that an exception or a stop request cut short.
@@ -147,7 +153,8 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     if opts.elastic:
         J, G, lbg, ubg, v, lbx, ubx, z0, names = _elastic(G, lbg, ubg, names, v, lbx, ubx, z0, var.Tn)
     t_build = time.perf_counter()
-    options = dict(ipopt_options(opts.exact_hessian, opts.max_iter, expand=opts.expand, max_wall_s=st.max_solve_s),
+    options = dict(ipopt_options(opts.exact_hessian, opts.max_iter, expand=opts.expand, max_wall_s=st.max_solve_s,
+                                 lbfgs_history=opts.lbfgs_history),
                    **tr.solver_options)
     keeper = FeasibleKeeper(v.shape[0], G.shape[0], np.array(lbg, float), np.array(ubg, float))
     options["iteration_callback"] = keeper
