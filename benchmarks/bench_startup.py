@@ -1,11 +1,12 @@
 """What a user waits for around the kernels: the command line's start and a warm simulation, measured
 in one run on this machine (the kernel and engine caches warm: the first repeat fills them).
 
-    python benchmarks/bench_startup.py [--repeats 5] [--out docs/benchmarks]
+    python benchmarks/bench_startup.py [--repeats 5] [--no-verify] [--out docs/benchmarks]
 
 1. wall time of whole commands as a user types them (a fresh interpreter each, bytecode written
    as a user's Python writes it): the interpreter alone, ``--version``, ``--help``,
-   ``simulate --no-plots`` and ``simulate`` of the built-in burn, best of the repeats;
+   ``simulate --no-plots`` and ``simulate`` of the built-in burn, best of the repeats, and
+   ``verify --quiet`` once (about 40 s; ``--no-verify`` leaves it out);
 2. a profile of each runtime command's wall time (simulate, montecarlo, linearize, fmu, optimize)
    in a fresh interpreter: importing what it uses, finding or building its compiled code
    (:func:`sloshgen.kernels.prepare`, :func:`sloshgen.kernels.ensure` and the renderers), writing
@@ -205,6 +206,7 @@ def in_process(repeats: int, tmp: Path) -> dict[str, float]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--no-verify", action="store_true", help="leave out sloshgen verify (about 40 s)")
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks"))
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
@@ -218,6 +220,11 @@ def main() -> int:
                  ["simulate", "--no-plots", "--out", "a", "--replace"], None),
                 ("sloshgen simulate (with its plots)", ["simulate", "--out", "b", "--replace"], None)]
         rows = [(what, command(args or [], a.repeats, tmp, python)) for what, args, python in cmds]
+        if not a.no_verify:
+            t = command(["verify", "--quiet", "--report", "verify.md"], 1, tmp)
+            same = (tmp / "verify.md").read_bytes() == (ROOT / "docs" / "derivation.md").read_bytes()
+            rows.append((f"sloshgen verify --quiet --report F (once; F {'is' if same else 'is NOT'} byte for byte "
+                         "docs/derivation.md)", t))
         profiles = [(what, profile(modules, args, a.repeats, tmp)) for what, modules, args in PROFILED]
         parts = in_process(a.repeats, tmp)
         integ = integrators()
