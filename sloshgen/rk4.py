@@ -12,10 +12,14 @@ from typing import TypeVar
 X = TypeVar("X")
 
 
-def rk4_step(f: Callable, t, x: X, h) -> X:
-    """One RK4 step of dx/dt = f(t, x) from (t, x) with step h (CasADi expressions or numpy)."""
+def rk4_step(f: Callable, t, x: X, h, t_end=None) -> X:
+    """One RK4 step of dx/dt = f(t, x) from (t, x) with step h (CasADi expressions or numpy).
+    ``t_end``: the time the step ends at, t + h unless given; a grid whose times come from the step
+    index gives the next step's start (t + h up to its rounding), so that a function of time alone
+    evaluated at a step's end is the one at the next step's start, the same bits (the C engine
+    computes it once)."""
     k1 = f(t, x)
     k2 = f(t + h / 2, x + h / 2 * k1)
     k3 = f(t + h / 2, x + h / 2 * k2)
-    k4 = f(t + h, x + h * k3)
+    k4 = f(t + h if t_end is None else t_end, x + h * k3)
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)

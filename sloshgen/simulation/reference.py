@@ -33,15 +33,17 @@ def rhs_function(ode: ca.Function, fns: ScenarioFunctions, nx: int) -> ca.Functi
 
 def rk4_step_function(F: ca.Function, fns: ScenarioFunctions, nx: int, h: float,
                       project: bool) -> ca.Function:
-    """One classical RK4 step (then the projection, if asked): the C driver's scheme exactly."""
+    """One classical RK4 step from t to t_end (then the projection, if asked): the C driver's
+    scheme exactly."""
     T = ca.MX.sym("t")
+    Te = ca.MX.sym("t_end")
     X = ca.MX.sym("x", nx)
     Tm = T + h / 2  # held programs are sampled at the middle of the step, as in the C driver
-    xn = rk4_step(lambda t, x: F(t, x, Tm), T, X, h)
+    xn = rk4_step(lambda t, x: F(t, x, Tm), T, X, h, Te)
     if project:
-        u, p = fns.inputs(T + h, xn, Tm)
+        u, p = fns.inputs(Te, xn, Tm)
         xn = fns.project(xn, u, p)
-    return ca.Function("rk4_step", [T, X], [xn])
+    return ca.Function("rk4_step", [T, Te, X], [xn])
 
 
 def _check_finite(t: float, x: np.ndarray) -> None:
@@ -95,14 +97,15 @@ def _rk4(sc: Scenario, F: ca.Function, fns: ScenarioFunctions, t_out, xs, tick) 
     step = rk4_step_function(F, fns, nx, sc.step, sc.drift.project)
     per = int(round(sc.output_step / sc.step))
     # the steps of one output interval in a single call: CasADi loops in its VM, not Python
-    X, Tt = ca.MX.sym("x", nx), ca.MX.sym("t")
-    stepx = ca.Function("rk4_stepx", [X, Tt], [step(Tt, X)])
+    X, Tt, Te = ca.MX.sym("x", nx), ca.MX.sym("t"), ca.MX.sym("t_end")
+    stepx = ca.Function("rk4_stepx", [X, Tt, Te], [step(Tt, Te, X)])
     block = stepx.mapaccum("rk4_block", per)
     x = xs[0].copy()
     for k in range(K):
         t0 = k * (per * sc.step)  # from the step index, as the C driver does
         times = [t0 + j * sc.step for j in range(per)]
-        x = np.array(block(x, ca.DM(times).T).full())[:, -1]
+        ends = times[1:] + [(k + 1) * (per * sc.step)]  # each step ends where the next starts
+        x = np.array(block(x, ca.DM(times).T, ca.DM(ends).T).full())[:, -1]
         _check_finite(t_out[k + 1], x)
         xs[k + 1] = x
         tick(k + 1)
@@ -220,12 +223,12 @@ def integrate_closed(sc: Scenario, ode: ca.Function, fns: ScenarioFunctions, x0:
 
     if sc.integrator == "rk4":
         h = sc.step
-        T, X, Th = ca.MX.sym("t"), ca.MX.sym("x", nx), ca.MX.sym("theta", th.size)
-        xn = rk4_step(lambda t, x: F(t, x, T + h / 2, Th), T, X, h)
+        T, Te, X, Th = ca.MX.sym("t"), ca.MX.sym("t_end"), ca.MX.sym("x", nx), ca.MX.sym("theta", th.size)
+        xn = rk4_step(lambda t, x: F(t, x, T + h / 2, Th), T, X, h, Te)
         if sc.drift.project:
-            u, p = fns.shape.inputs(T + h, xn, T + h / 2, Th)
+            u, p = fns.shape.inputs(Te, xn, T + h / 2, Th)
             xn = fns.shape.project(xn, u, p)
-        step = ca.Function("rk4_step", [T, X, Th], [xn])
+        step = ca.Function("rk4_step", [T, Te, X, Th], [xn])
         per = int(round(sc.output_step / h))
         per_sample = int(round((1.0 / ctl.get("rate_hz")) / h))
         for k in range(K):
@@ -234,7 +237,8 @@ def integrate_closed(sc: Scenario, ode: ca.Function, fns: ScenarioFunctions, x0:
                 g = k * per + j
                 if g % per_sample == 0:
                     sample(g // per_sample, t0 + j * h, x)
-                x = np.array(step(t0 + j * h, x, th).full()).ravel()
+                te = t0 + (j + 1) * h if j + 1 < per else (k + 1) * (per * h)  # the next step's start
+                x = np.array(step(t0 + j * h, te, x, th).full()).ravel()
             _check_finite(t_out[k + 1], x)
             xs[k + 1] = x
             held[k + 1] = ctl.held
