@@ -23,3 +23,11 @@ def rk4_step(f: Callable, t, x: X, h, t_end=None) -> X:
     k3 = f(t + h / 2, x + h / 2 * k2)
     k4 = f(t + h if t_end is None else t_end, x + h * k3)
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def grid_step(k: int, j: int, per: int, h: float) -> tuple[float, float]:
+    """Start and end of step ``j`` of output interval ``k`` on a grid of ``per`` RK4 steps of ``h``
+    per output, from the step index as the C engine computes them (not by accumulation): each
+    step ends where the next starts, the last where the next output interval's first does."""
+    t0 = k * (per * h)
+    return t0 + j * h, (t0 + (j + 1) * h if j + 1 < per else (k + 1) * (per * h))

@@ -15,7 +15,7 @@ import numpy as np
 
 from sloshgen.dynamics import ScenarioFunctions
 from sloshgen.mission.scenario import Scenario
-from sloshgen.rk4 import rk4_step
+from sloshgen.rk4 import grid_step, rk4_step
 
 from .control import Controller, held_theta, sample_times
 from .trajectory import SimulationError, Trajectory
@@ -102,9 +102,7 @@ def _rk4(sc: Scenario, F: ca.Function, fns: ScenarioFunctions, t_out, xs, tick) 
     block = stepx.mapaccum("rk4_block", per)
     x = xs[0].copy()
     for k in range(K):
-        t0 = k * (per * sc.step)  # from the step index, as the C driver does
-        times = [t0 + j * sc.step for j in range(per)]
-        ends = times[1:] + [(k + 1) * (per * sc.step)]  # each step ends where the next starts
+        times, ends = zip(*(grid_step(k, j, per, sc.step) for j in range(per)))
         x = np.array(block(x, ca.DM(times).T, ca.DM(ends).T).full())[:, -1]
         _check_finite(t_out[k + 1], x)
         xs[k + 1] = x
@@ -232,13 +230,12 @@ def integrate_closed(sc: Scenario, ode: ca.Function, fns: ScenarioFunctions, x0:
         per = int(round(sc.output_step / h))
         per_sample = int(round((1.0 / ctl.get("rate_hz")) / h))
         for k in range(K):
-            t0 = k * (per * h)
             for j in range(per):
                 g = k * per + j
+                t, te = grid_step(k, j, per, h)
                 if g % per_sample == 0:
-                    sample(g // per_sample, t0 + j * h, x)
-                te = t0 + (j + 1) * h if j + 1 < per else (k + 1) * (per * h)  # the next step's start
-                x = np.array(step(t0 + j * h, te, x, th).full()).ravel()
+                    sample(g // per_sample, t, x)
+                x = np.array(step(t, te, x, th).full()).ravel()
             _check_finite(t_out[k + 1], x)
             xs[k + 1] = x
             held[k + 1] = ctl.held

@@ -487,8 +487,7 @@ def _figure(plt, out, name: str, title: str, draw, t, v, d: Derived, s: dict) ->
     # fixed margins for the fixed 2 x 1 layout: tight_layout measured every text of the figure
     # (1 s of the burn's 2.2 s of plots)
     fig.subplots_adjust(left=0.11, right=0.97, bottom=0.08, top=0.94, hspace=0.08)
-    save(fig, out / f"{name}.png", dpi=110)
-    return f"{name}.png"
+    return save(fig, out / f"{name}.png", dpi=110)
 
 
 def _plot_control(ax, t, v, d: Derived, s: dict) -> None:
