@@ -30,16 +30,34 @@ from .staging import Owner, Staging, inputs_digest, vehicle_id
 #: problems): the built-in ones take 23 and 18; where one stalls (measured: 3000 iterations, 2 min
 #: on a stage with a tank off the pitch plane) the answer comes in seconds instead.
 STEPPING_MAX_ITER = 500
-#: L-BFGS's memory for the stepping stones. With IPOPT's 6 pairs the nominal problem with terminal
-#: bounds, started from the exact-target optimum, stalled at the 500 iterations on a three-tank
-#: stage (16 s) and on the lander of tests/missions (6 s; 20 pairs stalled too, at 1000), its dual
-#: infeasibility never below 1e-1; with 50 it converged in 94 and 67 iterations (5.3 s, 2.1 s),
-#: the three-tank exact-target stone in 37 iterations instead of 56. The built-in vehicle's stones
-#: take the same iterations either way (0.2 s more); the main solves keep 6, where 50 cost the
-#: built-in slew 20 % per iteration and gained nothing.
-STEPPING_LBFGS_HISTORY = 50
+#: L-BFGS's memory for a robust study's solves (the stepping stones, the ensemble's). With IPOPT's
+#: 6 pairs the nominal problem with terminal bounds, started from the exact-target optimum,
+#: stalled at the 500 iterations on a three-tank stage (16 s) and on the lander of tests/missions
+#: (6 s; 20 pairs stalled too, at 1000), its dual infeasibility never below 1e-1; with 50 it
+#: converged in 94 and 67 iterations (5.3 s, 2.1 s). On that stage's ensemble of three vehicles
+#: (nominal, centre of mass -+0.06 m), from the elastic problem's answer, 6 pairs wandered for 500
+#: iterations (72 s) where 50 reached the optimum's cost in 120 and stalled at it (50 s). The
+#: built-in vehicle's stones take the same iterations either way (0.2 s more); the other studies
+#: keep 6, where 50 cost the built-in slew 20 % per iteration and gained nothing.
+ROBUST_LBFGS_HISTORY = 50
 #: At most this many refinements of the mesh (each a re-solve from the last optimum) to certify it.
 MAX_REFINEMENTS = 4
+#: Iterations allowed to a robust study's whole ensemble, solved at once from the nominal optimum,
+#: before it is grown member by member instead (:func:`certified`): the built-in ensemble of 11
+#: converges in 24; on a three-tank stage with a short pendulum off the pitch plane 17 members
+#: were at a constraint violation of 0.27 after 300 iterations (0.9 s each).
+WHOLE_MAX_ITER = 60
+#: Members of a robust ensemble added to the NLP per round of :func:`certified` (the worst first).
+MEMBERS_PER_ROUND = 2
+#: Iterations allowed to each solve of a growing ensemble (:func:`grown`; the built-in rounds take
+#: 18-65). One that stops there at a feasible iterate (its start, the elastic answer, is one) is
+#: the round's programme: the next round starts from it, and as the last it is written as a
+#: feasible solution, not proved optimal.
+GROWN_MAX_ITER = 200
+#: The elastic step of :func:`grown` stops at the first iterate whose slacks sum to at most this
+#: (every bound used at most 1 + 1e-5): a start for the ensemble's solve, not the smallest
+#: relaxation (on the built-in ensemble of 7 that took 208 iterations, 30 s).
+ELASTIC_ENOUGH = 1e-5
 
 
 def usable(sol: ocp.Solution) -> bool:
@@ -112,21 +130,23 @@ def _where(at: str) -> str:
     return f" ({at})" if at and at != "the end" else ""
 
 
-def not_converged(st: Study, stats: dict, stage: str = "", violations=(), keys=(), relaxed_failed=False) -> str:
+def not_converged(st: Study, stats: dict | None, stage: str = "", violations=(), keys=(), relaxed_failed=False) -> str:
     """One line: why there is no solution, naming the constraints violated at IPOPT's last iterate
     (``violations``: :attr:`sloshgen.ocp.Solution.violations`) and the study keys that bound them,
     else the bounds to loosen; ``stage``: the solve that failed when it is not the study's last
     (``nominal``, ``shooting``); ``keys``: the study keys bounding its constraints
     (:func:`sloshgen.ocp.bounding_keys`), listed whenever the relaxed problem found no solution
-    either (``relaxed_failed``)."""
-    status = stats.get("return_status", "unknown status")
+    either (``relaxed_failed``). ``stats`` None: no solve failed, the elastic problem alone showed
+    that the bounds cannot all be met (:func:`grown`)."""
+    status = "unknown status" if stats is None else stats.get("return_status", "unknown status")
     where = f"optimize {st.name}" + (f" ({stage})" if stage else "")
     if violations:
         # the elastic problem is solved locally (from IPOPT's last iterate or the warm start): the message says so
         worst = "; ".join(f"{what}{_where(at)} at {factor:.3g} x study.{st.name}.{key}" if key
                           else f"{what}{_where(at)} ({factor:.3g} x)" for what, key, factor, at in violations[:4])
         more = f" and {len(violations) - 4} more" if len(violations) > 4 else ""
-        return (f"{where}: the bounds cannot all be met (IPOPT: {status}); with its bounds relaxed (a local "
+        said = f" (IPOPT: {status})" if stats is not None else " by one programme"
+        return (f"{where}: the bounds cannot all be met{said}; with its bounds relaxed (a local "
                 f"solve), a solution needs {worst}{more}; no solution written")
     if "Infeasible" in status:
         names = list(keys) or ["bound", "horizon"]
@@ -160,17 +180,14 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         nominal = stepping_stones(s, rigid)
         if not usable(nominal):
             raise _failed(replace(s, study=replace(st, dispersions=())), nominal, "nominal", say)
-        say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
-            f"{kernel} kernel (IPOPT)")
-        opt, _ = ocp.solve(s, rigid, warm=nominal)
-        if not usable(opt) and len(st.dispersions) > 1:
-            say("the whole ensemble did not converge from the nominal optimum: adding its members dispersion "
-                "by dispersion")
-            part, opt = member_by_member(s, rigid, nominal, say)
-            if not usable(opt):  # the stage that failed, on its own ensemble
-                raise _failed(part, opt, f"ensemble of {len(opt.member_labels)}", say)
         comps["nominal optimum"] = nominal
-        robust = {"members": list(opt.member_labels)}
+        say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
+            f"{kernel} kernel (IPOPT, at most {WHOLE_MAX_ITER} iterations)")
+        opt, _ = ocp.solve(s, rigid, warm=nominal, max_iter=WHOLE_MAX_ITER)
+        if not usable(opt):
+            say("the whole ensemble did not converge from the nominal optimum: it grows from the nominal alone by "
+                "the members the certificate finds outside a bound")
+            s, opt = replace(s, active=("nominal",)), nominal
     elif st.transcription == "radau":
         # collocation's free states make the rigid programme (whose bobs swing far past the path
         # bound) a poor start: from it L-BFGS does not converge and the exact Hessian takes 275
@@ -191,6 +208,8 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         raise _failed(s, opt, say=say)
     s, opt, cert, history = certified(s, opt, rigid, say)
     st = s.study
+    if st.robust:
+        robust = {"members": [mb.label for mb in ocp.every_member(s)], "in_the_nlp": list(opt.member_labels)}
     say("replaying through the simulator")
     replays = {"optimum": ocp.replay(s, opt, "dop853"), "optimum (rk4)": ocp.replay(s, opt, "rk4")}
     for label, sol in comps.items():
@@ -212,47 +231,83 @@ def stepping_stones(s: ocp.Problem, rigid: ocp.Solution) -> ocp.Solution:
     optimum is a feasible start for the bounded one."""
     st = s.study
     exact, _ = ocp.solve(replace(s, study=replace(st, dispersions=(), terminal="hard")), rigid,
-                         max_iter=STEPPING_MAX_ITER, lbfgs_history=STEPPING_LBFGS_HISTORY)
+                         max_iter=STEPPING_MAX_ITER, lbfgs_history=ROBUST_LBFGS_HISTORY)
     return ocp.solve(replace(s, study=replace(st, dispersions=())), rigid, max_iter=STEPPING_MAX_ITER,
-                     warm=exact if usable(exact) else None, lbfgs_history=STEPPING_LBFGS_HISTORY)[0]
+                     warm=exact if usable(exact) else None, lbfgs_history=ROBUST_LBFGS_HISTORY)[0]
 
 
-def member_by_member(s: ocp.Problem, rigid: ocp.Solution, nominal: ocp.Solution,
-                     say=lambda m: None) -> tuple[ocp.Problem, ocp.Solution]:
-    """The robust optimum by continuation: the ensemble grown one dispersion (two members) at a
-    time, each solve warm-started from the last (its new members' nodes integrated from the last
-    controls). Returns the last problem solved and its solution: the whole ensemble's, or the
-    first stage that failed, for the caller to report on its own ensemble."""
+def _outside(s: ocp.Problem, cert: ocp.Certificate) -> list[str]:
+    """The members of a robust ensemble that the NLP does not carry and whose replay the
+    certificate finds outside a bound, the largest excess first."""
+    if s.active is None:
+        return []
+    out: list[str] = []
+    for f in cert.violations:
+        if f.member not in s.active and f.member != "all" and f.member not in out:
+            out.append(f.member)
+    return out
+
+
+def grown(s: ocp.Problem, rigid: ocp.Solution, last: ocp.Solution, say=lambda m: None) -> tuple[ocp.Solution, dict]:
+    """The optimum of the ensemble ``s.active`` from ``last`` (the smaller ensemble's optimum).
+    First the elastic problem from ``last`` (every bound relaxed by a slack, their sum minimised:
+    ``ocp.solve(..., elastic=True)``), stopped at the first iterate that meets every bound of every
+    member carried (:data:`ELASTIC_ENOUGH`): from ``last`` itself the solve can wander infeasible
+    (500 iterations on a three-tank stage). Where the elastic problem converges with bounds still
+    relaxed, no programme meets them all: a :class:`~sloshgen.errors.RunError` names them and by
+    how much. Then the ensemble's own solve from that start, at most :data:`GROWN_MAX_ITER`
+    iterations. Returns the optimum (or its best feasible iterate) and the elastic step's IPOPT
+    statistics."""
     st = s.study
-    warm = nominal
-    for j in range(1, len(st.dispersions) + 1):
-        part = replace(s, study=replace(st, dispersions=st.dispersions[:j]))
-        say(f"  ensemble of {1 + 2 * j} vehicles (+ {st.dispersions[j - 1].target})")
-        last = j == len(st.dispersions)
-        sol, _ = ocp.solve(part, rigid, warm=warm, max_iter=3000 if last else STEPPING_MAX_ITER)
-        if not usable(sol):
-            return part, sol
-        warm = sol
-    return s, warm
+    n = len(s.active or ())
+    el, _ = ocp.solve(s, rigid, max_iter=STEPPING_MAX_ITER, warm=last, elastic=True, stop_below=ELASTIC_ENOUGH)
+    found = el.stats.get("success", False) or "reached" in el.stats
+    if found and el.violations:
+        raise RunError(not_converged(st, None, f"ensemble of {n}: {', '.join(s.active or ())}", el.violations))
+    start = el if found else last
+    sol, _ = ocp.solve(s, rigid, warm=start, max_iter=GROWN_MAX_ITER, lbfgs_history=ROBUST_LBFGS_HISTORY)
+    if not usable(sol):
+        raise _failed(s, sol, f"ensemble of {n}", say)
+    return sol, {k: el.stats.get(k) for k in ("return_status", "iter_count")}
 
 
 def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda m: None):
     """Certify ``opt`` (:func:`sloshgen.ocp.certify`) and, while a constraint is exceeded on the
-    replay, refine the mesh where it is (:func:`sloshgen.ocp.refine`) and re-solve from the last
-    optimum, at most :data:`MAX_REFINEMENTS` times. Returns the problem on the final mesh, its
-    optimum, its certificate and the history (one entry per solve)."""
+    replay, make the NLP hold it and re-solve from the last optimum: a robust ensemble's members
+    outside a bound that the NLP does not carry are added to it (:data:`MEMBERS_PER_ROUND` at a
+    time, :func:`grown`); where every member it exceeds is carried, the mesh is refined where it
+    is (:func:`sloshgen.ocp.refine`), at most :data:`MAX_REFINEMENTS` times. The optimum of a
+    part of the ensemble that the certificate finds within every bound on all of it is the whole
+    ensemble's: the members left out only add constraints it already meets. Returns the problem on
+    the final mesh and ensemble, its optimum, its certificate and the history (one entry per solve)."""
     say("certifying the optimum on a dense replay (DOP853)")
     cert = ocp.certify(s, opt)
     history = [_round(s, opt, cert)]
-    while not cert.certified and s.study.transcription == "shooting" and len(history) <= MAX_REFINEMENTS:
+    refinements = 0
+    while not cert.certified:
+        outside = _outside(s, cert)
+        worst = cert.violations[0]
+        if outside:
+            adding = outside[:MEMBERS_PER_ROUND]
+            part = replace(s, active=(*(s.active or ()), *adding))
+            say(f"certificate: {worst.text(s.study.name)}; the NLP's ensemble grows to {len(part.active or ())} of "
+                f"{len(ocp.every_member(s))} vehicles (+ {', '.join(adding)}), re-solving")
+            sol, elastic = grown(part, rigid, opt, say)
+            s, opt = part, sol
+            cert = ocp.certify(s, opt)
+            history.append(dict(_round(s, opt, cert), elastic=elastic))
+            continue
+        if s.study.transcription != "shooting" or refinements >= MAX_REFINEMENTS:
+            break
         factors = ocp.refine(s, opt, cert)
         if factors is None:  # every interval at its finest: the transcription can do no better
             break
-        worst = cert.violations[0]
-        grown = sum(a != b for a, b in zip(factors, s.study.refinement or (1,) * s.study.intervals))
-        say(f"certificate: {worst.text(s.study.name)}; {grown} intervals refined, re-solving")
+        refinements += 1
+        n_grown = sum(a != b for a, b in zip(factors, s.study.refinement or (1,) * s.study.intervals))
+        say(f"certificate: {worst.text(s.study.name)}; {n_grown} intervals refined, re-solving")
         finer = ocp.refined(s, factors)
-        new, _ = ocp.solve(finer, rigid, warm=opt)
+        new, _ = ocp.solve(finer, rigid, warm=opt,
+                           lbfgs_history=ROBUST_LBFGS_HISTORY if s.study.robust else ocp.nlp.LBFGS_HISTORY)
         if not usable(new):
             history.append({"substeps": list(finer.study.interval_substeps), "ipopt": new.stats, "solve_s": new.solve_s,
                             "certified": None, "kept": "the previous mesh's optimum (this re-solve failed)"})
@@ -265,8 +320,9 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
 
 def _round(s: ocp.Problem, opt: ocp.Solution, cert: ocp.Certificate) -> dict:
     bad = cert.violations
-    return {"substeps": list(s.study.interval_substeps), "T_s": opt.T, "ipopt": opt.stats, "solve_s": opt.solve_s,
-            "certified": cert.certified, "worst": bad[0].text(s.study.name) if bad else None}
+    return {"substeps": list(s.study.interval_substeps), "members": list(opt.member_labels), "T_s": opt.T,
+            "ipopt": opt.stats, "solve_s": opt.solve_s, "certified": cert.certified,
+            "worst": bad[0].text(s.study.name) if bad else None}
 
 
 def dispersed_check(s: ocp.Problem, sol: ocp.Solution, runs: int, seed: int = 0, threads: int = 2,
@@ -311,7 +367,10 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None, certificate=None)
     if optimality(opt) == "feasible":
         which = ("its best feasible iterate (iteration "
                  f"{opt.stats['feasible_iterate']})" if "feasible_iterate" in opt.stats else "its last iterate")
-        warnings.append(f"IPOPT stopped ({opt.stats.get('return_status')}); {which} meets every constraint "
+        why = (f"its best feasible cost changed by less than {opt.stats['stalled']['rtol']:g} over "
+               f"{opt.stats['stalled']['iterations']} iterations" if "stalled" in opt.stats
+               else opt.stats.get("return_status"))
+        warnings.append(f"IPOPT stopped ({why}); {which} meets every constraint "
                         f"(violation {opt.constraint_violation:.1e}): a feasible solution, not proved optimal")
     passes = {}
     if certificate is not None:
@@ -323,11 +382,12 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None, certificate=None)
         for i, h in enumerate(history[:-1]):
             if not h["ipopt"].get("success", False):
                 warnings.append(f"pass {i + 1} of {len(history)} stopped ({h['ipopt'].get('return_status')}) at a "
-                                "feasible iterate; the refined mesh's solve started from it")
+                                "feasible iterate; the next pass started from it")
         if not cert.certified:
             warnings.append("not certified: on the replay " + "; ".join(f.text(st.name) for f in cert.violations[:3]))
     if robust is not None:
-        extra["robust"] = {"members": robust["members"], "ensemble_sigma": st.ensemble_sigma,
+        extra["robust"] = {"members": robust["members"], "in_the_nlp": robust["in_the_nlp"],
+                           "ensemble_sigma": st.ensemble_sigma,
                            "bounds": {"pointing_deg": st.pointing_deg, "pointing_rate_deg_s": st.pointing_rate_deg,
                                       "slosh_deg": st.slosh_deg, "slosh_rate_deg_s": st.slosh_rate_deg},
                            "check": {k: {a: b for a, b in c.items() if a != "values"}
@@ -471,7 +531,10 @@ def summary_text(sm: dict) -> str:
                  + f" {sm['control']['unit']}/s (bound {_listed(sm['control']['rate_bound'])})")
     rb = sm.get("robust")
     if rb is not None:
-        lines.append(f"  robust over {len(rb['members'])} vehicles; T = {o['T_s']:.4f} s against the nominal "
+        rest = ("the rest within every bound on the certificate's replay" if sm["certificate"]["certified"]
+                else "not certified")
+        lines.append(f"  robust over {len(rb['members'])} vehicles ({len(rb['in_the_nlp'])} in the NLP, {rest}); "
+                     f"T = {o['T_s']:.4f} s against the nominal "
                      f"optimum's {sm['comparisons']['nominal optimum']['T_s']:.4f} s")
         for label, c in rb["check"].items():
             worst = ", ".join(f"{k} p95 {v['p95']:.3g} (<= {v['bound']:g})" for k, v in c["measures"].items())

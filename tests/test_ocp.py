@@ -187,15 +187,25 @@ def test_robust_programme_keeps_the_bounds_where_the_nominal_one_fails(vehicle_d
     s = res.setup
     f = ocp.terminal_measures(s, s.functions.shape)
     bounds = np.array([st.pointing_deg, st.pointing_rate_deg] + [st.slosh_deg, st.slosh_rate_deg] * len(v.tanks))
-    for mb, xs in zip(ocp.ensemble(s), res.optimum.members):
+    carried = [mb for mb in ocp.ensemble(s) if mb.label in res.optimum.member_labels]
+    for mb, xs in zip(carried, res.optimum.members, strict=True):
         vals = np.array(f(xs[-1], st.start + res.optimum.T, mb.theta)).ravel()
         assert np.all(vals <= bounds * (1 + 1e-6)), (mb.label, vals)
     assert res.summary["certificate"]["members"] == 5 and res.summary["certificate"]["certified"]
-    # the continuation that grows the ensemble dispersion by dispersion (what optimize falls back
-    # on where the whole ensemble does not converge at once) reaches the same optimum
-    _, grown = optimize.member_by_member(s, res.comparisons["rigid optimum"], res.comparisons["nominal optimum"])
-    assert grown.stats["success"] and grown.members.shape[0] == 5
-    assert grown.T == pytest.approx(res.optimum.T, rel=1e-6)
+    assert res.summary["robust"]["members"] == [mb.label for mb in ocp.ensemble(s)]
+    # the ensemble grown from the nominal alone by the members the certificate finds outside a
+    # bound (what optimize falls back on where the whole ensemble does not converge at once)
+    # reaches the whole ensemble's optimum, carrying fewer members
+    rigid, nominal = res.comparisons["rigid optimum"], res.comparisons["nominal optimum"]
+    part, grown, cert, history = optimize.certified(replace(s, active=("nominal",)), nominal, rigid)
+    assert cert.certified and len(history) >= 2 and grown.stats["success"]
+    assert 2 <= len(history[1]["members"]) <= 1 + optimize.MEMBERS_PER_ROUND
+    assert grown.T == pytest.approx(res.optimum.T, rel=1e-5)
+    # and the whole ensemble, solved from the grown optimum, stays there: the members left out
+    # only added bounds it already met
+    whole, _ = ocp.solve(replace(part, active=None), rigid, warm=grown)
+    assert whole.stats["success"] and whole.members.shape[0] == 5
+    assert whole.T == pytest.approx(grown.T, rel=1e-5)
 
 
 @pytest.mark.parametrize("table,fragment", [

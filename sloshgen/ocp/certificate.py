@@ -33,7 +33,7 @@ from sloshgen.simulation.run import run
 
 from .constraints import Constraint, study_constraints
 from .nlp import Solution
-from .problem import Member, Problem, members_of, physical_controls
+from .problem import Member, Problem, every_member, members_of, physical_controls
 from .replay import replay_table
 from .shooting import interval_function
 
@@ -155,10 +155,11 @@ def _path_values(c: Constraint, fn: ca.Function, t: np.ndarray, x: np.ndarray, t
 
 def certify(s: Problem, sol: Solution) -> Certificate:
     """The optimum ``sol`` judged on its replay by every record of the study (module docstring):
-    per member the worst point of each path row (each tank) and each terminal record."""
+    per member the worst point of each path row (each tank) and each terminal record; every member
+    of a robust ensemble, whether the NLP carried it or not (:attr:`Problem.active`)."""
     st = s.study
     records = study_constraints(s)
-    members = members_of(s)
+    members = every_member(s)
     nx, nth = s.model.layout_x.size, s.functions.theta.size
     fns = {id(c): _numeric(c, nx, nth) for c in records if c.where != "rate"}
     found: list[Finding] = []

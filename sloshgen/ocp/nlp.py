@@ -123,6 +123,9 @@ class Options:
     # solution, and by how much (Solution.violations)
     elastic: bool = False
     lbfgs_history: int = LBFGS_HISTORY
+    # stop at the first iterate within FEASIBLE of every constraint whose cost is at most this (an
+    # elastic solve asked only for a start that meets every bound, not for the smallest relaxation)
+    stop_below: float | None = None
 
 
 #: IPOPT's return statuses of a solve that an exception or a stop request cut short.
@@ -156,7 +159,7 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     options = dict(ipopt_options(opts.exact_hessian, opts.max_iter, expand=opts.expand, max_wall_s=st.max_solve_s,
                                  lbfgs_history=opts.lbfgs_history),
                    **tr.solver_options)
-    keeper = FeasibleKeeper(v.shape[0], G.shape[0], np.array(lbg, float), np.array(ubg, float))
+    keeper = FeasibleKeeper(v.shape[0], G.shape[0], np.array(lbg, float), np.array(ubg, float), opts.stop_below)
     options["iteration_callback"] = keeper
     solver = ca.nlpsol("solver", "ipopt", {"x": v, "f": J, "g": G}, options)
     t_build = time.perf_counter() - t_build
@@ -172,8 +175,9 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     zall, gval = np.array(res["x"]).ravel(), np.array(res["g"]).ravel()
     lb, ub = np.array(lbg), np.array(ubg)
     kept, cost = None, float(res["f"])
-    if not stats.get("success", False) and _violation(gval, lb, ub) >= FEASIBLE and keeper.best is not None:
-        # IPOPT left the feasible set after passing through it: the best feasible iterate is an answer
+    if (not stats.get("success", False) and (keeper.stalled or keeper.reached or _violation(gval, lb, ub) >= FEASIBLE)
+            and keeper.best is not None):
+        # IPOPT left the feasible set after passing through it, or stalled: the best feasible iterate is an answer
         cost, zall, gval, kept = keeper.best
 
     zopt = zall[:nv]
@@ -183,7 +187,12 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     keep: dict[str, Any] = {k: stats[k] for k in ("return_status", "success", "iter_count") if k in stats}
     if kept is not None:
         keep["feasible_iterate"] = kept
-    if keep.get("return_status") in INTERRUPTED:  # an exception inside the solve (Ctrl-C outside the CLI)
+    # stopped by the keeper, not by a signal: its best feasible iterate is the answer
+    if keeper.reached:
+        keep["reached"] = opts.stop_below
+    elif keeper.stalled:
+        keep["stalled"] = {"iterations": STALL_ITERATIONS, "rtol": STALL_RTOL, "at_iteration": keeper.iteration}
+    elif keep.get("return_status") in INTERRUPTED:  # an exception inside the solve (Ctrl-C outside the CLI)
         raise RunError(f"IPOPT was stopped ({keep['return_status']}): the solve was interrupted, nothing "
                        "of it is an answer")
     w = zopt[o:o + N * nw].reshape(N, nw) if nw > 1 else zopt[o:o + N]
@@ -201,17 +210,34 @@ def _violation(g: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> float:
     return float(np.max(np.maximum(0, np.maximum(lb - g, g - ub)))) if g.size else 0.0
 
 
+#: A solve whose best feasible cost has improved by less than STALL_RTOL (relative) over the last
+#: STALL_ITERATIONS iterations, every iterate of which (feasible or not) had a cost within
+#: STALL_BAND (relative) of that best, is stopped there (:class:`FeasibleKeeper`): L-BFGS near a
+#: degenerate optimum (many active bounds shared by the members of a robust ensemble) can wander
+#: for thousands of iterations, its dual infeasibility stuck near 1e-2, without lowering the cost.
+STALL_ITERATIONS = 50
+STALL_RTOL = 1e-6
+STALL_BAND = 1e-4
+
+
 class FeasibleKeeper(ca.Callback):
     """IPOPT's iteration callback: keeps the iterate of lowest cost among those within
     :data:`FEASIBLE` of every constraint (IPOPT's iterates keep the variable bounds), so a solve
     that ends outside the feasible set after passing through it still has a feasible answer:
-    ``best`` = (cost, x, g, iteration)."""
+    ``best`` = (cost, x, g, iteration). It stops the solve (IPOPT's User_Requested_Stop, with
+    ``stalled`` set) once that best cost has stalled (:data:`STALL_ITERATIONS`, :data:`STALL_RTOL`),
+    and (``reached`` set) at the first feasible iterate of cost at most ``stop_below`` if given."""
 
-    def __init__(self, nx: int, ng: int, lbg: np.ndarray, ubg: np.ndarray):
+    def __init__(self, nx: int, ng: int, lbg: np.ndarray, ubg: np.ndarray, stop_below: float | None = None):
         ca.Callback.__init__(self)
         self.nx, self.ng, self.lbg, self.ubg = nx, ng, lbg, ubg
+        self.stop_below = stop_below
+        self.reached = False
         self.best: tuple | None = None
         self.iteration = 0
+        self.bests: list[float] = []  # the best feasible cost after each iteration (inf: none yet)
+        self.costs: list[float] = []  # each iterate's cost, feasible or not
+        self.stalled = False
         self.construct("feasible_keeper", {})
 
     def get_n_in(self):
@@ -241,8 +267,16 @@ class FeasibleKeeper(ca.Callback):
         f = float(arg[1])
         if _violation(g, self.lbg, self.ubg) < FEASIBLE and (self.best is None or f < self.best[0]):
             self.best = (f, np.array(arg[0]).ravel().copy(), g.copy(), self.iteration)
+            self.reached = self.stop_below is not None and f <= self.stop_below
         self.iteration += 1
-        return [0]
+        self.bests.append(self.best[0] if self.best is not None else np.inf)
+        self.costs.append(f)
+        K = STALL_ITERATIONS
+        if len(self.bests) > K and np.isfinite(then := self.bests[-1 - K]):
+            now = self.bests[-1]
+            self.stalled = (then - now <= STALL_RTOL * max(1.0, abs(then))
+                            and max(abs(c - now) for c in self.costs[-K:]) <= STALL_BAND * max(1.0, abs(now)))
+        return [1 if self.stalled or self.reached else 0]
 
 
 def _elastic(G, lbg, ubg, names, v, lbx, ubx, z0, Tn):

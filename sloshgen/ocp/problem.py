@@ -125,7 +125,9 @@ class Problem:
     """A study's problem: ``study``, its ``vehicle`` (body axes, quaternion), the kernel ``model``,
     the base ``scenario`` with its ``functions``, the state ``x0`` at the manoeuvre's start, the
     ODE in form ``kernel`` (``ode``), the compiled ``kernels`` (replays run on them whatever form
-    the NLP uses), ``say`` for progress messages and the ``built`` cache."""
+    the NLP uses), ``say`` for progress messages, the ``built`` cache, and of a robust study's
+    ensemble the members the NLP carries (``active``, by label; None: all of them). The
+    certificate judges every member whatever ``active`` holds (:func:`every_member`)."""
 
     study: Study
     vehicle: Vehicle
@@ -138,6 +140,7 @@ class Problem:
     kernels: Kernels
     say: Any = None
     built: Built = field(default_factory=Built, repr=False, compare=False)
+    active: tuple[str, ...] | None = None
 
 
 def check_reachable(v: Vehicle, st: Study) -> None:
@@ -295,9 +298,15 @@ def ensemble(s: Problem) -> list[Member]:
     return out
 
 
-def members_of(s: Problem) -> list[Member]:
-    """The vehicles of the transcription: the robust ensemble, or the nominal alone."""
+def every_member(s: Problem) -> list[Member]:
+    """The vehicles a solution must hold the bounds on: the robust ensemble, or the nominal alone."""
     return ensemble(s) if s.study.robust else [nominal_member(s)]
+
+
+def members_of(s: Problem) -> list[Member]:
+    """The vehicles of the transcription: those of :func:`every_member` that ``s.active`` names."""
+    every = every_member(s)
+    return every if s.active is None else [mb for mb in every if mb.label in s.active]
 
 
 def slosh_terms(s: Problem, x, t, theta=None, shape=None):
