@@ -54,6 +54,12 @@ MEMBERS_PER_ROUND = 2
 #: the round's programme: the next round starts from it, and as the last it is written as a
 #: feasible solution, not proved optimal.
 GROWN_MAX_ITER = 200
+#: The barrier parameter a growing ensemble's solve starts from when its start (the elastic answer)
+#: meets every bound, with IPOPT's monotone strategy: its adaptive one (the default with L-BFGS)
+#: raised mu to 3 from there and left the feasible set (T from 20.5 s towards the 30 s horizon,
+#: 200 iterations without a better feasible iterate, on the three-tank stage's ensemble of 5);
+#: from 1e-5 it stalled at T = 15.64 s in 118 iterations (40 s), from 1e-3 it was at 15.64 s after 200.
+GROWN_MU_INIT = 1e-5
 #: The elastic step of :func:`grown` stops at the first iterate whose slacks sum to at most this
 #: (every bound used at most 1 + 1e-5): a start for the ensemble's solve, not the smallest
 #: relaxation (on the built-in ensemble of 7 that took 208 iterations, 30 s).
@@ -265,7 +271,8 @@ def grown(s: ocp.Problem, rigid: ocp.Solution, last: ocp.Solution, say=lambda m:
     if found and el.violations:
         raise RunError(not_converged(st, None, f"ensemble of {n}: {', '.join(s.active or ())}", el.violations))
     start = el if found else last
-    sol, _ = ocp.solve(s, rigid, warm=start, max_iter=GROWN_MAX_ITER, lbfgs_history=ROBUST_LBFGS_HISTORY)
+    sol, _ = ocp.solve(s, rigid, warm=start, max_iter=GROWN_MAX_ITER, lbfgs_history=ROBUST_LBFGS_HISTORY,
+                       mu_init=GROWN_MU_INIT if found else None)
     if not usable(sol):
         raise _failed(s, sol, f"ensemble of {n}", say)
     return sol, {k: el.stats.get(k) for k in ("return_status", "iter_count")}

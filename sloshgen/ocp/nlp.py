@@ -52,8 +52,11 @@ LBFGS_HISTORY = 6
 
 
 def ipopt_options(exact_hessian: bool, max_iter: int, expand: bool = False,
-                  max_wall_s: float | None = None, lbfgs_history: int = LBFGS_HISTORY) -> dict[str, Any]:
-    """IPOPT's options for every study NLP (a transcription may override some)."""
+                  max_wall_s: float | None = None, lbfgs_history: int = LBFGS_HISTORY,
+                  mu_init: float | None = None) -> dict[str, Any]:
+    """IPOPT's options for every study NLP (a transcription may override some). ``mu_init``: the
+    monotone barrier strategy from that barrier parameter instead of IPOPT's adaptive one (its
+    default with L-BFGS), for a start that already meets every constraint."""
     o: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
          "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": max_iter, "expand": expand,
          "show_eval_warnings": False,  # a NaN at a trial point is IPOPT's to handle (it backtracks)
@@ -65,6 +68,9 @@ def ipopt_options(exact_hessian: bool, max_iter: int, expand: bool = False,
         o["ipopt.limited_memory_max_history"] = lbfgs_history
     if max_wall_s is not None:
         o["ipopt.max_wall_time"] = float(max_wall_s)
+    if mu_init is not None:
+        o["ipopt.mu_strategy"] = "monotone"
+        o["ipopt.mu_init"] = float(mu_init)
     return o
 
 
@@ -126,6 +132,7 @@ class Options:
     # stop at the first iterate within FEASIBLE of every constraint whose cost is at most this (an
     # elastic solve asked only for a start that meets every bound, not for the smallest relaxation)
     stop_below: float | None = None
+    mu_init: float | None = None  # ipopt_options' mu_init: a feasible start kept near the boundary
 
 
 #: IPOPT's return statuses of a solve that an exception or a stop request cut short.
@@ -157,7 +164,7 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
         J, G, lbg, ubg, v, lbx, ubx, z0, names = _elastic(G, lbg, ubg, names, v, lbx, ubx, z0, var.Tn)
     t_build = time.perf_counter()
     options = dict(ipopt_options(opts.exact_hessian, opts.max_iter, expand=opts.expand, max_wall_s=st.max_solve_s,
-                                 lbfgs_history=opts.lbfgs_history),
+                                 lbfgs_history=opts.lbfgs_history, mu_init=opts.mu_init),
                    **tr.solver_options)
     keeper = FeasibleKeeper(v.shape[0], G.shape[0], np.array(lbg, float), np.array(ubg, float), opts.stop_below)
     options["iteration_callback"] = keeper
