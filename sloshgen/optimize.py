@@ -50,9 +50,9 @@ WHOLE_MAX_ITER = 60
 #: Members of a robust ensemble added to the NLP per round of :func:`certified` (the worst first).
 MEMBERS_PER_ROUND = 2
 #: Iterations allowed to each solve of a growing ensemble (:func:`grown`; the built-in rounds take
-#: 18-65). One that stops there at a feasible iterate (its start, the elastic answer, is one) is
-#: the round's programme: the next round starts from it, and as the last it is written as a
-#: feasible solution, not proved optimal.
+#: 18-65) and to each re-solve of a robust study on a refined mesh. One that stops there at a
+#: feasible iterate (its start, the elastic answer, is one) is the round's programme: the next
+#: round starts from it, and as the last it is written as a feasible solution, not proved optimal.
 GROWN_MAX_ITER = 200
 #: The barrier parameter a growing ensemble's solve starts from when its start (the elastic answer)
 #: meets every bound, with IPOPT's monotone strategy: its adaptive one (the default with L-BFGS)
@@ -313,8 +313,9 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
         n_grown = sum(a != b for a, b in zip(factors, s.study.refinement or (1,) * s.study.intervals))
         say(f"certificate: {worst.text(s.study.name)}; {n_grown} intervals refined, re-solving")
         finer = ocp.refined(s, factors)
-        new, _ = ocp.solve(finer, rigid, warm=opt,
-                           lbfgs_history=ROBUST_LBFGS_HISTORY if s.study.robust else ocp.nlp.LBFGS_HISTORY)
+        robust = s.study.robust
+        new, _ = ocp.solve(finer, rigid, warm=opt, max_iter=GROWN_MAX_ITER if robust else 3000,
+                           lbfgs_history=ROBUST_LBFGS_HISTORY if robust else ocp.nlp.LBFGS_HISTORY)
         if not usable(new):
             history.append({"substeps": list(finer.study.interval_substeps), "ipopt": new.stats, "solve_s": new.solve_s,
                             "certified": None, "kept": "the previous mesh's optimum (this re-solve failed)"})
