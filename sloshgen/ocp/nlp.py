@@ -166,12 +166,14 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     options = dict(ipopt_options(opts.exact_hessian, opts.max_iter, expand=opts.expand, max_wall_s=st.max_solve_s,
                                  lbfgs_history=opts.lbfgs_history, mu_init=opts.mu_init),
                    **tr.solver_options)
-    keeper = FeasibleKeeper(v.shape[0], G.shape[0], np.array(lbg, float), np.array(ubg, float), opts.stop_below)
-    options["iteration_callback"] = keeper
-    solver = ca.nlpsol("solver", "ipopt", {"x": v, "f": J, "g": G}, options)
-    t_build = time.perf_counter() - t_build
-    t_start = time.perf_counter()
     try:
+        # a signal while CasADi builds the callback or the solver (it calls back into Python) comes
+        # back as CasADi's RuntimeError: check_terminated below turns it into the signal's exit
+        keeper = FeasibleKeeper(v.shape[0], G.shape[0], np.array(lbg, float), np.array(ubg, float), opts.stop_below)
+        options["iteration_callback"] = keeper
+        solver = ca.nlpsol("solver", "ipopt", {"x": v, "f": J, "g": G}, options)
+        t_build = time.perf_counter() - t_build
+        t_start = time.perf_counter()
         res = solver(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     finally:
         # Ctrl-C or SIGTERM inside IPOPT comes back as a return status (NonIpopt_Exception_Thrown),
