@@ -539,9 +539,11 @@ def summary_text(sm: dict) -> str:
                  + f" {sm['control']['unit']}/s (bound {_listed(sm['control']['rate_bound'])})")
     rb = sm.get("robust")
     if rb is not None:
-        rest = ("the rest within every bound on the certificate's replay" if sm["certificate"]["certified"]
-                else "not certified")
-        lines.append(f"  robust over {len(rb['members'])} vehicles ({len(rb['in_the_nlp'])} in the NLP, {rest}); "
+        n, k = len(rb["members"]), len(rb["in_the_nlp"])
+        rest = ("all in the NLP" if k == n else f"{k} in the NLP, " + (
+            f"the other {n - k} within every bound on the certificate's replay" if sm["certificate"]["certified"]
+            else "not certified"))
+        lines.append(f"  robust over {n} vehicles ({rest}); "
                      f"T = {o['T_s']:.4f} s against the nominal "
                      f"optimum's {sm['comparisons']['nominal optimum']['T_s']:.4f} s")
         for label, c in rb["check"].items():
