@@ -313,9 +313,9 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
         n_grown = sum(a != b for a, b in zip(factors, s.study.refinement or (1,) * s.study.intervals))
         say(f"certificate: {worst.text(s.study.name)}; {n_grown} intervals refined, re-solving")
         finer = ocp.refined(s, factors)
-        robust = s.study.robust
-        new, _ = ocp.solve(finer, rigid, warm=opt, max_iter=GROWN_MAX_ITER if robust else 3000,
-                           lbfgs_history=ROBUST_LBFGS_HISTORY if robust else ocp.nlp.LBFGS_HISTORY)
+        # IPOPT's 6 L-BFGS pairs: the built-in robust slew's refined mesh took 46 iterations (8.6 s
+        # with the first mesh's) with them and 53 (19.3 s for this solve alone) with 50
+        new, _ = ocp.solve(finer, rigid, warm=opt, max_iter=GROWN_MAX_ITER if s.study.robust else 3000)
         if not usable(new):
             history.append({"substeps": list(finer.study.interval_substeps), "ipopt": new.stats, "solve_s": new.solve_s,
                             "certified": None, "kept": "the previous mesh's optimum (this re-solve failed)"})
