@@ -257,7 +257,7 @@ def _outside(s: ocp.Problem, cert: ocp.Certificate) -> list[str]:
 def grown(s: ocp.Problem, rigid: ocp.Solution, last: ocp.Solution, say=lambda m: None) -> tuple[ocp.Solution, dict]:
     """The optimum of the ensemble ``s.active`` from ``last`` (the smaller ensemble's optimum).
     First the elastic problem from ``last`` (every bound relaxed by a slack, their sum minimised:
-    ``ocp.solve(..., elastic=True)``), stopped at the first iterate that meets every bound of every
+    :func:`sloshgen.ocp.why_infeasible`), stopped at the first iterate that meets every bound of every
     member carried (:data:`ELASTIC_ENOUGH`): from ``last`` itself the solve can wander infeasible
     (500 iterations on a three-tank stage). Where the elastic problem converges with bounds still
     relaxed, no programme meets them all: a :class:`~sloshgen.errors.RunError` names them and by
@@ -266,7 +266,7 @@ def grown(s: ocp.Problem, rigid: ocp.Solution, last: ocp.Solution, say=lambda m:
     statistics."""
     st = s.study
     n = len(s.active or ())
-    el, _ = ocp.solve(s, rigid, max_iter=STEPPING_MAX_ITER, warm=last, elastic=True, stop_below=ELASTIC_ENOUGH)
+    el = ocp.why_infeasible(s, last, rigid, stop_below=ELASTIC_ENOUGH)
     found = el.stats.get("success", False) or "reached" in el.stats
     if found and el.violations:
         raise RunError(not_converged(st, None, f"ensemble of {n}: {', '.join(s.active or ())}", el.violations))
@@ -298,7 +298,7 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
             adding = outside[:MEMBERS_PER_ROUND]
             part = replace(s, active=(*(s.active or ()), *adding))
             say(f"certificate: {worst.text(s.study.name)}; the NLP's ensemble grows to {len(part.active or ())} of "
-                f"{len(ocp.every_member(s))} vehicles (+ {', '.join(adding)}), re-solving")
+                f"{cert.members} vehicles (+ {', '.join(adding)}), re-solving")
             sol, elastic = grown(part, rigid, opt, say)
             s, opt = part, sol
             cert = ocp.certify(s, opt)

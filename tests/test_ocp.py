@@ -195,7 +195,7 @@ def test_robust_programme_keeps_the_bounds_where_the_nominal_one_fails(vehicle_d
     assert res.summary["robust"]["members"] == [mb.label for mb in ocp.ensemble(s)]
     # the ensemble grown from the nominal alone by the members the certificate finds outside a
     # bound (what optimize falls back on where the whole ensemble does not converge at once)
-    # reaches the whole ensemble's optimum, carrying fewer members
+    # reaches the whole ensemble's optimum, two members a round
     rigid, nominal = res.comparisons["rigid optimum"], res.comparisons["nominal optimum"]
     part, grown, cert, history = optimize.certified(replace(s, active=("nominal",)), nominal, rigid)
     assert cert.certified and len(history) >= 2 and grown.stats["success"]

@@ -57,9 +57,12 @@ def solve(s: Problem, rigid: Solution | None = None, max_iter: int = 3000,
                                  stop_below, mu_init)), rigid
 
 
-def why_infeasible(s: Problem, failed: Solution | None, rigid: Solution | None = None) -> Solution:
+def why_infeasible(s: Problem, failed: Solution | None, rigid: Solution | None = None,
+                   stop_below: float | None = None) -> Solution:
     """After a failed solve (``failed``), the elastic problem from its last iterate (None: from the
     study's own warm start, for an iterate that diverged): the bounds (path, rate, terminal,
     horizon) that must move for the study to have a solution, by name, with the factor each needs.
-    Its ``stats`` say whether that problem itself was solved."""
-    return solve(s, rigid, max_iter=500, warm=failed, elastic=True)[0]
+    Its ``stats`` say whether that problem itself was solved. ``stop_below``: stop at the first
+    iterate meeting every bound whose slacks sum to at most that (a start, not the smallest
+    relaxation; its ``stats`` then hold ``reached``)."""
+    return solve(s, rigid, max_iter=500, warm=failed, elastic=True, stop_below=stop_below)[0]
