@@ -33,7 +33,7 @@ LAYERS = {
     "cli": {"derivation", "codegen", "mission", "build", "dynamics", "simulation", "ocp", "montecarlo",
             "linearize", "loop", "fmu", "optimize", "guidance", "bench"},
 }
-BUILD = {"sloshgen.kernels", "sloshgen.rk4"}
+BUILD = {"sloshgen.kernels", "sloshgen.compiled", "sloshgen.rk4"}
 PACKAGES = ("derivation", "codegen", "mission", "dynamics", "simulation", "ocp", "montecarlo", "fmu", "bench")
 
 

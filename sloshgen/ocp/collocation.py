@@ -15,7 +15,7 @@ order 2d - 1, A-stable, so the rod constraints' Baumgarte terms do not limit the
 The NLP calls F at every collocation point. F, its Jacobian and, for an exact Hessian of the
 Lagrangian, its adjoint and the adjoint's Jacobian (the Hessian of lambda' F, forward over
 reverse, a fifth of the size of F's second Jacobian) are generated C in one library
-(:func:`sloshgen.ocp.interval.build`, the engine's one library mechanism), which
+(:func:`sloshgen.compiled.build`, the one library mechanism), which
 ``casadi.external`` loads with every derivative found by name.
 """
 
@@ -28,9 +28,10 @@ import casadi as ca
 import numpy as np
 
 from sloshgen.codegen.model import Model
+from sloshgen.compiled import build
 from sloshgen.mission.studies import Study
 
-from .interval import build, rhs
+from .interval import rhs
 from .problem import Member, Problem, control_inputs, control_key, model_rhs
 
 LIBRARY = "libsloshgen_collocation.so"

@@ -23,25 +23,16 @@ NLP), more than the C of the kernels it calls. Here the Jacobian is generated C 
 
 ``Phi`` and ``jac_Phi`` are written into one library (CasADi's ``external`` finds ``jac_Phi`` by
 its name and uses it for every derivative of ``Phi``), built once per model and scenario shape by
-the kernel cache's one build mechanism (:func:`sloshgen.kernels.ensure`).
+sloshgen's one generator of compiled function libraries (:mod:`sloshgen.compiled`).
 """
 
 from __future__ import annotations
 
-import hashlib
-import os
-import tempfile
-from pathlib import Path
-
 import casadi as ca
 
-from sloshgen.codegen import emit
 from sloshgen.codegen.model import Model
-from sloshgen.kernels import cache_root, ensure, preamble, without_preamble
+from sloshgen.compiled import build
 from sloshgen.rk4 import rk4_step
-from sloshgen.templating import environment
-
-TEMPLATES = Path(__file__).parent / "templates"
 
 LIBRARY = "libsloshgen_interval.so"
 INPUTS = ("t0", "h", "x", "w", "theta")
@@ -117,48 +108,6 @@ def functions(ode: ca.Function, ctrl: ca.Function, stabilise: ca.Function, nx: i
             names.append(f"jac_{out}_{name}")
     jac = ca.Function("jac_Phi", args + nominal, blocks, list(INPUTS) + ["out_xf", "out_inner"], names)
     return Phi, jac
-
-
-def render(m: Model, units: list[tuple[str, list[ca.Function], str]], library: str, entry: str,
-           what: str) -> dict[str, str]:
-    """A compiled library's tree: per unit ``(stem, functions, opt)`` the C file ``<stem>.c`` and
-    its header (``opt``: ``OPT_PRIMAL``, ``OPT_DERIVATIVES`` or ``OPT_SECOND``, the C backend's
-    optimisation levels), and the Makefile that links them into ``library``; ``entry`` is the function the
-    engine loads. The one generator of the optimal-control engine's libraries."""
-    files = {}
-    with tempfile.TemporaryDirectory(prefix="sloshgen-ocp-") as tmp:
-        for stem, funs, _ in units:
-            cg = ca.CodeGenerator(f"{stem}.c", emit.C_BACKEND.codegen_options())
-            for f in funs:
-                cg.add(f)
-            cg.generate(tmp + os.sep)
-            for ext in (".c", ".h"):
-                rel = stem + ext
-                files[rel] = preamble(m, rel, what) + Path(tmp, rel).read_text(encoding="utf-8")
-    be = emit.C_BACKEND
-    ctx = {"cflags": be.cflags, "opt_primal": be.opt_primal, "opt_derivatives": be.opt_derivatives,
-           "opt_second": be.opt_second, "library": library, "entry": entry,
-           "units": [{"stem": stem, "opt": opt} for stem, _, opt in units],
-           "objects": " ".join(f"{stem}.o" for stem, _, _ in units)}
-    makefile = environment(TEMPLATES).get_template("ocp_library.mk.j2").render(ctx)
-    files["Makefile"] = preamble(m, "Makefile", what) + makefile
-    return dict(sorted(files.items()))
-
-
-def build(m: Model, units: list[tuple[str, list[ca.Function], str]], library: str, entry: str,
-          what: str, say=None) -> ca.Function:
-    """``entry`` of the library :func:`render` writes, compiled once and cached by content, loaded
-    as a ``casadi.external`` (which finds the derivatives by their names: ``jac_<entry>``, ...)."""
-    files = render(m, units, library, entry, what)
-    h = hashlib.sha256()
-    for rel, text in files.items():  # content only: the preamble names the configuration file
-        h.update(rel.encode() + b"\0" + without_preamble(rel, text).encode() + b"\0")
-    be = emit.C_BACKEND
-    h.update(f"{os.environ.get('CC', 'cc')}\0{be.cflags}\0{be.opt_primal}\0{be.opt_derivatives}\0"
-             f"{be.opt_second}".encode())
-    d = cache_root() / f"{m.name}-{Path(library).stem.removeprefix('libsloshgen_')}-{h.hexdigest()[:16]}"
-    ensure(d, files, [library], say=say, what=f"the {m.name} {what}")
-    return ca.external(entry, str(d / library))
 
 
 def prepare(m: Model, Phi: ca.Function, jac: ca.Function, say=None) -> ca.Function:

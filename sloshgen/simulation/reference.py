@@ -5,7 +5,8 @@ by the scenario functions (:mod:`sloshgen.dynamics.functions`).
 * ``rk4``: CasADi's RK4 (:func:`sloshgen.rk4.rk4_step`, the C engine's operation order), the
   steps of one output interval in one call;
 * ``dop853``: scipy's DOP853, restarting at every kink of the programs;
-* ``cvodes``: CasADi's SUNDIALS (BDF with the generated Jacobian), restarting likewise.
+* ``cvodes``: CasADi's SUNDIALS (BDF, Newton), restarting likewise, on the right-hand side and
+  its Jacobian as generated C (:mod:`.cvodes`).
 """
 
 from __future__ import annotations
@@ -70,8 +71,9 @@ def _segmented(sc: Scenario, fns: ScenarioFunctions, t_out, xs, advance, tick) -
 
 
 def integrate(sc: Scenario, F: ca.Function, fns: ScenarioFunctions, x0: np.ndarray,
-              ode_with_derivatives: ca.Function | None = None, progress=None) -> Trajectory:
-    """Integrate x' = F(t, x) over the scenario's grid with its integrator (restarting at kinks)."""
+              cvodes_rhs: ca.Function | None = None, progress=None) -> Trajectory:
+    """Integrate x' = F(t, x) over the scenario's grid with its integrator (restarting at kinks);
+    CVODES on ``cvodes_rhs`` (F(t, x, tm) with a Jacobian: :func:`.cvodes.bound`) if given."""
     nx = x0.size
     K = sc.n_output
     t_out = np.linspace(0.0, sc.duration, K + 1)
@@ -83,9 +85,7 @@ def integrate(sc: Scenario, F: ca.Function, fns: ScenarioFunctions, x0: np.ndarr
     elif sc.integrator == "dop853":
         stats = _dop853(sc, F, fns, t_out, xs, tick)
     elif sc.integrator == "cvodes":
-        if ode_with_derivatives is None:
-            raise SimulationError("cvodes needs the kernels compiled with derivatives")
-        stats = _cvodes(sc, rhs_function(ode_with_derivatives, fns, nx), fns, t_out, xs, tick)
+        stats = _cvodes(sc, F if cvodes_rhs is None else cvodes_rhs, fns, t_out, xs, tick)
     else:
         stats = {}
     return Trajectory(t_out, xs, sc.integrator, stats)
@@ -131,7 +131,7 @@ def _dop853(sc: Scenario, F: ca.Function, fns: ScenarioFunctions, t_out, xs, tic
 
 
 def _cvodes(sc: Scenario, Fd: ca.Function, fns: ScenarioFunctions, t_out, xs, tick) -> dict:
-    """CVODES (BDF, Newton with the Jacobian of the compiled kernels' derivatives), one call per
+    """CVODES (BDF, Newton with the Jacobian of ``Fd``), one call per
     smooth stretch between the programs' kinks with the output times inside it as its grid:
     restarting BDF at every output time (as a projection at output times must) costs its
     start-up, a few small steps, each time."""
@@ -164,18 +164,15 @@ def _cvodes(sc: Scenario, Fd: ca.Function, fns: ScenarioFunctions, t_out, xs, ti
         inside = [float(t) for t in t_out[k + 1:] if t < s1]
         grid = inside + [s1]
         I = ca.integrator("I", "cvodes", dae, s0, grid, opts)
-        out = call(I, x, 0.5 * (s0 + s1), s0)
-        for j, t in enumerate(inside):
-            k += 1
-            _check_finite(t, out[:, j])
-            xs[k] = out[:, j]
-            tick(k)
-        x = out[:, -1]
-        if k + 1 < t_out.size and t_out[k + 1] == s1:  # s1 is itself an output time
-            k += 1
-            _check_finite(s1, x)
-            xs[k] = x
-            tick(k)
+        out = call(I, x, 0.5 * (s0 + s1), s0).T
+        n = len(inside) + int(k + 1 + len(inside) < t_out.size and t_out[k + 1 + len(inside)] == s1)
+        bad = ~np.isfinite(out).all(axis=1)
+        if bad.any():  # (a check per output time in Python cost a third of the integration)
+            _check_finite(grid[int(np.argmax(bad))], out[int(np.argmax(bad))])
+        xs[k + 1:k + 1 + n] = out[:n]  # s1 itself, when it is an output time
+        k += n
+        x = out[-1]
+        tick(k)
     return totals
 
 

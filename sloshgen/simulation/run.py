@@ -14,6 +14,7 @@ from sloshgen.dynamics import ScenarioFunctions, initial_state, scenario_functio
 from sloshgen.kernels import prepare
 from sloshgen.mission.scenario import Scenario
 
+from . import cvodes
 from . import engine as c_engine
 from .reference import integrate, integrate_closed, rhs_function
 from .trajectory import Trajectory
@@ -37,19 +38,17 @@ def run(v: Vehicle, sc: Scenario, kernels=None, backend: str = "compiled", progr
     ``engine`` "c" integrates rk4 and dop853 in the C engine (:mod:`sloshgen.simulation.engine`);
     "python" runs the reference loops of :func:`~sloshgen.simulation.reference.integrate` (scipy's
     DOP853, CasADi's RK4) on the same functions, which the tests compare it with. CVODES is
-    CasADi's in either case.
+    CasADi's in either case, on the compiled right-hand side and Jacobian of :mod:`.cvodes`.
     """
     if engine not in ("c", "python"):
         raise ValueError(f"engine: expected c or python, got {engine!r}")
     if backend == "compiled":
-        kernels = kernels or prepare(v, derivatives=sc.integrator == "cvodes", say=say)
+        kernels = kernels or prepare(v, say=say)
         m = kernels.model
         ode = kernels.external("ode")
-        ode_d = kernels.external("ode", derivatives=True) if sc.integrator == "cvodes" else None
     elif backend == "sx":
         m = build(v)
         ode = ca.Function(f"{m.name}_ode", [m.x, m.u, m.p], [m.xdot])
-        ode_d = ode
         engine = "python"
     else:
         raise ValueError(f"backend: expected compiled or sx, got {backend!r}")
@@ -65,6 +64,9 @@ def run(v: Vehicle, sc: Scenario, kernels=None, backend: str = "compiled", progr
         tr = integrate_closed(sc, ode, fns, x0, progress=progress)
         return Run(m, sc, fns, x0, tr, time.perf_counter() - t0)
     F = rhs_function(ode, fns, x0.size)
+    cv = None
+    if sc.integrator == "cvodes" and backend == "compiled":  # (the sx backend: CasADi's AD on F)
+        cv = cvodes.bound(cvodes.prepare(kernels, fns.shape, say=say), fns.theta, x0.size)
     t0 = time.perf_counter()
-    tr = integrate(sc, F, fns, x0, ode_with_derivatives=ode_d, progress=progress)
+    tr = integrate(sc, F, fns, x0, cvodes_rhs=cv, progress=progress)
     return Run(m, sc, fns, x0, tr, time.perf_counter() - t0)
