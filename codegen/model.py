@@ -391,12 +391,26 @@ class Model:
     layout_x: Layout
     layout_u: Layout
     layout_p: Layout
-    functions: dict[str, ca.Function]
-    parts: dict[str, ca.Function]
 
     @property
     def name(self) -> str:
         return self.vehicle.name
+
+    @cached_property
+    def _built(self) -> tuple[dict[str, ca.Function], dict[str, ca.Function]]:
+        # built on first use: a command that finds its compiled code cached needs the layouts
+        # only (the parts and kernels cost 0.08 s of a 0.5 s warm simulate)
+        v, lx, lu, lp = self.vehicle, self.layout_x, self.layout_u, self.layout_p
+        parts, frame_entries = _parts(v, lx, lu, lp)
+        return _kernels(v, lx, lu, lp, parts, frame_entries), parts
+
+    @property
+    def functions(self) -> dict[str, ca.Function]:
+        return self._built[0]
+
+    @property
+    def parts(self) -> dict[str, ca.Function]:
+        return self._built[1]
 
     @cached_property
     def flat(self) -> Flat:
@@ -869,9 +883,7 @@ def _jacobian(v: Vehicle, z, offsets, slices, q, M, s, parts, mapped) -> list:
 
 def build(v: Vehicle) -> Model:
     """The verified model of systems (1)/(2) for vehicle ``v``: layouts and kernels."""
-    lx, lu, lp = layouts(v)
-    parts, frame_entries = _parts(v, lx, lu, lp)
-    return Model(v, lx, lu, lp, _kernels(v, lx, lu, lp, parts, frame_entries), parts)
+    return Model(v, *layouts(v))
 
 
 def build_flat(v: Vehicle) -> Flat:

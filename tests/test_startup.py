@@ -140,3 +140,32 @@ def test_the_code_digest_covers_the_generators_and_templates(tmp_path):
     assert kernels.tree_digest([("sloshgen", tree)]) == before
     module.write_text(module.read_text().replace("def ", "def  ", 1))
     assert kernels.tree_digest([("sloshgen", tree)]) != before
+
+
+def test_a_warm_simulation_builds_neither_the_symbolic_model_nor_the_scenario_shape():
+    """The engine found by the shape's key serves the scenario's functions from its own library
+    (the same C it integrates with): a second process flies the built-in burn without building
+    the model's parts or any CasADi function of the shape, with the first process's bits."""
+    code = ("import sys, numpy as np\n"
+            "from sloshgen import mission, simulation\n"
+            "from sloshgen.codegen import model\n"
+            "from sloshgen.dynamics import functions\n"
+            "def refuse(*a, **k):\n"
+            "    raise AssertionError('built although the engine is cached')\n"
+            "if sys.argv[1] == 'warm':\n"
+            "    model._parts = functions.build_shape = refuse\n"
+            "sim = simulation.simulate(mission.load(), 'burn', duration=2.0)\n"
+            "np.save(sys.argv[2], sim.run.trajectory.x)\n")
+    import numpy as np
+
+    def run(mode, out):
+        p = subprocess.run([sys.executable, "-c", code, mode, str(out)], capture_output=True, text=True,
+                           env=os.environ.copy())
+        assert p.returncode == 0, p.stderr
+        return np.load(out)
+
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        first = run("cold", f"{tmp}/a.npy")
+        assert np.array_equal(run("warm", f"{tmp}/b.npy"), first)

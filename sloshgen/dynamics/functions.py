@@ -148,10 +148,15 @@ def build_shape(m: Model, sc_numbers: Scenario, names: tuple[str, ...], key: str
                            ["C"])
     measure = (ca.Function("sc_measure", [t, x, th], [ca.densify(measurement(m, sc, t, x, inputs, th))],
                            ["t", "x", "theta"], ["y"]) if sc.control is not None else None)
-    c = sc.control
     return ScenarioShape(inputs, stabilise, project, attitude, names, key, bool(ca.depends_on(up, x)),
-                         bool(ca.depends_on(up, tm)), measure,
-                         tuple(f.kind for f in c.filters) if c else (), c.delay if c else 0, bool(c and c.lag))
+                         bool(ca.depends_on(up, tm)), measure, *control_shape(sc))
+
+
+def control_shape(sc: Scenario) -> tuple[tuple[str, ...], int, bool]:
+    """What of a closed loop's controller is shape, not theta: its rate filters' kinds, its
+    samples of delay, whether its actuator lags (nothing in open loop)."""
+    c = sc.control
+    return (tuple(f.kind for f in c.filters), c.delay, bool(c.lag)) if c else ((), 0, False)
 
 
 def measurement(m: Model, sc: Scenario, t, x, inputs: ca.Function, th):

@@ -244,7 +244,7 @@ def context(m, sc, fns, x0, own_gains, kind, ver: Version) -> dict:
     x_meaning = [e.meaning for e in m.layout_x.entries for _ in range(e.size)]
     is_input = [any(n.startswith(f"inputs.{i}.value[0]") for i in INPUTS) for n in names]
     gain_at = [names.index(f"drift.baumgarte[{j}]") for j in range(2)]
-    inv = engine.invariants_layout(m)
+    inv = engine.invariants_layout(m.functions["invariants"])
     tanks = m.vehicle.tanks
     out_names = ([(f"deflection_{t.name}", "deg", f"deflection of tank {t.name}'s bob from its rest direction")
                   for t in tanks]

@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from sloshgen import kernels as kern
+from sloshgen.dynamics import scenario_functions
 from sloshgen.errors import InputError
 from sloshgen.mission import Mission
 from sloshgen.mission.scenario import Scenario
@@ -107,7 +108,7 @@ def simulate(mission: Mission, scenario: str | Scenario | None = None, *, durati
         raise InputError("--c-driver: the C engine integrates with rk4 or dop853, not cvodes "
                          "(choose one with --integrator)")
     v = mission.vehicle
-    k = kern.prepare(v, derivatives=sc.integrator == "cvodes", say=say)
+    k = kern.prepare(v, say=say)
     r = sim.run(v, sc, kernels=k, progress=progress, say=say, engine=engine)
     d = results.evaluate(r, k.external("invariants"))
     what = (f"C engine {r.engine.library.name} (kernel {k.primal.name})" if r.engine
@@ -115,8 +116,9 @@ def simulate(mission: Mission, scenario: str | Scenario | None = None, *, durati
     summ = results.summary(r.model, sc, r.trajectory, d, r.wall_s, what)
     out = Simulation(r, d, summ)
     if c_driver:
-        files = c_engine.render(r.model, r.functions.shape, k.directory)
-        files[c_engine.DRIVER] = c_engine.render_driver(r.model, sc, r.functions, r.x0)
+        fns = scenario_functions(r.model, sc)  # symbolic: a found engine's are compiled externals
+        files = c_engine.render(r.model, fns.shape, k.directory)
+        files[c_engine.DRIVER] = c_engine.render_driver(r.model, sc, fns, r.x0)
         tmp = private_tempdir("cdriver")  # removed below, or by the next run after a kill
         try:
             for rel, text in files.items():

@@ -22,6 +22,7 @@ the same tree plus ``driver.c`` (``templates/driver.c.j2``), a standalone progra
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import subprocess
@@ -37,7 +38,8 @@ import numpy as np
 from sloshgen import __version__
 from sloshgen.codegen import emit
 from sloshgen.codegen.model import Model
-from sloshgen.dynamics import ScenarioFunctions, ScenarioShape
+from sloshgen.dynamics import ScenarioFunctions, ScenarioShape, scenario_functions, shape_key, theta_of
+from sloshgen.dynamics.functions import control_shape
 from sloshgen.escape import c_comment, c_string
 from sloshgen.kernels import Kernels, cache_root, ensure, lookup, preamble, recipe_key, record, without_preamble
 from sloshgen.limits import MAX_SEGMENT_STEPS, MAX_THREADS
@@ -149,7 +151,7 @@ def render(m: Model, shape: ScenarioShape, kernel_dir: Path) -> dict[str, str]:
             (shape.attitude, "direction cosines (body -> inertial) of the state, column-major")]
     if shape.measure is not None:
         funs.append((shape.measure, "the controller's true measurement: attitude error, body rates"))
-    inv = invariants_layout(m)
+    inv = invariants_layout(m.functions["invariants"])
     offsets = np.cumsum([0] + [n for _, n in inv])
     files = {}
     with tempfile.TemporaryDirectory(prefix="sloshgen-sc-") as tmp:
@@ -182,13 +184,14 @@ def render(m: Model, shape: ScenarioShape, kernel_dir: Path) -> dict[str, str]:
     return dict(sorted(files.items()))
 
 
-def invariants_layout(m: Model) -> list[tuple[str, int]]:
-    """Name and size of each output of the kernel ``<model>_invariants``, in order (all dense)."""
+def invariants_layout(f: ca.Function) -> list[tuple[str, int]]:
+    """Name and size of each output of the kernel ``<model>_invariants`` (``f``: the model's
+    function or the compiled one), in order (all dense)."""
     out = []
-    for name, e in m.invariants.items():
-        if not e.sparsity().is_dense():  # CasADi's C writes only the structural non-zeros
-            raise RuntimeError(f"invariant {name}: structurally sparse, cannot be read densely")
-        out.append((name, int(e.numel())))
+    for i in range(f.n_out()):
+        if not f.sparsity_out(i).is_dense():  # CasADi's C writes only the structural non-zeros
+            raise RuntimeError(f"invariant {f.name_out(i)}: structurally sparse, cannot be read densely")
+        out.append((f.name_out(i), int(f.numel_out(i))))
     return out
 
 
@@ -260,12 +263,16 @@ class Engine:
         lib.sg_time_kernel.argtypes = [_real_p, _real_p, _real_p, ctypes.c_long]
         lib.sg_time_rhs.restype = ctypes.c_double
         lib.sg_time_rhs.argtypes = [ctypes.c_double, _real_p, _real_p, ctypes.c_long]
-        sizes = (ctypes.c_long * 4)()
-        lib.sg_sizes(sizes)
+        sizes = _sizes(lib)
         want = (m.layout_x.size, m.layout_u.size, m.layout_p.size, len(shape.theta_names))
-        if tuple(sizes) != want:
-            raise SimulationError(f"{library}: built for sizes {tuple(sizes)}, expected {want}")
+        if sizes[:4] != want:
+            raise SimulationError(f"{library}: built for sizes {sizes[:4]}, expected {want}")
         return cls(m, shape, library, lib)
+
+    @functools.cached_property
+    def invariants(self) -> list[tuple[str, int]]:
+        """:func:`invariants_layout` of the kernel compiled into the library (no symbolic model)."""
+        return invariants_layout(ca.external(f"{self.model.name}_invariants", str(self.library)))
 
     def _theta(self, theta: np.ndarray) -> np.ndarray:
         th = np.ascontiguousarray(theta, dtype=np.float64)
@@ -354,7 +361,7 @@ class Engine:
             raise ValueError("theta: one row per sample expected")
         U, P = np.empty((n, m.layout_u.size)), np.empty((n, m.layout_p.size))
         A = np.empty((n, 9))
-        layout = invariants_layout(m)
+        layout = self.invariants
         V = np.empty((n, sum(k for _, k in layout)))
         rc = self.lib.sg_along(n, np.ascontiguousarray(t, dtype=np.float64),
                                np.ascontiguousarray(x, dtype=np.float64), th, stride, U, P, A, V)
@@ -389,12 +396,50 @@ def key(k: Kernels, files: dict[str, str]) -> str:
     return h.hexdigest()
 
 
+def _sizes(lib: ctypes.CDLL) -> tuple[int, ...]:
+    """``sg_sizes`` of a loaded engine: nx, nu, np, ntheta, inputs_use_x, inputs_use_tm."""
+    sizes = (ctypes.c_long * 6)()
+    lib.sg_sizes(sizes)
+    return tuple(sizes)
+
+
+def library_shape(library: Path, sc: Scenario) -> ScenarioShape:
+    """The scenario shape of ``sc`` as the engine library's own compiled functions (CasADi's
+    ``external`` of its ``sc_*``: the same C the engine runs, so the same bits as the shape it was
+    generated from), which costs no symbolic model."""
+    names, _ = theta_of(sc)
+    lib = str(library)
+    sizes = _sizes(ctypes.CDLL(lib))
+    measure = ca.external("sc_measure", lib) if sc.control is not None else None
+    return ScenarioShape(ca.external("sc_inputs", lib), ca.external("sc_stabilise", lib),
+                         ca.external("sc_project", lib), ca.external("sc_attitude", lib), names, shape_key(sc),
+                         bool(sizes[4]), bool(sizes[5]), measure, *control_shape(sc))
+
+
+def prepare_for(k: Kernels, sc: Scenario, say=None) -> tuple[Engine, ScenarioFunctions]:
+    """The engine of scenario ``sc``'s shape and the scenario's functions. When the engine is
+    cached, found by the shape's key alone: its functions are then the library's
+    (:func:`library_shape`), and neither the symbolic model nor the shape is built (0.12 s of a
+    warm ``simulate``)."""
+    names, theta = theta_of(sc)
+    d = lookup(cache_root(), _recipe(k, shape_key(sc)), [LIBRARY])
+    if d is None:
+        fns = scenario_functions(k.model, sc)
+        return prepare(k, fns.shape, say=say), fns
+    shape = library_shape(d / LIBRARY, sc)
+    return Engine.load(k.model, shape, d / LIBRARY), ScenarioFunctions(shape, theta)
+
+
+def _recipe(k: Kernels, key: str) -> str:
+    return "engine-" + recipe_key("engine", k.directory.name, key)
+
+
 def prepare(k: Kernels, shape: ScenarioShape, say=None) -> Engine:
     """The engine of kernels ``k`` and scenario shape ``shape``: built once, cached, loaded;
     found by :func:`sloshgen.kernels.recipe_key` (the kernel's entry and the shape's key) without
     rendering when nothing changed."""
     root = cache_root()
-    recipe = "engine-" + recipe_key("engine", k.directory.name, shape.key)
+    recipe = _recipe(k, shape.key)
     d = lookup(root, recipe, [LIBRARY])
     if d is None:
         files = render(k.model, shape, k.directory)

@@ -52,13 +52,14 @@ def run(v: Vehicle, sc: Scenario, kernels=None, backend: str = "compiled", progr
         engine = "python"
     else:
         raise ValueError(f"backend: expected compiled or sx, got {backend!r}")
-    fns = scenario_functions(m, sc)
-    x0 = initial_state(m, sc, fns)
     if engine == "c" and sc.integrator != "cvodes":
-        eng = c_engine.prepare(kernels, fns.shape, say=say)
+        eng, fns = c_engine.prepare_for(kernels, sc, say=say)
+        x0 = initial_state(m, sc, fns)
         t0 = time.perf_counter()
         tr = eng.run(sc, x0, fns.theta, progress=progress)
         return Run(m, sc, fns, x0, tr, time.perf_counter() - t0, eng)
+    fns = scenario_functions(m, sc)
+    x0 = initial_state(m, sc, fns)
     if sc.control is not None:
         t0 = time.perf_counter()
         tr = integrate_closed(sc, ode, fns, x0, progress=progress)
