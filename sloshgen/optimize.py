@@ -22,7 +22,7 @@ from .errors import RunError
 from .mission.dispersions import MonteCarloStudy
 from .mission.studies import Study
 from .montecarlo import Job, engine_library, integrate_batch
-from .plotting import pyplot, save
+from .plotting import draw_all, pyplot, save
 from .simulation.results import write_json
 from .staging import Owner, Staging, inputs_digest, vehicle_id
 
@@ -606,12 +606,16 @@ def plot_study(out, res: StudyResult) -> list[str]:
     study) into ``out``; the file names."""
     plt = pyplot()
 
-    made = []
-    for name, draw in (("controls", _plot_controls), ("attitude", _plot_attitude), ("slosh", _plot_slosh)):
-        fig = draw(plt, res)
-        fig.tight_layout()
-        save(fig, out / f"{name}.png", dpi=110)
-        made.append(f"{name}.png")
+    def job(name, draw):
+        def run():
+            fig = draw(plt, res)
+            fig.tight_layout()
+            save(fig, out / f"{name}.png", dpi=110)
+        return run
+
+    figures = (("controls", _plot_controls), ("attitude", _plot_attitude), ("slosh", _plot_slosh))
+    draw_all([job(name, draw) for name, draw in figures])
+    made = [f"{name}.png" for name, _ in figures]
     check = res.summary.get("robust", {}).get("check")
     if check:
         made.append(plot_dispersed(out, res, plt))

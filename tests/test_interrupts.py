@@ -8,6 +8,7 @@ can be replayed.
 """
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -159,3 +160,30 @@ def test_a_worker_drops_only_the_heartbeat_record_of_a_closed_scheduler():
         log.filters.clear()
         signal.signal(signal.SIGINT, signal.default_int_handler)
     assert seen == ["Unexpected exception during heartbeat. Closing worker."]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_while_figures_are_drawn_side_by_side_leaves_nothing(tmp_path, sig):
+    """Interrupted while forked children draw some of the plots (sloshgen.plotting.draw_all): the
+    command exits as the signal, the children are killed and reaped first, and neither the output
+    nor its staging directory is left behind."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = tmp_path / "sim"
+    warm = [sys.executable, "-m", "sloshgen.cli", "simulate", "--duration", "20", "--no-plots", "--out", str(out)]
+    subprocess.run(warm, cwd=tmp_path, env=env, capture_output=True, check=True)  # no compiler among the children
+    shutil.rmtree(out)
+    p = subprocess.Popen([sys.executable, "-m", "sloshgen.cli", "simulate", "--duration", "20", "--out", str(out)],
+                         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    kids: list[int] = []
+    while not kids and p.poll() is None and time.monotonic() < deadline:
+        kids = _children_of(p.pid)
+        time.sleep(0.005)
+    if not kids:
+        pytest.fail(f"no child drew a figure (exit {p.poll()}): the machine has one core?")
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == (143 if sig == signal.SIGTERM else 130), err[-2000:]
+    assert "Traceback" not in err, err[-3000:]
+    assert not [k for k in kids if _alive(k)], "a child drawing a figure outlived the command"
+    assert not out.exists() and [q.name for q in tmp_path.iterdir()] == []

@@ -15,6 +15,7 @@ Files written by ``sloshgen simulate`` (all into one directory, all or nothing):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +32,7 @@ from sloshgen.limits import CONSTRAINT_FAIL, CONSTRAINT_TOL, INVARIANT_TOL
 from sloshgen.mission.scenario import Scenario
 from sloshgen.staging import json_text
 
-from ..plotting import pyplot, save
+from ..plotting import draw_all, pyplot, save
 from .control import held_theta
 from .run import Run
 from .trajectory import Trajectory
@@ -469,13 +470,12 @@ def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
         figures.append(("control", "closed loop", _plot_control))
     if "guidance" in s:
         figures.append(("guidance", "guidance re-planning", _plot_guidance))
-    made = []
     # a line simplified where it deviates by less than a pixel: the residual plots' noise at 1e-16
     # is thousands of segments a pixel apart (0.2 s of the burn's plots)
     with plt.rc_context({"path.simplify_threshold": 1.0}):
-        for name, what, draw in figures:
-            made.append(_figure(plt, out, name, f"{title}: {what}", draw, t, v, d, s))
-    return made
+        draw_all([functools.partial(_figure, plt, out, name, f"{title}: {what}", draw, t, v, d, s)
+                  for name, what, draw in figures])
+    return [f"{name}.png" for name, _, _ in figures]
 
 
 def _figure(plt, out, name: str, title: str, draw, t, v, d: Derived, s: dict) -> str:
@@ -578,6 +578,12 @@ def _plot_invariants(ax, t, v, d: Derived, s: dict) -> None:
     ax[1].semilogy(t, np.maximum(np.abs(inv["attitude"][:, 0]), 1e-18), ":", label="attitude")
     ax[1].set_ylabel("constraint residual")
     ax[1].legend(fontsize=7)
+    # residuals span up to 18 decades: eight minor ticks per decade are a grey comb there, and
+    # laying them out was 0.17 s of this figure's 0.42 s
+    from matplotlib.ticker import NullLocator  # (matplotlib only when plotting)
+
+    for a in ax:
+        a.yaxis.set_minor_locator(NullLocator())
 
 
 def _plot_mass(ax, t, v, d: Derived, s: dict) -> None:
