@@ -37,13 +37,15 @@ FREE = {"duration": 1.0, "output_step": 0.05, "rtol": 1e-10, "atol": 1e-10, "ste
 
 
 def cases():
-    """(id, vehicle, raw scenario): body and inertial axes, held and linear programs, a burn,
-    projection on and off, quaternion and direction cosines."""
+    """(id, vehicle, raw scenario): body and inertial axes, held and linear programs, constant
+    inputs without drift control, a burn, projection on and off, quaternion and direction cosines."""
     v = config.load()
     vi = config.with_overrides(v, frame="inertial")
     vq = replace(v, attitude="quaternion")
     vb, burn = builtin("switch")
+    constant = {**{k: val for k, val in FREE.items() if k != "inputs"}, "drift": {}}
     return [("body-held-linear", v, FREE),
+            ("constant-inputs-no-drift-control", v, constant),
             ("inertial-projected", vi, dict(FREE, drift={"project": True})),
             ("quaternion", vq, FREE),
             ("burn-gimbal", vb, dict(burn, duration=12.0, output_step=0.1))]
@@ -54,10 +56,14 @@ CASES = cases()
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_c_engine_reproduces_the_python_loops(case):
-    _, v, raw = case
+    name, v, raw = case
     k = kernels.prepare(v)
     for integ in ("rk4", "dop853"):
         sc = make(v, dict(raw, integrator=integ))
+        shape = dynamics.scenario_functions(k.model, sc).shape
+        # inputs computed once per run, the kernel fed u itself: the same bits as every stage's
+        assert shape.inputs_use_t == (bool(raw.get("inputs")) or "burn" in raw), name
+        assert shape.stabilises == ("baumgarte" in raw.get("drift", {})), name
         c = sim.run(v, sc, kernels=k)
         py = sim.run(v, sc, kernels=k, engine="python")
         assert c.trajectory.integrator == f"{integ} (C engine)" and py.trajectory.integrator == integ

@@ -94,6 +94,8 @@ class ScenarioShape:
     control_filters: tuple[str, ...] = ()  # the rate filters' kinds, in order
     control_delay: int = 0  # samples of computational delay
     control_lag: bool = False  # the actuator has a first-order lag
+    inputs_use_t: bool = True  # False: u, p are constants of the run (computed once per run)
+    stabilises: bool = True  # False: no Baumgarte terms, ``stabilise`` returns u as it is
 
 
 @dataclass
@@ -149,7 +151,8 @@ def build_shape(m: Model, sc_numbers: Scenario, names: tuple[str, ...], key: str
     measure = (ca.Function("sc_measure", [t, x, th], [ca.densify(measurement(m, sc, t, x, inputs, th))],
                            ["t", "x", "theta"], ["y"]) if sc.control is not None else None)
     return ScenarioShape(inputs, stabilise, project, attitude, names, key, bool(ca.depends_on(up, x)),
-                         bool(ca.depends_on(up, tm)), measure, *control_shape(sc))
+                         bool(ca.depends_on(up, tm)), measure, *control_shape(sc),
+                         inputs_use_t=bool(ca.depends_on(up, t)), stabilises=sc.drift.baumgarte is not None)
 
 
 def control_shape(sc: Scenario) -> tuple[tuple[str, ...], int, bool]:

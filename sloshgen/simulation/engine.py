@@ -169,8 +169,8 @@ def render(m: Model, shape: ScenarioShape, kernel_dir: Path) -> dict[str, str]:
         "theta_doc": [c_comment(f"[{k}] {n}") for k, n in enumerate(shape.theta_names)] or ["(empty)"],
         "wrappers": [emit.wrapper(f, doc, {}) for f, doc in funs], "dop": _dop853_context(),
         "cflags": be.cflags, "opt": be.opt_primal, "library": LIBRARY, "program": PROGRAM,
-        "driver": DRIVER, "inputs_use_x": int(shape.inputs_use_x),
-        "inputs_use_tm": int(shape.inputs_use_tm), "ninv": int(offsets[-1]),
+        "driver": DRIVER, "inputs_use_x": int(shape.inputs_use_x), "inputs_use_t": int(shape.inputs_use_t),
+        "inputs_use_tm": int(shape.inputs_use_tm), "stabilises": int(shape.stabilises), "ninv": int(offsets[-1]),
         "inv_args": ", ".join(f"v + {o}" for o in offsets[:-1]),
         "inv_doc": ", ".join(f"{n} ({k})" for n, k in inv), "max_threads": MAX_THREADS,
         "ctl": control_context(shape),
@@ -397,8 +397,9 @@ def key(k: Kernels, files: dict[str, str]) -> str:
 
 
 def _sizes(lib: ctypes.CDLL) -> tuple[int, ...]:
-    """``sg_sizes`` of a loaded engine: nx, nu, np, ntheta, inputs_use_x, inputs_use_tm."""
-    sizes = (ctypes.c_long * 6)()
+    """``sg_sizes`` of a loaded engine: nx, nu, np, ntheta, then the shape's inputs_use_x,
+    inputs_use_tm, inputs_use_t and stabilises."""
+    sizes = (ctypes.c_long * 8)()
     lib.sg_sizes(sizes)
     return tuple(sizes)
 
@@ -413,7 +414,8 @@ def library_shape(library: Path, sc: Scenario) -> ScenarioShape:
     measure = ca.external("sc_measure", lib) if sc.control is not None else None
     return ScenarioShape(ca.external("sc_inputs", lib), ca.external("sc_stabilise", lib),
                          ca.external("sc_project", lib), ca.external("sc_attitude", lib), names, shape_key(sc),
-                         bool(sizes[4]), bool(sizes[5]), measure, *control_shape(sc))
+                         bool(sizes[4]), bool(sizes[5]), measure, *control_shape(sc),
+                         inputs_use_t=bool(sizes[6]), stabilises=bool(sizes[7]))
 
 
 def prepare_for(k: Kernels, sc: Scenario, say=None) -> tuple[Engine, ScenarioFunctions]:
