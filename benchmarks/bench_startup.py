@@ -82,7 +82,7 @@ build = "find or build compiled code"
 from sloshgen.simulation import engine
 patched = {}
 for owner, name in ((kernels, "prepare"), (kernels, "ensure"), (emit, "render_files"), (engine, "prepare"),
-                    (engine, "render")):
+                    (engine, "prepare_for"), (engine, "render")):
     fn = getattr(owner, name)
     patched[fn] = timed(build, fn)
 for mod in list(sys.modules.values()):  # every module's own name for them (from ... import)
