@@ -45,12 +45,14 @@ MAX_REFINEMENTS = 4
 #: Iterations allowed to a robust study's whole ensemble, solved at once from the nominal optimum,
 #: before it is grown member by member instead (:func:`certified`): the built-in ensemble of 11
 #: converges in 24; on a three-tank stage with a short pendulum off the pitch plane 17 members
-#: were at a constraint violation of 0.27 after 300 iterations (0.9 s each).
+#: were at a constraint violation of 0.27 after 300 iterations (0.9 s each). The same limit holds a
+#: robust re-solve on a refined mesh from the last optimum (the built-in one takes 46) before it
+#: starts from the elastic answer instead.
 WHOLE_MAX_ITER = 60
 #: Members of a robust ensemble added to the NLP per round of :func:`certified` (the worst first).
 MEMBERS_PER_ROUND = 2
 #: Iterations allowed to each solve of a growing ensemble (:func:`grown`; the built-in rounds take
-#: 18-65) and to each re-solve of a robust study on a refined mesh. One that stops there at a
+#: 18-65), a robust re-solve on a refined mesh from the elastic answer included. One that stops there at a
 #: feasible iterate (its start, the elastic answer, is one) is the round's programme: the next
 #: round starts from it, and as the last it is written as a feasible solution, not proved optimal.
 GROWN_MAX_ITER = 200
@@ -265,11 +267,12 @@ def grown(s: ocp.Problem, rigid: ocp.Solution, last: ocp.Solution, say=lambda m:
     iterations. Returns the optimum (or its best feasible iterate) and the elastic step's IPOPT
     statistics."""
     st = s.study
-    n = len(s.active or ())
+    labels = [mb.label for mb in ocp.members_of(s)]
+    n = len(labels)
     el = ocp.why_infeasible(s, last, rigid, stop_below=ELASTIC_ENOUGH)
     found = el.stats.get("success", False) or "reached" in el.stats
     if found and el.violations:
-        raise RunError(not_converged(st, None, f"ensemble of {n}: {', '.join(s.active or ())}", el.violations))
+        raise RunError(not_converged(st, None, f"ensemble of {n}: {', '.join(labels)}", el.violations))
     start = el if found else last
     sol, _ = ocp.solve(s, rigid, warm=start, max_iter=GROWN_MAX_ITER, lbfgs_history=ROBUST_LBFGS_HISTORY,
                        mu_init=GROWN_MU_INIT if found else None)
@@ -315,14 +318,27 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
         finer = ocp.refined(s, factors)
         # IPOPT's 6 L-BFGS pairs: the built-in robust slew's refined mesh took 46 iterations (8.6 s
         # with the first mesh's) with them and 53 (19.3 s for this solve alone) with 50
-        new, _ = ocp.solve(finer, rigid, warm=opt, max_iter=GROWN_MAX_ITER if s.study.robust else 3000)
+        new, _ = ocp.solve(finer, rigid, warm=opt, max_iter=WHOLE_MAX_ITER if s.study.robust else 3000)
+        refound: dict | None = None  # the elastic step's statistics, when the re-solve needed it
+        if not usable(new) and s.study.robust:
+            # the last optimum exceeds on the finer mesh the bounds it met on the coarse one: from it
+            # the ensemble's solve found no feasible iterate in 200 iterations on the three-tank
+            # stage (581 s), so a growth round's start instead, the elastic answer
+            say("the refined mesh's re-solve did not converge from the last optimum: it starts from the "
+                "elastic problem's answer instead")
+            try:
+                new, refound = grown(finer, rigid, opt, say)
+            except RunError as exc:
+                history.append({"substeps": list(finer.study.interval_substeps), "certified": None,
+                                "kept": f"the previous mesh's optimum (this re-solve failed: {exc})"})
+                break
         if not usable(new):
             history.append({"substeps": list(finer.study.interval_substeps), "ipopt": new.stats, "solve_s": new.solve_s,
                             "certified": None, "kept": "the previous mesh's optimum (this re-solve failed)"})
             break
         s, opt = finer, new
         cert = ocp.certify(s, opt)
-        history.append(_round(s, opt, cert))
+        history.append(_round(s, opt, cert) if refound is None else dict(_round(s, opt, cert), elastic=refound))
     return s, opt, cert, history
 
 

@@ -28,7 +28,6 @@ from pathlib import Path
 
 from sloshgen import kernels as kern
 from sloshgen.codegen.config import Vehicle
-from sloshgen.dynamics import scenario_functions
 from sloshgen.errors import InputError
 from sloshgen.escape import shown
 from sloshgen.limits import MAX_RUNS, MAX_THREADS
@@ -94,7 +93,7 @@ def engine_library(v: Vehicle, study: MonteCarloStudy, base: dict, say=lambda ms
     to the workers, and its SHA-256: one binary for every run of the study."""
     k = kern.prepare(v, say=say)
     nominal = parse_scenario(study.scenario, base, v, param_sizes(v), consistency=False)
-    eng = c_engine.prepare(k, scenario_functions(k.model, nominal).shape, say=say)
+    eng, _ = c_engine.prepare_for(k, nominal, say=say)  # found by its key: no shape built when cached
     lib = eng.library.read_bytes()
     return lib, hashlib.sha256(lib).hexdigest()
 

@@ -13,12 +13,12 @@ import numpy as np
 
 from sloshgen.codegen.config import Vehicle
 from sloshgen.codegen.model import Model, build
-from sloshgen.dynamics import ScenarioFunctions, initial_state, scenario_functions
+from sloshgen.dynamics import ScenarioFunctions, initial_state, shape_key, theta_of
 from sloshgen.mission.control import MAX_SEED
 from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy, add_offset, copy_table, sample
 from sloshgen.mission.scenario import Scenario, param_sizes
 from sloshgen.mission.scenario import parse as parse_scenario
-from sloshgen.simulation.engine import LIBRARY, Engine, settings, status_text
+from sloshgen.simulation.engine import LIBRARY, Engine, library_shape, settings, status_text
 from sloshgen.simulation.results import derive
 from sloshgen.simulation.trajectory import Trajectory
 from sloshgen.staging import private_tempdir
@@ -76,10 +76,12 @@ def worker(v: Vehicle, base: dict, study: MonteCarloStudy, lib: bytes, digest: s
         path = d / f"{digest[:16]}-{LIBRARY}"
         if not path.exists():
             path.write_bytes(lib)
-        m = build(v)
+        m = build(v)  # its layouts: the symbolic parts are not needed here
         sc = parse_scenario(study.scenario, base, v, param_sizes(v), consistency=False)
-        fns = scenario_functions(m, sc)
-        _CACHE[key] = Worker(m, sc, fns, Engine.load(m, fns.shape, path))
+        # the scenario's functions are the shipped library's own (the engine's C): a worker
+        # builds no CasADi function of the shape (0.12 s of its start)
+        shape = library_shape(path, sc)
+        _CACHE[key] = Worker(m, sc, ScenarioFunctions(shape, theta_of(sc)[1]), Engine.load(m, shape, path))
     return _CACHE[key]
 
 
@@ -130,9 +132,9 @@ def integrate_batch(job: Job, indices: list[int], lib: bytes) -> Batch:
             sensor["seed"] = (int(sensor.get("seed", 0)) + 1 + index) % (MAX_SEED + 1)
         try:
             sc = parse_scenario(study.scenario, raw, v, sizes, consistency=False)
-            fns = scenario_functions(m, sc)
-            if fns.shape is not w.functions.shape:
+            if shape_key(sc) != w.functions.shape.key:
                 raise MonteCarloError("the dispersed scenario has another shape than the nominal")
+            fns = ScenarioFunctions(w.functions.shape, theta_of(sc)[1])
             x0s.append(initial_state(m, sc, fns))
         except Exception as exc:  # a failed run is data, not a crash of the study
             _failed(row, v, _error_text(exc))
