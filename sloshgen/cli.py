@@ -466,7 +466,14 @@ def main(argv: list[str] | None = None) -> int:
     # job of a non-interactive shell, some test runners' workers): Python would keep ignoring it
     previous_int = signal.signal(signal.SIGINT, _interrupt)
     try:
-        status = args.func(args)
+        try:
+            status = args.func(args)
+        except Exception:
+            # the signal's exception turned into another on its way out: a C extension whose
+            # import it interrupted fails as ImportError (matplotlib's Agg, seen in the tests),
+            # CasADi raises RuntimeError; what happened is the signal
+            check_terminated()
+            raise
         check_terminated()  # a SIGTERM whose exception something swallowed
         return status
     except Terminated:

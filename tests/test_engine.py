@@ -131,7 +131,7 @@ def test_standalone_driver_is_the_engine(tmp_path):
     k = kernels.prepare(v)
     sc = make(v, dict(raw, duration=2.0))
     r = sim.run(v, sc, kernels=k)
-    files = engine.render(r.model, r.functions.shape, k.directory)
+    files = engine.render(r.model, dynamics.scenario_functions(r.model, sc).shape, k.directory)
     files[engine.DRIVER] = engine.render_driver(r.model, sc, r.functions, r.x0)
     for rel, text in files.items():
         (tmp_path / rel).write_text(text)

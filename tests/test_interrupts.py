@@ -96,6 +96,14 @@ def test_a_signal_while_the_dask_cluster_starts_is_one_line(tmp_path, sig, delay
     assert not [k for k in kids if _alive(k)], "a worker outlived the command"
 
 
+def _cmdline(pid: int) -> bytes:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            return fh.read()
+    except OSError:
+        return b""
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -177,7 +185,8 @@ def test_a_signal_while_figures_are_drawn_side_by_side_leaves_nothing(tmp_path, 
     deadline = time.monotonic() + 120
     kids: list[int] = []
     while not kids and p.poll() is None and time.monotonic() < deadline:
-        kids = _children_of(p.pid)
+        # a forked child runs the parent's command line (matplotlib's font search runs fc-list)
+        kids = [k for k in _children_of(p.pid) if _cmdline(k) == _cmdline(p.pid)]
         time.sleep(0.005)
     if not kids:
         pytest.fail(f"no child drew a figure (exit {p.poll()}): the machine has one core?")

@@ -37,9 +37,23 @@ def test_side_by_side_writes_the_bytes_of_one_after_the_other(tmp_path):
         assert (tmp_path / "seq" / n).read_bytes() == (tmp_path / "par" / n).read_bytes(), n
 
 
+def _children() -> set[int]:
+    """This process's children, zombies included (a child not reaped is still listed)."""
+    me, out = os.getpid(), set()
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    if int(fh.read().rsplit(")", 1)[1].split()[1]) == me:
+                        out.add(int(d))
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
 @pytest.mark.parametrize("fail_at", [0, 1])  # in this process, in a child
 def test_a_failing_figure_is_raised_as_itself_and_no_child_is_left(tmp_path, fail_at):
+    before = _children()
     with pytest.raises(ValueError, match=f"figure {fail_at} cannot be drawn"):
         draw_all(_jobs(tmp_path, fail_at=fail_at), workers=2)
-    with pytest.raises(ChildProcessError):  # every child reaped
-        os.waitpid(-1, os.WNOHANG)
+    assert _children() == before  # every child killed or finished, and reaped

@@ -189,6 +189,10 @@ def _client(res: Resources, say):
     # this thread reaches _quiet_dask below: tornado then logs a traceback over the one line that
     # matters (seen once in 6 CI runs of the SIGTERM test). Loop-callback errors stay silent while
     # the client lives; the tasks' own errors still arrive through their futures.
+    if res.scheduler or res.workers > 0:
+        # imported first: distributed's import sets the levels of its loggers and tornado's from its
+        # configuration, and so undid the silence below when it came after it
+        import distributed  # noqa: F401
     callbacks = logging.getLogger("tornado.application")
     level = callbacks.level
     callbacks.setLevel(logging.CRITICAL + 1)
