@@ -26,12 +26,14 @@ def test_compiled_interval_and_its_jacobian_equal_ad_of_rk4(name, substeps):
     reference = ocp.rk4_interval(s, s.ode)  # MX graph over the SX ODE: CasADi differentiates it
     args = [ca.MX.sym(n, *compiled.sparsity_in(i).shape) for i, n in enumerate(compiled.name_in())]
     z = ca.vertcat(*args[:4])  # t0, h, x, w: what the NLP differentiates (theta is a constant)
-    z_all = ca.vertcat(z, args[4])
+    # theta is declared not differentiable: its blocks of jac_Phi are structurally empty
+    jp = compiled.jacobian()
+    assert [jp.sparsity_out(k).nnz() for k in range(jp.n_out()) if jp.name_out(k).endswith("_theta")] == [0, 0]
 
     def jac(f):
         xf, inner = f(*args)
         out = ca.vertcat(xf, ca.vec(inner))
-        return ca.Function("j", args, [out, ca.jacobian(out, z_all)])
+        return ca.Function("j", args, [out, ca.jacobian(out, z)])
 
     jc, jr = jac(compiled), jac(reference)
     rng = np.random.default_rng(1)

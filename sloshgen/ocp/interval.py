@@ -13,13 +13,15 @@ NLP), more than the C of the kernels it calls. Here the Jacobian is generated C 
 * the right-hand side ``F(t, x, w, theta) = f(x, stabilise(x, u, p), p)`` with
   ``(u, p) = inputs(t, x, w, theta)`` (system (2) of the paper, the kernel's ``ode``, with the
   scenario's inputs and Baumgarte terms) as one SX function;
-* its tangent ``G(t, x, w, theta, D) -> (F, F_t D_t + F_x D_x + F_w D_w + F_theta D_theta)``,
-  the sparse Jacobians of F times a dense block of directions D, one SX function;
+* its tangent ``G(t, x, w, theta, D) -> (F, F_t D_t + F_x D_x + F_w D_w)``, the sparse
+  Jacobians of F times a dense block of directions D, one SX function;
 * the RK4 recursion differentiated by hand (the variational equations of the discrete scheme,
   the same operation order as :func:`sloshgen.rk4.rk4_step`): for stage i with
   ``x_i = x + c_i h k_{i-1}``, ``dx_i = dx + c_i (dh k_{i-1} + h dk_{i-1})`` and
-  ``dt_i = dt0 + (j + c_i) dh`` on substep j. The directions are all of Phi's inputs
-  (t0, h, x, w, theta), so ``jac_Phi`` is the complete Jacobian CasADi asks of an external.
+  ``dt_i = dt0 + (j + c_i) dh`` on substep j. The directions are Phi's inputs t0, h, x and w;
+  theta, the scenario's numbers, is a constant of every NLP (each member's own), declared not
+  differentiable (``is_diff_in``), so its block of ``jac_Phi`` is structurally empty: the 9
+  directions of the slew's theta were a quarter of the Jacobian's work.
 
 ``Phi`` and ``jac_Phi`` are written into one library (CasADi's ``external`` finds ``jac_Phi`` by
 its name and uses it for every derivative of ``Phi``), built once per model and scenario shape by
@@ -40,21 +42,20 @@ WHAT = "one shooting interval (RK4) and its Jacobian"  # named in every file's p
 
 
 def rhs(ode: ca.Function, ctrl: ca.Function, stabilise: ca.Function, nx: int, ntheta: int):
-    """F(t, x, w, theta) and its tangent G(t, x, w, theta, D_t, D_x, D_w, D_theta) as SX functions,
-    for ``nd`` = 2 + nx + nw + ntheta directions (one per input of Phi; nw: the control's
-    components, ``ctrl``'s third input)."""
+    """F(t, x, w, theta) and its tangent G(t, x, w, theta, D_t, D_x, D_w) as SX functions, for
+    ``nd`` = 2 + nx + nw directions (one per differentiated input of Phi; nw: the control's
+    components, ``ctrl``'s third input); theta is not differentiable (``is_diff_in``)."""
     nw = ctrl.size1_in(2)
     t, w = ca.SX.sym("t"), ca.SX.sym("w", nw)
     x, th = ca.SX.sym("x", nx), ca.SX.sym("theta", ntheta)
     u, p = ctrl.expand()(t, x, w, th)
     f = ode(x, stabilise(x, u, p, th), p)
-    nd = 2 + nx + nw + ntheta
-    D = [ca.SX.sym("D_t", 1, nd), ca.SX.sym("D_x", nx, nd), ca.SX.sym("D_w", nw, nd),
-         ca.SX.sym("D_theta", ntheta, nd)]
-    Df = sum(ca.mtimes(ca.jacobian(f, v), d) for v, d in zip((t, x, w, th), D))
-    F = ca.Function("F", [t, x, w, th], [f], ["t", "x", "w", "theta"], ["f"])
-    G = ca.Function("G", [t, x, w, th, *D], [f, Df], ["t", "x", "w", "theta", "D_t", "D_x", "D_w", "D_theta"],
-                    ["f", "Df"])
+    nd = 2 + nx + nw
+    D = [ca.SX.sym("D_t", 1, nd), ca.SX.sym("D_x", nx, nd), ca.SX.sym("D_w", nw, nd)]
+    Df = sum(ca.mtimes(ca.jacobian(f, v), d) for v, d in zip((t, x, w), D))
+    F = ca.Function("F", [t, x, w, th], [f], ["t", "x", "w", "theta"], ["f"],
+                    {"is_diff_in": [True, True, True, False]})
+    G = ca.Function("G", [t, x, w, th, *D], [f, Df], ["t", "x", "w", "theta", "D_t", "D_x", "D_w"], ["f", "Df"])
     return F, G
 
 
@@ -73,19 +74,20 @@ def functions(ode: ca.Function, ctrl: ca.Function, stabilise: ca.Function, nx: i
         xv = rk4_step(lambda tt, y: F(tt, y, W, TH), t0 + j * h, xv, h)
         values.append(xv)
     inner = ca.horzcat(*values[:-1]) if substeps > 1 else ca.MX.zeros(nx, 0)
-    Phi = ca.Function("Phi", args, [xv, inner], list(INPUTS), ["xf", "inner"])
+    Phi = ca.Function("Phi", args, [xv, inner], list(INPUTS), ["xf", "inner"],
+                      {"is_diff_in": [True, True, True, True, False]})
 
-    nd = 2 + nx + nw + ntheta
+    nd = 2 + nx + nw
     E = ca.DM.eye(nd)
     e_t0, e_h = ca.MX(E[0, :]), ca.MX(E[1, :])
-    Dw, Dth = ca.MX(E[2 + nx:2 + nx + nw, :]), ca.MX(E[2 + nx + nw:, :])
+    Dw = ca.MX(E[2 + nx:2 + nx + nw, :])
     x, Dx = X, ca.MX(E[2:2 + nx, :])
     tangents = []
     for j in range(substeps):
         t, Dt = t0 + j * h, e_t0 + j * e_h
 
         def stage(tt, Dtt, xx, Dxx):
-            return G(tt, xx, W, TH, Dtt, Dxx, Dw, Dth)
+            return G(tt, xx, W, TH, Dtt, Dxx, Dw)
 
         # the tangent of rk4_step, term by term (d(c h k) = c (dh k + h dk))
         k1, d1 = stage(t, Dt, x, Dx)
@@ -98,13 +100,12 @@ def functions(ode: ca.Function, ctrl: ca.Function, stabilise: ca.Function, nx: i
         tangents.append(Dx)
     J_xf = tangents[-1]
     J_inner = ca.vertcat(*tangents[:-1]) if substeps > 1 else ca.MX(0, nd)
-    cols = {"t0": slice(0, 1), "h": slice(1, 2), "x": slice(2, 2 + nx), "w": slice(2 + nx, 2 + nx + nw),
-            "theta": slice(2 + nx + nw, nd)}
+    cols = {"t0": slice(0, 1), "h": slice(1, 2), "x": slice(2, 2 + nx), "w": slice(2 + nx, nd)}
     nominal = [ca.MX.sym("out_xf", ca.Sparsity(nx, 1)), ca.MX.sym("out_inner", ca.Sparsity(nx, substeps - 1))]
     blocks, names = [], []
     for out, J in (("xf", J_xf), ("inner", J_inner)):
         for name in INPUTS:
-            blocks.append(J[:, cols[name]])
+            blocks.append(J[:, cols[name]] if name in cols else ca.MX(ca.Sparsity(J.size1(), ntheta)))
             names.append(f"jac_{out}_{name}")
     jac = ca.Function("jac_Phi", args + nominal, blocks, list(INPUTS) + ["out_xf", "out_inner"], names)
     return Phi, jac
