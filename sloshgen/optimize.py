@@ -320,6 +320,15 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
         # with the first mesh's) with them and 53 (19.3 s for this solve alone) with 50
         new, _ = ocp.solve(finer, rigid, warm=opt, max_iter=WHOLE_MAX_ITER if s.study.robust else 3000)
         refound: dict | None = None  # the elastic step's statistics, when the re-solve needed it
+        if usable(new) and not new.stats.get("success") and s.study.robust:
+            # stopped at a feasible iterate far from the optimum (the three-tank stage's first
+            # feasible one on its finer mesh: T = 26.5 s, against 15.7 s on the coarse mesh): on
+            # from it with the monotone barrier from a small mu, which keeps the iterates feasible
+            say("the refined mesh's re-solve stopped at a feasible iterate: on from it")
+            more, _ = ocp.solve(finer, rigid, warm=new, max_iter=GROWN_MAX_ITER, lbfgs_history=ROBUST_LBFGS_HISTORY,
+                                mu_init=GROWN_MU_INIT)
+            if usable(more) and more.objective < new.objective:
+                new = more
         if not usable(new) and s.study.robust:
             # the last optimum exceeds on the finer mesh the bounds it met on the coarse one: from it
             # the ensemble's solve found no feasible iterate in 200 iterations on the three-tank
