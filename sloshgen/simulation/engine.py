@@ -423,7 +423,7 @@ def prepare_for(k: Kernels, sc: Scenario, say=None) -> tuple[Engine, ScenarioFun
     cached, found by the shape's key alone: its functions are then the library's
     (:func:`library_shape`), and neither the symbolic model nor the shape is built (0.12 s of a
     warm ``simulate``)."""
-    names, theta = theta_of(sc)
+    _, theta = theta_of(sc)
     d = lookup(cache_root(), _recipe(k, shape_key(sc)), [LIBRARY])
     if d is None:
         fns = scenario_functions(k.model, sc)
