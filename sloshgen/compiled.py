@@ -13,7 +13,6 @@ whenever it is used.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import tempfile
 from collections.abc import Callable
@@ -23,7 +22,7 @@ import casadi as ca
 
 from sloshgen.codegen import emit
 from sloshgen.codegen.model import Model
-from sloshgen.kernels import cache_root, ensure, lookup, preamble, recipe_key, record, without_preamble
+from sloshgen.kernels import cache_root, ensure, lookup, preamble, recipe_key, record, tree_hash
 from sloshgen.templating import environment
 
 TEMPLATES = Path(__file__).parent / "templates"
@@ -59,9 +58,7 @@ def render(m: Model, units: Units, library: str, entry: str, what: str) -> dict[
 def directory(m: Model, units: Units, library: str, entry: str, what: str, say=None) -> Path:
     """The cache directory of the library :func:`render` writes, compiled if missing or damaged."""
     files = render(m, units, library, entry, what)
-    h = hashlib.sha256()
-    for rel, text in files.items():  # content only: the preamble names the configuration file
-        h.update(rel.encode() + b"\0" + without_preamble(rel, text).encode() + b"\0")
+    h = tree_hash(files)
     be = emit.C_BACKEND
     h.update(f"{os.environ.get('CC', 'cc')}\0{be.cflags}\0{be.opt_primal}\0{be.opt_derivatives}\0"
              f"{be.opt_second}".encode())

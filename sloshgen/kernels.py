@@ -86,6 +86,17 @@ def without_preamble(rel: str, text: str) -> str:
     return "".join(lines[k:])
 
 
+def tree_hash(files: dict[str, str], head: str = "", skip=frozenset()):
+    """SHA-256 (the hashlib object, to add the build's compiler and flags to) of ``head`` then
+    each file of a generated tree but ``skip``, by name and content without its preamble
+    (:func:`without_preamble`): the key of every cache entry and GUID built from a tree."""
+    h = hashlib.sha256(head.encode() + b"\0" if head else b"")
+    for rel, text in files.items():
+        if rel not in skip:
+            h.update(rel.encode() + b"\0" + without_preamble(rel, text).encode() + b"\0")
+    return h
+
+
 @dataclass(frozen=True)
 class Entry:
     """One directory of the cache: its kind (kernels, engine, interval, collocation, fmu), size and the

@@ -25,7 +25,6 @@ trajectory of ``sloshgen simulate``.
 
 from __future__ import annotations
 
-import hashlib
 import io
 import re
 import zipfile
@@ -39,7 +38,7 @@ from sloshgen.codegen import emit
 from sloshgen.dynamics import bob_direction, initial_attitude, initial_state, offsets, scenario_functions
 from sloshgen.errors import InputError
 from sloshgen.escape import c_comment, c_string, xml_attr
-from sloshgen.kernels import cache_root, ensure, preamble, without_preamble
+from sloshgen.kernels import cache_root, ensure, preamble, tree_hash, without_preamble
 from sloshgen.kernels import prepare as kernels_prepare
 from sloshgen.mission.scenario import param_sizes
 from sloshgen.mission.scenario import parse as parse_scenario
@@ -216,10 +215,7 @@ def build(mission, scenario: str | None = None, fmi: str = "2", kind: str = "bot
     # model and scenario give the same FMU byte for byte
     xml0 = env.get_template(ver.description_template).render(
         dict(ctx["xml"], guid=GUID_MARK, sources=[f for f in files if f.endswith(".c")]))
-    h = hashlib.sha256(without_preamble("modelDescription.xml", xml0).encode() + b"\0")
-    for rel, text in files.items():
-        h.update(rel.encode() + b"\0" + without_preamble(rel, text).encode() + b"\0")
-    g = h.hexdigest()
+    g = tree_hash(files, without_preamble("modelDescription.xml", xml0)).hexdigest()
     guid = f"{{{g[:8]}-{g[8:12]}-{g[12:16]}-{g[16:20]}-{g[20:32]}}}"
     files["sloshgen_fmu.h"] = files["sloshgen_fmu.h"].replace(GUID_MARK, guid)
     decl, body = xml0.replace(GUID_MARK, guid).split("\n", 1)  # the preamble after the XML declaration

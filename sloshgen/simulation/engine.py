@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
 import os
 import subprocess
 import tempfile
@@ -41,7 +40,7 @@ from sloshgen.codegen.model import Model
 from sloshgen.dynamics import ScenarioFunctions, ScenarioShape, scenario_functions, shape_key, theta_of
 from sloshgen.dynamics.functions import control_shape
 from sloshgen.escape import c_comment, c_string
-from sloshgen.kernels import Kernels, cache_root, ensure, lookup, preamble, recipe_key, record, without_preamble
+from sloshgen.kernels import Kernels, cache_root, ensure, lookup, preamble, recipe_key, record, tree_hash
 from sloshgen.limits import MAX_SEGMENT_STEPS, MAX_THREADS
 from sloshgen.mission.scenario import Scenario
 from sloshgen.templating import environment
@@ -386,11 +385,7 @@ class Engine:
 def key(k: Kernels, files: dict[str, str]) -> str:
     """SHA-256 of what determines the engine library: its own files (the kernel's sources enter
     through the kernel cache's key, in its directory name), the compiler and the flags."""
-    h = hashlib.sha256(k.directory.name.encode() + b"\0")
-    kernel = {f"{k.model.name}.c", f"{k.model.name}.h", f"{k.model.name}_api.h"}
-    for rel, text in files.items():
-        if rel not in kernel:  # the preamble names the configuration file: content only
-            h.update(rel.encode() + b"\0" + without_preamble(rel, text).encode() + b"\0")
+    h = tree_hash(files, k.directory.name, skip={f"{k.model.name}.c", f"{k.model.name}.h", f"{k.model.name}_api.h"})
     cc = os.environ.get("CC", "cc")
     h.update(f"{cc}\0{emit.C_BACKEND.cflags}\0{emit.C_BACKEND.opt_primal}".encode())
     return h.hexdigest()
