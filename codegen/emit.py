@@ -121,7 +121,7 @@ def wrapper(f: ca.Function, doc: str, arg_docs: dict[str, str]) -> dict:
     outs = [f.name_out(k) for k in range(f.n_out())]
     params = ", ".join([f"const casadi_real* {a}" for a in ins] + [f"casadi_real* {r}" for r in outs])
     return {
-        "name": f.name(), "wrapper": f"{f.name()}_eval", "doc": doc, "params": params,
+        "name": f.name(), "wrapper": f"{f.name()}_eval", "doc": doc, "params": params, "real": "casadi_real",
         "inputs": [{"name": a, "comment": arg_docs.get(a, "")} for a in ins],
         "outputs": [{"name": r, "comment": _out_comment(f, k)} for k, r in enumerate(outs)],
         "sz_arg": max(1, f.sz_arg()), "sz_res": max(1, f.sz_res()),

@@ -36,6 +36,7 @@ import numpy as np
 
 from sloshgen import __version__
 from sloshgen.codegen import emit
+from sloshgen.codegen.functions import emitted
 from sloshgen.codegen.model import Model
 from sloshgen.dynamics import ScenarioFunctions, ScenarioShape, scenario_functions, shape_key, theta_of
 from sloshgen.dynamics.functions import control_shape
@@ -45,6 +46,7 @@ from sloshgen.limits import MAX_SEGMENT_STEPS, MAX_THREADS
 from sloshgen.mission.scenario import Scenario
 from sloshgen.templating import environment
 
+from . import lanes
 from .trajectory import SimulationError, Trajectory
 
 TEMPLATES = Path(__file__).parent / "templates"
@@ -161,26 +163,48 @@ def render(m: Model, shape: ScenarioShape, kernel_dir: Path) -> dict[str, str]:
         for ext in (".c", ".h"):
             files["scenario" + ext] = (preamble(m, "scenario" + ext, "scenario functions")
                                        + Path(tmp, "scenario" + ext).read_text(encoding="utf-8"))
+    # the kernel in the form its C was generated from (the scalar kernel's operations)
+    lane_funs = [(emitted(m, m.functions["ode"]), "the kernel, eqs. (1)/(2)"), (shape.inputs, funs[0][1]),
+                 (shape.stabilise, funs[1][1]), (shape.project, funs[2][1])]
+    # several runs per step only where every run steps on one grid: RK4 without a controller
+    code = lanes.source([f for f, _ in lane_funs]) if shape.measure is None else None
+    objects = ["sloshgen_engine.o", "scenario.o", f"{name}.o"]
+    if code is not None:
+        files["lanes.c"] = preamble(m, "lanes.c", "the kernel and scenario functions over several runs") + code
+        objects.append("lanes.o")
     be = emit.C_BACKEND
     ctx = {
         "name": name, "nx": m.layout_x.size, "nu": m.layout_u.size, "np_": m.layout_p.size,
         "ntheta": len(shape.theta_names),
         "theta_doc": [c_comment(f"[{k}] {n}") for k, n in enumerate(shape.theta_names)] or ["(empty)"],
-        "wrappers": [emit.wrapper(f, doc, {}) for f, doc in funs], "dop": _dop853_context(),
+        "dop": _dop853_context(),
         "cflags": be.cflags, "opt": be.opt_primal, "library": LIBRARY, "program": PROGRAM,
         "driver": DRIVER, "inputs_use_x": int(shape.inputs_use_x), "inputs_use_t": int(shape.inputs_use_t),
         "inputs_use_tm": int(shape.inputs_use_tm), "stabilises": int(shape.stabilises), "ninv": int(offsets[-1]),
         "inv_args": ", ".join(f"v + {o}" for o in offsets[:-1]),
         "inv_doc": ", ".join(f"{n} ({k})" for n, k in inv), "max_threads": MAX_THREADS,
-        "ctl": control_context(shape),
+        "ctl": control_context(shape), "objects": " ".join(objects),
+        "lanes": lanes.LANES if code is not None else 1,
+        "lane_wrappers": [lane_wrapper(f, doc) for f, doc in lane_funs] if code is not None else [],
     }
+    ctx["wrappers"] = [emit.wrapper(f, doc, {}) for f, doc in funs] + ctx["lane_wrappers"]
     env = environment(TEMPLATES)
     for template, out in (("engine.c.j2", "sloshgen_engine.c"), ("engine.h.j2", "sloshgen_engine.h"),
-                          ("engine.mk.j2", "Makefile")):
+                          ("rk4.h.j2", "sloshgen_rk4.h"), ("engine.mk.j2", "Makefile")):
         files[out] = preamble(m, out, "simulation engine") + env.get_template(template).render(ctx)
     for rel in (f"{name}.c", f"{name}.h", f"{name}_api.h"):
         files[rel] = (kernel_dir / rel).read_text(encoding="utf-8")
     return dict(sorted(files.items()))
+
+
+def lane_wrapper(f: ca.Function, doc: str) -> dict:
+    """Template data of ``<f>_lanes``: :func:`emit.wrapper` over ``sg_vd``, calling ``f``'s
+    lane version in lanes.c (:func:`lanes.entry`)."""
+    w = emit.wrapper(f, doc + f" ({lanes.LANES} runs at once)", {})
+    ins = [f.name_in(k) for k in range(f.n_in())]
+    outs = [f.name_out(k) for k in range(f.n_out())]
+    return {**w, "name": lanes.entry(f), "wrapper": f"{f.name()}_lanes", "real": "sg_vd",
+            "params": ", ".join([f"const sg_vd* {a}" for a in ins] + [f"sg_vd* {r}" for r in outs])}
 
 
 def invariants_layout(f: ca.Function) -> list[tuple[str, int]]:
@@ -267,6 +291,11 @@ class Engine:
         if sizes[:4] != want:
             raise SimulationError(f"{library}: built for sizes {sizes[:4]}, expected {want}")
         return cls(m, shape, library, lib)
+
+    @functools.cached_property
+    def lanes(self) -> int:
+        """Runs an RK4 batch of this engine integrates at once here (lanes.py; 1: one at a time)."""
+        return _sizes(self.lib)[8]
 
     @functools.cached_property
     def invariants(self) -> list[tuple[str, int]]:
@@ -393,8 +422,9 @@ def key(k: Kernels, files: dict[str, str]) -> str:
 
 def _sizes(lib: ctypes.CDLL) -> tuple[int, ...]:
     """``sg_sizes`` of a loaded engine: nx, nu, np, ntheta, then the shape's inputs_use_x,
-    inputs_use_tm, inputs_use_t and stabilises."""
-    sizes = (ctypes.c_long * 8)()
+    inputs_use_tm, inputs_use_t and stabilises, and the runs an RK4 batch integrates at once on
+    this processor (1 without lanes)."""
+    sizes = (ctypes.c_long * 9)()
     lib.sg_sizes(sizes)
     return tuple(sizes)
 

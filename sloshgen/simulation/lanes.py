@@ -1,0 +1,125 @@
+"""Several runs in one evaluation: CasADi's C of the engine's functions over GCC vector types.
+
+A Monte Carlo batch integrates its runs with RK4 on one time grid, so the same operations
+apply to every run at every step. ``lanes.c`` is CasADi's own code of the kernel (eqs. (1)/(2),
+``<model>_ode``) and of the scenario functions it calls per step (inputs, Baumgarte terms,
+projection), compiled with ``casadi_real`` a vector of :data:`LANES` doubles (GCC's
+``vector_size``): one statement of the generated code computes that statement for
+:data:`LANES` runs. Each lane performs the scalar code's operations in its order, IEEE add,
+multiply, divide and square root being exact per lane (no contraction into FMA under
+``-std=c99``) and every other math function called per lane from libm, so a lane gives the
+bits of the scalar engine (``tests/test_lanes.py``).
+
+The rewriting is textual and small (broadcast constants, per-lane libm calls, private names);
+what it does not cover (a comparison, a branch on a real number, a helper it does not know)
+does not compile with vector operands, and then :func:`source` returns None and the engine
+runs its batches one run at a time.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+from sloshgen.codegen import emit
+
+#: Runs per vector: four doubles (one AVX register; two SSE2 registers without AVX).
+LANES = 4
+#: The C name of the vector type (``lanes.h``).
+VECTOR = "sg_vd"
+#: The prefix of the entry points in ``lanes.c`` (CasADi prefixes its helpers with ``lanes_``).
+PREFIX = "sgl_"
+
+#: libm functions of one argument CasADi's C calls, applied lane by lane.
+_UNARY = ("sqrt", "sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh", "asinh",
+          "acosh", "atanh", "exp", "log", "expm1", "log1p", "fabs", "floor", "ceil", "erf", "cbrt")
+#: ... and of two.
+_BINARY = ("fmin", "fmax", "pow", "atan2", "fmod", "copysign", "hypot")
+
+
+def _prelude() -> str:
+    lines = [# AVX2 where the compiler targets x86: the engine calls this code only after
+             # __builtin_cpu_supports("avx2") (SG_LANES_USABLE in sloshgen_engine.c); without the
+             # target the four lanes run as pairs of SSE2 operations, at half the speed
+             "#if defined(__x86_64__) && defined(__GNUC__)",
+             '#pragma GCC target("avx2")',
+             "#endif",
+             f"typedef double {VECTOR} __attribute__((vector_size({8 * LANES})));",
+             f"#define casadi_real {VECTOR}",
+                      "#include <math.h>",
+             # vectors returned by value: GCC notes the ABI without AVX, which does not concern
+             # functions private to this file
+             '#pragma GCC diagnostic ignored "-Wpsabi"',
+             # the sparsity patterns and the zeros of the functions' exported part, removed here
+             '#pragma GCC diagnostic ignored "-Wunused-const-variable"',
+             '#pragma GCC diagnostic ignored "-Wmissing-braces"',
+             f"#define SGL_LANES {LANES}",
+             f"#define SGV(c) (({VECTOR}){{0}} + (c))"]
+    for f in _UNARY:
+        lines.append(f"static inline {VECTOR} sgl_{f}({VECTOR} x) {{ {VECTOR} r; int l; "
+                     f"for (l = 0; l < SGL_LANES; ++l) r[l] = {f}(x[l]); return r; }}")
+    for f in _BINARY:
+        lines.append(f"static inline {VECTOR} sgl_{f}({VECTOR} x, {VECTOR} y) {{ {VECTOR} r; int l; "
+                     f"for (l = 0; l < SGL_LANES; ++l) r[l] = {f}(x[l], y[l]); return r; }}")
+    return "\n".join(lines) + "\n"
+
+
+_CALL = re.compile(r"\b(" + "|".join(_UNARY + _BINARY) + r")\(")
+# a real variable of CasADi's code given a constant: a local aNN or a work entry wNN / w[..]
+_CONST = re.compile(r"((?:\*\w+\+\+|\ba\d+|\bw\w*(?:\[[^;=]*\])?)\s*=\s*)(-?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*;")
+# a function CasADi exports (names, sparsity, defaults, work sizes): none is needed here, and
+# their scalar returns do not type as vectors
+_EXPORTED = re.compile(r"^CASADI_SYMBOL_EXPORT [^\n]*\{\n(?:.*\n)*?\}\n|^CASADI_SYMBOL_EXPORT [^\n]*\}\n", re.M)
+_ENTRY = re.compile(r"^CASADI_SYMBOL_EXPORT int (\w+)\(const casadi_real\*\* arg, casadi_real\*\* res, "
+                    r"casadi_int\* iw, casadi_real\* w, int mem\)\{\n"
+                    r"  return (casadi_f\d+)\(arg, res, iw, w, mem\);\n\}", re.M)
+# an input read with a default of 0 (an absent argument)
+_READ = re.compile(r"(arg\[\d+\]\s*\?\s*arg\[\d+\]\[\d+\]\s*:\s*)0\b")
+
+
+def rewrite(code: str) -> tuple[str, dict[str, str]]:
+    """CasADi's C ``code`` (``casadi.CodeGenerator.dump``) over :data:`VECTOR`: the libm calls
+    lane by lane, the constants broadcast, the exported functions removed; and the internal
+    function each exported one calls."""
+    body = code.replace("#include <math.h>", "")
+    body = _CALL.sub(lambda m: f"sgl_{m.group(1)}(", body)
+    body = _CONST.sub(lambda m: f"{m.group(1)}SGV({m.group(2)});", body)
+    body = _READ.sub(lambda m: f"{m.group(1)}SGV(0)", body)
+    entries = {m.group(1): m.group(2) for m in _ENTRY.finditer(body)}
+    body = _EXPORTED.sub("", body)
+    return _prelude() + body, entries
+
+
+def entry(f: ca.Function) -> str:
+    """The C entry point of ``f``'s lane version: ``sgl_<name>(arg, res, iw, w, mem)``."""
+    return f"{PREFIX}{f.name()}"
+
+
+def source(functions: list[ca.Function], cc: str | None = None) -> str | None:
+    """``lanes.c`` for ``functions`` (entry points :func:`entry`), or None when the rewritten
+    code does not compile (checked with ``cc -fsyntax-only`` and the C backend's flags)."""
+    cg = ca.CodeGenerator("lanes.c", {**emit.C_BACKEND.codegen_options(), "with_header": False})
+    for f in functions:
+        cg.add(f)
+    text, entries = rewrite(cg.dump())
+    for f in functions:
+        text += (f"\nint {entry(f)}(const {VECTOR}** arg, {VECTOR}** res, casadi_int* iw, {VECTOR}* w, int mem) "
+                 f"{{ return {entries[f.name()]}(arg, res, iw, w, mem); }}\n")
+    return text if compiles(text, cc) else None
+
+
+def compiles(text: str, cc: str | None = None) -> bool:
+    """Whether C ``text`` compiles with the C backend's flags (warnings allowed)."""
+    cc = cc or os.environ.get("CC", "cc")
+    be = emit.C_BACKEND
+    with tempfile.TemporaryDirectory(prefix="sloshgen-lanes-") as tmp:
+        path = Path(tmp) / "lanes.c"
+        path.write_text(text, encoding="utf-8")
+        proc = subprocess.run([cc, *be.cflags.split(), "-fsyntax-only", str(path)], capture_output=True,
+                              text=True, check=False)
+    return proc.returncode == 0
