@@ -317,7 +317,7 @@ def test_the_one_rk4_step_is_fourth_order_taylor_on_a_linear_ode():
     got = rk4_step(lambda t, y: A @ y, 0.0, x, h)
     np.testing.assert_allclose(got, P @ x, rtol=1e-13, atol=1e-13)
     # and it is the C engine's loop: the template writes the same stages in the same order
-    tpl = (Path(__file__).resolve().parents[1] / "sloshgen" / "simulation" / "templates" / "engine.c.j2").read_text()
+    tpl = (Path(__file__).resolve().parents[1] / "sloshgen" / "simulation" / "templates" / "rk4.h.j2").read_text()
     assert "x[i] = x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);" in tpl
 
 

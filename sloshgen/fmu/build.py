@@ -193,7 +193,8 @@ def build(mission, scenario: str | None = None, fmi: str = "2", kind: str = "bot
     m = k.model
     fns = scenario_functions(m, sc)
     x0 = initial_state(m, sc, fns)
-    files = engine.render(m, fns.shape, k.directory)
+    # no lanes.c: GCC's vector types are not for every importer's compiler, and an FMU runs one run
+    files = engine.render(m, fns.shape, k.directory, with_lanes=False)
     files.pop("Makefile")
     include = fmi_include()
     for header in ver.headers:

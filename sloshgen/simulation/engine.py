@@ -143,8 +143,10 @@ def control_context(shape: ScenarioShape) -> dict:
 FILTER_CODE = {"lowpass": 0, "notch": 1}
 
 
-def render(m: Model, shape: ScenarioShape, kernel_dir: Path) -> dict[str, str]:
-    """The engine's tree for ``shape``: engine, scenario functions, the kernel's sources, Makefile."""
+def render(m: Model, shape: ScenarioShape, kernel_dir: Path, with_lanes: bool = True) -> dict[str, str]:
+    """The engine's tree for ``shape``: engine, scenario functions, the kernel's sources, Makefile;
+    with ``lanes.c`` (:mod:`.lanes`, several runs per RK4 step of a batch) where ``with_lanes``
+    and the shape has no controller."""
     name = m.name
     funs = [(shape.inputs, "scenario inputs: forces and moments in the model's frame, fill model"),
             (shape.stabilise, "Baumgarte stabilisation: l-ddot rewritten from the rod residuals"),
@@ -167,7 +169,7 @@ def render(m: Model, shape: ScenarioShape, kernel_dir: Path) -> dict[str, str]:
     lane_funs = [(emitted(m, m.functions["ode"]), "the kernel, eqs. (1)/(2)"), (shape.inputs, funs[0][1]),
                  (shape.stabilise, funs[1][1]), (shape.project, funs[2][1])]
     # several runs per step only where every run steps on one grid: RK4 without a controller
-    code = lanes.source([f for f, _ in lane_funs]) if shape.measure is None else None
+    code = lanes.source([f for f, _ in lane_funs]) if with_lanes and shape.measure is None else None
     objects = ["sloshgen_engine.o", "scenario.o", f"{name}.o"]
     if code is not None:
         files["lanes.c"] = preamble(m, "lanes.c", "the kernel and scenario functions over several runs") + code
