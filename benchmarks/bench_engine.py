@@ -139,7 +139,7 @@ def monte_carlo(m, runs: int, say) -> dict:
     kt = floor(engine.prepare(k, w.functions.shape), w.functions, sc, x0)
     rhs = 4 * round(sc.duration / sc.step)
     res = {"runs": runs, "runs_per_s": out[1], "runs_per_s_2_threads": out[2], "rhs_per_run": rhs,
-           "kernel_us": kt * 1e6, "floor_runs_per_s": 1 / (rhs * kt)}
+           "kernel_us": kt * 1e6, "floor_runs_per_s": 1 / (rhs * kt), "lanes": w.engine.lanes}
     res["ratio"] = res["floor_runs_per_s"] / res["runs_per_s"]
     say(f"  Monte Carlo: {out[1]:.1f} runs/s (2 threads: {out[2]:.1f}); floor {res['floor_runs_per_s']:.1f}")
     return res
@@ -240,10 +240,11 @@ def write(res: dict, out: Path) -> None:
     mcr = res["montecarlo"]
     L += ["## Monte Carlo (the built-in study, one process)", "",
           f"{mcr['runs']} runs of {mcr['rhs_per_run']} right-hand sides each: **{mcr['runs_per_s']:.1f} runs/s** "
-          f"on one thread ({mcr['runs_per_s_2_threads']:.1f} on two); the floor, runs x right-hand sides x kernel "
-          f"time ({mcr['kernel_us']:.3f} us), is {mcr['floor_runs_per_s']:.1f} runs/s: "
-          f"{mcr['ratio']:.2f}x the floor, all Python work of a run (sampling, validation, initial state, "
-          "outputs) included.", "",
+          f"on one thread ({mcr['runs_per_s_2_threads']:.1f} on two), all Python work of a run (sampling, "
+          "validation, initial state, outputs) included. The kernel alone, one run per call, runs x right-hand "
+          f"sides x its time ({mcr['kernel_us']:.3f} us), would allow {mcr['floor_runs_per_s']:.1f} runs/s; "
+          f"a batch integrates {mcr['lanes']} runs per RK4 step (lanes.c, docs/simulation.md), so its "
+          "engine is not bound by that figure.", "",
           "## MuJoCo's rollout and the engine, RK4 at h = 0.002 s, one thread", "",
           "The same free body + N spherical pendulums in uniform gravity (the peer model of "
           "`sloshgen bench`), from the same random state; agreement: largest difference of body rate, "

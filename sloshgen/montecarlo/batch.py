@@ -201,8 +201,7 @@ def run_batch(job: Job, indices: list[int], lib: bytes) -> list[dict]:
         return _ordered(rows, v, study)
     n = len(ok)
     tr = Trajectory(np.tile(times, n), xs[ok].reshape(n * K, -1), w.base.integrator)
-    theta_rows = np.repeat(np.array(thetas)[ok], K, axis=0)
-    d = derive(m, tr, w.engine.along(tr.t, tr.x, theta_rows))
+    d = derive(m, tr, w.engine.along(tr.t, tr.x, np.array(thetas)[ok], rows=K))
 
     def per_run(name: str) -> np.ndarray:
         return d.get(name).reshape(n, K)

@@ -202,8 +202,8 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
     tick = progress or (lambda n: None)
     for b in pl.skipped:
         tick(len(pl.batches[b]))
-    nominal = run_batch(replace(job, threads=1), [-1], lib)[0]
     if client is None:
+        nominal = run_batch(replace(job, threads=1), [-1], lib)[0]
         for b in pl.todo:
             rows = run_batch(job, pl.batches[b], lib)
             write_table(bdir / f"batch-{b:05d}.parquet", rows, provenance(pl.meta, b, pl.batches[b]))
@@ -229,6 +229,9 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
             waiting = iter(pl.todo)
             window = max(4, 4 * len(client.scheduler_info().get("workers", {})))
             futures = {submit(b): b for b in itertools.islice(waiting, window)}
+            # the nominal run here while the workers start on the first batches (their plugin and
+            # their first engine load take longer than it)
+            nominal = run_batch(replace(job, threads=1), [-1], lib)[0]
             done = as_completed(list(futures))
             for fut in done:
                 b = futures.pop(fut)

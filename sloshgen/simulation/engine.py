@@ -380,23 +380,33 @@ class Engine:
                                    th, bp, nb, mb, xs, stats, status, threads)
         return xs, [dict(s.as_dict(sc.integrator), t_fail=s.t_fail, wall_s=s.wall_s) for s in stats], status
 
-    def along(self, t: np.ndarray, x: np.ndarray, theta: np.ndarray) -> dict[str, Any]:
+    def along(self, t: np.ndarray, x: np.ndarray, theta: np.ndarray, rows: int = 0) -> dict[str, Any]:
         """Inputs u, p (held programs at t), direction cosines C (n, 3, 3) and the invariants at
-        the samples (t, x), with one theta or one row of theta per sample, evaluated in C."""
+        the samples (t, x), evaluated in C: with one theta, one row of theta per sample, or (``rows``
+        > 0) one row of theta per ``rows`` consecutive samples (the runs of a batch)."""
         n = t.size
         m = self.model
         th = self._theta(theta)
-        stride = th.shape[1] if th.ndim == 2 else 0
-        if th.ndim == 2 and th.shape[0] != n:
-            raise ValueError("theta: one row per sample expected")
+        if th.ndim != 2:  # one theta (or a shape without numbers): every sample's
+            rows = 0
+        per = rows if rows > 0 else (1 if th.ndim == 2 else n)
+        if th.ndim == 2 and th.shape[0] * per != n:
+            raise ValueError("theta: one row per sample, or per `rows` samples, expected")
+        th2 = th.reshape(-1, th.shape[-1]) if th.ndim == 2 else th.reshape(1, -1)
+        stride = th.shape[1] if th.ndim == 2 and per == 1 else 0
         U, P = np.empty((n, m.layout_u.size)), np.empty((n, m.layout_p.size))
         A = np.empty((n, 9))
         layout = self.invariants
         V = np.empty((n, sum(k for _, k in layout)))
-        rc = self.lib.sg_along(n, np.ascontiguousarray(t, dtype=np.float64),
-                               np.ascontiguousarray(x, dtype=np.float64), th, stride, U, P, A, V)
-        if rc:
-            raise SimulationError("evaluating the outputs along the trajectory failed")
+        t, x = np.ascontiguousarray(t, dtype=np.float64), np.ascontiguousarray(x, dtype=np.float64)
+        # one call per block of samples that share a row of theta (one call when each has its own)
+        step = n if stride or per == n else per
+        for a in range(0, n, step):
+            b = a + step
+            rc = self.lib.sg_along(b - a, t[a:b], x[a:b], th2 if stride else th2[a // per], stride,
+                                   U[a:b], P[a:b], A[a:b], V[a:b])
+            if rc:
+                raise SimulationError("evaluating the outputs along the trajectory failed")
         inv, o = {}, 0
         for name, k in layout:
             inv[name] = V[:, o:o + k]
