@@ -159,6 +159,10 @@ def _last_line(text: str) -> None:
 
 
 def cmd_simulate(args) -> int:
+    if not args.no_plots:  # matplotlib imported in a child while the run computes (plotting.py)
+        from .plotting import start_painter
+
+        start_painter(preload=("sloshgen.simulation.results",))
     from . import mission, simulation
 
     m = mission.load(args.config).with_frame(args.frame)

@@ -172,9 +172,10 @@ def test_a_worker_drops_only_the_heartbeat_record_of_a_closed_scheduler():
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_while_figures_are_drawn_side_by_side_leaves_nothing(tmp_path, sig):
-    """Interrupted while forked children draw some of the plots (sloshgen.plotting.draw_all): the
-    command exits as the signal, the children are killed and reaped first, and neither the output
-    nor its staging directory is left behind."""
+    """Interrupted while forked children draw the plots (sloshgen.plotting: the painter, forked
+    when the command starts, and the children its draw_all forks): the command exits as the
+    signal, the painter and its children are killed first, and neither the output nor its staging
+    directory is left behind."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     out = tmp_path / "sim"
     warm = [sys.executable, "-m", "sloshgen.cli", "simulate", "--duration", "20", "--no-plots", "--out", str(out)]
@@ -184,12 +185,16 @@ def test_a_signal_while_figures_are_drawn_side_by_side_leaves_nothing(tmp_path, 
                          cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     kids: list[int] = []
-    while not kids and p.poll() is None and time.monotonic() < deadline:
-        # a forked child runs the parent's command line (matplotlib's font search runs fc-list)
+    drawers: list[int] = []
+    while not drawers and p.poll() is None and time.monotonic() < deadline:
+        # a forked child runs the parent's command line (matplotlib's font search runs fc-list):
+        # the painter, and the children it draws with once the run is done
         kids = [k for k in _children_of(p.pid) if _cmdline(k) == _cmdline(p.pid)]
+        drawers = [d for k in kids for d in _children_of(k) if _cmdline(d) == _cmdline(p.pid)]
         time.sleep(0.005)
-    if not kids:
+    if not drawers:
         pytest.fail(f"no child drew a figure (exit {p.poll()}): the machine has one core?")
+    kids += drawers
     p.send_signal(sig)
     _, err = p.communicate(timeout=120)
     assert p.returncode == (143 if sig == signal.SIGTERM else 130), err[-2000:]

@@ -57,3 +57,93 @@ def test_a_failing_figure_is_raised_as_itself_and_no_child_is_left(tmp_path, fai
     with pytest.raises(ValueError, match=f"figure {fail_at} cannot be drawn"):
         draw_all(_jobs(tmp_path, fail_at=fail_at), workers=2)
     assert _children() == before  # every child killed or finished, and reaped
+
+
+def _draw(out, k, fail=False, sleep=0.0):
+    """A picklable figure job (module level, as the painter needs)."""
+    import time
+
+    if fail:
+        raise ValueError(f"figure {k} cannot be drawn")
+    time.sleep(sleep)
+    plt = pyplot()
+    fig, ax = plt.subplots(2, 1, figsize=(4, 3))
+    t = np.linspace(0, 1, 500)
+    ax[0].plot(t, np.cos((k + 2) * 5 * t), label=f"mode {k}")
+    ax[1].semilogy(t, 1e-9 + t ** (k + 2))
+    ax[0].legend()
+    save(fig, out / f"g{k}.png", dpi=60)
+
+
+def _painter_jobs(out, **kw):
+    import functools
+
+    return [functools.partial(_draw, out, k, **(kw if k == 2 else {})) for k in range(4)]
+
+
+def test_the_painter_draws_the_bytes_of_this_process(tmp_path):
+    """start_painter's process, forked before matplotlib was needed, draws the jobs it is sent:
+    the same files as drawn here one after the other, and nothing left running after it."""
+    from sloshgen import plotting
+
+    before = _children()
+    (tmp_path / "here").mkdir()
+    (tmp_path / "painter").mkdir()
+    painter = plotting._Painter(preload=())
+    try:
+        assert painter.draw(_painter_jobs(tmp_path / "painter"))
+        assert painter.draw(_painter_jobs(tmp_path / "painter"))  # it serves more than one draw_all
+    finally:
+        painter.close()
+    draw_all(_painter_jobs(tmp_path / "here"), workers=1)
+    names = sorted(p.name for p in (tmp_path / "here").iterdir())
+    assert names == [f"g{k}.png" for k in range(4)]
+    for n in names:
+        assert (tmp_path / "here" / n).read_bytes() == (tmp_path / "painter" / n).read_bytes(), n
+    assert _children() == before
+
+
+def test_a_painter_that_fails_or_cannot_take_the_jobs_leaves_them_to_this_process(tmp_path):
+    from sloshgen import plotting
+
+    before = _children()
+    painter = plotting._Painter(preload=())
+    try:
+        assert not painter.draw(_jobs(tmp_path))  # closures cannot be pickled: drawn here instead
+        assert painter.pid is not None  # and the painter is still there for the next
+        assert not painter.draw(_painter_jobs(tmp_path, fail=True))  # a figure failed there
+        assert painter.pid is None  # stopped: the caller draws, and raises the figure's error
+    finally:
+        painter.close()
+    assert _children() == before
+
+
+def test_an_interruption_while_the_painter_draws_stops_it_and_its_children(tmp_path):
+    """A signal while the painter draws (here SIGALRM raising KeyboardInterrupt, as Ctrl-C does):
+    the painter's process group is killed and gone before the interruption goes on, so no figure
+    is written after it."""
+    import signal
+    import time
+
+    from sloshgen import plotting
+
+    before = _children()
+    painter = plotting._Painter(preload=())
+    pgid = painter.pid
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGALRM, interrupt)
+    signal.setitimer(signal.ITIMER_REAL, 1.5)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            painter.draw(_painter_jobs(tmp_path, sleep=3.0))
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+    assert painter.pid is None and not plotting._group_alive(pgid)
+    assert _children() == before
+    written = sorted(p.name for p in tmp_path.iterdir())
+    time.sleep(2.0)  # the sleeping figure (g2) would have been written by now
+    assert sorted(p.name for p in tmp_path.iterdir()) == written and "g2.png" not in written

@@ -456,9 +456,9 @@ def write_json(path, obj) -> None:
 
 
 def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
-    """Attitude, slosh, translation, invariant (and, for a burn, mass) plots into ``out``; names."""
-    plt = pyplot()
-
+    """Attitude, slosh, translation, invariant (and, for a burn, mass) plots into ``out``; names.
+    Each figure is a job of module-level parts (:func:`_figure`), so a painter process can draw it
+    (sloshgen.plotting.start_painter)."""
     t = d.get("t")
     v = m.vehicle
     title = f"{v.name}: scenario {sc.name}"
@@ -470,24 +470,25 @@ def plots(out, m: Model, sc: Scenario, d: Derived, s: dict) -> list[str]:
         figures.append(("control", "closed loop", _plot_control))
     if "guidance" in s:
         figures.append(("guidance", "guidance re-planning", _plot_guidance))
-    # a line simplified where it deviates by less than a pixel: the residual plots' noise at 1e-16
-    # is thousands of segments a pixel apart (0.2 s of the burn's plots)
-    with plt.rc_context({"path.simplify_threshold": 1.0}):
-        draw_all([functools.partial(_figure, plt, out, name, f"{title}: {what}", draw, t, v, d, s)
-                  for name, what, draw in figures])
+    draw_all([functools.partial(_figure, out, name, f"{title}: {what}", draw, t, v, d, s)
+              for name, what, draw in figures])
     return [f"{name}.png" for name, _, _ in figures]
 
 
-def _figure(plt, out, name: str, title: str, draw, t, v, d: Derived, s: dict) -> str:
+def _figure(out, name: str, title: str, draw, t, v, d: Derived, s: dict) -> str:
     """One 2 x 1 figure of ``draw`` into ``out/name.png``; its file name."""
-    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    draw(ax, t, v, d, s)
-    ax[1].set_xlabel("t [s]")
-    ax[0].set_title(title)
-    # fixed margins for the fixed 2 x 1 layout: tight_layout measured every text of the figure
-    # (1 s of the burn's 2.2 s of plots)
-    fig.subplots_adjust(left=0.11, right=0.97, bottom=0.08, top=0.94, hspace=0.08)
-    return save(fig, out / f"{name}.png", dpi=110)
+    plt = pyplot()
+    # a line simplified where it deviates by less than a pixel: the residual plots' noise at 1e-16
+    # is thousands of segments a pixel apart (0.2 s of the burn's plots)
+    with plt.rc_context({"path.simplify_threshold": 1.0}):
+        fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+        draw(ax, t, v, d, s)
+        ax[1].set_xlabel("t [s]")
+        ax[0].set_title(title)
+        # fixed margins for the fixed 2 x 1 layout: tight_layout measured every text of the figure
+        # (1 s of the burn's 2.2 s of plots)
+        fig.subplots_adjust(left=0.11, right=0.97, bottom=0.08, top=0.94, hspace=0.08)
+        return save(fig, out / f"{name}.png", dpi=110)
 
 
 def _plot_control(ax, t, v, d: Derived, s: dict) -> None:
