@@ -29,7 +29,7 @@ def test_simulate_writes_trajectory_summary_plots_and_runs_the_c_driver(tmp_path
             "translation.png", "invariants.png", "mass.png", "c_driver", "trajectory_c.csv"} <= names
     assert {f.name for f in (out / "c_driver").iterdir()} == {
         "driver.c", "sloshgen_engine.c", "sloshgen_engine.h", "scenario.c", "scenario.h", "Makefile",
-        "upper_stage.c", "upper_stage.h", "upper_stage_api.h", "lanes.c", "sloshgen_rk4.h"}
+        "upper_stage.c", "upper_stage.h", "upper_stage_api.h", "sloshgen_rk4.h"}
     header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
     assert header[0] == "t [s]" and "omega[1] [rad/s]" in header and "deflection_fuel [deg]" in header
     s = json.loads((out / "summary.json").read_text())

@@ -117,7 +117,8 @@ def simulate(mission: Mission, scenario: str | Scenario | None = None, *, durati
     out = Simulation(r, d, summ)
     if c_driver:
         fns = scenario_functions(r.model, sc)  # symbolic: a found engine's are compiled externals
-        files = c_engine.render(r.model, fns.shape, k.directory)
+        # one run, so no lanes.c: the tree to copy into a C simulator is plain C99
+        files = c_engine.render(r.model, fns.shape, k.directory, with_lanes=False)
         files[c_engine.DRIVER] = c_engine.render_driver(r.model, sc, fns, r.x0)
         tmp = private_tempdir("cdriver")  # removed below, or by the next run after a kill
         try:
