@@ -22,7 +22,9 @@ from .shooting import Shooting
 
 
 def rigid_properties(s: Problem, t):
-    """Mass, centre of mass and inertia about it of the vehicle with the bobs frozen at rest."""
+    """Mass, centre of mass and inertia about it of the vehicle with the bobs frozen at rest, of
+    the type of ``t`` (a number, SX or MX)."""
+    S = ca.MX if isinstance(t, ca.MX) else ca.SX if isinstance(t, ca.SX) else ca.DM
     v = s.vehicle
     m = s.model
     u, p = s.functions.inputs(t, ca.DM(s.x0), t)
@@ -38,13 +40,13 @@ def rigid_properties(s: Problem, t):
         mb = p[op[f"m_{tk.name}"][0]]
         pd = p[op[f"rho_pd_{tk.name}"][0]: op[f"rho_pd_{tk.name}"][0] + 3]
         l = u[ou[f"l_{tk.name}"][0]]
-        parts.append((mb, pd + l * ca.DM(list(tk.rest_direction)), ca.MX.zeros(3, 3)))
+        parts.append((mb, pd + l * ca.DM(list(tk.rest_direction)), S.zeros(3, 3)))
     Mt = sum(a[0] for a in parts)
     com = sum(a[0] * a[1] for a in parts) / Mt
-    Jt = ca.MX.zeros(3, 3)
+    Jt = S.zeros(3, 3)
     for mass, pos, Ji in parts:
         d = pos - com
-        Jt = Jt + Ji + mass * (ca.dot(d, d) * ca.MX.eye(3) - ca.mtimes(d, d.T))
+        Jt = Jt + Ji + mass * (ca.dot(d, d) * S.eye(3) - ca.mtimes(d, d.T))
     return Mt, com, Jt, u
 
 
@@ -70,21 +72,24 @@ def solve_rigid(s: Problem, abrupt: bool = False) -> nlp.Solution:
         st = replace(st, free_time=True, rate_bound=None, effort_weight=1e-4)
         s = replace(s, study=st)
     Msub = st.substeps
-    q = ca.MX.sym("q", 4)
-    w_b = ca.MX.sym("w", 3)
-    c = ca.MX.sym("c", len(st.control_axes))
-    t = ca.MX.sym("t")
+    # SX: the exact Hessian of a few dozen scalar operations per step, where the MX graph's 3 x 3
+    # linear solve kept CasADi's virtual machine at 23 ms per IPOPT iteration (2.1 s of the
+    # built-in slew's 4.7 s)
+    q = ca.SX.sym("q", 4)
+    w_b = ca.SX.sym("w", 3)
+    c = ca.SX.sym("c", len(st.control_axes))
+    t = ca.SX.sym("t")
     Mt, com, J, u = rigid_properties(s, t)
     tau = rigid_torque(s, c, t, com, u)
     wd = ca.solve(J, tau - ca.cross(w_b, ca.mtimes(J, w_b)))
     qd = 0.5 * ca.vertcat(-ca.dot(q[1:4], w_b), q[0] * w_b + ca.cross(q[1:4], w_b))
     f = ca.Function("rigid", [t, ca.vertcat(q, w_b), c], [ca.vertcat(qd, wd)])
-    X = ca.MX.sym("X", 7)
-    t0, h = ca.MX.sym("t0"), ca.MX.sym("h")
+    X = ca.SX.sym("X", 7)
+    t0, h = ca.SX.sym("t0"), ca.SX.sym("h")
     xx = X
     for j in range(Msub):
         xx = rk4_step(lambda tt, y: f(tt, y, c), t0 + j * h, xx, h)
-    Phi = ca.Function("Phi_rigid", [t0, h, X, c, ca.MX.sym("theta", 0)], [xx, ca.MX.zeros(7, 0)])
+    Phi = ca.Function("Phi_rigid", [t0, h, X, c, ca.SX.sym("theta", 0)], [xx, ca.SX.zeros(7, 0)])
     x0 = np.array([1.0, 0, 0, 0, 0, 0, 0])
     qT = target_quaternion(st)
     T_guess = st.horizon if not st.free_time else min(st.horizon, _rigid_time_guess(s))
