@@ -95,7 +95,13 @@ def main() -> int:
     m = mission.load()
     v = m.vehicle
     whole_command(20, 0)  # the caches warm
-    command = {w: min(whole_command(args.command_runs, w) for _ in range(args.repeats)) for w in (0, 1, 2)}
+    # interleaved (0, 1, 2, 0, 1, 2, ...): a shared machine's speed drifts over minutes, and one
+    # configuration's repeats in a row would all land in one phase of it
+    walls: dict[int, list[float]] = {0: [], 1: [], 2: []}
+    for _ in range(args.repeats):
+        for w in walls:
+            walls[w].append(whole_command(args.command_runs, w))
+    command = {w: min(t) for w, t in walls.items()}
     for w, t in command.items():
         print(f"whole command, workers {w}: {t:.2f} s", file=sys.stderr)
     split = phases(m, args.command_runs)
@@ -132,11 +138,13 @@ def main() -> int:
              f"{args.repeats} repeats. -->", "",
              f"The whole command, `sloshgen montecarlo --runs {n} --no-plots` of the built-in study in a "
              f"fresh interpreter, start-up (imports, the engine library, Dask's cluster) included; best of "
-             f"{args.repeats}:", "",
-             "| `--workers` | wall [s] | runs/s | runs/s per worker |", "| --- | --- | --- | --- |"]
+             f"{args.repeats} interleaved repeats, and the range of all of them (this machine is shared: its "
+             "speed drifts over minutes):", "",
+             "| `--workers` | wall [s] | runs/s | runs/s per worker | all repeats [s] |",
+             "| --- | --- | --- | --- | --- |"]
     for w, t in command.items():
         lines.append(f"| {w}{' (serial, no Dask)' if w == 0 else ''} | {t:.2f} | {n / t:.1f} | "
-                     f"{n / t / max(w, 1):.1f} |")
+                     f"{n / t / max(w, 1):.1f} | {min(walls[w]):.2f}-{max(walls[w]):.2f} |")
     lines += ["", f"Where the time of a serial study of {n} runs goes (in one process, timed by phase):", "",
               "| phase | [s] | per run [ms] | share |", "| --- | --- | --- | --- |"]
     for k, t in split.items():
