@@ -68,6 +68,8 @@ def test_each_lane_is_its_run_alone(case):
     for threads in (1, 2):  # a group of four and one of two; on two threads, groups side by side
         xs, stats, status = eng.run_batch(sc, X0, TH, [sc.breakpoints()] * len(X0), threads=threads)
         assert not status.any()
+        # every run stepped in its group (none was integrated again alone after its group failed)
+        assert not any(st["alone"] for st in stats)
         for i in range(len(X0)):
             alone = eng.run(sc, X0[i], TH[i])
             assert np.array_equal(xs[i], alone.x), f"run {i} differs from its run alone"
@@ -82,18 +84,46 @@ def test_a_run_that_fails_in_a_group_is_reported_as_alone():
     xs, stats, status = eng.run_batch(sc, X0, TH, [sc.breakpoints()] * 4)
     one, st1, status1 = eng.run_batch(sc, X0[2:3], TH[2:3], [sc.breakpoints()])
     assert status[2] != 0 and status[2] == status1[0]
-    assert stats[2]["t_fail"] == st1[0]["t_fail"]
+    assert stats[2]["t_fail"] == st1[0]["t_fail"] and stats[2]["alone"]
     for i in (0, 1, 3):
         assert status[i] == 0 and np.array_equal(xs[i], eng.run(sc, X0[i], TH[i]).x)
 
 
-def test_what_the_rewriting_does_not_cover_does_not_compile():
-    """A branch on a real number has no vector form: the rewritten code must not compile, so the
-    engine falls back to one run at a time instead of computing something else."""
+def test_comparisons_are_lane_functions_and_any_other_is_refused():
+    """GCC compiles a comparison of vectors and converts its -1 to a double silently (a NaN): the
+    rewriting turns CasADi's comparisons, logic and if_else into lane functions that give 1 or 0
+    as C does on doubles, and code still comparing reals is refused (no lanes)."""
     import casadi as ca
 
-    x = ca.SX.sym("x")
-    f = ca.Function("f", [x], [ca.if_else(x > 0, x, -2 * x)])
-    g = ca.Function("g", [x], [ca.sin(x) * x + 1.5])
-    assert lanes.source([g]) is not None
-    assert lanes.source([f]) is None
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    f = ca.Function("f", [x, y], [ca.if_else(x > 0, x, -2 * x) + (x <= y) + ca.logic_not(x) + ca.logic_and(x, y)])
+    text = lanes.source([f])
+    assert text is not None
+    body = lanes._functions_only(text)
+    for op in ("sgl_lt(", "sgl_le(", "sgl_not(", "sgl_and(", "sgl_ifz("):
+        assert op in body
+    assert lanes.covered(text)
+    assert not lanes.covered("static int casadi_f0(void) {\n  a1=(a2<w3);\n  return 0;\n}\n")
+    assert not lanes.covered("static int casadi_f1(void) {\n  a1=a2?a3:a4;\n  return 0;\n}\n")
+    # loops' integer and pointer comparisons are not on reals
+    assert lanes.covered("static int casadi_f2(void) {\n  for (rr=(&w14), cs=w05+0; cs!=w05+1; cs+=1) *rr++ = *cs;\n}\n")
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_outputs_along_a_batch_are_each_samples_alone(case):
+    """Engine.along evaluates four samples at once (inputs, attitude, invariants in lanes.c): each
+    sample's bits are those of the sample evaluated alone (one row: the scalar path)."""
+    _, v, raw = case
+    eng, sc, X0, TH = batch(v, raw, runs=3)
+    xs, _, status = eng.run_batch(sc, X0, TH, [sc.breakpoints()] * 3)
+    assert not status.any()
+    K = xs.shape[1]
+    t = np.tile(np.linspace(0.0, sc.duration, K), 3)
+    x = xs.reshape(3 * K, -1)
+    together = eng.along(t, x, TH, rows=K)
+    for i in (0, K // 2 + 1, 3 * K - 1):  # in the first group, a middle one, the unpaired tail
+        alone = eng.along(t[i:i + 1], x[i:i + 1], TH[i // K])
+        for key in ("u", "p", "C"):
+            assert np.array_equal(together[key][i:i + 1], alone[key]), (key, i)
+        for name, val in together["invariants"].items():
+            assert np.array_equal(val[i:i + 1], alone["invariants"][name]), (name, i)

@@ -20,7 +20,9 @@ def deflected(n: np.ndarray, theta: float, phi: float):
     ref = np.array([0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.array([0.0, 0.0, 1.0])
     e1 = ref - ref.dot(n) * n
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    # n x e1 written out: numpy's cross of two 3-vectors costs 20-40 us of each Monte Carlo run
+    # (the same products and differences, so the same bits)
+    e2 = np.array([n[1] * e1[2] - n[2] * e1[1], n[2] * e1[0] - n[0] * e1[2], n[0] * e1[1] - n[1] * e1[0]])
     side = math.cos(phi) * e1 + math.sin(phi) * e2
     return math.cos(theta) * n + math.sin(theta) * side, -math.sin(theta) * n + math.cos(theta) * side
 

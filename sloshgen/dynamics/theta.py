@@ -97,8 +97,20 @@ def theta_of(sc: Scenario) -> tuple[tuple[str, ...], np.ndarray]:
 def shape_key(sc: Scenario) -> str:
     """What the scenario functions are built from, without the numbers (theta carries those):
     which inputs and programs (with their lengths and interpolation), parameters, burn, drift."""
-    skeleton = map_numbers(sc, lambda name, value: 0.0)
+    return key_and_theta(sc)[0]
+
+
+def key_and_theta(sc: Scenario) -> tuple[str, np.ndarray]:
+    """:func:`shape_key` and theta's values (:func:`theta_of`) from one traversal (a Monte Carlo
+    run needs both)."""
+    vals: list[float] = []
+
+    def take(name, value):
+        vals.append(float(value))
+        return 0.0
+
+    skeleton = map_numbers(sc, take)
     skeleton = replace(skeleton, name="", description="", duration=0.0, output_step=0.0,
                        integrator="", rtol=0.0, atol=0.0, step=0.0, initial={}, sources={}, warnings=())
-    return repr(skeleton)
+    return repr(skeleton), np.array(vals)
 

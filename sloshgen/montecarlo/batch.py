@@ -13,7 +13,8 @@ import numpy as np
 
 from sloshgen.codegen.config import Vehicle
 from sloshgen.codegen.model import Model, build
-from sloshgen.dynamics import ScenarioFunctions, initial_state, shape_key, theta_of
+from sloshgen.dynamics import ScenarioFunctions, initial_state, theta_of
+from sloshgen.dynamics.theta import key_and_theta
 from sloshgen.mission.control import MAX_SEED
 from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy, add_offset, copy_table, sample
 from sloshgen.mission.scenario import Scenario, param_sizes
@@ -132,9 +133,10 @@ def integrate_batch(job: Job, indices: list[int], lib: bytes) -> Batch:
             sensor["seed"] = (int(sensor.get("seed", 0)) + 1 + index) % (MAX_SEED + 1)
         try:
             sc = parse_scenario(study.scenario, raw, v, sizes, consistency=False)
-            if shape_key(sc) != w.functions.shape.key:
+            key, theta = key_and_theta(sc)
+            if key != w.functions.shape.key:
                 raise MonteCarloError("the dispersed scenario has another shape than the nominal")
-            fns = ScenarioFunctions(w.functions.shape, theta_of(sc)[1])
+            fns = ScenarioFunctions(w.functions.shape, theta)
             x0s.append(initial_state(m, sc, fns))
         except Exception as exc:  # a failed run is data, not a crash of the study
             _failed(row, v, _error_text(exc))

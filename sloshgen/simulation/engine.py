@@ -82,7 +82,7 @@ class Stats(ctypes.Structure):
     """``sg_stats`` of sloshgen_engine.h."""
 
     _fields_ = [("rhs", ctypes.c_long), ("steps", ctypes.c_long), ("rejected", ctypes.c_long),
-                ("t_fail", ctypes.c_double), ("wall_s", ctypes.c_double)]
+                ("t_fail", ctypes.c_double), ("wall_s", ctypes.c_double), ("alone", ctypes.c_long)]
 
     def as_dict(self, method: str) -> dict:
         out = {"rhs_evaluations": int(self.rhs), "steps": int(self.steps)}
@@ -167,7 +167,8 @@ def render(m: Model, shape: ScenarioShape, kernel_dir: Path, with_lanes: bool = 
                                        + Path(tmp, "scenario" + ext).read_text(encoding="utf-8"))
     # the kernel in the form its C was generated from (the scalar kernel's operations)
     lane_funs = [(emitted(m, m.functions["ode"]), "the kernel, eqs. (1)/(2)"), (shape.inputs, funs[0][1]),
-                 (shape.stabilise, funs[1][1]), (shape.project, funs[2][1])]
+                 (shape.stabilise, funs[1][1]), (shape.project, funs[2][1]), (shape.attitude, funs[3][1]),
+                 (emitted(m, m.functions["invariants"]), "the invariants (energy, momenta, residuals)")]
     # several runs per step only where every run steps on one grid: RK4 without a controller
     code = lanes.source([f for f, _ in lane_funs]) if with_lanes and shape.measure is None else None
     objects = ["sloshgen_engine.o", "scenario.o", f"{name}.o"]
@@ -184,6 +185,7 @@ def render(m: Model, shape: ScenarioShape, kernel_dir: Path, with_lanes: bool = 
         "driver": DRIVER, "inputs_use_x": int(shape.inputs_use_x), "inputs_use_t": int(shape.inputs_use_t),
         "inputs_use_tm": int(shape.inputs_use_tm), "stabilises": int(shape.stabilises), "ninv": int(offsets[-1]),
         "inv_args": ", ".join(f"v + {o}" for o in offsets[:-1]),
+        "inv_args_lanes": ", ".join(f"vv + {o}" for o in offsets[:-1]),
         "inv_doc": ", ".join(f"{n} ({k})" for n, k in inv), "max_threads": MAX_THREADS,
         "ctl": control_context(shape), "objects": " ".join(objects),
         "lanes": lanes.LANES if code is not None else 1,
@@ -378,7 +380,8 @@ class Engine:
         status = np.zeros(n, dtype=np.intc)
         self.lib.sg_simulate_batch(ctypes.byref(st), n, np.ascontiguousarray(x0, dtype=np.float64),
                                    th, bp, nb, mb, xs, stats, status, threads)
-        return xs, [dict(s.as_dict(sc.integrator), t_fail=s.t_fail, wall_s=s.wall_s) for s in stats], status
+        return xs, [dict(s.as_dict(sc.integrator), t_fail=s.t_fail, wall_s=s.wall_s, alone=bool(s.alone))
+                    for s in stats], status
 
     def along(self, t: np.ndarray, x: np.ndarray, theta: np.ndarray, rows: int = 0) -> dict[str, Any]:
         """Inputs u, p (held programs at t), direction cosines C (n, 3, 3) and the invariants at

@@ -10,10 +10,12 @@ multiply, divide and square root being exact per lane (no contraction into FMA u
 ``-std=c99``) and every other math function called per lane from libm, so a lane gives the
 bits of the scalar engine (``tests/test_lanes.py``).
 
-The rewriting is textual and small (broadcast constants, per-lane libm calls, private names);
-what it does not cover (a comparison, a branch on a real number, a helper it does not know)
-does not compile with vector operands, and then :func:`source` returns None and the engine
-runs its batches one run at a time.
+The rewriting is textual and small (broadcast constants, per-lane libm calls, comparisons and
+logic as C computes them on doubles, private names). A comparison GCC would accept on vectors
+gives -1 and converts it silently to a double (a NaN), so :func:`source` looks for any comparison
+or branch on a real number the rewriting did not turn into a lane function and returns None, as
+it does for code that does not compile (a helper it does not know); the engine then runs its
+batches one run at a time.
 """
 
 from __future__ import annotations
@@ -66,8 +68,27 @@ def _prelude() -> str:
     for f in _BINARY:
         lines.append(f"static inline {VECTOR} sgl_{f}({VECTOR} x, {VECTOR} y) {{ {VECTOR} r; int l; "
                      f"for (l = 0; l < SGL_LANES; ++l) r[l] = {f}(x[l], y[l]); return r; }}")
+    # comparisons and logic as C computes them on doubles (1 or 0): GCC's vector comparison gives
+    # -1 and converts to double silently, as the bits of a NaN
+    for name, expr in _LOGIC.items():
+        args = f"{VECTOR} x, {VECTOR} y" if "y" in expr else f"{VECTOR} x"
+        lines.append(f"static inline {VECTOR} sgl_{name}({args}) {{ {VECTOR} r; int l; "
+                     f"for (l = 0; l < SGL_LANES; ++l) r[l] = {expr}; return r; }}")
     return "\n".join(lines) + "\n"
 
+
+#: CasADi's comparison and logic operations (its C: ``(x<y)``, ``(!x)``, ``(x?y:0)``), lane by lane.
+_LOGIC = {"lt": "x[l] < y[l]", "le": "x[l] <= y[l]", "gt": "x[l] > y[l]", "ge": "x[l] >= y[l]",
+          "eq": "x[l] == y[l]", "ne": "x[l] != y[l]", "and": "x[l] && y[l]", "or": "x[l] || y[l]",
+          "not": "!x[l]", "ifz": "x[l] ? y[l] : 0"}
+_OPS = {"<=": "le", ">=": "ge", "<": "lt", ">": "gt", "==": "eq", "!=": "ne", "&&": "and", "||": "or"}
+_REAL = r"(a\d+)"  # CasADi's SX code compares its local real variables only
+_BINOP = re.compile(r"\(" + _REAL + r"(<=|>=|==|!=|&&|\|\||<|>)" + _REAL + r"\)")
+_NOT = re.compile(r"\(!" + _REAL + r"\)")
+_IFZ = re.compile(r"\(" + _REAL + r"\?" + _REAL + r":0\)")
+# what would still compare or branch on reals after the rewriting: refused (no lanes)
+_CMP = r"(?:<=|>=|==|!=|&&|\|\||<|>|\?)"
+_LEFT = re.compile(r"\b(?:a\d+|w\d+|w\[[^\]]*\])\s*" + _CMP + r"|(?:" + _CMP + r"|!)\s*\(?(?:a\d+|w\d+)\b")
 
 _CALL = re.compile(r"\b(" + "|".join(_UNARY + _BINARY) + r")\(")
 # a real variable of CasADi's code given a constant: a local aNN or a work entry wNN / w[..]
@@ -87,12 +108,28 @@ def rewrite(code: str) -> tuple[str, dict[str, str]]:
     lane by lane, the constants broadcast, the exported functions removed; and the internal
     function each exported one calls."""
     body = code.replace("#include <math.h>", "")
+    body = _BINOP.sub(lambda m: f"sgl_{_OPS[m.group(2)]}({m.group(1)},{m.group(3)})", body)
+    body = _NOT.sub(lambda m: f"sgl_not({m.group(1)})", body)
+    body = _IFZ.sub(lambda m: f"sgl_ifz({m.group(1)},{m.group(2)})", body)
     body = _CALL.sub(lambda m: f"sgl_{m.group(1)}(", body)
     body = _CONST.sub(lambda m: f"{m.group(1)}SGV({m.group(2)});", body)
     body = _READ.sub(lambda m: f"{m.group(1)}SGV(0)", body)
     entries = {m.group(1): m.group(2) for m in _ENTRY.finditer(body)}
     body = _EXPORTED.sub("", body)
     return _prelude() + body, entries
+
+
+def covered(text: str) -> bool:
+    """Whether rewritten code compares or branches on no real number but through the lane
+    functions (the only check between GCC's silent conversion and a wrong lane)."""
+    return _LEFT.search(_functions_only(text)) is None
+
+
+def _functions_only(text: str) -> str:
+    """The bodies of CasADi's internal functions in ``text``, without their loops' headers (the
+    helpers' and the loops' integer and pointer comparisons are not on reals)."""
+    bodies = "\n".join(m.group(0) for m in re.finditer(r"^static int casadi_f\d+\(.*?^\}", text, re.M | re.S))
+    return re.sub(r"\bfor\s*\((?:[^()]|\([^()]*\))*\)", "for (...)", bodies)
 
 
 def entry(f: ca.Function) -> str:
@@ -107,6 +144,8 @@ def source(functions: list[ca.Function], cc: str | None = None) -> str | None:
     for f in functions:
         cg.add(f)
     text, entries = rewrite(cg.dump())
+    if not covered(text):  # GCC would compile it, with a comparison's -1 as a NaN
+        return None
     for f in functions:
         text += (f"\nint {entry(f)}(const {VECTOR}** arg, {VECTOR}** res, casadi_int* iw, {VECTOR}* w, int mem) "
                  f"{{ return {entries[f.name()]}(arg, res, iw, w, mem); }}\n")
