@@ -2,13 +2,13 @@
 
 A Monte Carlo batch integrates its runs with RK4 on one time grid, so the same operations
 apply to every run at every step. ``lanes.c`` is CasADi's own code of the kernel (eqs. (1)/(2),
-``<model>_ode``) and of the scenario functions it calls per step (inputs, Baumgarte terms,
-projection), compiled with ``casadi_real`` a vector of :data:`LANES` doubles (GCC's
-``vector_size``): one statement of the generated code computes that statement for
-:data:`LANES` runs. Each lane performs the scalar code's operations in its order, IEEE add,
-multiply, divide and square root being exact per lane (no contraction into FMA under
-``-std=c99``) and every other math function called per lane from libm, so a lane gives the
-bits of the scalar engine (``tests/test_lanes.py``).
+``<model>_ode``), of the scenario functions it calls per step (inputs, Baumgarte terms,
+projection) and of the outputs along a trajectory (attitude, ``<model>_invariants``), compiled
+with ``casadi_real`` a vector of :data:`LANES` doubles (GCC's ``vector_size``): one statement of
+the generated code computes that statement for :data:`LANES` runs. Each lane performs the scalar
+code's operations in its order, IEEE add, multiply, divide and square root being exact per lane
+(no contraction into FMA under ``-std=c99``) and every other math function called per lane from
+libm, so a lane gives the bits of the scalar engine (``tests/test_lanes.py``).
 
 The rewriting is textual and small (broadcast constants, per-lane libm calls, comparisons and
 logic as C computes them on doubles, private names). A comparison GCC would accept on vectors
@@ -32,7 +32,7 @@ from sloshgen.codegen import emit
 
 #: Runs per vector: four doubles (one AVX register; two SSE2 registers without AVX).
 LANES = 4
-#: The C name of the vector type (``lanes.h``).
+#: The C name of the vector type (declared again in sloshgen_engine.c, with the entry points).
 VECTOR = "sg_vd"
 #: The prefix of the entry points in ``lanes.c`` (CasADi prefixes its helpers with ``lanes_``).
 PREFIX = "sgl_"
@@ -46,14 +46,14 @@ _BINARY = ("fmin", "fmax", "pow", "atan2", "fmod", "copysign", "hypot")
 
 def _prelude() -> str:
     lines = [# AVX2 where the compiler targets x86: the engine calls this code only after
-             # __builtin_cpu_supports("avx2") (SG_LANES_USABLE in sloshgen_engine.c); without the
+             # __builtin_cpu_supports("avx2") (lanes_usable() in sloshgen_engine.c); without the
              # target the four lanes run as pairs of SSE2 operations, at half the speed
              "#if defined(__x86_64__) && defined(__GNUC__)",
              '#pragma GCC target("avx2")',
              "#endif",
              f"typedef double {VECTOR} __attribute__((vector_size({8 * LANES})));",
              f"#define casadi_real {VECTOR}",
-                      "#include <math.h>",
+             "#include <math.h>",
              # vectors returned by value: GCC notes the ABI without AVX, which does not concern
              # functions private to this file
              '#pragma GCC diagnostic ignored "-Wpsabi"',
