@@ -51,6 +51,27 @@ def cores() -> int:
         return os.cpu_count() or 1
 
 
+def _run(jobs: list[Callable[[], object]]) -> None:
+    for job in jobs:
+        job()
+
+
+def _fork(body: Callable[[], object]) -> int:
+    """A child forked to run ``body`` with the default SIGINT and SIGTERM (the command's handlers
+    would raise in it as in the command), exiting 0 when it returns; its pid here."""
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover (the child's coverage is not collected)
+        code = 1
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            body()
+            code = 0
+        finally:
+            os._exit(code)
+    return pid
+
+
 def draw_all(jobs: list[Callable[[], object]], workers: int | None = None) -> None:
     """Run ``jobs`` (each draws one figure and writes it), split over ``workers`` processes (the
     cores, at most one per job): this one and children forked from it, which inherit the data
@@ -65,34 +86,20 @@ def draw_all(jobs: list[Callable[[], object]], workers: int | None = None) -> No
         return
     n = max(1, min(len(jobs), cores() if workers is None else workers))
     if n == 1 or not hasattr(os, "fork"):
-        for job in jobs:
-            job()
+        _run(jobs)
         return
     chunks = [jobs[k::n] for k in range(n)]
     pyplot()  # imported once, before the fork: every child starts with it
     children: dict[int, list] = {}
     try:
         for chunk in chunks[1:]:
-            pid = os.fork()
-            if pid == 0:  # pragma: no cover (the child's coverage is not collected)
-                code = 1
-                try:
-                    signal.signal(signal.SIGINT, signal.SIG_DFL)
-                    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-                    for job in chunk:
-                        job()
-                    code = 0
-                finally:
-                    os._exit(code)
-            children[pid] = chunk
-        for job in chunks[0]:
-            job()
+            children[_fork(functools.partial(_run, chunk))] = chunk
+        _run(chunks[0])
         for pid in list(children):
             _, status = os.waitpid(pid, 0)
             chunk = children.pop(pid)
             if not (os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0):
-                for job in chunk:  # again here: the child's error, raised as itself
-                    job()
+                _run(chunk)  # again here: the child's error, raised as itself
     finally:
         for pid in children:
             try:
@@ -119,20 +126,14 @@ class _Painter:
     def __init__(self, preload: tuple[str, ...]):
         jobs_r, self._jobs = os.pipe()
         self._done, done_w = os.pipe()
-        self.pid: int | None = os.fork()
-        if self.pid == 0:  # pragma: no cover (the child's coverage is not collected)
-            code = 1
-            try:
-                # its own process group: it and the children its draw_all forks are stopped as one
-                os.setpgid(0, 0)
-                signal.signal(signal.SIGINT, signal.SIG_DFL)
-                signal.signal(signal.SIGTERM, signal.SIG_DFL)
-                os.close(self._jobs)
-                os.close(self._done)
-                _serve(jobs_r, done_w, preload)
-                code = 0
-            finally:
-                os._exit(code)
+        def serve():  # pragma: no cover (the child's coverage is not collected)
+            # its own process group: it and the children its draw_all forks are stopped as one
+            os.setpgid(0, 0)
+            os.close(self._jobs)
+            os.close(self._done)
+            _serve(jobs_r, done_w, preload)
+
+        self.pid: int | None = _fork(serve)
         try:
             os.setpgid(self.pid, self.pid)  # set on both sides of the fork: whichever runs first
         except OSError:
@@ -159,10 +160,10 @@ class _Painter:
         except OSError:
             ok = False
         except BaseException:  # interrupted while it draws: it must not write after the cleanup
-            self.kill()
+            self.close()
             raise
         if not ok:
-            self.kill()
+            self.close()
         return ok
 
     def close(self) -> None:
@@ -188,8 +189,6 @@ class _Painter:
         deadline = time.monotonic() + 5.0
         while _group_alive(pid) and time.monotonic() < deadline:
             time.sleep(0.002)
-
-    kill = close
 
 
 def _group_alive(pgid: int) -> bool:

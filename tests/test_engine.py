@@ -6,19 +6,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from tables import FREE, parsed
 
 from sloshgen import dynamics, kernels, mission
 from sloshgen.codegen import config
-from sloshgen.codegen.model import layouts
-from sloshgen.mission import scenario
 from sloshgen.simulation import engine, results
 from sloshgen.simulation import run as sim
 from sloshgen.simulation.trajectory import SimulationError
-
-
-def make(v, raw, name="t"):
-    psizes = {e.name: e.size for e in layouts(v)[2].entries}
-    return scenario.parse(name, raw, v, psizes)
 
 
 def builtin(name):
@@ -26,14 +20,6 @@ def builtin(name):
     return m.vehicle, m.scenario_table(name)
 
 
-FREE = {"duration": 1.0, "output_step": 0.05, "rtol": 1e-10, "atol": 1e-10, "step": 0.005,
-        "initial": {"omega": [0.03, 0.08, -0.05],
-                    "deflection_deg": {"oxidizer": [12.0, 30.0], "fuel": [7.0, 200.0]}},
-        "parameters": {"mu": 0.0},
-        "inputs": {"T_e": {"t": [0.0, 0.25, 0.6], "value": [[0, 0, 0], [300.0, -800.0, 500.0], [0, 0, 0]],
-                           "interpolation": "hold"},
-                   "F_e": {"t": [0.2, 0.9], "value": [[100.0, 0, 0], [0, 50.0, -20.0]]}},
-        "drift": {"baumgarte": [5.0, 5.0]}}
 
 
 def cases():
@@ -59,7 +45,7 @@ def test_c_engine_reproduces_the_python_loops(case):
     name, v, raw = case
     k = kernels.prepare(v)
     for integ in ("rk4", "dop853"):
-        sc = make(v, dict(raw, integrator=integ))
+        sc = parsed(v, dict(raw, integrator=integ))
         shape = dynamics.scenario_functions(k.model, sc).shape
         # inputs computed once per run, the kernel fed u itself: the same bits as every stage's
         assert shape.inputs_use_t == (bool(raw.get("inputs")) or "burn" in raw), name
@@ -89,10 +75,10 @@ def test_c_engine_reproduces_the_python_loops(case):
 def test_one_build_serves_every_scenario_of_a_shape():
     v, raw = builtin("switch")
     k = kernels.prepare(v)
-    a = make(v, dict(raw, duration=4.0, integrator="rk4"))
+    a = parsed(v, dict(raw, duration=4.0, integrator="rk4"))
     changed = dict(raw["burn"], exhaust_velocity=3100.0,
                    gimbal_deg=dict(raw["burn"]["gimbal_deg"], t=[1.0, 1.2, 2.0, 2.4, 3.0, 3.2]))
-    b = make(v, dict(raw, duration=4.0, integrator="rk4", burn=changed))
+    b = parsed(v, dict(raw, duration=4.0, integrator="rk4", burn=changed))
     fa, fb = dynamics.scenario_functions(k.model, a), dynamics.scenario_functions(k.model, b)
     assert fa.shape is fb.shape and not np.array_equal(fa.theta, fb.theta)
     ea, eb = engine.prepare(k, fa.shape), engine.prepare(k, fb.shape)
@@ -107,7 +93,7 @@ def test_one_build_serves_every_scenario_of_a_shape():
 def test_batch_is_independent_of_threads_and_of_neighbours():
     v, raw = builtin("switch")
     k = kernels.prepare(v)
-    sc = make(v, dict(raw, duration=3.0, integrator="rk4", output_step=0.05, step=0.005))
+    sc = parsed(v, dict(raw, duration=3.0, integrator="rk4", output_step=0.05, step=0.005))
     fns = dynamics.scenario_functions(k.model, sc)
     eng = engine.prepare(k, fns.shape)
     x0 = dynamics.initial_state(k.model, sc, fns)
@@ -129,7 +115,7 @@ def test_standalone_driver_is_the_engine(tmp_path):
     """The --c-driver tree builds with no warning and its program gives the library's bits."""
     v, raw = builtin("burn")
     k = kernels.prepare(v)
-    sc = make(v, dict(raw, duration=2.0))
+    sc = parsed(v, dict(raw, duration=2.0))
     r = sim.run(v, sc, kernels=k)
     files = engine.render(r.model, dynamics.scenario_functions(r.model, sc).shape, k.directory)
     files[engine.DRIVER] = engine.render_driver(r.model, sc, r.functions, r.x0)
@@ -146,7 +132,7 @@ def test_standalone_driver_is_the_engine(tmp_path):
 def test_a_diverging_run_stops_with_one_line():
     v = config.load()
     # a thrust of 10^9 N swings the bobs at ~900 rad/s: RK4 at 0.05 s (h omega = 45) explodes
-    sc = make(v, dict(FREE, integrator="rk4", output_step=0.05, step=0.05, drift={},
+    sc = parsed(v, dict(FREE, integrator="rk4", output_step=0.05, step=0.05, drift={},
                       inputs={"R": [1e9, 0.0, 0.0]}))
     with pytest.raises(SimulationError) as err:
         sim.run(v, sc)
@@ -156,7 +142,7 @@ def test_a_diverging_run_stops_with_one_line():
 
 def test_dop853_stops_at_its_step_limit(monkeypatch):
     v = config.load()
-    sc = make(v, dict(FREE, integrator="dop853", output_step=1.0))
+    sc = parsed(v, dict(FREE, integrator="dop853", output_step=1.0))
     monkeypatch.setattr(engine, "MAX_SEGMENT_STEPS", 3)
     with pytest.raises(SimulationError, match=r"more than 3 steps between two output times at t = "):
         sim.run(v, sc)
@@ -165,7 +151,7 @@ def test_dop853_stops_at_its_step_limit(monkeypatch):
 def test_engine_settings_are_checked_in_c():
     v, raw = builtin("coast")
     k = kernels.prepare(v)
-    sc = make(v, dict(raw, duration=1.0, integrator="rk4"))
+    sc = parsed(v, dict(raw, duration=1.0, integrator="rk4"))
     fns = dynamics.scenario_functions(k.model, sc)
     eng = engine.prepare(k, fns.shape)
     x0 = dynamics.initial_state(k.model, sc, fns)

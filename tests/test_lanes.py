@@ -7,31 +7,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tables import FREE, parsed
 
 from sloshgen import dynamics, kernels, mission
 from sloshgen.codegen import config
-from sloshgen.codegen.model import layouts
-from sloshgen.mission import scenario
 from sloshgen.simulation import engine, lanes
 
 LANDER = Path(__file__).parent / "missions" / "lander.toml"
 #: lanes.c runs where the processor has AVX2 (x86-64 Linux: its flags in /proc/cpuinfo)
 AVX2 = Path("/proc/cpuinfo").exists() and " avx2" in Path("/proc/cpuinfo").read_text()
-
-FREE = {"duration": 1.0, "output_step": 0.05, "step": 0.005,
-        "initial": {"omega": [0.03, 0.08, -0.05],
-                    "deflection_deg": {"oxidizer": [12.0, 30.0], "fuel": [7.0, 200.0]}},
-        "parameters": {"mu": 0.0},
-        "inputs": {"T_e": {"t": [0.0, 0.25, 0.6], "value": [[0, 0, 0], [300.0, -800.0, 500.0], [0, 0, 0]],
-                           "interpolation": "hold"},
-                   "F_e": {"t": [0.2, 0.9], "value": [[100.0, 0, 0], [0, 50.0, -20.0]]}},
-        "drift": {"project": True}}
-
-
-def make(v, raw):
-    psizes = {e.name: e.size for e in layouts(v)[2].entries}
-    return scenario.parse("t", raw, v, psizes)
-
 
 def cases():
     m = mission.load()
@@ -40,7 +24,7 @@ def cases():
     inertial = config.with_overrides(config.load(), frame="inertial")
     low = lander.scenario_table(lander.default_scenario)
     return [("builtin-switch-burn", m.vehicle, burn),
-            ("inertial-projected", inertial, FREE),
+            ("inertial-projected", inertial, dict(FREE, integrator="rk4", drift={"project": True})),
             ("lander", lander.vehicle, dict(low, integrator="rk4", duration=min(3.0, low["duration"])))]
 
 
@@ -49,7 +33,7 @@ CASES = cases()
 
 def batch(v, raw, runs=6):
     k = kernels.prepare(v)
-    sc = make(v, raw)
+    sc = parsed(v, raw)
     fns = dynamics.scenario_functions(k.model, sc)
     eng = engine.prepare(k, fns.shape)
     x0 = dynamics.initial_state(k.model, sc, fns)
@@ -68,8 +52,8 @@ def test_each_lane_is_its_run_alone(case):
     for threads in (1, 2):  # a group of four and one of two; on two threads, groups side by side
         xs, stats, status = eng.run_batch(sc, X0, TH, [sc.breakpoints()] * len(X0), threads=threads)
         assert not status.any()
-        # every run stepped in its group (none was integrated again alone after its group failed)
-        assert not any(st["alone"] for st in stats)
+        # every run stepped in its group of four or in the short one of two, none again alone
+        assert [st["group"] for st in stats] == [4, 4, 4, 4, 2, 2]
         for i in range(len(X0)):
             alone = eng.run(sc, X0[i], TH[i])
             assert np.array_equal(xs[i], alone.x), f"run {i} differs from its run alone"
@@ -84,9 +68,9 @@ def test_a_run_that_fails_in_a_group_is_reported_as_alone():
     xs, stats, status = eng.run_batch(sc, X0, TH, [sc.breakpoints()] * 4)
     one, st1, status1 = eng.run_batch(sc, X0[2:3], TH[2:3], [sc.breakpoints()])
     assert status[2] != 0 and status[2] == status1[0]
-    assert stats[2]["t_fail"] == st1[0]["t_fail"] and stats[2]["alone"]
+    assert stats[2]["t_fail"] == st1[0]["t_fail"] and stats[2]["group"] == 1  # integrated again alone
     for i in (0, 1, 3):
-        assert status[i] == 0 and np.array_equal(xs[i], eng.run(sc, X0[i], TH[i]).x)
+        assert status[i] == 0 and stats[i]["group"] == 4 and np.array_equal(xs[i], eng.run(sc, X0[i], TH[i]).x)
 
 
 def test_comparisons_are_lane_functions_and_any_other_is_refused():

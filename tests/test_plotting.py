@@ -9,19 +9,26 @@ import pytest
 from sloshgen.plotting import draw_all, pyplot, save
 
 
+def _draw(out, k, fail=False, sleep=0.0):
+    """One figure job (module level, so a painter can take it pickled)."""
+    import time
+
+    if fail:
+        raise ValueError(f"figure {k} cannot be drawn")
+    time.sleep(sleep)
+    plt = pyplot()
+    fig, ax = plt.subplots(2, 1, figsize=(4, 3))
+    t = np.linspace(0, 1, 500)
+    ax[0].plot(t, np.sin((k + 1) * 7 * t), label=f"mode {k}")
+    ax[1].semilogy(t, 1e-12 + t ** (k + 1))
+    ax[0].legend()
+    save(fig, out / f"f{k}.png", dpi=60)
+
+
 def _jobs(out, fail_at=None):
+    """Five figure jobs as closures (which cannot be pickled)."""
     def job(k):
-        def draw():
-            if k == fail_at:
-                raise ValueError(f"figure {k} cannot be drawn")
-            plt = pyplot()
-            fig, ax = plt.subplots(2, 1, figsize=(4, 3))
-            t = np.linspace(0, 1, 500)
-            ax[0].plot(t, np.sin((k + 1) * 7 * t), label=f"mode {k}")
-            ax[1].semilogy(t, 1e-12 + t ** (k + 1))
-            ax[0].legend()
-            save(fig, out / f"f{k}.png", dpi=60)
-        return draw
+        return lambda: _draw(out, k, fail=k == fail_at)
     return [job(k) for k in range(5)]
 
 
@@ -59,22 +66,6 @@ def test_a_failing_figure_is_raised_as_itself_and_no_child_is_left(tmp_path, fai
     assert _children() == before  # every child killed or finished, and reaped
 
 
-def _draw(out, k, fail=False, sleep=0.0):
-    """A picklable figure job (module level, as the painter needs)."""
-    import time
-
-    if fail:
-        raise ValueError(f"figure {k} cannot be drawn")
-    time.sleep(sleep)
-    plt = pyplot()
-    fig, ax = plt.subplots(2, 1, figsize=(4, 3))
-    t = np.linspace(0, 1, 500)
-    ax[0].plot(t, np.cos((k + 2) * 5 * t), label=f"mode {k}")
-    ax[1].semilogy(t, 1e-9 + t ** (k + 2))
-    ax[0].legend()
-    save(fig, out / f"g{k}.png", dpi=60)
-
-
 def _painter_jobs(out, **kw):
     import functools
 
@@ -97,7 +88,7 @@ def test_the_painter_draws_the_bytes_of_this_process(tmp_path):
         painter.close()
     draw_all(_painter_jobs(tmp_path / "here"), workers=1)
     names = sorted(p.name for p in (tmp_path / "here").iterdir())
-    assert names == [f"g{k}.png" for k in range(4)]
+    assert names == [f"f{k}.png" for k in range(4)]
     for n in names:
         assert (tmp_path / "here" / n).read_bytes() == (tmp_path / "painter" / n).read_bytes(), n
     assert _children() == before
@@ -145,5 +136,5 @@ def test_an_interruption_while_the_painter_draws_stops_it_and_its_children(tmp_p
     assert painter.pid is None and not plotting._group_alive(pgid)
     assert _children() == before
     written = sorted(p.name for p in tmp_path.iterdir())
-    time.sleep(2.0)  # the sleeping figure (g2) would have been written by now
-    assert sorted(p.name for p in tmp_path.iterdir()) == written and "g2.png" not in written
+    time.sleep(2.0)  # the sleeping figure (f2) would have been written by now
+    assert sorted(p.name for p in tmp_path.iterdir()) == written and "f2.png" not in written

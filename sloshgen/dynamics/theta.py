@@ -100,17 +100,19 @@ def shape_key(sc: Scenario) -> str:
     return key_and_theta(sc)[0]
 
 
-def key_and_theta(sc: Scenario) -> tuple[str, np.ndarray]:
-    """:func:`shape_key` and theta's values (:func:`theta_of`) from one traversal (a Monte Carlo
-    run needs both)."""
+def key_and_theta(sc: Scenario) -> tuple[str, tuple[str, ...], np.ndarray]:
+    """:func:`shape_key` and theta's names and values (:func:`theta_of`) from one traversal (a
+    Monte Carlo run and a cached engine's lookup need both)."""
+    names: list[str] = []
     vals: list[float] = []
 
     def take(name, value):
+        names.append(name)
         vals.append(float(value))
         return 0.0
 
     skeleton = map_numbers(sc, take)
     skeleton = replace(skeleton, name="", description="", duration=0.0, output_step=0.0,
                        integrator="", rtol=0.0, atol=0.0, step=0.0, initial={}, sources={}, warnings=())
-    return repr(skeleton), np.array(vals)
+    return repr(skeleton), tuple(names), np.array(vals)
 

@@ -133,7 +133,7 @@ def integrate_batch(job: Job, indices: list[int], lib: bytes) -> Batch:
             sensor["seed"] = (int(sensor.get("seed", 0)) + 1 + index) % (MAX_SEED + 1)
         try:
             sc = parse_scenario(study.scenario, raw, v, sizes, consistency=False)
-            key, theta = key_and_theta(sc)
+            key, _, theta = key_and_theta(sc)
             if key != w.functions.shape.key:
                 raise MonteCarloError("the dispersed scenario has another shape than the nominal")
             fns = ScenarioFunctions(w.functions.shape, theta)

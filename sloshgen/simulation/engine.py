@@ -38,8 +38,9 @@ from sloshgen import __version__
 from sloshgen.codegen import emit
 from sloshgen.codegen.functions import emitted
 from sloshgen.codegen.model import Model
-from sloshgen.dynamics import ScenarioFunctions, ScenarioShape, scenario_functions, shape_key, theta_of
+from sloshgen.dynamics import ScenarioFunctions, ScenarioShape, scenario_functions
 from sloshgen.dynamics.functions import control_shape
+from sloshgen.dynamics.theta import key_and_theta
 from sloshgen.escape import c_comment, c_string
 from sloshgen.kernels import Kernels, cache_root, ensure, lookup, preamble, recipe_key, record, tree_hash
 from sloshgen.limits import MAX_SEGMENT_STEPS, MAX_THREADS
@@ -82,7 +83,7 @@ class Stats(ctypes.Structure):
     """``sg_stats`` of sloshgen_engine.h."""
 
     _fields_ = [("rhs", ctypes.c_long), ("steps", ctypes.c_long), ("rejected", ctypes.c_long),
-                ("t_fail", ctypes.c_double), ("wall_s", ctypes.c_double), ("alone", ctypes.c_long)]
+                ("t_fail", ctypes.c_double), ("wall_s", ctypes.c_double), ("group", ctypes.c_long)]
 
     def as_dict(self, method: str) -> dict:
         out = {"rhs_evaluations": int(self.rhs), "steps": int(self.steps)}
@@ -205,10 +206,8 @@ def lane_wrapper(f: ca.Function, doc: str) -> dict:
     """Template data of ``<f>_lanes``: :func:`emit.wrapper` over ``sg_vd``, calling ``f``'s
     lane version in lanes.c (:func:`lanes.entry`)."""
     w = emit.wrapper(f, doc + f" ({lanes.LANES} runs at once)", {})
-    ins = [f.name_in(k) for k in range(f.n_in())]
-    outs = [f.name_out(k) for k in range(f.n_out())]
-    return {**w, "name": lanes.entry(f), "wrapper": f"{f.name()}_lanes", "real": "sg_vd",
-            "params": ", ".join([f"const sg_vd* {a}" for a in ins] + [f"sg_vd* {r}" for r in outs])}
+    params = [f"const sg_vd* {a['name']}" for a in w["inputs"]] + [f"sg_vd* {r['name']}" for r in w["outputs"]]
+    return {**w, "name": lanes.entry(f), "wrapper": f"{f.name()}_lanes", "real": "sg_vd", "params": ", ".join(params)}
 
 
 def invariants_layout(f: ca.Function) -> list[tuple[str, int]]:
@@ -380,7 +379,7 @@ class Engine:
         status = np.zeros(n, dtype=np.intc)
         self.lib.sg_simulate_batch(ctypes.byref(st), n, np.ascontiguousarray(x0, dtype=np.float64),
                                    th, bp, nb, mb, xs, stats, status, threads)
-        return xs, [dict(s.as_dict(sc.integrator), t_fail=s.t_fail, wall_s=s.wall_s, alone=bool(s.alone))
+        return xs, [dict(s.as_dict(sc.integrator), t_fail=s.t_fail, wall_s=s.wall_s, group=int(s.group))
                     for s in stats], status
 
     def along(self, t: np.ndarray, x: np.ndarray, theta: np.ndarray, rows: int = 0) -> dict[str, Any]:
@@ -448,12 +447,12 @@ def library_shape(library: Path, sc: Scenario) -> ScenarioShape:
     """The scenario shape of ``sc`` as the engine library's own compiled functions (CasADi's
     ``external`` of its ``sc_*``: the same C the engine runs, so the same bits as the shape it was
     generated from), which costs no symbolic model."""
-    names, _ = theta_of(sc)
+    key, names, _ = key_and_theta(sc)
     lib = str(library)
     sizes = _sizes(ctypes.CDLL(lib))
     measure = ca.external("sc_measure", lib) if sc.control is not None else None
     return ScenarioShape(ca.external("sc_inputs", lib), ca.external("sc_stabilise", lib),
-                         ca.external("sc_project", lib), ca.external("sc_attitude", lib), names, shape_key(sc),
+                         ca.external("sc_project", lib), ca.external("sc_attitude", lib), names, key,
                          bool(sizes[4]), bool(sizes[5]), measure, *control_shape(sc),
                          inputs_use_t=bool(sizes[6]), stabilises=bool(sizes[7]))
 
@@ -463,8 +462,8 @@ def prepare_for(k: Kernels, sc: Scenario, say=None) -> tuple[Engine, ScenarioFun
     cached, found by the shape's key alone: its functions are then the library's
     (:func:`library_shape`), and neither the symbolic model nor the shape is built (0.12 s of a
     warm ``simulate``)."""
-    _, theta = theta_of(sc)
-    d = lookup(cache_root(), _recipe(k, shape_key(sc)), [LIBRARY])
+    key, _, theta = key_and_theta(sc)
+    d = lookup(cache_root(), _recipe(k, key), [LIBRARY])
     if d is None:
         fns = scenario_functions(k.model, sc)
         return prepare(k, fns.shape, say=say), fns
