@@ -138,21 +138,27 @@ def _where(at: str) -> str:
     return f" ({at})" if at and at != "the end" else ""
 
 
-def not_converged(st: Study, stats: dict | None, stage: str = "", violations=(), keys=(), relaxed_failed=False) -> str:
+def not_converged(st: Study, stats: dict | None, stage: str = "", violations=(), keys=(), relaxed_failed=False,
+                  because: str = "") -> str:
     """One line: why there is no solution, naming the constraints violated at IPOPT's last iterate
     (``violations``: :attr:`sloshgen.ocp.Solution.violations`) and the study keys that bound them,
     else the bounds to loosen; ``stage``: the solve that failed when it is not the study's last
     (``nominal``, ``shooting``); ``keys``: the study keys bounding its constraints
     (:func:`sloshgen.ocp.bounding_keys`), listed whenever the relaxed problem found no solution
     either (``relaxed_failed``). ``stats`` None: no solve failed, the elastic problem alone showed
-    that the bounds cannot all be met (:func:`grown`)."""
+    that the bounds cannot all be met (:func:`grown`); ``because``: what in the vehicle makes them
+    so (:func:`spread_text`), said after the relaxation."""
     status = "unknown status" if stats is None else stats.get("return_status", "unknown status")
     where = f"optimize {st.name}" + (f" ({stage})" if stage else "")
     if violations:
         # the elastic problem is solved locally (from IPOPT's last iterate or the warm start): the message says so
+        listed = 1 if because else 4  # the one line stays whole (escape.MAX_MESSAGE)
         worst = "; ".join(f"{what}{_where(at)} at {factor:.3g} x study.{st.name}.{key}" if key
-                          else f"{what}{_where(at)} ({factor:.3g} x)" for what, key, factor, at in violations[:4])
-        more = f" and {len(violations) - 4} more" if len(violations) > 4 else ""
+                          else f"{what}{_where(at)} ({factor:.3g} x)" for what, key, factor, at in violations[:listed])
+        more = f" and {len(violations) - listed} more" if len(violations) > listed else ""
+        if because:
+            return (f"{where}: no one programme meets every bound: {because}; relaxed (a local solve), it "
+                    f"needs {worst}{more}; no solution written")
         said = f" (IPOPT: {status})" if stats is not None else " by one programme"
         return (f"{where}: the bounds cannot all be met{said}; with its bounds relaxed (a local "
                 f"solve), a solution needs {worst}{more}; no solution written")
@@ -191,7 +197,10 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         comps["nominal optimum"] = nominal
         say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
             f"{kernel} kernel (IPOPT, at most {WHOLE_MAX_ITER} iterations)")
-        opt, _ = ocp.solve(s, rigid, warm=nominal, max_iter=WHOLE_MAX_ITER)
+        # without IPOPT's restoration phase: where the first steps from the nominal optimum cannot
+        # reduce the members' violation, the ensemble is too far for one step, and restoration from
+        # there did not come back (the lander of tests/missions: 2.2e4 to 1e6 in 60 iterations, 28 s)
+        opt, _ = ocp.solve(s, rigid, warm=nominal, max_iter=WHOLE_MAX_ITER, restoration=False)
         if not usable(opt):
             say("the whole ensemble did not converge from the nominal optimum: it grows from the nominal alone by "
                 "the members the certificate finds outside a bound")
@@ -272,13 +281,29 @@ def grown(s: ocp.Problem, rigid: ocp.Solution, last: ocp.Solution, say=lambda m:
     el = ocp.why_infeasible(s, last, rigid, stop_below=ELASTIC_ENOUGH)
     found = el.stats.get("success", False) or "reached" in el.stats
     if found and el.violations:
-        raise RunError(not_converged(st, None, f"ensemble of {n}: {', '.join(labels)}", el.violations))
+        raise RunError(not_converged(st, None, f"ensemble of {n}", el.violations,
+                                     because=spread_text(st, ocp.moment_spread(s, ocp.members_of(s), last.T), last.T)))
     start = el if found else last
     sol, _ = ocp.solve(s, rigid, warm=start, max_iter=GROWN_MAX_ITER, lbfgs_history=ROBUST_LBFGS_HISTORY,
                        mu_init=GROWN_MU_INIT if found else None)
     if not usable(sol):
         raise _failed(s, sol, f"ensemble of {n}", say)
     return sol, {k: el.stats.get(k) for k in ("return_status", "iter_count")}
+
+
+def spread_text(st: Study, spread, T: float) -> str:
+    """The members' steady moments as the refusal of a growing ensemble says them
+    (:func:`sloshgen.ocp.diagnose.moment_spread`), where the rate their difference builds over
+    the manoeuvre is beyond what the end conditions allow (the pointing rate bound, or any with
+    an exact target); else nothing."""
+    if spread is None:
+        return ""
+    rate = math.degrees(spread.rate)
+    if st.terminal == "bounds" and rate <= 2 * st.pointing_rate_deg:
+        return ""
+    a, b = spread.members
+    return (f"the steady moments of {a} and {b} differ by {float(np.linalg.norm(spread.difference)):.3g} N m, "
+            f"{rate:.3g} deg/s between them in the {T:.3g} s manoeuvre that one torque cannot trim for both")
 
 
 def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda m: None):

@@ -294,3 +294,75 @@ def test_a_horizon_too_short_for_the_rigid_body_is_refused(tmp_path):
     assert r3["least_inertia_kg_m2"] == pytest.approx(np.linalg.eigvalsh(Jp + np.array(m.vehicle.body_inertia))[0],
                                                       rel=1e-12)
     assert r3["inertia_within_path_bound_kg_m2"][0] < r3["least_inertia_kg_m2"]
+
+
+# ---------------------------------------------------------------------------------------------
+# A robust ensemble whose members' steady moments differ
+# ---------------------------------------------------------------------------------------------
+
+
+def _lander_robust(tmp_path, robust=""):
+    """The lander under a 1.5 kN settling force with one dispersion: the left oxidizer bob's mass,
+    sigma 6.76 kg (members at -+20.28 kg), 0.55 m off the x-z plane."""
+    cfg = tmp_path / "lander_robust.toml"
+    cfg.write_text(LANDER.read_text() + "\n[study.slew]\nbound = [60.0, 80.0, 70.0]\nrate_bound = [60.0, 80.0, 70.0]\n"
+                   "settling_force = [1500.0, 0.0, 0.0]\n\n[study.slew_robust]\nintervals = 15\n" + robust
+                   + '\n[[study.slew_robust.dispersion]]\ntarget = "parameters.m_ox_left[0]"\n'
+                   'distribution = "normal"\nsigma = 6.76\n')
+    return mission.load(cfg)
+
+
+def test_the_members_moment_spread_is_what_their_replays_show(tmp_path):
+    """The settling force acts through the nominal centre of mass; 20.28 kg more or less in a bob
+    0.55 m off the axis moves each member's centre of mass by about 1 cm, so the members' steady
+    moments differ by |dc x R|. The moments are checked against the test's own centres of mass,
+    and the rate their difference builds is what the simulator shows: the rigid programme, flown
+    (DOP853) by the two members, leaves them turning apart at that rate at its end."""
+    from sloshgen.ocp import certificate
+
+    m = _lander_robust(tmp_path)
+    s = _setup(m, "slew_robust")
+    members = ocp.ensemble(s)
+    assert [mb.label for mb in members] == ["nominal", "parameters.m_ox_left[0] -20.28",
+                                            "parameters.m_ox_left[0] +20.28"]
+    rigid = ocp.solve_rigid(s)
+    sp = ocp.moment_spread(s, members, rigid.T)
+    assert sp.members == (members[1].label, members[2].label)
+    v = m.vehicle
+    R = np.array([1500.0, 0.0, 0.0])
+
+    def com(extra):
+        pts = _hanging(v)
+        i = 1 + [t.name for t in v.tanks].index("ox_left")
+        pts[i] = (pts[i][0] + extra, pts[i][1])
+        return _inertia_about_com(pts)[0]
+    c0 = com(0.0)  # where the settling force acts (the nominal centre of mass)
+    # each member's moment about its own centre of mass of R acting at c0: (c0 - c) x R
+    want = np.cross(c0 - com(-20.28), R) - np.cross(c0 - com(20.28), R)
+    np.testing.assert_allclose(sp.difference, want, rtol=1e-6, atol=1e-9 * np.linalg.norm(want))
+    o = offsets(s.model.layout_x)["omega"][0]
+    ends = {mb.label: certificate._fly(s, rigid, mb)[1][-1, o:o + 3] for mb in members[1:]}
+    flown = np.linalg.norm(ends[sp.members[0]] - ends[sp.members[1]])
+    assert flown == pytest.approx(sp.rate, rel=0.02)
+    assert math.degrees(sp.rate) > 10  # the scale the refusal below is about
+
+
+def test_a_robust_ensemble_no_programme_can_hold_is_refused_before_the_solve(tmp_path):
+    """The members above turn apart at about 11 deg/s by the rigid body's least time, against the
+    0.1 deg/s their end rates may differ by: refused in one line naming the pair, the bound and
+    the keys, before any NLP; with the rate bound loosened, the 20 deg they turn apart refuses
+    it by the attitude bound; a study without the spread is not refused (the built-in vehicle's
+    ensemble: its dispersions move the centre of mass along the settling force)."""
+    s = _setup(_lander_robust(tmp_path), "slew_robust")
+    msg = _refusal(s)
+    assert "parameters.m_ox_left[0] -20.28 against parameters.m_ox_left[0] +20.28" in msg
+    assert "pointing_rate_deg = 0.05" in msg and "loosen study.slew_robust.pointing_rate_deg" in msg
+    assert "study.slew_robust.dispersion" in msg
+    loose = _setup(_lander_robust(tmp_path, "pointing_rate_deg = 6.0\n"), "slew_robust")
+    msg = _refusal(loose)
+    assert "deg apart" in msg and "loosen study.slew_robust.pointing_deg" in msg
+    both = _setup(_lander_robust(tmp_path, "pointing_rate_deg = 6.0\npointing_deg = 12.0\n"), "slew_robust")
+    ocp.diagnose_before(both)
+    builtin = ocp.setup(mission.load().vehicle, mission.load().study("slew_robust"))
+    sp = ocp.moment_spread(builtin, ocp.ensemble(builtin), 10.0)
+    assert sp is None or sp.rate < 1e-12

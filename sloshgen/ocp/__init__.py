@@ -57,9 +57,9 @@ from .constraints import (
     terminal_cost,
     terminal_measures,
 )
+from .diagnose import Spread, moment_spread, rigid_min_time
 from .diagnose import before as diagnose_before
 from .diagnose import report as diagnose_report
-from .diagnose import rigid_min_time
 from .nlp import Solution, ipopt_options
 from .problem import (
     KERNELS,
@@ -87,12 +87,12 @@ from .shooting import initial_guess_from, interval_function, interval_functions,
 from .solve import solve, why_infeasible
 
 __all__ = [
-    "Certificate", "Constraint", "Finding", "KERNELS", "Member", "Problem", "Replay", "Solution",
+    "Certificate", "Constraint", "Finding", "KERNELS", "Member", "Problem", "Replay", "Solution", "Spread",
     "bounding_keys", "certify", "check_reachable", "collocation_defects", "collocation_function",
     "collocation_guess", "control_inputs", "control_jumps", "diagnose_before", "diagnose_report",
     "end_conditions", "ensemble", "every_member", "initial_guess_from", "interval_function", "interval_functions",
-    "ipopt_options", "members_of", "model_rhs", "nominal_member", "physical_controls", "pitch_symmetric",
-    "quat_conj_mul",
+    "ipopt_options", "members_of", "model_rhs", "moment_spread", "nominal_member", "physical_controls",
+    "pitch_symmetric", "quat_conj_mul",
     "radau", "refine", "refined", "replay", "replay_scenario", "replay_table", "resolve_axes", "rigid_min_time",
     "rigid_properties", "rigid_torque", "rk4_interval", "setup", "slosh_path", "slosh_terms", "solve",
     "solve_rigid", "state_scale", "study_constraints", "study_vehicle", "target_quaternion", "terminal_cost",

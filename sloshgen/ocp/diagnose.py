@@ -27,7 +27,7 @@ import numpy as np
 from sloshgen.dynamics import offsets
 from sloshgen.validate import ConfigError
 
-from .problem import Problem
+from .problem import Member, Problem, ensemble
 from .rigid import rigid_torque
 
 #: A moment below this fraction of the magnitudes it is formed from (|T_R| + |c| |R| + ...) is a
@@ -57,19 +57,24 @@ class Frozen:
     bobs: tuple[tuple[float, np.ndarray, float], ...]
 
 
-def _at_start(s: Problem) -> tuple[np.ndarray, np.ndarray]:
-    """The kernel inputs u and parameters p at the manoeuvre's start."""
+def _at_start(s: Problem, member: Member | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel inputs u and parameters p at the manoeuvre's start (of a robust study's
+    ``member``: its own scenario numbers and initial state; default the study's vehicle)."""
     t = s.study.start
-    u, p = s.functions.inputs(t, s.x0, t)
+    if member is None:
+        u, p = s.functions.inputs(t, s.x0, t)
+    else:
+        u, p = s.functions.shape.inputs(t, member.x0, t, member.theta)
     return np.array(u.full()).ravel(), np.array(p.full()).ravel()
 
 
-def frozen(s: Problem, u: np.ndarray, p: np.ndarray) -> Frozen:
+def frozen(s: Problem, u: np.ndarray, p: np.ndarray, x0: np.ndarray | None = None) -> Frozen:
     """The frozen vehicle at the start, from the parameters ``p`` (the vehicle's own numbers where
-    the kernels bake them) and the bobs' positions in ``s.x0``; at rest at the start of a torque
-    study these are :func:`~sloshgen.ocp.rigid.rigid_properties`' (each bob hanging along its rest
-    direction)."""
+    the kernels bake them) and the bobs' positions in ``x0`` (default ``s.x0``); at rest at the
+    start of a torque study these are :func:`~sloshgen.ocp.rigid.rigid_properties`' (each bob
+    hanging along its rest direction)."""
     v, m = s.vehicle, s.model
+    x0 = s.x0 if x0 is None else x0
     ox, ou, op = offsets(m.layout_x), offsets(m.layout_u), offsets(m.layout_p)
 
     def par(name: str, default) -> np.ndarray:
@@ -82,7 +87,7 @@ def frozen(s: Problem, u: np.ndarray, p: np.ndarray) -> Frozen:
         J_e = np.array([[a[0], a[3], a[4]], [a[3], a[1], a[5]], [a[4], a[5], a[2]]])
     else:
         J_e = np.array(v.body_inertia, dtype=float)
-    bobs = tuple((float(p[op[f"m_{tk.name}"][0]]), s.x0[ox[f"r_{tk.name}"][0]:ox[f"r_{tk.name}"][0] + 3].copy(),
+    bobs = tuple((float(p[op[f"m_{tk.name}"][0]]), x0[ox[f"r_{tk.name}"][0]:ox[f"r_{tk.name}"][0] + 3].copy(),
                   float(u[ou[f"l_{tk.name}"][0]])) for tk in v.tanks)
     points = [(m_e, r_e)] + [(mb, r) for mb, r, _ in bobs]
     M = sum(a for a, _ in points)
@@ -305,7 +310,8 @@ def report(s: Problem) -> dict:
     centre of mass and its parts (``settling_force``, ``external``, ``gravity_gradient``), the
     control's axes and bounds, and for a torque study the least and largest inertia within the path
     bound, the angle the end conditions need and the rigid body's least time against the horizon;
-    for a gimbal study the gimbal's moment about y within its bound."""
+    for a gimbal study the gimbal's moment about y within its bound; for a robust torque study the
+    two members whose steady moments differ most (:func:`moment_spread`, at the rigid time)."""
     st = s.study
     n = _numbers(s)
     fz = n.frozen
@@ -331,7 +337,68 @@ def report(s: Problem) -> dict:
                     "angle_deg": math.degrees(n.angle), "rigid_time_lower_bound_s": n.min_time})
     if n.gimbal_range is not None:
         out["gimbal_moment_y_N_m"] = list(n.gimbal_range)
+    if st.robust and n.min_time is not None:
+        sp = moment_spread(s, ensemble(s), n.min_time)
+        out["members_moment_spread"] = None if sp is None else {
+            "members": list(sp.members), "difference_N_m": sp.difference.tolist(), "inertia_kg_m2": sp.inertia,
+            "rate_apart_deg_s_at_rigid_time": math.degrees(sp.rate)}
     return out
+
+
+#: The robust check of :func:`before` refuses only where the rate the members' moments build is
+#: this many times what the end conditions allow: the estimate is the rigid body's about one axis
+#: (:func:`moment_spread`), which a programme turning the vehicle through an angle can beat by a
+#: fraction of itself, not by a factor. (On the lander of tests/missions its 7.49 deg/s against
+#: the 7.44 deg/s of the dispersed member's replay under the nominal optimum.)
+SPREAD_MARGIN = 10.0
+
+
+@dataclass(frozen=True)
+class Spread:
+    """How far apart the steady moments of a robust ensemble's members are (:func:`moment_spread`):
+    the two members whose steady moments about their own centres of mass differ most, that
+    difference (N m, body axes, the first's minus the second's), their mean frozen inertia about
+    its direction and the angular rate that difference alone builds between them over ``T``
+    (rad/s)."""
+
+    members: tuple[str, str]
+    difference: np.ndarray
+    inertia: float
+    rate: float
+
+
+def steady(s: Problem, member: Member | None = None) -> tuple[np.ndarray, Frozen]:
+    """The steady moment about the centre of mass at the start (:func:`steady_moment`'s parts
+    summed) and the frozen vehicle, of a robust study's ``member`` (default: the study's vehicle)."""
+    u, p = _at_start(s, member)
+    fz = frozen(s, u, p, None if member is None else member.x0)
+    parts = steady_moment(s, fz, u, p)
+    return parts["settling"] + parts["external"] + parts["gravity"], fz
+
+
+def moment_spread(s: Problem, members: list[Member], T: float) -> Spread | None:
+    """Of ``members`` (a robust ensemble's), the two whose steady moments about their own centres
+    of mass differ most: a dispersed mass or centre of mass moves the centre of mass off the
+    settling force's line. One open-loop programme drives every member with the same torque, so
+    such a difference dM is trimmed for one of them at most: alone, it turns the two apart at
+    ``|dM| T / J`` by the end of a manoeuvre of ``T`` seconds, J their mean frozen inertia about
+    dM's direction (the rigid body's estimate, the bobs frozen where they hang). None for a gimbal
+    study, with fewer than two members, or where no two moments differ."""
+    if s.study.control != "torque" or len(members) < 2:
+        return None
+    got = [(mb.label, *steady(s, mb)) for mb in members]
+    best: Spread | None = None
+    size_best = 0.0
+    for i, (a, Ma, fa) in enumerate(got):
+        for b, Mb, fb in got[i + 1:]:
+            d = Ma - Mb
+            size = float(np.linalg.norm(d))
+            if size <= size_best:
+                continue
+            n = d / size
+            J = float(n @ (fa.J + fb.J) @ n) / 2
+            best, size_best = Spread((a, b), d, J, size * T / J), size
+    return best
 
 
 def _sources(st, n: Numbers, i: int) -> tuple[str, list[str]]:
@@ -373,6 +440,12 @@ def before(s: Problem) -> None:
        allowed for in the inertia; the bobs' momentum relative to the body is left out (it is
        small against the body's: the swing is bounded and ends at rest).
 
+    3. A robust study with terminal bounds: the members' steady moments about their own centres of
+       mass (a dispersed mass or centre of mass moves it off the settling force's line) must not
+       differ so much that one torque leaves two of them turning apart (or turned apart) at the
+       rigid body's least time (:func:`moment_spread`) by :data:`SPREAD_MARGIN` times the
+       2 pointing_rate_deg (2 pointing_deg) their end rates (attitudes) may differ by.
+
     A gimbal study is not refused: its end conditions are soft (in the cost), so a moment the gimbal
     cannot trim makes a poorer optimum, not an infeasible NLP, and its burn changes the mass
     properties over the horizon, so the frozen body at the start bounds nothing; its numbers are in
@@ -399,6 +472,8 @@ def before(s: Problem) -> None:
                 raise ConfigError(f"study.{name}: the steady moment about the centre of mass is {abs(fixed):.3g} N m "
                                   f"about {AXES[i]} ({why}), an axis the control (a torque about body y) does not "
                                   f"act about: nothing can hold it; {fix}")
+    if st.robust and st.terminal == "bounds" and n.min_time is not None:
+        _spread_check(s, n.min_time)
     if n.min_time is not None and n.min_time > st.horizon:
         b = float(np.linalg.norm(st.control_bounds))
         rates = st.control_rate_bounds
@@ -412,3 +487,30 @@ def before(s: Problem) -> None:
                           f"turn {math.degrees(n.angle):.3g} deg with {whole}{b:.4g} N m{rate}, about {about} "
                           f"{lam:.2g} kg m^2 (the propellant within {st.slosh_max_deg:g} deg of rest); the horizon "
                           f"is {st.horizon:g} s: raise {', '.join(keys[:-1])} or {keys[-1]}")
+
+
+def _spread_check(s: Problem, T_min: float) -> None:
+    """Check 3 of :func:`before`: a robust ensemble whose members' steady moments differ so much
+    that one programme cannot bring them all to rest together. The difference dM turns two
+    members apart at |dM| t / J and through |dM| t^2 / (2 J) by time t; at the end each may be
+    pointing_deg off the target and turning at pointing_rate_deg, so two may differ by twice
+    each."""
+    st = s.study
+    sp = moment_spread(s, ensemble(s), T_min)
+    if sp is None:
+        return
+    angle = sp.rate * T_min / 2
+    checks = [(sp.rate / (2 * math.radians(st.pointing_rate_deg)), f"turning apart at about "
+               f"{math.degrees(sp.rate):.3g} deg/s", "pointing_rate_deg", st.pointing_rate_deg),
+              (angle / (2 * math.radians(st.pointing_deg)), f"{math.degrees(angle):.3g} deg apart",
+               "pointing_deg", st.pointing_deg)]
+    ratio, what, key, bound = max(checks, key=lambda c: c[0])
+    if ratio <= SPREAD_MARGIN:
+        return
+    a, b = sp.members
+    raise ConfigError(
+        f"study.{st.name}: the steady moments about the members' centres of mass differ by "
+        f"{float(np.linalg.norm(sp.difference)):.3g} N m ({a} against {b}); one open-loop torque leaves them "
+        f"{what} by the rigid body's least time {T_min:.3g} s, {ratio:.3g} x what {key} = {bound:g} allows "
+        f"them: no programme holds every member; loosen study.{st.name}.{key} or narrow "
+        f"study.{st.name}.dispersion")

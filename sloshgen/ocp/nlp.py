@@ -53,10 +53,11 @@ LBFGS_HISTORY = 6
 
 def ipopt_options(exact_hessian: bool, max_iter: int, expand: bool = False,
                   max_wall_s: float | None = None, lbfgs_history: int = LBFGS_HISTORY,
-                  mu_init: float | None = None) -> dict[str, Any]:
+                  mu_init: float | None = None, restoration: bool = True) -> dict[str, Any]:
     """IPOPT's options for every study NLP (a transcription may override some). ``mu_init``: the
     monotone barrier strategy from that barrier parameter instead of IPOPT's adaptive one (its
-    default with L-BFGS), for a start that already meets every constraint."""
+    default with L-BFGS), for a start that already meets every constraint. ``restoration=False``:
+    the solve ends (Maximum_Iterations_Exceeded) where IPOPT would enter its restoration phase."""
     o: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
          "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": max_iter, "expand": expand,
          "show_eval_warnings": False,  # a NaN at a trial point is IPOPT's to handle (it backtracks)
@@ -71,6 +72,8 @@ def ipopt_options(exact_hessian: bool, max_iter: int, expand: bool = False,
     if mu_init is not None:
         o["ipopt.mu_strategy"] = "monotone"
         o["ipopt.mu_init"] = float(mu_init)
+    if not restoration:
+        o["ipopt.max_resto_iter"] = 0
     return o
 
 
@@ -133,6 +136,9 @@ class Options:
     # elastic solve asked only for a start that meets every bound, not for the smallest relaxation)
     stop_below: float | None = None
     mu_init: float | None = None  # ipopt_options' mu_init: a feasible start kept near the boundary
+    # False: give up where IPOPT would need its restoration phase (no step from the start reduces
+    # the constraint violation enough), for a solve that has a better fallback than restoration
+    restoration: bool = True
 
 
 #: IPOPT's return statuses of a solve that an exception or a stop request cut short.
@@ -164,7 +170,8 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
         J, G, lbg, ubg, v, lbx, ubx, z0, names = _elastic(G, lbg, ubg, names, v, lbx, ubx, z0, var.Tn)
     t_build = time.perf_counter()
     options = dict(ipopt_options(opts.exact_hessian, opts.max_iter, expand=opts.expand, max_wall_s=st.max_solve_s,
-                                 lbfgs_history=opts.lbfgs_history, mu_init=opts.mu_init),
+                                 lbfgs_history=opts.lbfgs_history, mu_init=opts.mu_init,
+                                 restoration=opts.restoration),
                    **tr.solver_options)
     try:
         # a signal while CasADi builds the callback or the solver (it calls back into Python) comes
@@ -226,7 +233,7 @@ def _violation(g: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> float:
 #: for thousands of iterations, its dual infeasibility stuck near 1e-2, without lowering the cost.
 STALL_ITERATIONS = 50
 STALL_RTOL = 1e-6
-STALL_BAND = 1e-4
+STALL_BAND = 1e-3
 
 
 class FeasibleKeeper(ca.Callback):
