@@ -130,7 +130,11 @@ def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "", say=lambda m: No
     if not why.stats.get("success", False):  # from a diverged iterate: from the study's own start
         why = ocp.why_infeasible(s, None)
     found = why.violations if why.stats.get("success", False) else ()
-    return RunError(not_converged(s.study, sol.stats, stage, found, ocp.bounding_keys(s), relaxed_failed=not found))
+    because = ""
+    if s.study.robust:  # what in the ensemble's vehicles could make it so
+        because = spread_text(s.study, ocp.moment_spread(s, ocp.members_of(s), sol.T), sol.T)
+    return RunError(not_converged(s.study, sol.stats, stage, found, ocp.bounding_keys(s), relaxed_failed=not found,
+                                  because=because))
 
 
 def _where(at: str) -> str:
@@ -146,8 +150,8 @@ def not_converged(st: Study, stats: dict | None, stage: str = "", violations=(),
     (``nominal``, ``shooting``); ``keys``: the study keys bounding its constraints
     (:func:`sloshgen.ocp.bounding_keys`), listed whenever the relaxed problem found no solution
     either (``relaxed_failed``). ``stats`` None: no solve failed, the elastic problem alone showed
-    that the bounds cannot all be met (:func:`grown`); ``because``: what in the vehicle makes them
-    so (:func:`spread_text`), said after the relaxation."""
+    that the bounds cannot all be met (:func:`grown`); ``because``: what in the vehicles makes them
+    so (:func:`spread_text`), said with the relaxation or in place of the keys."""
     status = "unknown status" if stats is None else stats.get("return_status", "unknown status")
     where = f"optimize {st.name}" + (f" ({stage})" if stage else "")
     if violations:
@@ -169,6 +173,9 @@ def not_converged(st: Study, stats: dict | None, stage: str = "", violations=(),
     if status == "Maximum_WallTime_Exceeded":
         return (f"{where}: IPOPT did not converge within study.{st.name}.max_solve_s = {st.max_solve_s:g} s, "
                 "and none of its iterates met every constraint; no solution written")
+    if relaxed_failed and because:
+        return (f"{where}: IPOPT did not converge ({status}), nor its relaxed problem: {because}; loosen "
+                f"study.{st.name}.pointing_rate_deg or narrow study.{st.name}.dispersion; no solution written")
     if relaxed_failed and keys:
         return (f"{where}: IPOPT did not converge ({status}), and its relaxed problem (every bound elastic) found "
                 f"no solution either; loosen one of study.{st.name}.{{{', '.join(keys)}}}; no solution written")

@@ -301,14 +301,14 @@ def test_a_horizon_too_short_for_the_rigid_body_is_refused(tmp_path):
 # ---------------------------------------------------------------------------------------------
 
 
-def _lander_robust(tmp_path, robust=""):
-    """The lander under a 1.5 kN settling force with one dispersion: the left oxidizer bob's mass,
-    sigma 6.76 kg (members at -+20.28 kg), 0.55 m off the x-z plane."""
+def _lander_robust(tmp_path, robust="", tank="ox_left", sigma=6.76):
+    """The lander under a 1.5 kN settling force with one dispersion: a bob's mass, by default the
+    left oxidizer's, sigma 6.76 kg (members at -+20.28 kg), 0.55 m off the x-z plane."""
     cfg = tmp_path / "lander_robust.toml"
     cfg.write_text(LANDER.read_text() + "\n[study.slew]\nbound = [60.0, 80.0, 70.0]\nrate_bound = [60.0, 80.0, 70.0]\n"
                    "settling_force = [1500.0, 0.0, 0.0]\n\n[study.slew_robust]\nintervals = 15\n" + robust
-                   + '\n[[study.slew_robust.dispersion]]\ntarget = "parameters.m_ox_left[0]"\n'
-                   'distribution = "normal"\nsigma = 6.76\n')
+                   + f'\n[[study.slew_robust.dispersion]]\ntarget = "parameters.m_{tank}[0]"\n'
+                   f'distribution = "normal"\nsigma = {sigma}\n')
     return mission.load(cfg)
 
 
@@ -351,7 +351,8 @@ def test_a_robust_ensemble_no_programme_can_hold_is_refused_before_the_solve(tmp
     """The members above turn apart at about 11 deg/s by the rigid body's least time, against the
     0.1 deg/s their end rates may differ by: refused in one line naming the pair, the bound and
     the keys, before any NLP; with the rate bound loosened, the 20 deg they turn apart refuses
-    it by the attitude bound; a study without the spread is not refused (the built-in vehicle's
+    it by the attitude bound. The margin's cases: the lander's pressurant bob (5 x, refused) and
+    the three-tank stage (0.08 x, not); nor is a study without a spread (the built-in vehicle's
     ensemble: its dispersions move the centre of mass along the settling force)."""
     s = _setup(_lander_robust(tmp_path), "slew_robust")
     msg = _refusal(s)
@@ -363,6 +364,17 @@ def test_a_robust_ensemble_no_programme_can_hold_is_refused_before_the_solve(tmp
     assert "deg apart" in msg and "loosen study.slew_robust.pointing_deg" in msg
     both = _setup(_lander_robust(tmp_path, "pointing_rate_deg = 6.0\npointing_deg = 12.0\n"), "slew_robust")
     ocp.diagnose_before(both)
+    # the pressurant bob, 0.12 m off the axis, at -+2.73 kg: 0.5 deg/s apart, 5 x the 0.1 allowed
+    # (the solve found neither a solution nor a relaxed one in 443 s)
+    msg = _refusal(_setup(_lander_robust(tmp_path, tank="pressurant", sigma=0.91), "slew_robust"))
+    ratio = float(msg.split(" x what pointing_rate_deg")[0].rsplit(", ", 1)[1])
+    assert diagnose.SPREAD_MARGIN < ratio < 6
+    # the three-tank stage's largest pair (the aux bob at -+2.34 kg): 0.008 deg/s; its ensemble solves
+    three = _setup(_mission(tmp_path, extra=AUX), "slew_robust")
+    ocp.diagnose_before(three)
+    sp = ocp.moment_spread(three, ocp.ensemble(three), 3.0)
+    assert sp.members == ("parameters.m_aux[0] -2.34", "parameters.m_aux[0] +2.34")
+    assert math.degrees(sp.rate) < 0.01
     builtin = ocp.setup(mission.load().vehicle, mission.load().study("slew_robust"))
     sp = ocp.moment_spread(builtin, ocp.ensemble(builtin), 10.0)
     assert sp is None or sp.rate < 1e-12

@@ -345,12 +345,15 @@ def report(s: Problem) -> dict:
     return out
 
 
-#: The robust check of :func:`before` refuses only where the rate the members' moments build is
-#: this many times what the end conditions allow: the estimate is the rigid body's about one axis
-#: (:func:`moment_spread`), which a programme turning the vehicle through an angle can beat by a
-#: fraction of itself, not by a factor. (On the lander of tests/missions its 7.49 deg/s against
-#: the 7.44 deg/s of the dispersed member's replay under the nominal optimum.)
-SPREAD_MARGIN = 10.0
+#: The robust check of :func:`before` refuses only where the rate (or angle) the members' moments
+#: build is this many times what the end conditions allow. The estimate is the rigid body's in
+#: body axes (:func:`moment_spread`): two members' replays through the simulator gave the rate
+#: between them to 0.2 % under the rigid programme and to 0.7 % under the nominal optimum (the
+#: lander of tests/missions). What it leaves out (the gyroscopic coupling of an unequal inertia,
+#: the slosh) turns or trims a fraction of the drift, not a factor. On that lander the pressurant
+#: bob at -+2.73 kg came out at 5.0 x: the solve and its relaxed problem found nothing in 443 s.
+#: The three-tank stage's largest pair, at 0.08 x, solves.
+SPREAD_MARGIN = 3.0
 
 
 @dataclass(frozen=True)
