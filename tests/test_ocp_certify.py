@@ -218,3 +218,37 @@ def test_slosh_that_grows_over_the_coast_is_warned_with_the_rate_that_would_hold
     a = 2000.0 / (v.body_mass + sum(t.bob_mass for t in v.tanks))
     omega = math.sqrt(a / fuel.length)
     assert f"slosh_rate_deg <= {s.study.slosh_deg * omega:.2g}" in w[0]
+
+
+def _tight_robust(pointing_deg: float):
+    """The built-in robust slew on 15 intervals with one dispersion, the fuel bob's mass at -+45 kg,
+    and its pointing bound at ``pointing_deg``: the bob mass spreads the members' pitch inertia, so
+    one torque programme turns them by different angles (about 0.15 deg apart from the target at
+    the nominal optimum's end)."""
+    m = mission.load()
+    st = m.study("slew_robust")
+    d = next(d for d in st.dispersions if d.target == "parameters.m_fuel[0]")
+    return m, replace(st, intervals=15, dispersions=(d,), pointing_deg=pointing_deg)
+
+
+def test_a_growing_ensemble_no_programme_holds_is_refused_with_the_relaxation_it_needs():
+    """With 0.1 deg of pointing the whole ensemble does not converge from the nominal optimum, so it
+    grows; the growth round's elastic problem shows that no programme meets the bounds and the
+    study is refused in one line naming the members and the factor their pointing bound needs.
+    That factor is checked on the NLP itself, a formulation without slacks: with the bound raised
+    to 1.05 times it, the ensemble's own solve from the nominal optimum converges."""
+    m, st = _tight_robust(0.1)
+    with pytest.raises(optimize.RunError) as e:
+        optimize.run(m.vehicle, st)
+    msg = str(e.value)
+    assert msg.startswith("optimize slew_robust (ensemble of 3): the bounds cannot all be met by one programme")
+    assert "\n" not in msg and msg.endswith("no solution written")
+    factors = [float(a.split(" x study.slew_robust.pointing_deg")[0].rsplit(" at ", 1)[1])
+               for a in msg.split("; ") if "x study.slew_robust.pointing_deg" in a]
+    assert factors and 1.0 < max(factors) < 3.0
+    loose = replace(st, pointing_deg=0.1 * max(factors) * 1.05)
+    s = ocp.setup(m.vehicle, loose)
+    rigid = ocp.solve_rigid(s)
+    nominal = optimize.stepping_stones(s, rigid)
+    sol, _ = ocp.solve(s, rigid, warm=nominal, max_iter=500)
+    assert sol.stats["return_status"] == "Solve_Succeeded" and len(sol.member_labels) == 3
