@@ -40,6 +40,7 @@ STEPPING_MAX_ITER = 500
 #: built-in vehicle's stones take the same iterations either way (0.2 s more); the other studies
 #: keep 6, where 50 cost the built-in slew 20 % per iteration and gained nothing.
 ROBUST_LBFGS_HISTORY = 50
+GROWN_LBFGS_HISTORY = ROBUST_LBFGS_HISTORY
 #: At most this many refinements of the mesh (each a re-solve from the last optimum) to certify it.
 MAX_REFINEMENTS = 4
 #: Iterations allowed to a robust study's whole ensemble, solved at once from the nominal optimum,
@@ -49,6 +50,12 @@ MAX_REFINEMENTS = 4
 #: robust re-solve on a refined mesh from the last optimum (the built-in one takes 46) before it
 #: starts from the elastic answer instead.
 WHOLE_MAX_ITER = 60
+#: The whole robust ensemble is solved at once from the nominal optimum only where the nominal
+#: programme keeps every member within this factor of every bound (the certificate's replay);
+#: else it grows at once. The built-in ensemble of 11 (its worst member at 1.49 x) converges in 24
+#: iterations; the lander of tests/missions without its mass dispersions (4.1 x) and the
+#: three-tank stage (7.1 x) spent 60 iterations without converging (26 s and 43 s).
+WHOLE_WITHIN = 2.0
 #: Members of a robust ensemble added to the NLP per round of :func:`certified` (the worst first).
 MEMBERS_PER_ROUND = 2
 #: Iterations allowed to each solve of a growing ensemble (:func:`grown`; the built-in rounds take
@@ -196,21 +203,31 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
     if st.control == "gimbal":
         comps["abrupt switch"] = ocp.solve_rigid(s, abrupt=True)
     robust: dict[str, Any] | None = None
+    first: ocp.Certificate | None = None  # the start's certificate, where certified() need not fly it again
     if st.robust:
         say("nominal optimum (the nominal vehicle alone, same bounds)")
         nominal = stepping_stones(s, rigid)
         if not usable(nominal):
             raise _failed(replace(s, study=replace(st, dispersions=())), nominal, "nominal", say)
         comps["nominal optimum"] = nominal
-        say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
-            f"{kernel} kernel (IPOPT, at most {WHOLE_MAX_ITER} iterations)")
-        # without IPOPT's restoration phase: where the first steps from the nominal optimum cannot
-        # reduce the members' violation, the ensemble is too far for one step, and restoration from
-        # there did not come back (the lander of tests/missions: 2.2e4 to 1e6 in 60 iterations, 28 s)
-        opt, _ = ocp.solve(s, rigid, warm=nominal, max_iter=WHOLE_MAX_ITER, restoration=False)
-        if not usable(opt):
-            say("the whole ensemble did not converge from the nominal optimum: it grows from the nominal alone by "
-                "the members the certificate finds outside a bound")
+        say("certifying the nominal optimum on the whole ensemble (DOP853)")
+        first = ocp.certify(s, nominal)
+        worst = max((f.usage for f in first.violations if not f.equality), default=1.0)
+        if worst <= WHOLE_WITHIN:
+            say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
+                f"{kernel} kernel (IPOPT, at most {WHOLE_MAX_ITER} iterations)")
+            # without IPOPT's restoration phase: where the first steps from the nominal optimum cannot
+            # reduce the members' violation, the ensemble is too far for one step, and restoration from
+            # there did not come back (the lander of tests/missions: 2.2e4 to 1e6 in 60 iterations, 28 s)
+            opt, _ = ocp.solve(s, rigid, warm=nominal, max_iter=WHOLE_MAX_ITER, restoration=False)
+            first = None
+        if first is not None or not usable(opt):
+            why = (f"the nominal programme leaves a member at {worst:.3g} x a bound" if first is not None
+                   else "the whole ensemble did not converge from the nominal optimum")
+            say(f"{why}: the ensemble grows from the nominal alone by the members the certificate finds "
+                "outside a bound")
+            if first is None:
+                first = ocp.certify(s, nominal)
             s, opt = replace(s, active=("nominal",)), nominal
     elif st.transcription == "radau":
         # collocation's free states make the rigid programme (whose bobs swing far past the path
@@ -230,7 +247,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         opt, _ = ocp.solve(s, rigid)
     if not usable(opt):
         raise _failed(s, opt, say=say)
-    s, opt, cert, history = certified(s, opt, rigid, say)
+    s, opt, cert, history = certified(s, opt, rigid, say, first)
     st = s.study
     if st.robust:
         robust = {"members": [mb.label for mb in ocp.every_member(s)], "in_the_nlp": list(opt.member_labels)}
@@ -291,7 +308,7 @@ def grown(s: ocp.Problem, rigid: ocp.Solution, last: ocp.Solution, say=lambda m:
         raise RunError(not_converged(st, None, f"ensemble of {n}", el.violations,
                                      because=spread_text(st, ocp.moment_spread(s, ocp.members_of(s), last.T), last.T)))
     start = el if found else last
-    sol, _ = ocp.solve(s, rigid, warm=start, max_iter=GROWN_MAX_ITER, lbfgs_history=ROBUST_LBFGS_HISTORY,
+    sol, _ = ocp.solve(s, rigid, warm=start, max_iter=GROWN_MAX_ITER, lbfgs_history=GROWN_LBFGS_HISTORY,
                        mu_init=GROWN_MU_INIT if found else None)
     if not usable(sol):
         raise _failed(s, sol, f"ensemble of {n}", say)
@@ -313,7 +330,8 @@ def spread_text(st: Study, spread, T: float) -> str:
             f"{rate:.3g} deg/s between them in the {T:.3g} s manoeuvre that one torque cannot trim for both")
 
 
-def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda m: None):
+def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda m: None,
+              cert: ocp.Certificate | None = None):
     """Certify ``opt`` (:func:`sloshgen.ocp.certify`) and, while a constraint is exceeded on the
     replay, make the NLP hold it and re-solve from the last optimum: a robust ensemble's members
     outside a bound that the NLP does not carry are added to it (:data:`MEMBERS_PER_ROUND` at a
@@ -321,9 +339,11 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
     is (:func:`sloshgen.ocp.refine`), at most :data:`MAX_REFINEMENTS` times. The optimum of a
     part of the ensemble that the certificate finds within every bound on all of it is the whole
     ensemble's: the members left out only add constraints it already meets. Returns the problem on
-    the final mesh and ensemble, its optimum, its certificate and the history (one entry per solve)."""
-    say("certifying the optimum on a dense replay (DOP853)")
-    cert = ocp.certify(s, opt)
+    the final mesh and ensemble, its optimum, its certificate and the history (one entry per solve).
+    ``cert``: ``opt``'s certificate where the caller has it already."""
+    if cert is None:
+        say("certifying the optimum on a dense replay (DOP853)")
+        cert = ocp.certify(s, opt)
     history = [_round(s, opt, cert)]
     refinements = 0
     while not cert.certified:
@@ -357,7 +377,7 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
             # feasible one on its finer mesh: T = 26.5 s, against 15.7 s on the coarse mesh): on
             # from it with the monotone barrier from a small mu, which keeps the iterates feasible
             say("the refined mesh's re-solve stopped at a feasible iterate: on from it")
-            more, _ = ocp.solve(finer, rigid, warm=new, max_iter=GROWN_MAX_ITER, lbfgs_history=ROBUST_LBFGS_HISTORY,
+            more, _ = ocp.solve(finer, rigid, warm=new, max_iter=GROWN_MAX_ITER, lbfgs_history=GROWN_LBFGS_HISTORY,
                                 mu_init=GROWN_MU_INIT)
             if usable(more) and more.objective < new.objective:
                 new = more

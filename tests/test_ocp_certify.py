@@ -232,8 +232,8 @@ def _tight_robust(pointing_deg: float):
 
 
 def test_a_growing_ensemble_no_programme_holds_is_refused_with_the_relaxation_it_needs():
-    """With 0.1 deg of pointing the whole ensemble does not converge from the nominal optimum, so it
-    grows; the growth round's elastic problem shows that no programme meets the bounds and the
+    """With 0.1 deg of pointing the nominal programme leaves a member at 2.6 times it, so the ensemble
+    grows from the nominal (optimize.WHOLE_WITHIN); the growth round's elastic problem shows that no programme meets the bounds and the
     study is refused in one line naming the members and the factor their pointing bound needs.
     That factor is checked on the NLP itself, a formulation without slacks: with the bound raised
     to 1.05 times it, the ensemble's own solve from the nominal optimum converges."""
