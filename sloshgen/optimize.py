@@ -40,7 +40,13 @@ STEPPING_MAX_ITER = 500
 #: built-in vehicle's stones take the same iterations either way (0.2 s more); the other studies
 #: keep 6, where 50 cost the built-in slew 20 % per iteration and gained nothing.
 ROBUST_LBFGS_HISTORY = 50
-GROWN_LBFGS_HISTORY = ROBUST_LBFGS_HISTORY
+#: L-BFGS's memory for a growing ensemble's solves (:func:`grown`, and going on from a refined
+#: mesh's feasible iterate). IPOPT's cost per iteration grows with the pairs and the members: from
+#: the same elastic start, the three-tank stage's first round (3 members) took 30.5 s with 50 pairs
+#: (124 iterations, stalled), 24.2 s with 6 (200, the limit) and 20.4 s with 20 (130, stalled), all at
+#: T = 15.268 s; its growth to 11 members took 170 s with 20 against 447 s with 50 (that run shared
+#: the machine with another for part of it).
+GROWN_LBFGS_HISTORY = 20
 #: At most this many refinements of the mesh (each a re-solve from the last optimum) to certify it.
 MAX_REFINEMENTS = 4
 #: Iterations allowed to a robust study's whole ensemble, solved at once from the nominal optimum,
