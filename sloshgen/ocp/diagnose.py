@@ -12,6 +12,10 @@ Two necessary conditions, each of the rigid body (the bobs frozen where they han
 * :func:`rigid_min_time`: the least time in which the torque turns the frozen body by the
   target's angle from rest to rest, against the horizon.
 
+and, for a robust study, :func:`moment_spread`: the members' steady moments, which one shared
+torque programme cannot trim for all of them, against the end conditions (an estimate, judged
+with :data:`SPREAD_MARGIN`, not a necessary condition).
+
 :func:`before` refuses; :func:`report` gives the numbers (what ``solution.json`` records as its
 ``diagnosis``).
 """
