@@ -12,6 +12,11 @@ exit statuses and prints no traceback for them; anything else is a bug and keeps
 
 from __future__ import annotations
 
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 
 class SloshgenError(Exception):
     """Base class: a failure that is reported as one line, without a traceback."""
@@ -60,3 +65,39 @@ def check_terminated() -> None:
         raise Terminated()
     if TERMINATION["interrupted"]:
         raise KeyboardInterrupt()
+
+
+@contextmanager
+def signals_held(deliver: bool = True) -> Iterator[list[int]]:
+    """Ctrl-C and SIGTERM held back while the block runs; yields the list of those that arrived.
+
+    ``deliver=True``: raised after the block, so their handlers run then. (distributed's
+    LocalCluster interrupted while its workers start leaves a cluster this process never got hold
+    of, whose atexit hook then fails with a traceback; delivered after the block, the signal finds
+    the cluster assigned and closed by the caller.)
+
+    ``deliver=False``: only recorded in :data:`TERMINATION`, for :func:`check_terminated` to raise
+    after the C code that called the block returns. This is for a Python callback inside IPOPT:
+    an exception raised there, even in a conversion of CasADi's arguments, is printed by the
+    binding with its traceback and then lost. The callback sees the list and asks IPOPT to stop.
+    A SIGTERM whose previous handler is the default one is delivered all the same (it ends the
+    process, as it would have).
+
+    Outside the main thread (where no handler can be set) nothing is held."""
+    if threading.current_thread() is not threading.main_thread():
+        yield []
+        return
+    pending: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: pending.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield pending
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for got in dict.fromkeys(pending):
+            was = previous[signal.Signals(got)]
+            if deliver or was is signal.SIG_DFL:
+                signal.raise_signal(got)
+            elif was is not signal.SIG_IGN:
+                TERMINATION["requested" if got == signal.SIGTERM else "interrupted"] = True

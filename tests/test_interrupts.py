@@ -71,7 +71,9 @@ def test_a_signal_while_the_dask_cluster_starts_is_one_line(tmp_path, sig, delay
     hook printed a 29-line traceback and once left a worker alive): one line, the exit status,
     every worker gone."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    p = subprocess.Popen([sys.executable, "-m", "sloshgen.cli", "montecarlo", "--runs", "40", "--workers", "2",
+    # 1000 runs: the command outlasts the longest delay (40 runs had finished within 1.5 s of the
+    # cluster's start on a quiet machine, and the signal found nothing to interrupt)
+    p = subprocess.Popen([sys.executable, "-m", "sloshgen.cli", "montecarlo", "--runs", "1000", "--workers", "2",
                           "--out", str(tmp_path / "mc"), "--no-plots"], cwd=tmp_path, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert p.stderr is not None
@@ -85,6 +87,8 @@ def test_a_signal_while_the_dask_cluster_starts_is_one_line(tmp_path, sig, delay
     p.send_signal(sig)
     _, err = p.communicate(timeout=120)
     err = "".join(seen) + err
+    if p.returncode == 0:
+        pytest.fail(f"the study finished within {delay:.2f} s of the cluster's start: the test's signal came too late")
     assert p.returncode == (143 if sig == signal.SIGTERM else 130), err[-2000:]
     lines = [ln for ln in err.replace("\r", "\n").splitlines() if ln.strip()]
     after = lines[[k for k, ln in enumerate(lines) if ln.startswith("starting a local Dask")][0] + 1:]

@@ -4,6 +4,7 @@ elastic solve at the first iterate that needs no bound moved when asked to."""
 
 import casadi as ca
 import numpy as np
+import pytest
 
 from sloshgen.ocp import nlp
 
@@ -48,3 +49,31 @@ def test_an_elastic_solve_stops_at_the_first_iterate_needing_no_relaxation():
     assert _step(k, 1e-6, 1.5) == 0  # small enough, but outside a constraint
     assert _step(k, 1e-6, 0.5) == 1 and k.reached and k.best[0] == 1e-6
     assert _keeper().stop_below is None
+
+
+def test_a_signal_inside_the_callback_stops_ipopt_and_is_raised_after_it():
+    """Ctrl-C arriving while IPOPT runs the callback: raised there, its exception would be printed
+    by CasADi's binding with a traceback and lost (seen once in tests/test_interrupts.py). It is
+    held instead: the callback asks IPOPT to stop and check_terminated raises it after the solve."""
+    import signal
+
+    from sloshgen.errors import TERMINATION, check_terminated
+
+    k = _keeper()
+    real = k._iterate
+
+    def interrupted(arg):
+        signal.raise_signal(signal.SIGINT)  # what a Ctrl-C in the middle of the callback does
+        return real(arg)
+    k._iterate = interrupted
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        assert _step(k, 5.0, 0.5) == 1 and TERMINATION["interrupted"]
+        with pytest.raises(KeyboardInterrupt):
+            check_terminated()
+    finally:
+        signal.signal(signal.SIGINT, before)
+        TERMINATION["interrupted"] = False
+    assert signal.getsignal(signal.SIGINT) is before
+    k._iterate = real
+    assert _step(k, 4.0, 0.5) == 0  # the next iterate, no signal: IPOPT goes on

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from sloshgen import kernels as kern
 from sloshgen.codegen.config import Vehicle
-from sloshgen.errors import InputError
+from sloshgen.errors import InputError, signals_held
 from sloshgen.escape import shown
 from sloshgen.limits import MAX_RUNS, MAX_THREADS
 from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy, sample
@@ -126,31 +126,6 @@ def _quiet_dask() -> None:
         logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
-@contextmanager
-def _signals_deferred():
-    """Ctrl-C and SIGTERM held back while the block runs, then delivered: distributed's LocalCluster
-    interrupted while its workers start leaves a cluster this process never got hold of, and
-    distributed's own atexit hook then fails on it with a traceback (and can leave a worker alive).
-    Delivered after the block, the signal finds the cluster assigned and closed by the caller. The
-    workers are new interpreters (spawned), so they do not inherit the deferral."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    pending: list[int] = []
-    previous = {sig: signal.signal(sig, lambda signum, frame: pending.append(signum))
-                for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        for sig in dict.fromkeys(pending):
-            signal.raise_signal(sig)
-
-
 @dataclass(frozen=True)
 class Resources:
     """Where a study runs: a local Dask cluster of ``workers`` processes (0: serially in this
@@ -220,7 +195,7 @@ def _client(res: Resources, say):
             # would bury the one line that matters; their errors still show. The HTTP server on a
             # free port (":0"): None means 8787, and a second study on the machine warned about it.
             # The workers' statistical profiler is off (WORKER_CONFIG): it is what grew them per batch
-            with _signals_deferred():  # a cluster half started cannot be closed cleanly
+            with signals_held():  # a cluster half started cannot be closed cleanly
                 cluster = LocalCluster(n_workers=res.workers, threads_per_worker=1, processes=True,
                                        dashboard_address=":0", silence_logs=logging.ERROR,
                                        preload=["sloshgen.montecarlo.quiet_worker"], config=WORKER_CONFIG)

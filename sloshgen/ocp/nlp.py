@@ -18,7 +18,7 @@ from typing import Any, Protocol
 import casadi as ca
 import numpy as np
 
-from sloshgen.errors import RunError, check_terminated
+from sloshgen.errors import RunError, check_terminated, signals_held
 from sloshgen.mission.studies import Study
 
 from .problem import Member
@@ -279,6 +279,13 @@ class FeasibleKeeper(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
+        # inside IPOPT: a signal's exception raised here would be printed with its traceback by
+        # the binding and lost; held, it stops IPOPT and check_terminated raises it after the solve
+        with signals_held(deliver=False) as arrived:
+            stop = self._iterate(arg)
+        return [1 if stop or arrived else 0]
+
+    def _iterate(self, arg) -> bool:
         g = np.array(arg[2]).ravel()
         f = float(arg[1])
         if _violation(g, self.lbg, self.ubg) < FEASIBLE and (self.best is None or f < self.best[0]):
@@ -292,7 +299,7 @@ class FeasibleKeeper(ca.Callback):
             now = self.bests[-1]
             self.stalled = (then - now <= STALL_RTOL * max(1.0, abs(then))
                             and max(abs(c - now) for c in self.costs[-K:]) <= STALL_BAND * max(1.0, abs(now)))
-        return [1 if self.stalled or self.reached else 0]
+        return self.stalled or self.reached
 
 
 def _elastic(G, lbg, ubg, names, v, lbx, ubx, z0, Tn):
