@@ -331,8 +331,8 @@ def spread_text(st: Study, spread, T: float) -> str:
     rate = math.degrees(spread.rate)
     if st.terminal == "bounds" and rate <= 2 * st.pointing_rate_deg:
         return ""
-    a, b = spread.members
-    return (f"the steady moments of {a} and {b} differ by {float(np.linalg.norm(spread.difference)):.3g} N m, "
+    return (f"the steady moments of {ocp.diagnose_pair(spread.members)} differ by "
+            f"{float(np.linalg.norm(spread.difference)):.3g} N m, "
             f"{rate:.3g} deg/s between them in the {T:.3g} s manoeuvre that one torque cannot trim for both")
 
 

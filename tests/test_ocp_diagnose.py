@@ -17,6 +17,7 @@ from sloshgen import mission, ocp
 from sloshgen.codegen import config
 from sloshgen.codegen.model import default_values
 from sloshgen.dynamics import offsets
+from sloshgen.escape import MAX_MESSAGE
 from sloshgen.mission.studies import centre_of_mass
 from sloshgen.ocp import diagnose
 from sloshgen.validate import ConfigError
@@ -356,7 +357,8 @@ def test_a_robust_ensemble_no_programme_can_hold_is_refused_before_the_solve(tmp
     ensemble: its dispersions move the centre of mass along the settling force)."""
     s = _setup(_lander_robust(tmp_path), "slew_robust")
     msg = _refusal(s)
-    assert "parameters.m_ox_left[0] -20.28 against parameters.m_ox_left[0] +20.28" in msg
+    assert len("sloshgen: error: " + msg) <= MAX_MESSAGE  # the CLI's line, whole
+    assert "members parameters.m_ox_left[0] -20.28 and +20.28 differ by 27.5 N m" in msg
     assert "pointing_rate_deg = 0.05" in msg and "loosen study.slew_robust.pointing_rate_deg" in msg
     assert "study.slew_robust.dispersion" in msg
     loose = _setup(_lander_robust(tmp_path, "pointing_rate_deg = 6.0\n"), "slew_robust")
@@ -367,6 +369,7 @@ def test_a_robust_ensemble_no_programme_can_hold_is_refused_before_the_solve(tmp
     # the pressurant bob, 0.12 m off the axis, at -+2.73 kg: 0.5 deg/s apart, 5 x the 0.1 allowed
     # (the solve found neither a solution nor a relaxed one in 443 s)
     msg = _refusal(_setup(_lander_robust(tmp_path, tank="pressurant", sigma=0.91), "slew_robust"))
+    assert len("sloshgen: error: " + msg) <= MAX_MESSAGE
     ratio = float(msg.split(" x what pointing_rate_deg")[0].rsplit(", ", 1)[1])
     assert diagnose.SPREAD_MARGIN < ratio < 6
     # the three-tank stage's largest pair (the aux bob at -+2.34 kg): 0.008 deg/s; its ensemble solves

@@ -59,6 +59,7 @@ from .constraints import (
 )
 from .diagnose import Spread, moment_spread, rigid_min_time
 from .diagnose import before as diagnose_before
+from .diagnose import pair as diagnose_pair
 from .diagnose import report as diagnose_report
 from .nlp import Solution, ipopt_options
 from .problem import (
@@ -89,7 +90,7 @@ from .solve import solve, why_infeasible
 __all__ = [
     "Certificate", "Constraint", "Finding", "KERNELS", "Member", "Problem", "Replay", "Solution", "Spread",
     "bounding_keys", "certify", "check_reachable", "collocation_defects", "collocation_function",
-    "collocation_guess", "control_inputs", "control_jumps", "diagnose_before", "diagnose_report",
+    "collocation_guess", "control_inputs", "control_jumps", "diagnose_before", "diagnose_pair", "diagnose_report",
     "end_conditions", "ensemble", "every_member", "initial_guess_from", "interval_function", "interval_functions",
     "ipopt_options", "members_of", "model_rhs", "moment_spread", "nominal_member", "physical_controls",
     "pitch_symmetric", "quat_conj_mul",

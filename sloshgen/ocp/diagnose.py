@@ -496,6 +496,13 @@ def before(s: Problem) -> None:
                           f"is {st.horizon:g} s: raise {', '.join(keys[:-1])} or {keys[-1]}")
 
 
+def pair(members: tuple[str, str]) -> str:
+    """Two members' labels as a message names them: one dispersion at its two ends once
+    ("parameters.m_fuel[0] -45 and +45"), else both labels."""
+    (a, b), (ta, _, oa), (tb, _, ob) = members, members[0].rpartition(" "), members[1].rpartition(" ")
+    return f"{ta} {oa} and {ob}" if ta and ta == tb else f"{a} and {b}"
+
+
 def _spread_check(s: Problem, T_min: float) -> None:
     """Check 3 of :func:`before`: a robust ensemble whose members' steady moments differ so much
     that one programme cannot bring them all to rest together. The difference dM turns two
@@ -507,17 +514,15 @@ def _spread_check(s: Problem, T_min: float) -> None:
     if sp is None:
         return
     angle = sp.rate * T_min / 2
-    checks = [(sp.rate / (2 * math.radians(st.pointing_rate_deg)), f"turning apart at about "
+    checks = [(sp.rate / (2 * math.radians(st.pointing_rate_deg)), f"turning apart at "
                f"{math.degrees(sp.rate):.3g} deg/s", "pointing_rate_deg", st.pointing_rate_deg),
               (angle / (2 * math.radians(st.pointing_deg)), f"{math.degrees(angle):.3g} deg apart",
                "pointing_deg", st.pointing_deg)]
     ratio, what, key, bound = max(checks, key=lambda c: c[0])
     if ratio <= SPREAD_MARGIN:
         return
-    a, b = sp.members
     raise ConfigError(
-        f"study.{st.name}: the steady moments about the members' centres of mass differ by "
-        f"{float(np.linalg.norm(sp.difference)):.3g} N m ({a} against {b}); one open-loop torque leaves them "
-        f"{what} by the rigid body's least time {T_min:.3g} s, {ratio:.3g} x what {key} = {bound:g} allows "
-        f"them: no programme holds every member; loosen study.{st.name}.{key} or narrow "
-        f"study.{st.name}.dispersion")
+        f"study.{st.name}: the steady moments of members {pair(sp.members)} differ by "
+        f"{float(np.linalg.norm(sp.difference)):.3g} N m; one torque leaves them {what} by the rigid body's "
+        f"least time {T_min:.3g} s, {ratio:.3g} x what {key} = {bound:g} allows, so no programme holds both: "
+        f"loosen study.{st.name}.{key} or narrow study.{st.name}.dispersion")
