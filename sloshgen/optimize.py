@@ -374,9 +374,16 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
         n_grown = sum(a != b for a, b in zip(factors, s.study.refinement or (1,) * s.study.intervals))
         say(f"certificate: {worst.text(s.study.name)}; {n_grown} intervals refined, re-solving")
         finer = ocp.refined(s, factors)
-        # IPOPT's 6 L-BFGS pairs: the built-in robust slew's refined mesh took 46 iterations (8.6 s
-        # with the first mesh's) with them and 53 (19.3 s for this solve alone) with 50
-        new, _ = ocp.solve(finer, rigid, warm=opt, max_iter=WHOLE_MAX_ITER if s.study.robust else 3000)
+        if s.study.robust:
+            # the last optimum is a near-feasible start on the finer mesh: IPOPT's monotone barrier
+            # from a small mu keeps the iterates near it, where its adaptive one (and 6 L-BFGS pairs)
+            # wandered: the built-in ensemble's refined mesh in 22 iterations (4.9 s) against 46
+            # (7.4 s) at the same T; the three-tank stage's 60 reached a feasible T = 15.706 s
+            # against 29.95 s, and its refined mesh took 108 s against 154 s to the same optimum
+            new, _ = ocp.solve(finer, rigid, warm=opt, max_iter=WHOLE_MAX_ITER, mu_init=GROWN_MU_INIT,
+                               lbfgs_history=GROWN_LBFGS_HISTORY)
+        else:
+            new, _ = ocp.solve(finer, rigid, warm=opt)
         refound: dict | None = None  # the elastic step's statistics, when the re-solve needed it
         if usable(new) and not new.stats.get("success") and s.study.robust:
             # stopped at a feasible iterate far from the optimum (the three-tank stage's first
