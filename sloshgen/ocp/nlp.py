@@ -67,6 +67,11 @@ def ipopt_options(exact_hessian: bool, max_iter: int, expand: bool = False,
     if not exact_hessian:
         o["ipopt.hessian_approximation"] = "limited-memory"
         o["ipopt.limited_memory_max_history"] = lbfgs_history
+        # the L-BFGS pairs as rows and columns of the one factorised KKT matrix, where IPOPT's
+        # default (Sherman-Morrison) solves it again for each of 2 x the pairs every iteration: the
+        # three-tank stage's first robust round (3 members, 20 pairs) 0.076 s an iteration against
+        # 0.14, its whole robust slew certified in 297 s against 428 s; the same optima elsewhere
+        o["ipopt.limited_memory_aug_solver"] = "extended"
     if max_wall_s is not None:
         o["ipopt.max_wall_time"] = float(max_wall_s)
     if mu_init is not None:
