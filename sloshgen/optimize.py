@@ -75,6 +75,13 @@ GROWN_MAX_ITER = 200
 #: 200 iterations without a better feasible iterate, on the three-tank stage's ensemble of 5);
 #: from 1e-5 it stalled at T = 15.64 s in 118 iterations (40 s), from 1e-3 it was at 15.64 s after 200.
 GROWN_MU_INIT = 1e-5
+#: A growth round's members that the last optimum keeps within this factor of every bound (the
+#: certificate's replay) are added without the elastic step (:func:`grown`): from the last
+#: optimum the ensemble's own solve, IPOPT's monotone barrier from :data:`GROWN_MU_INIT` and no
+#: restoration phase, stays near the feasible set. On the three-tank stage's round of 10 (its new
+#: member at 1.038 x) it stalled at a feasible T = 15.6953 s in 110 iterations (27 s) where the
+#: elastic step took 204 (66 s) and the solve from its answer 183 more (53 s) to T = 15.6951 s.
+NEAR_WITHIN = 2.0
 #: The elastic step of :func:`grown` stops at the first iterate whose slacks sum to at most this
 #: (every bound used at most 1 + 1e-5): a start for the ensemble's solve, not the smallest
 #: relaxation (on the built-in ensemble of 7 that took 208 iterations, 30 s).
@@ -295,19 +302,29 @@ def _outside(s: ocp.Problem, cert: ocp.Certificate) -> list[str]:
     return out
 
 
-def grown(s: ocp.Problem, rigid: ocp.Solution, last: ocp.Solution, say=lambda m: None) -> tuple[ocp.Solution, dict]:
+def grown(s: ocp.Problem, rigid: ocp.Solution, last: ocp.Solution, say=lambda m: None,
+          near: bool = False) -> tuple[ocp.Solution, dict]:
     """The optimum of the ensemble ``s.active`` from ``last`` (the smaller ensemble's optimum).
-    First the elastic problem from ``last`` (every bound relaxed by a slack, their sum minimised:
+    ``near``: ``last`` keeps the members added within :data:`NEAR_WITHIN` of every bound, and the
+    ensemble's own solve starts from it (:data:`GROWN_MU_INIT`, no restoration phase); where that
+    ends without a feasible iterate, or where not ``near``,
+    first the elastic problem from ``last`` (every bound relaxed by a slack, their sum minimised:
     :func:`sloshgen.ocp.why_infeasible`), stopped at the first iterate that meets every bound of every
     member carried (:data:`ELASTIC_ENOUGH`): from ``last`` itself the solve can wander infeasible
     (500 iterations on a three-tank stage). Where the elastic problem converges with bounds still
     relaxed, no programme meets them all: a :class:`~sloshgen.errors.RunError` names them and by
     how much. Then the ensemble's own solve from that start, at most :data:`GROWN_MAX_ITER`
     iterations. Returns the optimum (or its best feasible iterate) and the elastic step's IPOPT
-    statistics."""
+    statistics (``{"skipped": ...}`` where the solve from ``last`` needed none)."""
     st = s.study
     labels = [mb.label for mb in ocp.members_of(s)]
     n = len(labels)
+    if near:
+        sol, _ = ocp.solve(s, rigid, warm=last, max_iter=GROWN_MAX_ITER, lbfgs_history=GROWN_LBFGS_HISTORY,
+                           mu_init=GROWN_MU_INIT, restoration=False)
+        if usable(sol):
+            return sol, {"skipped": "the ensemble's solve from the last optimum found a feasible iterate"}
+        say(f"the ensemble of {n} from the last optimum found no feasible iterate: from the elastic problem's answer")
     el = ocp.why_infeasible(s, last, rigid, stop_below=ELASTIC_ENOUGH)
     found = el.stats.get("success", False) or "reached" in el.stats
     if found and el.violations:
@@ -360,7 +377,9 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
             part = replace(s, active=(*(s.active or ()), *adding))
             say(f"certificate: {worst.text(s.study.name)}; the NLP's ensemble grows to {len(part.active or ())} of "
                 f"{cert.members} vehicles (+ {', '.join(adding)}), re-solving")
-            sol, elastic = grown(part, rigid, opt, say)
+            near = max((f.usage for f in cert.violations if f.member in adding), default=np.inf)
+            sol, elastic = grown(part, rigid, opt, say, near=near <= NEAR_WITHIN and not any(
+                f.equality for f in cert.violations if f.member in adding))
             s, opt = part, sol
             cert = ocp.certify(s, opt)
             history.append(dict(_round(s, opt, cert), elastic=elastic))
