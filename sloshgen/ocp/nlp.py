@@ -146,6 +146,16 @@ class Options:
     restoration: bool = True
 
 
+def jacobian_directions(nx: int, nc: int, nw: int) -> int:
+    """Directions of one forward sweep that makes the whole constraint Jacobian (CasADi's
+    ``max_num_dir`` for the NLP's functions): an interval's rows hold its node, free states and
+    controls and the next interval's, so its columns need about 2 ((1 + nc) nx + nw) + 1 colours
+    (the three-tank stage's shooting NLP: 67, for any number of members; a few more for an elastic
+    problem's slacks). CasADi's default of 64 made that Jacobian in two sweeps, each calling every
+    interval's Jacobian (jac_Phi): 99 ms a call on 9 members against 63 ms in one sweep."""
+    return max(64, 2 * ((1 + nc) * nx + nw) + 9)
+
+
 #: IPOPT's return statuses of a solve that an exception or a stop request cut short.
 INTERRUPTED = ("NonIpopt_Exception_Thrown", "User_Requested_Stop", "Unrecoverable_Exception")
 
@@ -178,6 +188,7 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
                                  lbfgs_history=opts.lbfgs_history, mu_init=opts.mu_init,
                                  restoration=opts.restoration),
                    **tr.solver_options)
+    options["oracle_options"] = {"max_num_dir": jacobian_directions(nx, nc, nw)}
     try:
         # a signal while CasADi builds the callback or the solver (it calls back into Python) comes
         # back as CasADi's RuntimeError: check_terminated below turns it into the signal's exit
