@@ -155,3 +155,32 @@ def test_a_robust_studys_nominal_stepping_stone_converges_on_a_three_tank_stage(
     nominal = optimize.stepping_stones(s, ocp.solve_rigid(s))
     assert nominal.stats["return_status"] == "Solve_Succeeded"
     assert optimize.optimality(nominal) == "optimal"
+
+
+@pytest.mark.parametrize("what", ["shooting", "radau", "elastic"])
+def test_the_constraint_jacobian_is_made_in_one_sweep(tmp_path, monkeypatch, what):
+    """CasADi colours the columns of the NLP's constraint Jacobian and makes it in sweeps of at
+    most ``max_num_dir`` directions, each calling every interval's Jacobian: the directions the
+    NLP asks for (ocp.nlp.jacobian_directions) must cover CasADi's own colouring of that Jacobian
+    (the three-tank stage's shooting NLP: 67 colours, above CasADi's default of 64), for a robust
+    ensemble, for collocation's free states and for an elastic problem's slacks."""
+    import casadi as ca
+    m = _mission(tmp_path, AUX)
+    st = m.study("slew_robust")
+    if what == "radau":
+        st = replace(st, transcription="radau", dispersions=())
+    s = ocp.setup(m.vehicle, st, "compiled")
+    rigid = ocp.solve_rigid(s)
+    seen = []
+    real = ca.nlpsol
+
+    def checked(name, plugin, prob, opts):
+        colours = ca.jacobian_sparsity(prob["g"], prob["x"]).uni_coloring().size2()
+        seen.append((colours, opts["oracle_options"]["max_num_dir"]))
+        return real(name, plugin, prob, opts)
+
+    monkeypatch.setattr(ca, "nlpsol", checked)
+    part = replace(s, active=tuple(mb.label for mb in ocp.ensemble(s))[:3]) if st.robust else s
+    ocp.solve(part, rigid, max_iter=1, elastic=what == "elastic")
+    colours, directions = seen[-1]  # the study's NLP (after the rigid programmes of its start)
+    assert colours > 64 and all(c <= d for c, d in seen), seen
