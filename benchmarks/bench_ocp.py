@@ -29,6 +29,7 @@ programme (collocation standing alone). Writes ``ocp.md`` and ``ocp.png``.
 from __future__ import annotations
 
 import argparse
+import gc
 import platform
 import statistics
 import sys
@@ -175,7 +176,7 @@ def main() -> int:
     rigid = ocp.solve_rigid(setups["compiled"])
     rows = {k: {"build": [], "solve": [], "iters": [], "g": [], "jac_g": [], "ode": [], "jac": [],
                 "T": []} for k in KINDS}
-    rock = {k: {"build": [], "solve": [], "iters": [], "T": [], "status": [], "replay": []}
+    rock = {k: {"build": [], "solve": [], "iters": [], "T": [], "status": [], "replay": [], "paired": []}
             for k in (ROCKIT if args.rockit_repeats > 0 else [])}
     for rep in range(args.repeats):
         for k in KINDS:
@@ -230,14 +231,23 @@ def main() -> int:
             if k not in rock:
                 continue
             print(f"[rockit {rep + 1}/{args.rockit_repeats}] {k}: transcribing and solving", file=sys.stderr)
+            # the machine's speed drifts by up to 2 x over minutes (other tenants): each rockit solve
+            # is paired with one of ours just before it, and the ratio is the median of the pairs'
+            # the last variant's NLP (gigabytes for the exact Hessian) collected first: its objects
+            # slowed the next solve in this process, ours more than rockit's
+            gc.collect()
+            mine, _ = ocp.solve(setups["compiled"], rigid)
+            gc.collect()
             res = rockit_solve(setups["compiled"], rigid, **kw)
             r = rock[k]
             for n in ("build", "solve", "iters", "T", "status"):
                 r[n].append(res[n])
+            r["paired"].append(res["solve"] / mine.solve_s)
             if rep == 0:  # the nodes of rockit's optimum against the simulator's RK4 replay
                 rp = ocp.replay(setups["compiled"], res["solution"], "rk4")
                 r["replay"].append(rp.metrics.get("max_node_difference", float("nan")))
-            print(f"[rockit {rep + 1}/{args.rockit_repeats}] {k}: build {res['build']:.2f} s, "
+            print(f"[rockit {rep + 1}/{args.rockit_repeats}] {k}: compiled just before {mine.solve_s:.2f} s; "
+                  f"build {res['build']:.2f} s, "
                   f"solve {res['solve']:.2f} s, {res['iters']} iterations, {res['status']}, "
                   f"T = {res['T']:.9f}", file=sys.stderr)
 
@@ -267,7 +277,8 @@ def main() -> int:
     if rock:
         lines += ["", f"The same problem in rockit {rockit_version()}, same run, {args.rockit_repeats} "
                   "repeat(s) of each variant (build: transcription and NLP construction; replay: largest "
-                  "node difference against the simulator's RK4, scaled):", "",
+                  "node difference against the simulator's RK4, scaled; solve / compiled: the median "
+                  "over the repeats of the ratio to a compiled solve run just before it):", "",
                   "| variant | build [s] | solve [s] | solve / compiled | iterations | status | T* [s] | "
                   "T* - compiled T* [s] | replay |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         Tc = statistics.median(ours["T"])
@@ -277,7 +288,8 @@ def main() -> int:
         for k, r in rock.items():
             b, sv = med(r["build"]), med(r["solve"])
             T = statistics.median(r["T"])
-            lines.append(f"| {k} | {b[0]:.2f} ± {b[1]:.2f} | {sv[0]:.2f} ± {sv[1]:.2f} | {sv[0] / base:.1f} | "
+            lines.append(f"| {k} | {b[0]:.2f} ± {b[1]:.2f} | {sv[0]:.2f} ± {sv[1]:.2f} | "
+                         f"{statistics.median(r['paired']):.1f} | "
                          f"{int(statistics.median(r['iters']))} | {r['status'][0]} | {T:.9f} | {T - Tc:+.1e} | "
                          f"{r['replay'][0]:.1e} |")
     if sweep:
