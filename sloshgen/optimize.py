@@ -75,6 +75,15 @@ GROWN_MAX_ITER = 200
 #: 200 iterations without a better feasible iterate, on the three-tank stage's ensemble of 5);
 #: from 1e-5 it stalled at T = 15.64 s in 118 iterations (40 s), from 1e-3 it was at 15.64 s after 200.
 GROWN_MU_INIT = 1e-5
+#: The stall test's window (:data:`sloshgen.ocp.nlp.STALL_ITERATIONS`, 50 elsewhere) in a growing
+#: ensemble's solves: a round's optimum is the next round's start, and the ensemble's solves stall
+#: (their best feasible cost within 1e-6 for the whole window) at iterations 44-200, half of them
+#: the window. On the three-tank stage with 25 the growth to 10 members took 55 s (369 iterations)
+#: against 132 s (857, to 11 members) with 50 in the same session, the whole robust slew 108 s
+#: against 197 s, and the refined mesh's optimum that follows is T = 15.70299 s against 15.70303 s
+#: and 15.70557 s in two runs with 50 (the spread of one run's path to the next). Where the last
+#: round is the answer it is, as with 50, a feasible iterate, not proved optimal.
+GROWN_STALL_ITERATIONS = 25
 #: A growth round's members that the last optimum keeps within this factor of every bound (the
 #: certificate's replay) are added without the elastic step (:func:`grown`): from the last
 #: optimum the ensemble's own solve, IPOPT's monotone barrier from :data:`GROWN_MU_INIT` and no
@@ -321,7 +330,7 @@ def grown(s: ocp.Problem, rigid: ocp.Solution, last: ocp.Solution, say=lambda m:
     n = len(labels)
     if near:
         sol, _ = ocp.solve(s, rigid, warm=last, max_iter=GROWN_MAX_ITER, lbfgs_history=GROWN_LBFGS_HISTORY,
-                           mu_init=GROWN_MU_INIT, restoration=False)
+                           mu_init=GROWN_MU_INIT, restoration=False, stall_iterations=GROWN_STALL_ITERATIONS)
         if usable(sol):
             return sol, {"skipped": "the ensemble's solve from the last optimum found a feasible iterate"}
         say(f"the ensemble of {n} from the last optimum found no feasible iterate: from the elastic problem's answer")
@@ -332,7 +341,7 @@ def grown(s: ocp.Problem, rigid: ocp.Solution, last: ocp.Solution, say=lambda m:
                                      because=spread_text(st, ocp.moment_spread(s, ocp.members_of(s), last.T), last.T)))
     start = el if found else last
     sol, _ = ocp.solve(s, rigid, warm=start, max_iter=GROWN_MAX_ITER, lbfgs_history=GROWN_LBFGS_HISTORY,
-                       mu_init=GROWN_MU_INIT if found else None)
+                       mu_init=GROWN_MU_INIT if found else None, stall_iterations=GROWN_STALL_ITERATIONS)
     if not usable(sol):
         raise _failed(s, sol, f"ensemble of {n}", say)
     return sol, {k: el.stats.get(k) for k in ("return_status", "iter_count")}

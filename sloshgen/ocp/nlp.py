@@ -144,6 +144,7 @@ class Options:
     # False: give up where IPOPT would need its restoration phase (no step from the start reduces
     # the constraint violation enough), for a solve that has a better fallback than restoration
     restoration: bool = True
+    stall_iterations: int = 0  # FeasibleKeeper's window (0: STALL_ITERATIONS)
 
 
 def jacobian_directions(nx: int, nc: int, nw: int) -> int:
@@ -192,7 +193,8 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     try:
         # a signal while CasADi builds the callback or the solver (it calls back into Python) comes
         # back as CasADi's RuntimeError: check_terminated below turns it into the signal's exit
-        keeper = FeasibleKeeper(v.shape[0], G.shape[0], np.array(lbg, float), np.array(ubg, float), opts.stop_below)
+        keeper = FeasibleKeeper(v.shape[0], G.shape[0], np.array(lbg, float), np.array(ubg, float), opts.stop_below,
+                                opts.stall_iterations or STALL_ITERATIONS)
         options["iteration_callback"] = keeper
         solver = ca.nlpsol("solver", "ipopt", {"x": v, "f": J, "g": G}, options)
         t_build = time.perf_counter() - t_build
@@ -223,7 +225,7 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     if keeper.reached:
         keep["reached"] = opts.stop_below
     elif keeper.stalled:
-        keep["stalled"] = {"iterations": STALL_ITERATIONS, "rtol": STALL_RTOL, "at_iteration": keeper.iteration}
+        keep["stalled"] = {"iterations": keeper.window, "rtol": STALL_RTOL, "at_iteration": keeper.iteration}
     elif keep.get("return_status") in INTERRUPTED:  # an exception inside the solve (Ctrl-C outside the CLI)
         raise RunError(f"IPOPT was stopped ({keep['return_status']}): the solve was interrupted, nothing "
                        "of it is an answer")
@@ -257,11 +259,14 @@ class FeasibleKeeper(ca.Callback):
     :data:`FEASIBLE` of every constraint (IPOPT's iterates keep the variable bounds), so a solve
     that ends outside the feasible set after passing through it still has a feasible answer:
     ``best`` = (cost, x, g, iteration). It stops the solve (IPOPT's User_Requested_Stop, with
-    ``stalled`` set) once that best cost has stalled (:data:`STALL_ITERATIONS`, :data:`STALL_RTOL`),
+    ``stalled`` set) once that best cost has stalled (over ``window`` iterations, :data:`STALL_ITERATIONS`
+    unless given; :data:`STALL_RTOL`),
     and (``reached`` set) at the first feasible iterate of cost at most ``stop_below`` if given."""
 
-    def __init__(self, nx: int, ng: int, lbg: np.ndarray, ubg: np.ndarray, stop_below: float | None = None):
+    def __init__(self, nx: int, ng: int, lbg: np.ndarray, ubg: np.ndarray, stop_below: float | None = None,
+                 window: int = STALL_ITERATIONS):
         ca.Callback.__init__(self)
+        self.window = window
         self.nx, self.ng, self.lbg, self.ubg = nx, ng, lbg, ubg
         self.stop_below = stop_below
         self.reached = False
@@ -310,7 +315,7 @@ class FeasibleKeeper(ca.Callback):
         self.iteration += 1
         self.bests.append(self.best[0] if self.best is not None else np.inf)
         self.costs.append(f)
-        K = STALL_ITERATIONS
+        K = self.window
         if len(self.bests) > K and np.isfinite(then := self.bests[-1 - K]):
             now = self.bests[-1]
             self.stalled = (then - now <= STALL_RTOL * max(1.0, abs(then))

@@ -24,7 +24,8 @@ from .shooting import Shooting, initial_guess_from, interval_function, interval_
 def solve(s: Problem, rigid: Solution | None = None, max_iter: int = 3000,
           warm: Solution | None = None, elastic: bool = False,
           lbfgs_history: int = nlp.LBFGS_HISTORY, stop_below: float | None = None,
-          mu_init: float | None = None, restoration: bool = True) -> tuple[Solution, Solution]:
+          mu_init: float | None = None, restoration: bool = True,
+          stall_iterations: int = 0) -> tuple[Solution, Solution]:
     """The slosh-aware optimum (warm-started from ``warm``, else from a rigid-body programme slow
     against the slosh, :func:`~sloshgen.ocp.rigid.gentle_start`; the rigid optimum is returned too);
     a robust study solves for its whole :func:`~sloshgen.ocp.problem.ensemble` at once.
@@ -36,7 +37,8 @@ def solve(s: Problem, rigid: Solution | None = None, max_iter: int = 3000,
     ``stop_below``: stop at the first iterate meeting every constraint at that cost or lower
     (:attr:`~sloshgen.ocp.nlp.Options.stop_below`). ``mu_init``: IPOPT's monotone barrier from
     that parameter (:func:`~sloshgen.ocp.nlp.ipopt_options`). ``restoration=False``: the solve
-    stops where IPOPT would enter its restoration phase (:attr:`~sloshgen.ocp.nlp.Options.restoration`)."""
+    stops where IPOPT would enter its restoration phase (:attr:`~sloshgen.ocp.nlp.Options.restoration`).
+    ``stall_iterations``: the window of the stall test (0: :data:`~sloshgen.ocp.nlp.STALL_ITERATIONS`)."""
     st = s.study
     rigid = rigid or solve_rigid(s)
     Phi = interval_function(s)
@@ -55,7 +57,7 @@ def solve(s: Problem, rigid: Solution | None = None, max_iter: int = 3000,
     cond = nlp.Conditions(tuple(study_constraints(s)), terminal_cost(s))
     return nlp.solve(st, tr, members, cond, T0, state_scale(s.model, warm_x), nlp.Start(warm_x, start.w, T0, free),
                      nlp.Options(st.hessian == "exact", s.kernel == "sx", max_iter, elastic, lbfgs_history,
-                                 stop_below, mu_init, restoration)), rigid
+                                 stop_below, mu_init, restoration, stall_iterations)), rigid
 
 
 def why_infeasible(s: Problem, failed: Solution | None, rigid: Solution | None = None,
