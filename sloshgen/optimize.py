@@ -686,10 +686,12 @@ def certificate_text(cert: dict) -> str:
     parts = [f"{w} bounds used up to {u:.4g}" for w, u in use.items() if u is not None]
     if eq is not None:
         parts.append(f"end conditions within {eq:.2g} of their pointing bounds")
-    n = len(cert["refinements"]) - 1
-    sub = cert["refinements"][-1]["substeps"]
-    mesh = (f"; {n} refinement{'s' if n != 1 else ''} (RK4 substeps per interval {min(sub)}..{max(sub)})"
-            if n else "")
+    hist = cert["refinements"]  # one entry per solve: a growth round of the ensemble or a finer mesh
+    n = sum(a["substeps"] != b["substeps"] for a, b in zip(hist, hist[1:]))
+    rounds = sum(a["substeps"] == b["substeps"] for a, b in zip(hist, hist[1:]))
+    sub = hist[-1]["substeps"]
+    mesh = (f"; {rounds} growth round{'s' if rounds != 1 else ''} of the ensemble" if rounds else "") + (
+        f"; {n} refinement{'s' if n != 1 else ''} (RK4 substeps per interval {min(sub)}..{max(sub)})" if n else "")
     verdict = "certified" if cert["certified"] else "NOT certified"
     members = f", {cert['members']} members" if cert["members"] > 1 else ""
     return (f"certificate ({cert['integrator']}, {cert['points_per_interval']} points per interval{members}): "

@@ -252,3 +252,17 @@ def test_a_growing_ensemble_no_programme_holds_is_refused_with_the_relaxation_it
     nominal = optimize.stepping_stones(s, rigid)
     sol, _ = ocp.solve(s, rigid, warm=nominal, max_iter=500)
     assert sol.stats["return_status"] == "Solve_Succeeded" and len(sol.member_labels) == 3
+
+
+def test_the_certificate_line_tells_growth_rounds_from_mesh_refinements():
+    """The history holds one entry per solve: a robust ensemble's growth rounds keep the mesh, a
+    refinement changes it. The summary's certificate line counted every entry as a refinement (a
+    four-tank bus: '7 refinements' for 6 growth rounds and 1 refinement)."""
+    base = {"integrator": "dop853", "points_per_interval": 40, "members": 21, "certified": True,
+            "findings": [{"where": "path", "usage": 0.99, "allowed": 1.002}]}
+    coarse, fine = [2] * 4, [2, 8, 4, 2]
+    grown = [{"substeps": coarse, "members": ["nominal"] + ["m"] * k} for k in (0, 2, 4)]
+    text = optimize.certificate_text(dict(base, refinements=grown + [{"substeps": fine, "members": ["m"] * 5}]))
+    assert text.endswith("; 2 growth rounds of the ensemble; 1 refinement (RK4 substeps per interval 2..8)")
+    assert "refinement" not in optimize.certificate_text(dict(base, refinements=grown))
+    assert optimize.certificate_text(dict(base, refinements=grown[:1])).endswith("path bounds used up to 0.99")
