@@ -400,7 +400,8 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
             break
         refinements += 1
         n_grown = sum(a != b for a, b in zip(factors, s.study.refinement or (1,) * s.study.intervals))
-        say(f"certificate: {worst.text(s.study.name)}; {n_grown} intervals refined, re-solving")
+        say(f"certificate: {worst.text(s.study.name)}; refinement {refinements}: {n_grown} intervals refined, "
+            "re-solving")
         finer = ocp.refined(s, factors)
         if s.study.robust:
             # the last optimum is a near-feasible start on the finer mesh: IPOPT's monotone barrier
@@ -692,7 +693,9 @@ def certificate_text(cert: dict) -> str:
     sub = hist[-1]["substeps"]
     mesh = (f"; {rounds} growth round{'s' if rounds != 1 else ''} of the ensemble" if rounds else "") + (
         f"; {n} refinement{'s' if n != 1 else ''} (RK4 substeps per interval {min(sub)}..{max(sub)})" if n else "")
-    verdict = "certified" if cert["certified"] else "NOT certified"
+    # the verdict's tolerance said with it: a path bound "used up to 1.002" is within it, not over
+    tol = f"tolerance {100 * cert['tolerance']:g} % of each bound"
+    verdict = f"certified ({tol})" if cert["certified"] else f"NOT certified ({tol} asked)"
     members = f", {cert['members']} members" if cert["members"] > 1 else ""
     return (f"certificate ({cert['integrator']}, {cert['points_per_interval']} points per interval{members}): "
             f"{verdict}; " + ", ".join(parts) + mesh)
@@ -831,7 +834,8 @@ def plot_dispersed(out, res: StudyResult, plt) -> str:
             bound = check[label]["measures"][n]["bound"]
             axs[j].plot(np.sort(c[:, j]) / bound, np.linspace(0, 1, c.shape[0]), label=label)
         axs[j].axvline(1.0, color="k", lw=0.6, ls=":")
-        axs[j].set_xlabel(n.replace("_", " ") + "\n/ bound", fontsize=7)
+        axs[j].set_xlabel(n.replace("_deg_s", " [deg/s]").replace("_deg", " [deg]").replace("_", " ")
+                          + "\n/ bound", fontsize=7)
     axs[0].set_ylabel("fraction of runs")
     axs[0].legend(fontsize=7)
     fig.suptitle(f"study {res.setup.study.name}: terminal measures on the dispersed vehicles")

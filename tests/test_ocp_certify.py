@@ -258,7 +258,7 @@ def test_the_certificate_line_tells_growth_rounds_from_mesh_refinements():
     """The history holds one entry per solve: a robust ensemble's growth rounds keep the mesh, a
     refinement changes it. The summary's certificate line counted every entry as a refinement (a
     four-tank bus: '7 refinements' for 6 growth rounds and 1 refinement)."""
-    base = {"integrator": "dop853", "points_per_interval": 40, "members": 21, "certified": True,
+    base = {"integrator": "dop853", "points_per_interval": 40, "members": 21, "certified": True, "tolerance": 2e-3,
             "findings": [{"where": "path", "usage": 0.99, "allowed": 1.002}]}
     coarse, fine = [2] * 4, [2, 8, 4, 2]
     grown = [{"substeps": coarse, "members": ["nominal"] + ["m"] * k} for k in (0, 2, 4)]
