@@ -124,10 +124,13 @@ class StudyResult:
     replays: dict  # label -> Replay (DOP853), plus "optimum (rk4)"
     summary: dict
     robust_values: dict = field(default_factory=dict)  # label -> (runs, measures) of a robust check
+    # the vehicle as the mission gave it (vehicle_id): the setup's is its body-axes, quaternion
+    # form, whose digest differs, so a second run into the same --out was refused as another vehicle's
+    vehicle: Any = None
 
     def write(self, out, plots: bool = True) -> list[str]:
         """``solution.json``, ``solution.npz`` and the plots into ``out``, all or nothing."""
-        st, v = self.setup.study, self.setup.vehicle
+        st, v = self.setup.study, self.vehicle if self.vehicle is not None else self.setup.vehicle
         owner = Owner("optimize", f"study {st.name}", inputs_digest(replace(v, source=""), replace(st, refinement=())),
                       {"kernel": self.summary.get("kernel"), "transcription": st.transcription}, vehicle_id(v))
         staged = Staging(out, owner)
@@ -284,7 +287,7 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
     summ = summary(s, opt, comps, replays, kernel, time.perf_counter() - t0, robust, (cert, history))
     summ["diagnosis"] = ocp.diagnose_report(s)
     values = {k: c["values"] for k, c in (robust or {}).get("check", {}).items()}
-    return StudyResult(s, opt, comps, replays, summ, values)
+    return StudyResult(s, opt, comps, replays, summ, values, vehicle=v)
 
 
 def stepping_stones(s: ocp.Problem, rigid: ocp.Solution) -> ocp.Solution:
@@ -641,13 +644,14 @@ def summary_text(sm: dict) -> str:
         T_ms = sm["comparisons"]["shooting optimum"]["T_s"]
         lines.append(f"  against multiple shooting: T = {T_ms:.6f} s; collocation - shooting "
                      f"{o['T_s'] - T_ms:+.2e} s, the two transcriptions' difference")
-    rows = [("optimum (slosh-aware)", sm["replay"]["dop853"])]
+    rows = [(optimum_label(sm.get("robust") is not None), sm["replay"]["dop853"])]
     rows += [(label, c["replay_on_slosh_model"]) for label, c in sm["comparisons"].items()]
     tanks = [k[len("deflection_deg_at_end_"):] for k in rows[0][1] if k.startswith("deflection_deg_at_end_")]
-    lines.append("  on the slosh model:            attitude err [deg]  rate [deg/s]  "
+    w = max(26, *(len(label) for label, _ in rows))
+    lines.append("  on the slosh model:            " + " " * (w - 26) + "attitude err [deg]  rate [deg/s]  "
                  + "  ".join(f"{t} slosh at end / after [deg]" for t in tanks))
     for label, m in rows:
-        lines.append(f"    {label:<26} {m['attitude_error_deg_at_end']:>12.2e}  {m['rate_deg_s_at_end']:>12.2e}  "
+        lines.append(f"    {label:<{w}} {m['attitude_error_deg_at_end']:>12.2e}  {m['rate_deg_s_at_end']:>12.2e}  "
                      + "  ".join(f"{m['deflection_deg_at_end_' + t]:>14.3g} / "
                                  f"{m['max_deflection_deg_after_' + t]:<10.3g}" for t in tanks))
     pa = sm["path"]
@@ -676,6 +680,12 @@ def summary_text(sm: dict) -> str:
                      + ", ".join(f"{t} {d:.3g}" for t, d in co["max_deflection_deg"].items()) + " deg")
     lines += [f"  warning: {w}" for w in sm["warnings"]]
     return "\n".join(lines)
+
+
+def optimum_label(robust: bool) -> str:
+    """The optimum's name in the summary's table and the plots' legends: a robust study's beside
+    its nominal optimum (slosh-aware too) says which it is."""
+    return "robust optimum (slosh-aware)" if robust else "optimum (slosh-aware)"
 
 
 def certificate_text(cert: dict) -> str:
@@ -749,7 +759,7 @@ def _plot_controls(plt, res: StudyResult):
     st = res.setup.study
     names = control_names(st)
     unit = "N m" if st.control == "torque" else "deg"
-    series = [("optimum (slosh-aware)", res.optimum)] + list(res.comparisons.items())
+    series = [(optimum_label(st.robust), res.optimum)] + list(res.comparisons.items())
     nc = len(names)
     fig, axc = plt.subplots(2, nc, figsize=(8 if nc == 1 else 4.2 * nc, 5.5), sharex=True, squeeze=False)
     for label, sol in series:
@@ -784,7 +794,7 @@ def _plot_attitude(plt, res: StudyResult):
     for label in ["optimum"] + list(res.comparisons):
         d = res.replays[label].derived
         t = d.get("t")
-        name = "optimum (slosh-aware)" if label == "optimum" else label
+        name = optimum_label(st.robust) if label == "optimum" else label
         if pitch:
             ax[0].plot(t, d.get("pitch"), label=name)
             ax[1].plot(t, d.get("omega_body[1]"), label=name)
@@ -809,7 +819,7 @@ def _plot_slosh(plt, res: StudyResult):
     for i, tk in enumerate(tanks):
         for label in ["optimum"] + list(res.comparisons):
             d = res.replays[label].derived
-            name = "optimum (slosh-aware)" if label == "optimum" else label
+            name = optimum_label(st.robust) if label == "optimum" else label
             axs[i, 0].semilogy(d.get("t"), np.maximum(d.get(f"deflection_{tk}"), 1e-6), label=name)
         if st.terminal in ("hard", "bounds"):
             axs[i, 0].axhline(st.slosh_deg, color="k", lw=0.6, ls=":")

@@ -507,6 +507,22 @@ def test_infeasible_optimisation_writes_nothing(tmp_path):
     assert not (tmp_path / "opt").exists()
 
 
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler and make")
+def test_an_optimisation_run_again_into_its_own_directory_replaces_it(tmp_path):
+    """The marker named the setup's vehicle (its body-axes, quaternion form), the claim the
+    mission's: the same study run again into the same --out was refused as another vehicle's."""
+    cfg = tmp_path / "v.toml"
+    cfg.write_text(merged(CONFIG, "[study.slew]\nintervals = 12\n"))
+    for _ in range(2):
+        p = run("optimize", "slew", "--config", str(cfg), "--no-plots", "--quiet", "--out", "opt", cwd=tmp_path)
+        assert p.returncode == 0, p.stderr[-2000:]
+    assert json.loads((tmp_path / "opt" / "solution.json").read_text())["study"] == "slew"
+    other = tmp_path / "w.toml"  # another vehicle's numbers: still refused without --replace
+    other.write_text(cfg.read_text().replace("mu = 3.986004418e14", "mu = 4.9048695e12"))
+    p = run("optimize", "slew", "--config", str(other), "--no-plots", "--quiet", "--out", "opt", cwd=tmp_path)
+    one_line(p, 2, "--out", "for vehicle upper_stage", "--replace")
+
+
 # ---------------------------------------------------------------------------------------------
 # 10. Documentation and interaction
 # ---------------------------------------------------------------------------------------------
