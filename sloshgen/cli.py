@@ -4,10 +4,12 @@ error classes to exit statuses (bad input 2, environment or failed run 1, Ctrl-C
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import signal
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -450,14 +452,38 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _in_gc_callback(frame) -> bool:
+    """Whether ``frame`` runs inside one of the garbage collector's callbacks (distributed
+    registers one in a process that holds a Dask scheduler)."""
+    codes = {getattr(getattr(cb, "__func__", cb), "__code__", None) for cb in gc.callbacks}
+    while frame is not None:
+        if frame.f_code in codes:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _raised_outside_gc(signum, frame) -> bool:
+    """False where the signal landed in a garbage collector's callback, which prints an exception
+    raised there with its traceback and drops it: the signal is sent again 50 ms later instead."""
+    if not _in_gc_callback(frame):
+        return True
+    again = threading.Timer(0.05, os.kill, (os.getpid(), signum))
+    again.daemon = True
+    again.start()
+    return False
+
+
 def _terminate(signum, frame):
     TERMINATION["requested"] = True
-    raise Terminated()
+    if _raised_outside_gc(signum, frame):
+        raise Terminated()
 
 
 def _interrupt(signum, frame):
     TERMINATION["interrupted"] = True
-    raise KeyboardInterrupt()
+    if _raised_outside_gc(signum, frame):
+        raise KeyboardInterrupt()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sloshgen.errors import Terminated
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -205,3 +207,33 @@ def test_a_signal_while_figures_are_drawn_side_by_side_leaves_nothing(tmp_path, 
     assert "Traceback" not in err, err[-3000:]
     assert not [k for k in kids if _alive(k)], "a child drawing a figure outlived the command"
     assert not out.exists() and [q.name for q in tmp_path.iterdir()] == []
+
+
+@pytest.mark.parametrize("sig,exc", [(signal.SIGTERM, Terminated), (signal.SIGINT, KeyboardInterrupt)])
+def test_a_signal_inside_a_garbage_collector_callback_is_raised_after_it(sig, exc):
+    """A SIGTERM that landed in distributed's gc callback (its GCDiagnosis, in the process holding
+    the Dask scheduler) raised Terminated there, which Python prints with a traceback and drops
+    (the full suite caught it once): the handler sends the signal again after the callback."""
+    import gc
+
+    from sloshgen import cli
+    from sloshgen.errors import TERMINATION
+
+    fired: list[int] = []
+
+    def callback(phase, info):
+        if phase == "start" and not fired:
+            fired.append(1)
+            signal.raise_signal(sig)  # its Python handler runs here, inside the callback
+
+    previous = signal.signal(sig, cli._terminate if sig == signal.SIGTERM else cli._interrupt)
+    gc.callbacks.append(callback)
+    try:
+        with pytest.raises(exc):
+            gc.collect()
+            time.sleep(2)  # the signal sent again arrives here
+        assert fired
+    finally:
+        gc.callbacks.remove(callback)
+        signal.signal(sig, previous)
+        TERMINATION.update(requested=False, interrupted=False)
