@@ -177,8 +177,10 @@ def describe(st: Study) -> str:
     text = (f"{turn} slew {settle}, gravity {st.gravity}, with {amount(st.bound, 'N m')} of torque "
             f"({amount(st.rate_bound, 'N m/s')}): minimum time plus effort, ")
     if st.robust:
-        return text + (f"such that every member of an ensemble of {len(st.dispersions)} dispersions at "
-                       f"-+{st.ensemble_sigma:g} sigma ends within {st.pointing_deg:g} deg and "
+        n = len(st.dispersions)
+        return text + (f"such that every member of an ensemble of {1 + 2 * n} vehicles (the nominal, and each of "
+                       f"{n} dispersions alone at -{st.ensemble_sigma:g} and +{st.ensemble_sigma:g} sigma) "
+                       f"ends within {st.pointing_deg:g} deg and "
                        f"{st.pointing_rate_deg:g} deg/s of the target with slosh below {st.slosh_deg:g} deg "
                        f"and {st.slosh_rate_deg:g} deg/s")
     return text + f"ending at rest with the propellant at rest, slosh within {st.slosh_max_deg:g} deg throughout"
