@@ -227,6 +227,9 @@ def test_a_signal_inside_a_garbage_collector_callback_is_raised_after_it(sig, ex
             signal.raise_signal(sig)  # its Python handler runs here, inside the callback
 
     previous = signal.signal(sig, cli._terminate if sig == signal.SIGTERM else cli._interrupt)
+    # a test runner's worker may start with the signal blocked (the full suite's did SIGTERM once):
+    # then it would wait, undelivered, and the handler under test would never run
+    mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, {sig})
     gc.callbacks.append(callback)
     try:
         with pytest.raises(exc):
@@ -235,5 +238,6 @@ def test_a_signal_inside_a_garbage_collector_callback_is_raised_after_it(sig, ex
         assert fired
     finally:
         gc.callbacks.remove(callback)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         signal.signal(sig, previous)
         TERMINATION.update(requested=False, interrupted=False)
