@@ -18,8 +18,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sloshgen.errors import Terminated
-
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -209,35 +207,35 @@ def test_a_signal_while_figures_are_drawn_side_by_side_leaves_nothing(tmp_path, 
     assert not out.exists() and [q.name for q in tmp_path.iterdir()] == []
 
 
-@pytest.mark.parametrize("sig,exc", [(signal.SIGTERM, Terminated), (signal.SIGINT, KeyboardInterrupt)])
+GC_SIGNAL = """
+import gc, signal, sys, time
+from sloshgen import cli
+sig = signal.Signals[sys.argv[1]]
+fired = []
+
+def callback(phase, info):
+    if phase == "start" and not fired:
+        fired.append(1)
+        signal.raise_signal(sig)  # its Python handler runs here, inside the callback
+
+signal.signal(sig, cli._terminate if sig == signal.SIGTERM else cli._interrupt)
+gc.callbacks.append(callback)
+try:
+    gc.collect()
+    time.sleep(2)  # the signal sent again arrives here
+    print("not raised")
+except BaseException as exc:
+    print("raised", type(exc).__name__, "after the callback" if fired else "before it")
+"""
+
+
+@pytest.mark.parametrize("sig,exc", [("SIGTERM", "Terminated"), ("SIGINT", "KeyboardInterrupt")])
 def test_a_signal_inside_a_garbage_collector_callback_is_raised_after_it(sig, exc):
     """A SIGTERM that landed in distributed's gc callback (its GCDiagnosis, in the process holding
     the Dask scheduler) raised Terminated there, which Python prints with a traceback and drops
-    (the full suite caught it once): the handler sends the signal again after the callback."""
-    import gc
-
-    from sloshgen import cli
-    from sloshgen.errors import TERMINATION
-
-    fired: list[int] = []
-
-    def callback(phase, info):
-        if phase == "start" and not fired:
-            fired.append(1)
-            signal.raise_signal(sig)  # its Python handler runs here, inside the callback
-
-    previous = signal.signal(sig, cli._terminate if sig == signal.SIGTERM else cli._interrupt)
-    # a test runner's worker may start with the signal blocked (the full suite's did SIGTERM once):
-    # then it would wait, undelivered, and the handler under test would never run
-    mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, {sig})
-    gc.callbacks.append(callback)
-    try:
-        with pytest.raises(exc):
-            gc.collect()
-            time.sleep(2)  # the signal sent again arrives here
-        assert fired
-    finally:
-        gc.callbacks.remove(callback)
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-        signal.signal(sig, previous)
-        TERMINATION.update(requested=False, interrupted=False)
+    (the full suite caught it once): the handler sends the signal again after the callback. In a
+    fresh interpreter: a test runner's worker has signal state of its own."""
+    p = subprocess.run([sys.executable, "-c", GC_SIGNAL, sig], capture_output=True, text=True, timeout=60,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert p.stdout.strip() == f"raised {exc} after the callback", (p.stdout, p.stderr[-2000:])
+    assert "Traceback" not in p.stderr and "Exception ignored" not in p.stderr, p.stderr[-2000:]
