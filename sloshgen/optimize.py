@@ -389,9 +389,9 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
             part = replace(s, active=(*(s.active or ()), *adding))
             say(f"certificate: {worst.text(s.study.name)}; the NLP's ensemble grows to {len(part.active or ())} of "
                 f"{cert.members} vehicles (+ {', '.join(adding)}), re-solving")
-            near = max((f.usage for f in cert.violations if f.member in adding), default=np.inf)
-            sol, elastic = grown(part, rigid, opt, say, near=near <= NEAR_WITHIN and not any(
-                f.equality for f in cert.violations if f.member in adding))
+            theirs = [f for f in cert.violations if f.member in adding]
+            near = bool(theirs) and all(not f.equality and f.usage <= NEAR_WITHIN for f in theirs)
+            sol, elastic = grown(part, rigid, opt, say, near=near)
             s, opt = part, sol
             cert = ocp.certify(s, opt)
             history.append(dict(_round(s, opt, cert), elastic=elastic))
