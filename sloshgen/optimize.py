@@ -52,9 +52,7 @@ MAX_REFINEMENTS = 4
 #: Iterations allowed to a robust study's whole ensemble, solved at once from the nominal optimum,
 #: before it is grown member by member instead (:func:`certified`): the built-in ensemble of 11
 #: converges in 24; on a three-tank stage with a short pendulum off the pitch plane 17 members
-#: were at a constraint violation of 0.27 after 300 iterations (0.9 s each). The same limit holds a
-#: robust re-solve on a refined mesh from the last optimum (the built-in one takes 46) before it
-#: starts from the elastic answer instead.
+#: were at a constraint violation of 0.27 after 300 iterations (0.9 s each).
 WHOLE_MAX_ITER = 60
 #: The whole robust ensemble is solved at once from the nominal optimum only where the nominal
 #: programme keeps every member within this factor of every bound (the certificate's replay);
@@ -65,7 +63,8 @@ WHOLE_WITHIN = 2.0
 #: Members of a robust ensemble added to the NLP per round of :func:`certified` (the worst first).
 MEMBERS_PER_ROUND = 2
 #: Iterations allowed to each solve of a growing ensemble (:func:`grown`; the built-in rounds take
-#: 18-65), a robust re-solve on a refined mesh from the elastic answer included. One that stops there at a
+#: 18-65), a robust re-solve on a refined mesh included (the built-in one takes 46 from the last
+#: optimum; with no feasible iterate there, it starts from the elastic answer). One that stops there at a
 #: feasible iterate (its start, the elastic answer, is one) is the round's programme: the next
 #: round starts from it, and as the last it is written as a feasible solution, not proved optimal.
 GROWN_MAX_ITER = 200
@@ -76,14 +75,14 @@ GROWN_MAX_ITER = 200
 #: from 1e-5 it stalled at T = 15.64 s in 118 iterations (40 s), from 1e-3 it was at 15.64 s after 200.
 GROWN_MU_INIT = 1e-5
 #: The stall test's window (:data:`sloshgen.ocp.nlp.STALL_ITERATIONS`, 50 elsewhere) in a growing
-#: ensemble's solves: a round's optimum is the next round's start, and the ensemble's solves stall
-#: (their best feasible cost within 1e-6 for the whole window) at iterations 44-200, half of them
-#: the window. On the three-tank stage with 25 the growth to 10 members took 55 s (369 iterations)
-#: against 132 s (857, to 11 members) with 50 in the same session, the whole robust slew 108 s
-#: against 197 s, and the refined mesh's optimum that follows is T = 15.70299 s against 15.70303 s
-#: and 15.70557 s in two runs with 50 (the spread of one run's path to the next). Where the last
-#: round is the answer it is, as with 50, a feasible iterate, not proved optimal.
-GROWN_STALL_ITERATIONS = 25
+#: ensemble's solves and a robust re-solve on a refined mesh: a round's optimum is the next round's
+#: start, and the ensemble's solves stall (their best feasible cost within 1e-6 for the whole
+#: window) at iterations 44-200, half of them the window. On the three-tank stage with 25 the
+#: growth to 10 members took 55 s (369 iterations) against 132 s (857, to 11 members) with 50 in
+#: the same session; with 15, 48 s (328 iterations), every round at the same optimum as with 25 to
+#: 1e-5 s: the best cost of these rounds moved by at most 1e-5 (relative) after its first 5
+#: iterations at it. Where the last round is the answer it is a feasible iterate, not proved optimal.
+GROWN_STALL_ITERATIONS = 15
 #: A growth round's members that the last optimum keeps within this factor of every bound (the
 #: certificate's replay) are added without the elastic step (:func:`grown`): from the last
 #: optimum the ensemble's own solve, IPOPT's monotone barrier from :data:`GROWN_MU_INIT` and no
@@ -412,15 +411,20 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
             # wandered: the built-in ensemble's refined mesh in 22 iterations (4.9 s) against 46
             # (7.4 s) at the same T; the three-tank stage's 60 reached a feasible T = 15.706 s
             # against 29.95 s, and its refined mesh took 108 s against 154 s to the same optimum
-            new, _ = ocp.solve(finer, rigid, warm=opt, max_iter=WHOLE_MAX_ITER, mu_init=GROWN_MU_INIT,
-                               lbfgs_history=GROWN_LBFGS_HISTORY)
+            # with the growth rounds' stall window, and a stalled re-solve taken as it is: the
+            # three-tank stage's refined mesh stalled at T = 15.7054 s in 53 iterations (19 s),
+            # where 60 iterations without the window and a restart from their end for 80 more
+            # (47 s) reached 15.7030 s: 0.016 % of the horizon for 28 s
+            new, _ = ocp.solve(finer, rigid, warm=opt, max_iter=GROWN_MAX_ITER, mu_init=GROWN_MU_INIT,
+                               lbfgs_history=GROWN_LBFGS_HISTORY, stall_iterations=GROWN_STALL_ITERATIONS)
         else:
             new, _ = ocp.solve(finer, rigid, warm=opt)
         refound: dict | None = None  # the elastic step's statistics, when the re-solve needed it
-        if usable(new) and not new.stats.get("success") and s.study.robust:
-            # stopped at a feasible iterate far from the optimum (the three-tank stage's first
-            # feasible one on its finer mesh: T = 26.5 s, against 15.7 s on the coarse mesh): on
-            # from it with the monotone barrier from a small mu, which keeps the iterates feasible
+        if usable(new) and not new.stats.get("success") and "stalled" not in new.stats and s.study.robust:
+            # stopped at the iteration limit at a feasible iterate, possibly far from the optimum
+            # (the three-tank stage's first feasible one on its finer mesh had T = 26.5 s, against
+            # 15.7 s on the coarse mesh): on from it with the monotone barrier from a small mu, which
+            # keeps the iterates feasible
             say("the refined mesh's re-solve stopped at a feasible iterate: on from it")
             more, _ = ocp.solve(finer, rigid, warm=new, max_iter=GROWN_MAX_ITER, lbfgs_history=GROWN_LBFGS_HISTORY,
                                 mu_init=GROWN_MU_INIT)
