@@ -77,9 +77,11 @@ def signals_held(deliver: bool = True) -> Iterator[list[int]]:
     the cluster assigned and closed by the caller.)
 
     ``deliver=False``: only recorded in :data:`TERMINATION`, for :func:`check_terminated` to raise
-    after the C code that called the block returns. This is for a Python callback inside IPOPT:
-    an exception raised there, even in a conversion of CasADi's arguments, is printed by the
-    binding with its traceback and then lost. The callback sees the list and asks IPOPT to stop.
+    after the C code that called the block returns. This is for IPOPT's solve and its Python
+    callback: an exception raised in the callback, even in a conversion of CasADi's arguments, is
+    printed by the binding with its traceback and then lost, and one raised while CasADi checks
+    for signals in its own evaluations is printed as a WARNING line. The callback sees the list
+    and asks IPOPT to stop.
     A SIGTERM whose previous handler is the default one is delivered all the same (it ends the
     process, as it would have).
 

@@ -51,7 +51,11 @@ def test_a_signal_inside_ipopt_publishes_nothing(tmp_path, stage, sig, k):
         pytest.fail(f"the study finished within {delay:.2f} s of '{stage}': the test's signal came too late")
     assert status == expected, (status, err[-1500:])
     assert "Traceback" not in err, err[-3000:]
-    assert err.strip().splitlines()[-1] in ("sloshgen: interrupted", "sloshgen: terminated")
+    # one line: CasADi printed a WARNING ("KeyboardInterruptException") of its own before it where
+    # the signal landed in an evaluation of the NLP's functions rather than in IPOPT's callback
+    after = err.split(stage, 1)[1].splitlines()[1:]
+    assert after[-1] in ("sloshgen: interrupted", "sloshgen: terminated"), err[-1500:]
+    assert not [ln for ln in after if "CasADi" in ln or "WARNING" in ln], err[-1500:]
     assert not out.exists(), sorted(p.name for p in out.iterdir())
     assert [p.name for p in tmp_path.iterdir()] == []  # no staging left beside it either
 

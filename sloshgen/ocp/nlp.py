@@ -199,7 +199,13 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
         solver = ca.nlpsol("solver", "ipopt", {"x": v, "f": J, "g": G}, options)
         t_build = time.perf_counter() - t_build
         t_start = time.perf_counter()
-        res = solver(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        # held for the whole solve, not only inside the callback: CasADi checks for signals while
+        # it evaluates the NLP's functions, and a handler raising there became its
+        # KeyboardInterruptException, printed as a WARNING line of its own before the CLI's one-line
+        # answer; held, the signal is recorded and the next iteration's callback stops IPOPT
+        with signals_held(deliver=False) as arrived:
+            keeper.arrived = arrived
+            res = solver(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     finally:
         # Ctrl-C or SIGTERM inside IPOPT comes back as a return status (NonIpopt_Exception_Thrown),
         # not as the exception: an interrupted solve must never be taken for an answer
@@ -275,6 +281,7 @@ class FeasibleKeeper(ca.Callback):
         self.bests: list[float] = []  # the best feasible cost after each iteration (inf: none yet)
         self.costs: list[float] = []  # each iterate's cost, feasible or not
         self.stalled = False
+        self.arrived: list[int] = []  # signals held around the solve (nlp.solve sets the list)
         self.construct("feasible_keeper", {})
 
     def get_n_in(self):
@@ -304,7 +311,7 @@ class FeasibleKeeper(ca.Callback):
         # the binding and lost; held, it stops IPOPT and check_terminated raises it after the solve
         with signals_held(deliver=False) as arrived:
             stop = self._iterate(arg)
-        return [1 if stop or arrived else 0]
+        return [1 if stop or arrived or self.arrived else 0]
 
     def _iterate(self, arg) -> bool:
         g = np.array(arg[2]).ravel()
