@@ -135,6 +135,11 @@ class _Bar:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+            if not sys.stderr.isatty():
+                # into a file or a pipe the cleared bar leaves its line open ("\r" and blanks): the
+                # next message would continue it
+                print(file=sys.stderr)
+                _BAR_DRAWN[0] = False
 
 
 def _bar(args, total: int, desc: str, unit: str) -> _Bar:

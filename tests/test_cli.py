@@ -87,6 +87,23 @@ def test_the_final_line_starts_a_line_of_its_own_after_a_progress_bar(capsys):
     assert cli._BAR_DRAWN[0] is False
 
 
+def test_a_closed_progress_bar_ends_its_line_in_a_file(capsys, monkeypatch):
+    """A bar drawn into a file or a pipe and closed at the end of its run leaves the line open (its
+    "\\r" and blanks): the next message continued it (the burn's bar and the summary after it)."""
+    import argparse as ap
+
+    from sloshgen import cli
+
+    monkeypatch.setattr(cli._Bar, "DELAY_S", 0.0)
+    bar = cli._bar(ap.Namespace(quiet=False), 10, "burn (dop853)", "out")
+    bar.update(5)
+    bar.close()
+    print("next message", file=sys.stderr)
+    err = capsys.readouterr().err
+    assert "burn (dop853)" in err and err.endswith("\nnext message\n"), repr(err)
+    assert cli._BAR_DRAWN[0] is False
+
+
 @pytest.mark.parametrize("flag", ["--version", "--help"])
 def test_version_and_help_import_neither_sympy_nor_casadi(flag):
     """`sloshgen --version` and `--help` stay light: the mission layer (CasADi, sympy) is imported
