@@ -161,11 +161,13 @@ def _failed(s: ocp.Problem, sol: ocp.Solution, stage: str = "", say=lambda m: No
     if not why.stats.get("success", False):  # from a diverged iterate: from the study's own start
         why = ocp.why_infeasible(s, None)
     found = why.violations if why.stats.get("success", False) else ()
+    # solved with no bound moved: the bounds can be met, IPOPT did not find its way there
+    met = why.T if why.stats.get("success", False) and not found else None
     because = ""
     if s.study.robust:  # what in the ensemble's vehicles could make it so
         because = spread_text(s.study, ocp.moment_spread(s, ocp.members_of(s), sol.T), sol.T)
-    return RunError(not_converged(s.study, sol.stats, stage, found, ocp.bounding_keys(s), relaxed_failed=not found,
-                                  because=because))
+    return RunError(not_converged(s.study, sol.stats, stage, found, ocp.bounding_keys(s),
+                                  relaxed_failed=not found and met is None, because=because, met_T=met))
 
 
 def _where(at: str) -> str:
@@ -174,7 +176,7 @@ def _where(at: str) -> str:
 
 
 def not_converged(st: Study, stats: dict | None, stage: str = "", violations=(), keys=(), relaxed_failed=False,
-                  because: str = "") -> str:
+                  because: str = "", met_T: float | None = None) -> str:
     """One line: why there is no solution, naming the constraints violated at IPOPT's last iterate
     (``violations``: :attr:`sloshgen.ocp.Solution.violations`) and the study keys that bound them,
     else the bounds to loosen; ``stage``: the solve that failed when it is not the study's last
@@ -182,7 +184,8 @@ def not_converged(st: Study, stats: dict | None, stage: str = "", violations=(),
     (:func:`sloshgen.ocp.bounding_keys`), listed whenever the relaxed problem found no solution
     either (``relaxed_failed``). ``stats`` None: no solve failed, the elastic problem alone showed
     that the bounds cannot all be met (:func:`grown`); ``because``: what in the vehicles makes them
-    so (:func:`spread_text`), said with the relaxation or in place of the keys."""
+    so (:func:`spread_text`), said with the relaxation or in place of the keys; ``met_T``: the
+    relaxed problem was solved with no bound moved, at that horizon (the bounds can be met)."""
     status = "unknown status" if stats is None else stats.get("return_status", "unknown status")
     where = f"optimize {st.name}" + (f" ({stage})" if stage else "")
     if violations:
@@ -204,6 +207,10 @@ def not_converged(st: Study, stats: dict | None, stage: str = "", violations=(),
     if status == "Maximum_WallTime_Exceeded":
         return (f"{where}: IPOPT did not converge within study.{st.name}.max_solve_s = {st.max_solve_s:g} s, "
                 "and none of its iterates met every constraint; no solution written")
+    if met_T is not None:
+        return (f"{where}: IPOPT did not converge ({status}) although the bounds can be met: its relaxed "
+                f"problem (every bound elastic, a local solve) moved none of them, at T = {met_T:.4g} s; "
+                f"more study.{st.name}.intervals may give IPOPT a way there; no solution written")
     if relaxed_failed and because:
         return (f"{where}: IPOPT did not converge ({status}), nor its relaxed problem: {because}; loosen "
                 f"study.{st.name}.pointing_rate_deg or narrow study.{st.name}.dispersion; no solution written")

@@ -203,6 +203,20 @@ def test_the_optimum_says_how_it_was_proved_and_a_failed_relaxation_lists_the_ke
     assert "loosen one of study.slew.{bound, rate_bound, slosh_max_deg" in line
 
 
+
+def test_a_failed_solve_whose_relaxation_moves_no_bound_says_the_bounds_can_be_met(coarse, monkeypatch):
+    """Where IPOPT finds no feasible iterate but the elastic problem is solved with every slack at
+    zero, the bounds can be met and IPOPT did not find its way there: the line says so and at which
+    T, instead of "its relaxed problem found no solution either" and a list of keys to loosen (a
+    three-tank stage's robust slew on 16 intervals: its relaxed problem met every bound at T = 29.6 s)."""
+    relaxed = replace(coarse.optimum, T=29.64, stats={"return_status": "Solve_Succeeded", "success": True},
+                      violations=())
+    monkeypatch.setattr(optimize.ocp, "why_infeasible", lambda *a, **k: relaxed)
+    failed = replace(coarse.optimum, stats={"return_status": "Maximum_Iterations_Exceeded", "success": False})
+    line = str(optimize._failed(coarse.setup, failed, "ensemble of 5"))
+    assert "Maximum_Iterations_Exceeded" in line and "the bounds can be met" in line and "T = 29.64 s" in line
+    assert "loosen" not in line and "no solution either" not in line and "no solution written" in line
+
 def test_slosh_that_grows_over_the_coast_is_warned_with_the_rate_that_would_hold_it(coarse):
     """A bob within its end boxes swings on with amplitude sqrt(theta^2 + (theta-dot / omega)^2):
     past twice the box over the coast, the summary says so and names the end rate that keeps it
