@@ -352,9 +352,31 @@ def grown(s: ocp.Problem, rigid: ocp.Solution, last: ocp.Solution, say=lambda m:
     start = el if found else last
     sol, _ = ocp.solve(s, rigid, warm=start, max_iter=GROWN_MAX_ITER, lbfgs_history=GROWN_LBFGS_HISTORY,
                        mu_init=GROWN_MU_INIT if found else None, stall_iterations=GROWN_STALL_ITERATIONS)
+    if not usable(sol) and found:
+        sol = relaxed_answer(s, el, rigid, n, say) or sol
     if not usable(sol):
         raise _failed(s, sol, f"ensemble of {n}", say)
     return sol, {k: el.stats.get(k) for k in ("return_status", "iter_count")}
+
+
+def relaxed_answer(s: ocp.Problem, el: ocp.Solution, rigid: ocp.Solution, n: int,
+                   say=lambda m: None) -> ocp.Solution | None:
+    """Where the ensemble's solve found no feasible iterate from the elastic step's first answer
+    (within :data:`ELASTIC_ENOUGH` of every bound): the elastic problem solved to convergence
+    from there, as the round's programme if it meets every bound of the problem itself (a
+    feasible solution, not proved optimal: far from the optimum, at the horizon the relaxation
+    found, but an answer the certificate can judge). None where it does not. A three-tank stage's
+    robust slew on 16 intervals: its ensemble of 5 found no feasible iterate in 200 iterations from
+    the first answer (T = 29.94 s), nor from the converged one."""
+    say(f"the ensemble of {n} found no feasible iterate from the elastic problem's answer: that problem "
+        "solved to convergence instead")
+    full = ocp.why_infeasible(s, el, rigid)
+    own = full.stats.get("unrelaxed", {})
+    if not full.stats.get("success", False) or own.get("violation", math.inf) >= ocp.nlp.FEASIBLE:
+        return None
+    stats = {"return_status": "the relaxed problem's answer: it moves no bound", "success": False,
+             "iter_count": full.stats.get("iter_count"), "relaxed": {"return_status": full.stats.get("return_status")}}
+    return replace(full, stats=stats, objective=own["cost"], constraint_violation=own["violation"], violations=())
 
 
 def spread_text(st: Study, spread, T: float) -> str:

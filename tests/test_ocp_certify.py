@@ -217,6 +217,40 @@ def test_a_failed_solve_whose_relaxation_moves_no_bound_says_the_bounds_can_be_m
     assert "Maximum_Iterations_Exceeded" in line and "the bounds can be met" in line and "T = 29.64 s" in line
     assert "loosen" not in line and "no solution either" not in line and "no solution written" in line
 
+
+def test_an_elastic_answer_is_measured_on_the_problem_itself(coarse):
+    """The elastic problem's answer carries its cost and violation on the study's own problem
+    (what a growth round needs to take it as a feasible programme): from the optimum every slack
+    is zero, the violation below FEASIBLE, and the cost the slew's own (T plus the weighted
+    effort, computed here from the answer's controls)."""
+    s = coarse.setup
+    el = ocp.why_infeasible(s, coarse.optimum)
+    own = el.stats["unrelaxed"]
+    assert el.stats["success"] and el.violations == () and own["violation"] < ocp.nlp.FEASIBLE
+    st = s.study
+    assert st.free_time and st.terminal == "hard"
+    effort = float(np.sum(np.asarray(el.w) ** 2)) * el.T / st.intervals
+    assert own["cost"] == pytest.approx(el.T + st.effort_weight * effort, rel=1e-9)
+    assert own["cost"] != pytest.approx(el.objective)  # the elastic cost is the sum of the slacks
+
+
+def test_a_relaxed_answer_that_meets_every_bound_is_a_feasible_programme(coarse, monkeypatch):
+    """Where a growth round's solve found no feasible iterate, the elastic problem solved to
+    convergence is the round's programme if it meets every bound of the problem itself (labelled
+    feasible, its own cost); not where it is outside one (a three-tank stage's robust slew on 16
+    intervals failed there, and is now certified)."""
+    base = replace(coarse.optimum, objective=0.0, violations=())
+    for viol, kept in ((1e-9, True), (1e-3, False)):
+        relaxed = replace(base, stats={"return_status": "Solve_Succeeded", "success": True, "iter_count": 28,
+                                       "unrelaxed": {"cost": 17.5, "violation": viol}})
+        monkeypatch.setattr(optimize.ocp, "why_infeasible", lambda *a, **k: relaxed)
+        sol = optimize.relaxed_answer(coarse.setup, coarse.optimum, coarse.comparisons["rigid optimum"], 5)
+        assert (sol is not None) == kept
+        if sol is not None:
+            assert optimize.usable(sol) and optimize.optimality(sol) == "feasible"
+            assert sol.objective == 17.5 and sol.constraint_violation == viol
+            assert sol.stats["relaxed"]["return_status"] == "Solve_Succeeded"
+
 def test_slosh_that_grows_over_the_coast_is_warned_with_the_rate_that_would_hold_it(coarse):
     """A bob within its end boxes swings on with amplitude sqrt(theta^2 + (theta-dot / omega)^2):
     past twice the box over the coast, the summary says so and names the end rate that keeps it
