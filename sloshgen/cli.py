@@ -45,7 +45,21 @@ DESCRIPTION = ("Derive, verify and generate C for the equations of motion of a s
 def _say(args):
     if args.quiet:
         return lambda msg: None
-    return lambda msg: print(msg, file=sys.stderr)
+
+    def say(msg: str) -> None:
+        # a progress message while a bar is drawn (the C driver's build during a simulation's bar)
+        # starts a line of its own: on a terminal the bar is cleared and drawn again below it
+        bar = _ACTIVE_BAR[0]
+        tty = sys.stderr.isatty()
+        if bar is not None:
+            if tty:
+                bar.clear()
+            else:
+                print(file=sys.stderr)
+        print(msg, file=sys.stderr)
+        if bar is not None and tty:
+            bar.refresh()
+    return say
 
 
 def _progress(total: int):
@@ -131,9 +145,11 @@ class _Bar:
 
             self.bar = tqdm(initial=self.n, **self.kw)  # drawn now
             _BAR_DRAWN[0] = True
+            _ACTIVE_BAR[0] = self.bar
 
     def close(self) -> None:
         if self.bar is not None:
+            _ACTIVE_BAR[0] = None
             self.bar.close()
             if not sys.stderr.isatty():
                 # into a file or a pipe the cleared bar leaves its line open ("\r" and blanks): the
@@ -149,6 +165,8 @@ def _bar(args, total: int, desc: str, unit: str) -> _Bar:
 #: Whether a progress bar has drawn a line the final message must not continue (a bar into a file
 #: or a pipe is not cleared when an interruption closes it mid-line).
 _BAR_DRAWN = [False]
+#: The tqdm bar drawn and not yet closed, that a progress message must not continue (:func:`_say`).
+_ACTIVE_BAR: list = [None]
 
 
 def _tick(bar: _Bar, n: int) -> None:

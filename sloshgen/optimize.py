@@ -245,9 +245,10 @@ def run(v, st: Study, kernel: str = "compiled", say=lambda m: None) -> StudyResu
         first = ocp.certify(s, nominal)
         worst = max((f.usage for f in first.violations if not f.equality), default=1.0)
         if worst <= WHOLE_WITHIN:
-            say(f"the nominal programme keeps every member within {worst:.3g} x every bound: robust optimum over "
-                f"an ensemble of {1 + 2 * len(st.dispersions)} vehicles at once with the {kernel} kernel (IPOPT, "
-                f"at most {WHOLE_MAX_ITER} iterations)")
+            say(f"the nominal programme leaves its worst member at {worst:.3g} x a bound (within {WHOLE_WITHIN:g} x): "
+                "the whole ensemble is solved at once")
+            say(f"robust optimum over an ensemble of {1 + 2 * len(st.dispersions)} vehicles with the "
+                f"{kernel} kernel (IPOPT, at most {WHOLE_MAX_ITER} iterations)")
             # without IPOPT's restoration phase: where the first steps from the nominal optimum cannot
             # reduce the members' violation, the ensemble is too far for one step, and restoration from
             # there did not come back (the lander of tests/missions: 2.2e4 to 1e6 in 60 iterations, 28 s)

@@ -102,6 +102,14 @@ def test_a_closed_progress_bar_ends_its_line_in_a_file(capsys, monkeypatch):
     err = capsys.readouterr().err
     assert "burn (dop853)" in err and err.endswith("\nnext message\n"), repr(err)
     assert cli._BAR_DRAWN[0] is False
+    # and a progress message while the bar is drawn (the C driver's build during the burn) starts
+    # its own line: it came right after the bar's '0%| 8/3000'
+    bar = cli._bar(ap.Namespace(quiet=False), 10, "burn (dop853)", "out")
+    bar.update(5)
+    cli._say(ap.Namespace(quiet=False))("building and running the standalone C driver")
+    err = capsys.readouterr().err
+    assert "5/10" in err and err.endswith("\nbuilding and running the standalone C driver\n"), repr(err)
+    bar.close()
 
 
 @pytest.mark.parametrize("flag", ["--version", "--help"])
