@@ -417,7 +417,7 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
         if outside:
             adding = outside[:MEMBERS_PER_ROUND]
             part = replace(s, active=(*(s.active or ()), *adding))
-            say(f"certificate: {worst.text(s.study.name)}; the NLP's ensemble grows to {len(part.active or ())} of "
+            say(f"certificate: {worst.text(s.study)}; the NLP's ensemble grows to {len(part.active or ())} of "
                 f"{cert.members} vehicles (+ {', '.join(adding)}), re-solving")
             theirs = [f for f in cert.violations if f.member in adding]
             near = bool(theirs) and all(not f.equality and f.usage <= NEAR_WITHIN for f in theirs)
@@ -433,7 +433,7 @@ def certified(s: ocp.Problem, opt: ocp.Solution, rigid: ocp.Solution, say=lambda
             break
         refinements += 1
         n_grown = sum(a != b for a, b in zip(factors, s.study.refinement or (1,) * s.study.intervals))
-        say(f"certificate: {worst.text(s.study.name)}; refinement {refinements}: {n_grown} intervals refined, "
+        say(f"certificate: {worst.text(s.study)}; refinement {refinements}: {n_grown} intervals refined, "
             "re-solving")
         finer = ocp.refined(s, factors)
         if s.study.robust:
@@ -487,7 +487,7 @@ def _round(s: ocp.Problem, opt: ocp.Solution, cert: ocp.Certificate) -> dict:
     bad = cert.violations
     return {"substeps": list(s.study.interval_substeps), "members": list(opt.member_labels), "T_s": opt.T,
             "ipopt": opt.stats, "solve_s": opt.solve_s, "certified": cert.certified,
-            "worst": bad[0].text(s.study.name) if bad else None}
+            "worst": bad[0].text(s.study) if bad else None}
 
 
 def dispersed_check(s: ocp.Problem, sol: ocp.Solution, runs: int, seed: int = 0, threads: int = 2,
@@ -549,7 +549,7 @@ def summary(s, opt, comps, replays, kernel, wall, robust=None, certificate=None)
                 warnings.append(f"pass {i + 1} of {len(history)} stopped ({h['ipopt'].get('return_status')}) at a "
                                 "feasible iterate; the next pass started from it")
         if not cert.certified:
-            warnings.append("not certified: on the replay " + "; ".join(f.text(st.name) for f in cert.violations[:3]))
+            warnings.append("not certified: on the replay " + "; ".join(f.text(st) for f in cert.violations[:3]))
     if robust is not None:
         extra["robust"] = {"members": robust["members"], "in_the_nlp": robust["in_the_nlp"],
                            "ensemble_sigma": st.ensemble_sigma,

@@ -135,6 +135,10 @@ def test_a_programme_off_its_optimum_is_not_certified_and_the_finding_says_where
     assert "the end attitude" in bad or "the end rate" in bad
     line = cert.violations[0].text(s.study.name)
     assert f"study.{s.study.name}." in line and "t = " in line
+    # given the study, the line says the bound's value beside its key (a newcomer read "1.007 x
+    # study.slew_robust.slosh_max_deg" as 1.007 x the 0.5 deg the study's header states)
+    path = replace(cert.violations[0], key="slosh_max_deg", equality=False)
+    assert f"x study.{s.study.name}.slosh_max_deg = {s.study.slosh_max_deg:g} (t = " in path.text(s.study)
 
 
 def test_a_feasible_iterate_is_an_answer_labelled_not_proved_optimal(coarse):

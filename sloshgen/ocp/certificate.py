@@ -69,12 +69,17 @@ class Finding:
     def ok(self) -> bool:
         return self.usage <= self.allowed
 
-    def text(self, study: str) -> str:
+    def text(self, study) -> str:
+        """The finding in a line; ``study``: the Study (its bound's value is said with its key) or its name."""
+        name = study if isinstance(study, str) else study.name
+        value = None if isinstance(study, str) or not self.key else getattr(study, self.key, None)
         who = f"member {self.member}: " if self.member != "nominal" else ""
         at = f"t = {self.time:.4g} s" + (f", interval {self.interval}" if self.interval is not None else "")
+        key = f"study.{name}.{self.key}" if self.key else "its bound"
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            key += f" = {value:g}"
         if self.equality:
-            return f"{who}{self.name} off by {self.usage:.3g} x study.{study}.{self.key} ({at})"
-        key = f"study.{study}.{self.key}" if self.key else "its bound"
+            return f"{who}{self.name} off by {self.usage:.3g} x {key} ({at})"
         return f"{who}{self.name} at {self.usage:.4g} x {key} ({at})"
 
     def to_json(self) -> dict:
