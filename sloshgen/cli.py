@@ -108,6 +108,9 @@ def cmd_verify(args) -> int:
         done()
     print(report.table(result))
     report.write(result, json_path=json_path, report_path=report_path)
+    written = [str(p) for p in (report_path, json_path) if p is not None]
+    if written:  # every other command says what it wrote
+        print(f"wrote {', '.join(written)}")
     return 0 if result.ok else 1
 
 
