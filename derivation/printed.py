@@ -15,6 +15,7 @@ before comparing. Nothing here says what the right answer is.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -35,7 +36,23 @@ def attempt(build: Callable[[], object]) -> object:
     try:
         return build()
     except (TypeError, ValueError, sp.ShapeError) as exc:  # sympy's refusal is the finding
-        return Malformed(f"{type(exc).__name__}: {exc}")
+        return Malformed(_in_words(exc))
+
+
+def _in_words(exc: Exception) -> str:
+    """sympy's refusal as a reader of the paper would say it: a scalar added to a vector, or shapes
+    that do not match; another refusal as sympy words it."""
+    text = str(exc)
+    op = re.match(r"unsupported operand type\(s\) for ([+-]): '(\w+)' and '(\w+)'", text)
+    if op:
+        kinds = ["vector or matrix" if "Matrix" in t else "scalar" for t in op.group(2, 3)]
+        if kinds[0] != kinds[1]:
+            if op.group(1) == "+":
+                return "a scalar added to a vector or matrix"
+            return f"a {kinds[1]} subtracted from a {kinds[0]}"
+    if isinstance(exc, sp.ShapeError):
+        return f"the shapes do not match ({text})"
+    return f"{type(exc).__name__}: {text}"
 
 
 @dataclass(frozen=True)

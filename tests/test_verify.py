@@ -80,3 +80,17 @@ def test_report_is_up_to_date(result, update, tmp_path):
     if update:
         path.write_text(text, encoding="utf-8")
     assert path.read_text(encoding="utf-8") == text, "docs/derivation.md is stale: pytest --update"
+
+
+def test_an_ill_formed_printed_expression_is_said_in_words():
+    """sympy's refusal of a printed form becomes what a reader of the paper would say (docs/derivation.md
+    showed "TypeError: unsupported operand type(s) for +: 'Add' and 'MutableDenseMatrix'" for (23))."""
+    import sympy as sp
+
+    from derivation.printed import Malformed, attempt
+
+    x = sp.Symbol("x") + 1
+    said = attempt(lambda: x + sp.Matrix([1, 2, 3]))
+    assert said == Malformed("a scalar added to a vector or matrix")
+    shapes = attempt(lambda: sp.Matrix([1, 2]) + sp.Matrix([1, 2, 3]))
+    assert isinstance(shapes, Malformed) and shapes.reason.startswith("the shapes do not match")
