@@ -774,7 +774,8 @@ def consistency_checks(ctx: Context, progress: Callable[[str], None] | None = No
         out.extend(newton_euler_checks(progress=progress))
     else:
         for n in NEWTON_EULER_NS:
-            say(_newton_euler_label(n))  # announced as it is awaited: no silent stretch
+            for label in _newton_euler_labels(n):  # announced as it is awaited: no silent stretch
+                say(label)
             out.extend(next(newton_euler))
     return out
 
@@ -791,13 +792,16 @@ def newton_euler_checks(ns=NEWTON_EULER_NS, cases: int = 3,
     out = []
     for n in ns:
         if progress:
-            progress(_newton_euler_label(n))
+            for label in _newton_euler_labels(n):
+                progress(label)
         out.extend(newton_euler_check(n, cases))
     return out
 
 
-def _newton_euler_label(n: int) -> str:
-    return f"check: systems (1) and (2) = Newton-Euler with rod multipliers, N = {n}"
+def _newton_euler_labels(n: int) -> list[str]:
+    """The progress labels of :func:`newton_euler_check`'s two checks (computed together), one per
+    check: the progress counts them as the summary does."""
+    return [f"check: system {label} = Newton-Euler with rod multipliers, N = {n}" for label in ("(1)", "(2)")]
 
 
 def newton_euler_check(n: int, cases: int = 3) -> list[Check]:

@@ -547,17 +547,14 @@ def test_readme_and_docs_name_only_files_that_exist():
 
 def test_verify_announces_every_step(result, progress_labels):
     """No silent stretch after the last printed formula: each consistency check is announced
-    before it runs (the Newton-Euler checks once per N, both frames together)."""
+    before it runs, one line each (the Newton-Euler checks of both frames, computed together, as
+    two): the progress counts them as the summary does (it showed 27 where the summary said 30)."""
     from sloshgen.derivation import printed
 
     n = len(printed.ENTRIES)
     assert progress_labels[:n] == [e.label for e in printed.ENTRIES]
     announced = [lab[len("check: "):] for lab in progress_labels[n:]]
-    assert len(announced) == len(progress_labels) - n and announced
-    for c in result.checks:
-        if c.name not in announced:
-            assert "Newton-Euler" in c.name
-            assert any(a.endswith(c.name.rsplit(",", 1)[1]) and "Newton-Euler" in a for a in announced)
+    assert announced == [c.name for c in result.checks]
 
 
 def test_ci_runs_the_readme_commands_verbatim():
