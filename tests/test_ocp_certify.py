@@ -318,3 +318,19 @@ def test_the_certificate_line_tells_growth_rounds_from_mesh_refinements():
     assert text.endswith("; 2 growth rounds of the ensemble; 1 refinement (RK4 substeps per interval 2..8)")
     assert "refinement" not in optimize.certificate_text(dict(base, refinements=grown))
     assert optimize.certificate_text(dict(base, refinements=grown[:1])).endswith("path bounds used up to 0.99")
+
+
+def test_a_members_label_says_where_its_offset_lies_in_its_dispersion():
+    """A finding's member is named with its offset in standard deviations (or the end of a uniform
+    dispersion): a newcomer read 'member parameters.rho_pe[0] +0.06' as a bare number."""
+    from sloshgen.mission.dispersions import Dispersion
+    from sloshgen.ocp.problem import member_words
+
+    st = replace(mission.load().study("slew_robust"), ensemble_sigma=3.0, dispersions=(
+        Dispersion("inputs.R[0]", "normal", sigma=50.0), Dispersion("rod_length.fuel", "uniform", low=-0.01, high=0.02),
+        Dispersion("parameters.rho_pe[0]", "truncated", sigma=0.02, low=-0.03, high=0.05)))
+    assert member_words(st, "inputs.R[0] -150") == "inputs.R[0] -150 (-3 sigma)"
+    assert member_words(st, "rod_length.fuel +0.02") == "rod_length.fuel +0.02 (its high end)"
+    assert member_words(st, "rod_length.fuel -0.01") == "rod_length.fuel -0.01 (its low end)"
+    assert member_words(st, "parameters.rho_pe[0] -0.03") == "parameters.rho_pe[0] -0.03 (-1.5 sigma, at its bound)"
+    assert member_words(st, "nominal") == "nominal"

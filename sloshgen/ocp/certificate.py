@@ -33,7 +33,7 @@ from sloshgen.simulation.run import run
 
 from .constraints import Constraint, study_constraints
 from .nlp import Solution
-from .problem import Member, Problem, every_member, members_of, physical_controls
+from .problem import Member, Problem, every_member, member_words, members_of, physical_controls
 from .replay import replay_table
 from .shooting import interval_function
 
@@ -73,7 +73,8 @@ class Finding:
         """The finding in a line; ``study``: the Study (its bound's value is said with its key) or its name."""
         name = study if isinstance(study, str) else study.name
         value = None if isinstance(study, str) or not self.key else getattr(study, self.key, None)
-        who = f"member {self.member}: " if self.member != "nominal" else ""
+        label = self.member if isinstance(study, str) else member_words(study, self.member)
+        who = f"member {label}: " if self.member != "nominal" else ""
         at = f"t = {self.time:.4g} s" + (f", interval {self.interval}" if self.interval is not None else "")
         key = f"study.{name}.{self.key}" if self.key else "its bound"
         if isinstance(value, (int, float)) and not isinstance(value, bool):

@@ -274,6 +274,26 @@ def nominal_member(s: Problem) -> Member:
     return Member("nominal", s.functions.theta, s.x0)
 
 
+def member_words(st, label: str) -> str:
+    """A member's label (:func:`ensemble`: the dispersion's target and its offset) with where that
+    offset lies in the dispersion: "rod_length.aux -0.0117 (-3 sigma)", "... (its high end)"."""
+    target, _, off = label.rpartition(" ")
+    d = next((d for d in st.dispersions if d.target == target), None)
+    try:
+        x = float(off)
+    except ValueError:
+        return label
+    if d is None:
+        return label
+    if d.distribution == "uniform":
+        return f"{label} (its {'low' if x < 0.5 * (d.low + d.high) else 'high'} end)"
+    k = st.ensemble_sigma * d.sigma
+    sign = "+" if x > 0 else "-"
+    if abs(abs(x) - k) <= 1e-5 * k:  # the label's offset has 6 digits
+        return f"{label} ({sign}{st.ensemble_sigma:g} sigma)"
+    return f"{label} ({sign}{abs(x) / d.sigma:.3g} sigma, at its bound)"
+
+
 def ensemble(s: Problem) -> list[Member]:
     """The members of a robust study: the nominal, then per dispersion the vehicle with that entry
     at -k and +k standard deviations (k = ``ensemble_sigma``; a uniform one at its low and high
