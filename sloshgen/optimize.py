@@ -650,6 +650,10 @@ def transcription_text(st: Study) -> str:
     if st.transcription == "radau":
         return (f"Radau IIA collocation of degree {st.degree}, {st.intervals} intervals, controls held "
                 "per interval, warm-started from the multiple-shooting optimum")
+    steps = sorted(set(st.interval_substeps))
+    if len(steps) > 1:  # the mesh the certificate refined, as the optimum was solved on it
+        return (f"multiple shooting, {st.intervals} intervals x {steps[0]}..{steps[-1]} RK4 steps (refined where "
+                "the certificate found a bound exceeded), controls held per interval")
     return f"multiple shooting, {st.intervals} intervals x {st.substeps} RK4 steps, controls held per interval"
 
 
@@ -661,7 +665,8 @@ def summary_text(sm: dict) -> str:
              f"  IPOPT {o['ipopt'].get('return_status')} in {o['ipopt'].get('iter_count')} iterations, "
              f"{o['solve_s']:.2f} s; T = {o['T_s']:.4f} s, objective {o['objective']:.6g}, "
              f"max constraint violation {o['max_constraint_violation']:.1e}",
-             f"  replay: nodes vs simulator {sm['replay']['dop853'].get('max_node_difference', float('nan')):.1e} "
+             "  replay: largest state difference at the nodes (relative to each state's scale) "
+             f"{sm['replay']['dop853'].get('max_node_difference', float('nan')):.1e} "
              f"(DOP853), {sm['replay']['rk4'].get('max_node_difference', float('nan')):.1e} (RK4, "
              + ("same step)" if len(set(sm.get("certificate", {}).get("refinements", [{"substeps": [0]}])[-1]
                                         ["substeps"])) == 1 else "the finest step)")]
