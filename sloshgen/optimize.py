@@ -719,7 +719,7 @@ def summary_text(sm: dict) -> str:
                      f"{co['max_rate_deg_s']:.3g} deg/s; slosh up to "
                      + ", ".join(f"{t} {d:.3g}" for t, d in co["max_deflection_deg"].items()) + " deg")
     lines += [f"  warning: {w}" for w in sm["warnings"]]
-    return "\n".join(lines)
+    return "\n".join(ln.rstrip() for ln in lines)  # the table's padded columns end in blanks
 
 
 def optimum_label(robust: bool) -> str:

@@ -201,6 +201,7 @@ def test_the_optimum_says_how_it_was_proved_and_a_failed_relaxation_lists_the_ke
     assert o["passes"] == len(hist) >= 2
     assert o["iterations_in_all"] == sum(h["ipopt"]["iter_count"] for h in hist)
     assert f"the last of {o['passes']} passes" in coarse.text()
+    assert [ln for ln in coarse.text().splitlines() if ln != ln.rstrip()] == []  # no padded table rows
     line = optimize.not_converged(coarse.setup.study, {"return_status": "Restoration_Failed"},
                                   keys=ocp.bounding_keys(coarse.setup), relaxed_failed=True)
     assert "Restoration_Failed" in line and "relaxed problem" in line
