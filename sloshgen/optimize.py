@@ -657,6 +657,15 @@ def transcription_text(st: Study) -> str:
     return f"multiple shooting, {st.intervals} intervals x {st.substeps} RK4 steps, controls held per interval"
 
 
+def _measure_words(key: str) -> tuple[str, str]:
+    """A Monte Carlo check's measure (its key in solution.json) in words, and its unit."""
+    for prefix, words, unit in (("deflection_rate_deg_s_", "deflection rate", "deg/s"),
+                                ("deflection_deg_", "deflection", "deg")):
+        if key.startswith(prefix):
+            return f"{key[len(prefix):]} {words}", unit
+    return {"attitude_error_deg": ("attitude error", "deg"), "rate_deg_s": ("rate", "deg/s")}.get(key, (key, ""))
+
+
 def summary_text(sm: dict) -> str:
     """The study's summary as the terminal shows it."""
     o = sm["optimum"]
@@ -710,7 +719,8 @@ def summary_text(sm: dict) -> str:
                      f"T = {o['T_s']:.4f} s against the nominal "
                      f"optimum's {sm['comparisons']['nominal optimum']['T_s']:.4f} s")
         for label, c in rb["check"].items():
-            worst = ", ".join(f"{k} p95 {v['p95']:.3g} (<= {v['bound']:g})" for k, v in c["measures"].items())
+            worst = ", ".join(f"{_measure_words(k)[0]} p95 {v['p95']:.3g} {_measure_words(k)[1]} (<= {v['bound']:g})"
+                              for k, v in c["measures"].items())
             lines.append(f"    {label} programme on {c['runs']} dispersed vehicles: "
                          f"{100 * c['within_all_bounds']:.1f} % within every bound; {worst}")
     co = sm["coast"]

@@ -192,6 +192,9 @@ def test_robust_programme_keeps_the_bounds_where_the_nominal_one_fails(vehicle_d
         vals = np.array(f(xs[-1], st.start + res.optimum.T, mb.theta)).ravel()
         assert np.all(vals <= bounds * (1 + 1e-6)), (mb.label, vals)
     assert res.summary["certificate"]["members"] == 5 and res.summary["certificate"]["certified"]
+    # the Monte Carlo lines in words and units, not solution.json's keys
+    assert "attitude error p95" in res.text() and " deg/s (<= 0.5)" in res.text()
+    assert "fuel deflection rate p95" in res.text() and "deflection_rate_deg_s" not in res.text()
     assert res.summary["robust"]["members"] == [mb.label for mb in ocp.ensemble(s)]
     # the ensemble grown from the nominal alone by the members the certificate finds outside a
     # bound (what optimize falls back on where the whole ensemble does not converge at once)
