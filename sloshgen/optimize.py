@@ -650,11 +650,12 @@ def transcription_text(st: Study) -> str:
     if st.transcription == "radau":
         return (f"Radau IIA collocation of degree {st.degree}, {st.intervals} intervals, controls held "
                 "per interval, warm-started from the multiple-shooting optimum")
+    # the mesh the optimum was solved on: the certificate's refinement, uniform or not, included
     steps = sorted(set(st.interval_substeps))
-    if len(steps) > 1:  # the mesh the certificate refined, as the optimum was solved on it
-        return (f"multiple shooting, {st.intervals} intervals x {steps[0]}..{steps[-1]} RK4 steps (refined where "
-                "the certificate found a bound exceeded), controls held per interval")
-    return f"multiple shooting, {st.intervals} intervals x {st.substeps} RK4 steps, controls held per interval"
+    per = f"{steps[0]}" if len(steps) == 1 else f"{steps[0]}..{steps[-1]}"
+    refined = (" (refined where the certificate found a bound exceeded)"
+               if any(f != 1 for f in st.refinement or ()) else "")
+    return f"multiple shooting, {st.intervals} intervals x {per} RK4 steps{refined}, controls held per interval"
 
 
 def _measure_words(key: str) -> tuple[str, str]:

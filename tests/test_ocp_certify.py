@@ -335,3 +335,12 @@ def test_a_members_label_says_where_its_offset_lies_in_its_dispersion():
     assert member_words(st, "rod_length.fuel -0.01") == "rod_length.fuel -0.01 (its low end)"
     assert member_words(st, "parameters.rho_pe[0] -0.03") == "parameters.rho_pe[0] -0.03 (-1.5 sigma, at its bound)"
     assert member_words(st, "nominal") == "nominal"
+
+
+def test_the_transcription_line_names_the_mesh_the_optimum_was_solved_on():
+    """The summary's transcription line gives each interval's RK4 steps after the certificate's
+    refinement, a uniform one included (it named the study's own 2 steps where every interval had 4)."""
+    st = replace(mission.load().study("slew"), intervals=3, substeps=2)
+    assert "3 intervals x 2 RK4 steps, controls" in optimize.transcription_text(st)
+    assert "3 intervals x 4 RK4 steps (refined where" in optimize.transcription_text(replace(st, refinement=(2, 2, 2)))
+    assert "3 intervals x 2..8 RK4 steps (refined where" in optimize.transcription_text(replace(st, refinement=(1, 4, 2)))
