@@ -720,8 +720,8 @@ def summary_text(sm: dict) -> str:
                      f"T = {o['T_s']:.4f} s against the nominal "
                      f"optimum's {sm['comparisons']['nominal optimum']['T_s']:.4f} s")
         for label, c in rb["check"].items():
-            worst = ", ".join(f"{_measure_words(k)[0]} p95 {v['p95']:.3g} {_measure_words(k)[1]} (<= {v['bound']:g})"
-                              for k, v in c["measures"].items())
+            worst = ", ".join(f"{words} p95 {v['p95']:.3g} {unit} (<= {v['bound']:g})"
+                              for (words, unit), v in ((_measure_words(k), v) for k, v in c["measures"].items()))
             lines.append(f"    {label} programme on {c['runs']} dispersed vehicles: "
                          f"{100 * c['within_all_bounds']:.1f} % within every bound; {worst}")
     co = sm["coast"]

@@ -71,9 +71,11 @@ class Finding:
 
     def text(self, study) -> str:
         """The finding in a line; ``study``: the Study (its bound's value is said with its key) or its name."""
-        name = study if isinstance(study, str) else study.name
-        value = None if isinstance(study, str) or not self.key else getattr(study, self.key, None)
-        label = self.member if isinstance(study, str) else member_words(study, self.member)
+        if isinstance(study, str):
+            name, value, label = study, None, self.member
+        else:
+            name, label = study.name, member_words(study, self.member)
+            value = getattr(study, self.key, None) if self.key else None
         who = f"member {label}: " if self.member != "nominal" else ""
         at = f"t = {self.time:.4g} s" + (f", interval {self.interval}" if self.interval is not None else "")
         key = f"study.{name}.{self.key}" if self.key else "its bound"

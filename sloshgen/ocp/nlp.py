@@ -182,10 +182,11 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
     z0 = _start(members, scale, N, nc, warm, T_guess, var.Tn is not None, nw)
     G = ca.vertcat(*g)
     nv = v.shape[0]
-    # the problem itself, for an elastic solve's answer measured on it (stats["unrelaxed"])
-    own = (ca.Function("own_cost", [v], [J]), G.shape[0], np.array(lbg, float), np.array(ubg, float)) \
-        if opts.elastic else None
+    # the problem itself, for an elastic solve's answer measured on it (stats["unrelaxed"]): its cost
+    # and its rows (the first of the elastic problem's) with their bounds
+    own_cost, own_rows = None, (0, np.zeros(0), np.zeros(0))
     if opts.elastic:
+        own_cost, own_rows = ca.Function("own_cost", [v], [J]), (G.shape[0], np.array(lbg, float), np.array(ubg, float))
         J, G, lbg, ubg, v, lbx, ubx, z0, names = _elastic(G, lbg, ubg, names, v, lbx, ubx, z0, var.Tn)
     t_build = time.perf_counter()
     options = dict(ipopt_options(opts.exact_hessian, opts.max_iter, expand=opts.expand, max_wall_s=st.max_solve_s,
@@ -240,8 +241,9 @@ def solve(st: Study, tr: Transcription, members: list[Member], cond: Conditions,
                        "of it is an answer")
     w = zopt[o:o + N * nw].reshape(N, nw) if nw > 1 else zopt[o:o + N]
     worst = relaxations(names, zall[nv:]) if opts.elastic else ()
-    if own is not None:  # the answer on the problem itself: its cost, and how far outside its bounds
-        keep["unrelaxed"] = {"cost": float(own[0](zopt)), "violation": _violation(gval[:own[1]], own[2], own[3])}
+    if own_cost is not None:  # the answer on the problem itself: its cost, and how far outside its bounds
+        m, lo, hi = own_rows
+        keep["unrelaxed"] = {"cost": float(own_cost(zopt)), "violation": _violation(gval[:m], lo, hi)}
     return Solution(Topt, st.start + np.linspace(0, Topt, N + 1), xs[0], w, keep,
                     cost, viol, wall, _timings(stats, t_build), members=xs,
                     member_labels=tuple(mb.label for mb in members), violations=worst)

@@ -279,12 +279,9 @@ def member_words(st, label: str) -> str:
     offset lies in the dispersion: "rod_length.aux -0.0117 (-3 sigma)", "... (its high end)"."""
     target, _, off = label.rpartition(" ")
     d = next((d for d in st.dispersions if d.target == target), None)
-    try:
-        x = float(off)
-    except ValueError:
+    if d is None:  # the nominal
         return label
-    if d is None:
-        return label
+    x = float(off)
     if d.distribution == "uniform":
         return f"{label} (its {'low' if x < 0.5 * (d.low + d.high) else 'high'} end)"
     k = st.ensemble_sigma * d.sigma
