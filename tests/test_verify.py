@@ -87,7 +87,7 @@ def test_an_ill_formed_printed_expression_is_said_in_words():
     showed "TypeError: unsupported operand type(s) for +: 'Add' and 'MutableDenseMatrix'" for (23))."""
     import sympy as sp
 
-    from derivation.printed import Malformed, attempt
+    from sloshgen.derivation.printed import Malformed, attempt
 
     x = sp.Symbol("x") + 1
     said = attempt(lambda: x + sp.Matrix([1, 2, 3]))
