@@ -81,8 +81,12 @@ GROWN_MU_INIT = 1e-5
 #: growth to 10 members took 55 s (369 iterations) against 132 s (857, to 11 members) with 50 in
 #: the same session; with 15, 48 s (328 iterations), every round at the same optimum as with 25 to
 #: 1e-5 s: the best cost of these rounds moved by at most 1e-5 (relative) after its first 5
-#: iterations at it. Where the last round is the answer it is a feasible iterate, not proved optimal.
-GROWN_STALL_ITERATIONS = 15
+#: iterations at it. With 10 the three-tank stage's whole robust slew took 63 s against 80 s with
+#: 15 in one session (8: 61 s), its final T 1.1e-5 (relative) above; the four-tank bus (whose solves
+#: converge before the window closes), the built-in stage and the three-tank stage on 16 intervals
+#: reach the same optima in the same time. Where the last round is the answer it is a feasible
+#: iterate, not proved optimal.
+GROWN_STALL_ITERATIONS = 10
 #: A growth round's members that the last optimum keeps within this factor of every bound (the
 #: certificate's replay) are added without the elastic step (:func:`grown`): from the last
 #: optimum the ensemble's own solve, IPOPT's monotone barrier from :data:`GROWN_MU_INIT` and no
