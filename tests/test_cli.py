@@ -121,3 +121,19 @@ def test_version_and_help_import_neither_sympy_nor_casadi(flag):
             "    pass\nprint(sorted(m for m in ('sympy', 'casadi', 'numpy', 'scipy') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "[]"
+
+
+@pytest.mark.parametrize("given", [None, "3"])
+def test_openblas_runs_one_thread_unless_the_user_says_otherwise(given):
+    """Importing sloshgen pins OpenBLAS (CasADi's under IPOPT, numpy's) to one thread before it is
+    loaded: its threads bought nothing and cost a fifth where two solves share two cores. A value
+    the user set is kept."""
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    code = ("import sloshgen, numpy, casadi, os; x = casadi.SX.sym('x'); "
+            "casadi.nlpsol('s', 'ipopt', {'x': x, 'f': x ** 2}, {'print_time': False, 'ipopt.print_level': 0}); "
+            "print(os.environ['OPENBLAS_NUM_THREADS'], "
+            "sum('openblas' in line for line in open('/proc/self/maps')) > 0)")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert p.stdout.split() == [given or "1", "True"]
