@@ -351,7 +351,9 @@ class _Parser(argparse.ArgumentParser):
     other refusal; the usage stays one ``--help`` away."""
 
     def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        # "sloshgen: error:" as every other refusal starts, whichever subcommand's parser refuses
+        # (argparse's own says "sloshgen optimize: error:"); its help is the subcommand's
+        self.exit(2, f"{self.prog.split()[0]}: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -137,3 +137,14 @@ def test_openblas_runs_one_thread_unless_the_user_says_otherwise(given):
             "sum('openblas' in line for line in open('/proc/self/maps')) > 0)")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     assert p.stdout.split() == [given or "1", "True"]
+
+
+@pytest.mark.parametrize("argv", [["optimize", "slew", "--bogus"], ["optimize", "no_such_study"], ["nonsense"]])
+def test_an_argument_refusal_starts_as_every_other_refusal(argv, capsys):
+    """A subcommand's argparse refusal said "sloshgen optimize: error:" where every other refusal
+    says "sloshgen: error:" (from a newcomer's trial); one line, exit 2, the subcommand's help named."""
+    with pytest.raises(SystemExit) as e:
+        cli.build_parser().parse_args(argv)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.count("\n") == 1 and err.startswith("sloshgen: error: "), err
+    assert err.rstrip().endswith("--help)") and "sloshgen optimize: error" not in err, err
