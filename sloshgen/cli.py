@@ -153,6 +153,9 @@ class _Bar:
     def close(self) -> None:
         if self.bar is not None:
             _ACTIVE_BAR[0] = None
+            # tqdm redraws at most every 0.1 s: into a file its last line said 2978/3000 of a run
+            # that had ended
+            self.bar.refresh()
             self.bar.close()
             if not sys.stderr.isatty():
                 # into a file or a pipe the cleared bar leaves its line open ("\r" and blanks): the

@@ -103,6 +103,13 @@ def test_a_closed_progress_bar_ends_its_line_in_a_file(capsys, monkeypatch):
     err = capsys.readouterr().err
     assert "burn (dop853)" in err and err.endswith("\nnext message\n"), repr(err)
     assert cli._BAR_DRAWN[0] is False
+    # its last state is drawn before it closes: tqdm draws at most every 0.1 s, so a file held
+    # '2978/3000' of a finished run
+    bar = cli._bar(ap.Namespace(quiet=False), 10, "burn (dop853)", "out")
+    bar.update(1)
+    bar.update(9)
+    bar.close()
+    assert "10/10" in capsys.readouterr().err
     # and a progress message while the bar is drawn (the C driver's build during the burn) starts
     # its own line: it came right after the bar's '0%| 8/3000'
     bar = cli._bar(ap.Namespace(quiet=False), 10, "burn (dop853)", "out")
