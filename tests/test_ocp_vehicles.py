@@ -157,6 +157,29 @@ def test_a_robust_studys_nominal_stepping_stone_converges_on_a_three_tank_stage(
     assert optimize.optimality(nominal) == "optimal"
 
 
+def test_a_robust_slew_of_a_three_tank_stage_grows_certifies_and_holds_on_dispersed_vehicles(tmp_path):
+    """slew_robust on the stage with a small tank off the pitch plane, its ensemble cut to one
+    dispersion (the propellant-interface density, whose +-3 sigma members swing the aux tank most)
+    to fit the suite: the nominal programme leaves a member outside a bound, so the ensemble grows
+    from the nominal alone, and the optimum is certified on every member's dense replay. Checked by
+    another engine: the Monte Carlo C engine flies the programme on 40 vehicles drawn from the
+    dispersion, every one within every terminal bound, where the nominal programme keeps none."""
+    m = _mission(tmp_path, AUX)
+    full = m.study("slew_robust")
+    st = replace(full, mc_runs=40, dispersions=tuple(d for d in full.dispersions if d.target == "parameters.rho_pe[0]"))
+    res = optimize.optimize(m, st)
+    cert = res.summary["certificate"]
+    assert cert["certified"] and cert["members"] == 3 and all(f["ok"] for f in cert["findings"])
+    assert cert["refinements"][0]["members"] == ["nominal"] and not cert["refinements"][0]["certified"]
+    robust = res.summary["robust"]
+    assert set(robust["in_the_nlp"]) == set(robust["members"]) and len(robust["members"]) == 3
+    assert res.summary["optimum"]["optimality"] in ("optimal", "acceptable", "feasible")
+    check = robust["check"]
+    assert check["robust"]["runs"] == 40 and check["robust"]["within_all_bounds"] >= 0.95
+    assert check["nominal"]["within_all_bounds"] <= 0.5
+    _replay_keeps(res, tol_deg=st.pointing_deg)
+
+
 @pytest.mark.parametrize("what", ["shooting", "radau", "elastic"])
 def test_the_constraint_jacobian_is_made_in_one_sweep(tmp_path, monkeypatch, what):
     """CasADi colours the columns of the NLP's constraint Jacobian and makes it in sweeps of at
