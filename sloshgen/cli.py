@@ -358,12 +358,22 @@ class _Parser(argparse.ArgumentParser):
         # (argparse's own says "sloshgen optimize: error:"); its help is the subcommand's
         self.exit(2, f"{self.prog.split()[0]}: error: {message} (see {self.prog} --help)\n")
 
+    def parse_args(self, args=None, namespace=None):
+        # an option the subcommand does not know is found by the top parser, whose help does not
+        # list the subcommand's options: the subcommand refuses it, pointing at its own help
+        ns, extras = self.parse_known_args(args, namespace)
+        if extras:
+            sub = getattr(self, "commands", {}).get(getattr(ns, "command", None), self)
+            sub.error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     ap = _Parser(prog="sloshgen", description=DESCRIPTION)
     ap.add_argument("--version", action="version", version=f"sloshgen {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
+    ap.commands = sub.choices  # type: ignore[attr-defined]
 
     def command(name: str, help: str, description: str | None = None) -> argparse.ArgumentParser:
         return sub.add_parser(name, help=help, description=description or help[0].upper() + help[1:] + ".")

@@ -702,19 +702,23 @@ def summary_text(sm: dict) -> str:
     rows += [(label, c["replay_on_slosh_model"]) for label, c in sm["comparisons"].items()]
     tanks = [k[len("deflection_deg_at_end_"):] for k in rows[0][1] if k.startswith("deflection_deg_at_end_")]
     w = max(26, *(len(label) for label, _ in rows))
-    lines.append("  on the slosh model:            " + " " * (w - 26) + "attitude err [deg]  rate [deg/s]  "
+    # a robust study's replays here are each programme on the nominal vehicle; the certificate's
+    # line above is over every member, so its path usage can exceed what the path line shows
+    rb = sm.get("robust")
+    nominal = " (nominal vehicle)" if rb is not None else ""
+    head = "  on the nominal vehicle:" if rb is not None else "  on the slosh model:"
+    lines.append(f"{head:<33}" + " " * (w - 26) + "attitude err [deg]  rate [deg/s]  "
                  + "  ".join(f"{t} slosh at end / after [deg]" for t in tanks))
     for label, m in rows:
         lines.append(f"    {label:<{w}} {m['attitude_error_deg_at_end']:>12.2e}  {m['rate_deg_s_at_end']:>12.2e}  "
                      + "  ".join(f"{m['deflection_deg_at_end_' + t]:>14.3g} / "
                                  f"{m['max_deflection_deg_after_' + t]:<10.3g}" for t in tanks))
     pa = sm["path"]
-    lines.append("  path: largest deflection during the manoeuvre "
+    lines.append(f"  path{nominal}: largest deflection during the manoeuvre "
                  + ", ".join(f"{t} {pa['max_deflection_deg_during'][t]:.3g}" for t in tanks)
                  + f" deg (bound {pa['slosh_max_deg']:g}); largest control rate "
                  + ", ".join(f"{n} {r:.4g}" for n, r in zip(sm["control"]["components"], pa["max_control_rate"]))
                  + f" {sm['control']['unit']}/s (bound {_listed(sm['control']['rate_bound'])})")
-    rb = sm.get("robust")
     if rb is not None:
         n, k = len(rb["members"]), len(rb["in_the_nlp"])
         rest = ("all in the NLP" if k == n else f"{k} in the NLP, " + (
@@ -732,7 +736,8 @@ def summary_text(sm: dict) -> str:
     if co["after_s"] > 0:
         lines.append(f"  coast: over the {co['after_s']:g} s after T the body turns at up to "
                      f"{co['max_rate_deg_s']:.3g} deg/s; slosh up to "
-                     + ", ".join(f"{t} {d:.3g}" for t, d in co["max_deflection_deg"].items()) + " deg")
+                     + ", ".join(f"{t} {d:.3g}" for t, d in co["max_deflection_deg"].items())
+                     + " deg (the study's bounds hold at T, not over the coast)")
     lines += [f"  warning: {w}" for w in sm["warnings"]]
     return "\n".join(ln.rstrip() for ln in lines)  # the table's padded columns end in blanks
 

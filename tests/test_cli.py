@@ -155,3 +155,5 @@ def test_an_argument_refusal_starts_as_every_other_refusal(argv, capsys):
     err = capsys.readouterr().err
     assert e.value.code == 2 and err.count("\n") == 1 and err.startswith("sloshgen: error: "), err
     assert err.rstrip().endswith("--help)") and "sloshgen optimize: error" not in err, err
+    # the hint names the help that lists the refused option: the subcommand's
+    assert err.rstrip().endswith(f"(see sloshgen{' optimize' if argv[0] == 'optimize' else ''} --help)"), err

@@ -195,6 +195,14 @@ def test_robust_programme_keeps_the_bounds_where_the_nominal_one_fails(vehicle_d
     # the Monte Carlo lines in words and units, not solution.json's keys
     assert "attitude error p95" in res.text() and " deg/s (<= 0.5)" in res.text()
     assert "fuel deflection rate p95" in res.text() and "deflection_rate_deg_s" not in res.text()
+    # the replays' table and path line are the nominal vehicle's, the certificate's line every
+    # member's, and the coast has no bound (a newcomer read the path line against the certificate's,
+    # and the coast's slosh against the header's bound); the header names the rate bound as such
+    lines = res.text().splitlines()
+    assert any(ln.startswith("  path (nominal vehicle): largest deflection") for ln in lines)
+    assert any(ln.startswith("  on the nominal vehicle:") for ln in lines)
+    assert next(ln for ln in lines if ln.startswith("  coast:")).endswith("(the study's bounds hold at T, not over the coast)")
+    assert "of torque (its rate at most 1500 N m/s)" in lines[0]
     assert res.summary["robust"]["members"] == [mb.label for mb in ocp.ensemble(s)]
     # the ensemble grown from the nominal alone by the members the certificate finds outside a
     # bound (what optimize falls back on where the whole ensemble does not converge at once)

@@ -168,14 +168,14 @@ def describe(st: Study) -> str:
     turn = (f"{math.degrees(angle):.4g} deg about [{', '.join(f'{c:.3g}' for c in axis)}]")
     if st.control == "gimbal":
         return (f"thrust-direction program switch during the burn: a {st.angle_deg:g} deg pitch change by "
-                f"gimballing (|delta| <= {amount(st.bound, 'deg')}, {amount(st.rate_bound, 'deg/s')}) "
+                f"gimballing (|delta| <= {amount(st.bound, 'deg')}, its rate at most {amount(st.rate_bound, 'deg/s')}) "
                 f"in {st.horizon:g} s, minimising the "
                 "slosh left at the end and the terminal attitude and rate error")
     f = st.settling_force or (0.0, 0.0, 0.0)
     force = math.sqrt(sum(c * c for c in f))
     settle = (f"under a {force:g} N settling force" if force > 0 else "without a settling force")
     text = (f"{turn} slew {settle}, gravity {st.gravity}, with {amount(st.bound, 'N m')} of torque "
-            f"({amount(st.rate_bound, 'N m/s')}): minimum time plus effort, ")
+            f"(its rate at most {amount(st.rate_bound, 'N m/s')}): minimum time plus effort, ")
     if st.robust:
         n = len(st.dispersions)
         return text + (f"such that every member of an ensemble of {1 + 2 * n} vehicles (the nominal, and each of "
