@@ -38,6 +38,8 @@ def test_simulate_writes_trajectory_summary_plots_and_runs_the_c_driver(tmp_path
     assert s["body_mass_kg"]["final"] < s["body_mass_kg"]["initial"]
     assert s["tanks"]["fuel"]["max_deflection_deg"] > 1.0  # the switch at t = 10 s excites slosh
     assert "C driver" in p.stdout and "invariants:" in p.stdout
+    # the velocity change says its axes and that gravity is in it (it read as the engine's delta-v)
+    assert "velocity change (inertial axes" in p.stdout and "delta-v" not in p.stdout
     import numpy as np
 
     z = np.load(out / "trajectory.npz")

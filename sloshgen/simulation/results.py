@@ -379,7 +379,11 @@ def summary_text(s: dict) -> str:
     lines.append(f"  final attitude: rotated {f['rotation_from_start_deg']:.4f} deg about ["
                  + ", ".join(f"{a:.4f}" for a in f["rotation_axis_initial_body"]) + "] (initial body axes); "
                  "3-2-1 " + ", ".join(f"{a:.4f}" for a in f["yaw_pitch_roll_deg"]) + " deg")
-    lines.append("  delta-v " + ", ".join(f"{a:.3f}" for a in f["delta_v_inertial_m_s"]) + " m/s")
+    # the change of the inertial velocity, gravity's share in it: not the propulsive delta-v (a
+    # newcomer read the burn's -520 m/s, g x 60 s, as the engine's)
+    grav = ", gravity's share included" if s["gravity"] != "none" else ""
+    lines.append(f"  velocity change (inertial axes{grav}) "
+                 + ", ".join(f"{a:.3f}" for a in f["delta_v_inertial_m_s"]) + " m/s")
     lines.append("  invariants:")
     for name, r in s["invariants"].items():
         if "max_relative_drift" in r:
