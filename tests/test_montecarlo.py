@@ -284,6 +284,9 @@ def test_montecarlo_cli_on_a_local_cluster(tmp_path):
     assert t.num_rows == 30 and "d:burn.tank.oxidizer.fill" in t.column_names
     assert "pitch_deg" in t.column_names and "peak_deflection_fuel_deg" in t.column_names
     assert "attitude_error_deg" in p.stdout and "p95" in p.stdout
+    # the table says which rows are errors against the nominal run and which are peaks over the run
+    assert "terminal error vs nominal" not in p.stdout
+    assert "(*_error: at the end, against the nominal run; peak_*: the largest over the run)" in p.stdout
 
 
 def test_montecarlo_cli_on_an_existing_scheduler(tmp_path):

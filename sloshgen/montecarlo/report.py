@@ -68,10 +68,12 @@ def statistics_text(s: dict) -> str:
         lines.append(f"  {s['damaged_batches_recomputed']} damaged batch file(s) on disk recomputed")
     if s.get("foreign_batches_recomputed"):
         lines.append(f"  {s['foreign_batches_recomputed']} batch file(s) of another study or seed recomputed")
-    lines.append(f"  {'terminal error vs nominal':<32} {'mean':>10} {'std':>10} {'p5':>10} {'p50':>10} "
+    lines.append(f"  {'per run':<32} {'mean':>10} {'std':>10} {'p5':>10} {'p50':>10} "
                  f"{'p95':>10} {'p99':>10}")
     for k, st in s["terminal"].items():
         lines.append(f"  {k:<32} " + " ".join(f"{st[q]:>10.4g}" for q in ("mean", "std", "p5", "p50", "p95", "p99")))
+    # the header said "terminal error vs nominal" over rows of absolute peaks too (from a newcomer's trial)
+    lines.append("  (*_error: at the end, against the nominal run; peak_*: the largest over the run)")
     for f in s["failures"][:5]:
         lines.append(f"  run {f['run']} failed: {f['error']}")
     return "\n".join(lines)
