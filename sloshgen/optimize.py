@@ -82,7 +82,8 @@ GROWN_MU_INIT = 1e-5
 #: the same session; with 15, 48 s (328 iterations), every round at the same optimum as with 25 to
 #: 1e-5 s: the best cost of these rounds moved by at most 1e-5 (relative) after its first 5
 #: iterations at it. With 10 the three-tank stage's whole robust slew took 63 s against 80 s with
-#: 15 in one session (8: 61 s), its final T 1.1e-5 (relative) above; the four-tank bus (whose solves
+#: 15 in one session (8: 61 s), and 65 and 69 s against 81 and 87 s run in alternation in a slower
+#: spell, its final T 1.1e-5 (relative) above; the four-tank bus (whose solves
 #: converge before the window closes), the built-in stage and the three-tank stage on 16 intervals
 #: reach the same optima in the same time. Where the last round is the answer it is a feasible
 #: iterate, not proved optimal.
