@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from sloshgen.codegen.config import Vehicle
-from sloshgen.errors import os_problem
+from sloshgen.errors import os_problem, signals_held
 from sloshgen.mission.dispersions import MonteCarloError, MonteCarloStudy
 from sloshgen.staging import Owner, contents, inputs_digest, json_text, mark, write_atomic, write_atomic_with
 
@@ -220,8 +220,12 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
         client.register_plugin(plugin, name=plugin.name)
 
         def submit(b: int):
-            return client.submit(run_study_batch, plugin.name, pl.batches[b],
-                                 key=f"sloshgen-mc-{job.digest[:8]}-{job.seed}-{b}", pure=False, retries=3)
+            # a Ctrl-C inside distributed's Future.__init__ left a half-built future whose __del__
+            # printed an AttributeError traceback after "sloshgen: interrupted": held, it is raised
+            # once the future exists (and the CLI's exit releases it)
+            with signals_held():
+                return client.submit(run_study_batch, plugin.name, pl.batches[b],
+                                     key=f"sloshgen-mc-{job.digest[:8]}-{job.seed}-{b}", pure=False, retries=3)
 
         # a bounded window of batches in flight, each future released once its file is written:
         # the client's memory stays flat in the number of runs
@@ -236,7 +240,8 @@ def execute(job: Job, runs: int, out: Path, lib: bytes, client=None, resume: boo
             for fut in done:
                 b = futures.pop(fut)
                 rows = fut.result()
-                fut.release()
+                with signals_held():  # the same for a future half released
+                    fut.release()
                 write_table(bdir / f"batch-{b:05d}.parquet", rows, provenance(pl.meta, b, pl.batches[b]))
                 tick(len(rows))
                 nxt = next(waiting, None)
