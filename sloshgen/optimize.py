@@ -515,8 +515,7 @@ def dispersed_check(s: ocp.Problem, sol: ocp.Solution, runs: int, seed: int = 0,
     f = ocp.terminal_measures(s, b.worker.functions.shape)
     vals = np.array([np.array(f(b.xs[i, i_end], t[i_end], b.thetas[i])).ravel() for i in range(runs)])
     bounds = [st.pointing_deg, st.pointing_rate_deg] + [st.slosh_deg, st.slosh_rate_deg] * len(s.vehicle.tanks)
-    names = ["attitude_error_deg", "rate_deg_s"] + [f"{a}_{tk.name}" for tk in s.vehicle.tanks
-                                                    for a in ("deflection_deg", "deflection_rate_deg_s")]
+    names = [key for key, _, _ in check_measures([tk.name for tk in s.vehicle.tanks])]
     ok = np.all(vals <= np.array(bounds) * (1 + 1e-9), axis=1)
     return {"runs": runs, "seed": seed, "within_all_bounds": float(np.mean(ok)),
             "end_time_s": float(t[i_end]),
@@ -663,13 +662,14 @@ def transcription_text(st: Study) -> str:
     return f"multiple shooting, {st.intervals} intervals x {per} RK4 steps{refined}, controls held per interval"
 
 
-def _measure_words(key: str) -> tuple[str, str]:
-    """A Monte Carlo check's measure (its key in solution.json) in words, and its unit."""
-    for prefix, words, unit in (("deflection_rate_deg_s_", "deflection rate", "deg/s"),
-                                ("deflection_deg_", "deflection", "deg")):
-        if key.startswith(prefix):
-            return f"{key[len(prefix):]} {words}", unit
-    return {"attitude_error_deg": ("attitude error", "deg"), "rate_deg_s": ("rate", "deg/s")}.get(key, (key, ""))
+def check_measures(tanks: list[str]) -> list[tuple[str, str, str]]:
+    """The measures of :func:`dispersed_check`, in the order of ``ocp.terminal_measures``: per
+    measure its key in solution.json, its words in the summary and its unit."""
+    out = [("attitude_error_deg", "attitude error", "deg"), ("rate_deg_s", "rate", "deg/s")]
+    for t in tanks:
+        out += [(f"deflection_deg_{t}", f"{t} deflection", "deg"),
+                (f"deflection_rate_deg_s_{t}", f"{t} deflection rate", "deg/s")]
+    return out
 
 
 def summary_text(sm: dict) -> str:
@@ -728,9 +728,10 @@ def summary_text(sm: dict) -> str:
         lines.append(f"  robust over {n} vehicles ({rest}); "
                      f"T = {o['T_s']:.4f} s against the nominal "
                      f"optimum's {sm['comparisons']['nominal optimum']['T_s']:.4f} s")
+        said = {key: (words, unit) for key, words, unit in check_measures(tanks)}
         for label, c in rb["check"].items():
-            worst = ", ".join(f"{words} p95 {v['p95']:.3g} {unit} (<= {v['bound']:g})"
-                              for (words, unit), v in ((_measure_words(k), v) for k, v in c["measures"].items()))
+            worst = ", ".join(f"{said[k][0]} p95 {v['p95']:.3g} {said[k][1]} (<= {v['bound']:g})"
+                              for k, v in c["measures"].items())
             lines.append(f"    {label} programme on {c['runs']} dispersed vehicles: "
                          f"{100 * c['within_all_bounds']:.1f} % within every bound; {worst}")
     co = sm["coast"]
